@@ -1,0 +1,58 @@
+# StimLoop: `make run` starts the app, `make test` runs every test. Both set up libtorch first.
+#
+# libtorch comes from the torch wheel on PyPI, installed once into a virtual environment in a
+# per-user cache directory shared by every clone; `.libtorch` in the repository points at it and
+# .cargo/config.toml points LIBTORCH at `.libtorch`; build.rs sets the rpath.
+
+TORCH_VERSION := 2.13.0
+PYTHON        ?= python3
+CACHE_DIR     ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/stimloop
+TORCH_VENV    := $(CACHE_DIR)/torch-$(TORCH_VERSION)
+TORCH_STAMP   := $(TORCH_VENV)/.installed
+TOOLS_VENV    := $(CACHE_DIR)/tools-venv
+
+.PHONY: all setup run test lint bench reference-tools opensim-data clean-setup
+
+all: test
+
+setup: $(TORCH_STAMP)
+	@ln -sfn "$$("$(TORCH_VENV)/bin/python" -c 'import importlib.util as u; print(u.find_spec("torch").submodule_search_locations[0])')" .libtorch
+
+# flock: two clones setting up at once share one install.
+$(TORCH_STAMP):
+	@mkdir -p "$(CACHE_DIR)"
+	@flock "$(CACHE_DIR)/torch.lock" sh -c '\
+	  if [ ! -f "$(TORCH_STAMP)" ]; then \
+	    echo "Setting up libtorch $(TORCH_VERSION) in $(TORCH_VENV) (once, about 1.5 min)"; \
+	    rm -rf "$(TORCH_VENV)" && \
+	    $(PYTHON) -m venv "$(TORCH_VENV)" && \
+	    "$(TORCH_VENV)/bin/pip" install --quiet --disable-pip-version-check "torch==$(TORCH_VERSION)" && \
+	    touch "$(TORCH_STAMP)"; \
+	  fi'
+
+run: setup
+	cargo run --release -- eval --plant vertical-arm --controller pid --task periodic \
+	  --plot target/demo/periodic-pid.png --json target/demo/periodic-pid.json
+
+test: setup
+	cargo test --all-targets
+
+lint: setup
+	cargo fmt --check
+	cargo clippy --all-targets -- -D warnings
+
+bench: setup
+	cargo run --release -- bench sim --compare-mujoco
+
+# Optional Python tools for developers: OpenSim (reference data), MuJoCo (speed peer).
+reference-tools: $(TOOLS_VENV)/.installed
+$(TOOLS_VENV)/.installed: tests/reference/requirements.txt
+	$(PYTHON) -m venv "$(TOOLS_VENV)"
+	"$(TOOLS_VENV)/bin/pip" install --quiet --disable-pip-version-check -r tests/reference/requirements.txt
+	touch "$@"
+
+opensim-data: reference-tools
+	"$(TOOLS_VENV)/bin/python" tests/reference/opensim_runs.py
+
+clean-setup:
+	rm -f .libtorch

@@ -1,0 +1,113 @@
+//! `stimloop bench`: throughput of the simulator, against MuJoCo's elbow in the same run.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use stimloop::limb::CONTROL_PERIOD_S;
+
+#[derive(clap::Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Simulated seconds per wall second of the vertical arm with fatigue, one thread.
+    Sim(SimBenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimBenchArgs {
+    /// Simulated seconds per repeat.
+    #[arg(long, default_value_t = 600.0)]
+    pub seconds: f64,
+    /// Repeats; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Also run MuJoCo's 6-muscle elbow (benches/mujoco_elbow.py) and report the ratio.
+    #[arg(long)]
+    pub compare_mujoco: bool,
+    /// Python with `mujoco` installed (default: the tools venv of `make reference-tools`).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+pub fn run(command: &BenchCommand) -> Result<()> {
+    match command {
+        BenchCommand::Sim(args) => sim(args),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn sim(args: &SimBenchArgs) -> Result<()> {
+    if args.repeats == 0 || args.seconds <= 0.0 {
+        bail!("--repeats and --seconds must be positive");
+    }
+    let steps = (args.seconds / CONTROL_PERIOD_S).round() as usize;
+    let simulated = steps as f64 * CONTROL_PERIOD_S;
+    // Warm up (curve tables, geometry fit, caches).
+    stimloop::bench::drive(&mut stimloop::bench::vertical_arm_with_fatigue(), 100);
+    let factors: Vec<f64> = (0..args.repeats)
+        .map(|_| {
+            let mut arm = stimloop::bench::vertical_arm_with_fatigue();
+            let start = Instant::now();
+            std::hint::black_box(stimloop::bench::drive(&mut arm, steps));
+            simulated / start.elapsed().as_secs_f64()
+        })
+        .collect();
+    let ours = median(factors);
+    let substep = stimloop::bench::vertical_arm_with_fatigue()
+        .params()
+        .substep;
+    println!(
+        "stimloop vertical arm + fatigue: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {})",
+        ours / substep,
+        substep * 1e3,
+        args.repeats
+    );
+    if args.compare_mujoco {
+        let mujoco = mujoco_realtime_factor(args)?;
+        println!("mujoco myoelbow (6 muscles, 2 ms steps): {mujoco:.0}x real time");
+        println!("ratio stimloop / mujoco: {:.1}x", ours / mujoco);
+    }
+    Ok(())
+}
+
+fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
+    let python = args.python.clone().unwrap_or_else(|| {
+        let cache = std::env::var_os("XDG_CACHE_HOME")
+            .map(PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+            .unwrap_or_default();
+        cache.join("stimloop/tools-venv/bin/python")
+    });
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_elbow.py");
+    let output = Command::new(&python)
+        .arg(&script)
+        .args(["--seconds", &format!("{}", args.seconds.min(120.0))])
+        .output()
+        .with_context(|| {
+            format!(
+                "running {} (install it with `make reference-tools`)",
+                python.display()
+            )
+        })?;
+    if !output.status.success() {
+        bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .context("the MuJoCo benchmark printed no JSON line")?;
+    let value: serde_json::Value = serde_json::from_str(line)?;
+    value["realtime_factor"]
+        .as_f64()
+        .context("no realtime_factor in the MuJoCo benchmark output")
+}

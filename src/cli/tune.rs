@@ -1,0 +1,82 @@
+//! `stimloop tune-pid`: grid search of PID gains on random-target episodes of sampled patients.
+
+use anyhow::Result;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use stimloop::control::pid::{Pid, PidGains};
+use stimloop::model::arm::Plant;
+use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::task::builtin::TaskName;
+use stimloop::task::episode;
+
+use super::eval::default_q0;
+
+#[derive(clap::Args, Debug)]
+pub struct TuneArgs {
+    /// Which arm to tune for.
+    #[arg(long, value_enum)]
+    pub plant: Plant,
+    /// Random-target episodes (3 min, sampled patients) per candidate.
+    #[arg(long, default_value_t = 6)]
+    pub episodes: u64,
+    /// Seed of the first episode; episode i uses seed + i.
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+}
+
+// Log-spaced: arm26's muscles are strong for the forearm, so small stimulation changes move it far.
+const KP: [f64; 8] = [0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.5];
+const KI: [f64; 6] = [0.01, 0.02, 0.05, 0.1, 0.2, 0.4];
+const KD: [f64; 5] = [0.0, 0.005, 0.01, 0.02, 0.04];
+
+/// Mean RMSE (deg) and mean overshoot count of `gains` over the episodes.
+fn score(plant: Plant, gains: PidGains, episodes: u64, seed: u64) -> Result<(f64, f64)> {
+    let mut rmse = 0.0;
+    let mut overshoots = 0.0;
+    for i in 0..episodes {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + i);
+        let params = PatientParams::sample(&mut rng);
+        let trajectory = TaskName::Random.trajectory(plant, &mut rng);
+        let mut limb = SimulatedPatient::new(plant, params, default_q0(plant), true);
+        let mut pid = Pid::new(gains, plant_channels(plant).len());
+        let m = episode::run(&mut limb, &mut pid, &trajectory)?.metrics();
+        rmse += m.rmse_deg;
+        overshoots += m.overshoot_count as f64;
+    }
+    Ok((rmse / episodes as f64, overshoots / episodes as f64))
+}
+
+pub fn run(args: &TuneArgs) -> Result<()> {
+    let mut results = Vec::new();
+    for kp in KP {
+        for ki in KI {
+            for kd in KD {
+                let gains = PidGains { kp, ki, kd };
+                let (rmse, overshoots) = score(args.plant, gains, args.episodes, args.seed)?;
+                results.push((rmse, overshoots, gains));
+            }
+        }
+    }
+    results.sort_by(|a, b| a.0.total_cmp(&b.0));
+    println!(
+        "PID gains on the {} ranked by mean RMSE over {} random-target episodes (seeds {}..{}):",
+        args.plant,
+        args.episodes,
+        args.seed,
+        args.seed + args.episodes
+    );
+    println!("      kp      ki      kd   RMSE deg  overshoots");
+    for (rmse, overshoots, g) in results.iter().take(10) {
+        println!(
+            "  {:6.2}  {:6.2}  {:6.2}   {rmse:8.3}  {overshoots:10.1}",
+            g.kp, g.ki, g.kd
+        );
+    }
+    let current = PidGains::tuned(args.plant);
+    let (rmse, overshoots) = score(args.plant, current, args.episodes, args.seed)?;
+    println!(
+        "shipped gains kp {} ki {} kd {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
+        current.kp, current.ki, current.kd
+    );
+    Ok(())
+}

@@ -1,0 +1,11 @@
+//! StimLoop: learning FES control of the elbow, in simulation and on a RehaStim 1.
+//!
+//! `model` is the neuromuscular simulator, `task` the targets, episodes and metrics, `control` the
+//! controllers, `limb` the seam between simulated and real patients.
+pub mod bench;
+pub mod control;
+pub mod input;
+pub mod limb;
+pub mod model;
+pub mod report;
+pub mod task;

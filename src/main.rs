@@ -1,0 +1,55 @@
+//! The `stimloop` command line.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "stimloop", version, about = "Learning FES control of the elbow", long_about = None)]
+struct Args {
+    /// More log output (repeat for more).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Open-loop simulation of the arm under given muscle excitations.
+    Sim(cli::sim::SimArgs),
+    /// Closed-loop evaluation of a controller on a simulated patient.
+    Eval(cli::eval::EvalArgs),
+    /// Grid search of PID gains on random-target episodes.
+    TunePid(cli::tune::TuneArgs),
+    /// Throughput benchmarks.
+    #[command(subcommand)]
+    Bench(cli::bench::BenchCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    let level = match args.verbose {
+        0 => tracing::Level::WARN,
+        1 => tracing::Level::INFO,
+        2 => tracing::Level::DEBUG,
+        _ => tracing::Level::TRACE,
+    };
+    tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match args.command {
+        Command::Sim(a) => cli::sim::run(&a),
+        Command::Eval(a) => cli::eval::run(&a),
+        Command::TunePid(a) => cli::tune::run(&a),
+        Command::Bench(c) => cli::bench::run(&c),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! The neuromuscular simulator: pure, deterministic, no I/O.
+pub mod arm;
+pub mod curves;
+pub mod fatigue;
+pub mod geometry;
+pub mod muscle;
+pub mod patient;
+pub mod recruitment;

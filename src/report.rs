@@ -1,0 +1,159 @@
+//! PNG reports of runs, like the paper's result figure: angle and target, stimulation and
+//! %max force over time.
+
+use std::path::Path;
+
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+
+use crate::task::episode::EpisodeLog;
+
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    path: String,
+    message: String,
+}
+
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The font is compiled in, so this cannot fail for a bad file at run time.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Colours of channel series: biceps first, triceps second.
+const CHANNEL_COLOURS: [RGBColor; 2] = [RGBColor(200, 40, 40), RGBColor(30, 130, 60)];
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// One time-series panel with its axes drawn.
+fn panel<'a, 'b>(
+    area: &'a Area<'b>,
+    caption: &str,
+    end_s: f64,
+    y: std::ops::Range<f64>,
+    y_desc: &str,
+) -> Result<Chart<'a, 'b>, String> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 20))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..end_s, y)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
+/// Adds a labelled line to a panel.
+fn line(
+    chart: &mut Chart<'_, '_>,
+    points: impl IntoIterator<Item = (f64, f64)>,
+    colour: RGBColor,
+    width: u32,
+    label: &str,
+) -> Result<(), String> {
+    chart
+        .draw_series(LineSeries::new(points, colour.stroke_width(width)))
+        .map_err(|e| e.to_string())?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
+    Ok(())
+}
+
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+/// Draws one or more runs, each as stacked panels on the same time axis (e.g. two controllers
+/// on one task).
+pub fn plot_runs(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), PlotError> {
+    draw(path, title, runs).map_err(|message| PlotError {
+        path: path.display().to_string(),
+        message,
+    })
+}
+
+fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), String> {
+    register_font();
+    let with_force = runs
+        .iter()
+        .any(|(_, log)| log.records.first().is_some_and(|r| r.capacity.is_some()));
+    let panels = if with_force { 3 } else { 2 };
+    let height = 300 * panels * runs.len() + 60;
+    let root = BitMapBackend::new(path, (1400, height as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let root = root
+        .titled(title, ("sans-serif", 28))
+        .map_err(|e| e.to_string())?;
+    let rows = root.split_evenly((runs.len() * panels, 1));
+    for (r, (name, log)) in runs.iter().enumerate() {
+        let end = log.records.last().map_or(1.0, |x| x.time_s);
+        let times = || log.records.iter().map(|x| x.time_s);
+
+        let mut angle = panel(
+            &rows[r * panels],
+            &format!("{name}: elbow angle"),
+            end,
+            -5.0..140.0,
+            "deg",
+        )?;
+        line(
+            &mut angle,
+            times().zip(log.targets_deg()),
+            BLACK,
+            2,
+            "target",
+        )?;
+        line(&mut angle, times().zip(log.angles_deg()), BLUE, 2, "angle")?;
+        legend(&mut angle)?;
+
+        let mut stim = panel(
+            &rows[r * panels + 1],
+            &format!("{name}: stimulation"),
+            end,
+            0.0..1.05,
+            "0..1",
+        )?;
+        for (c, group) in log.channels.iter().enumerate() {
+            let points = log.records.iter().map(|x| (x.time_s, x.stimulation[c]));
+            line(&mut stim, points, CHANNEL_COLOURS[c % 2], 1, group.name())?;
+        }
+        legend(&mut stim)?;
+
+        if with_force {
+            let mut force = panel(
+                &rows[r * panels + 2],
+                &format!("{name}: % max force (fatigue)"),
+                end,
+                0.0..105.0,
+                "%",
+            )?;
+            for (c, group) in log.channels.iter().enumerate() {
+                let points = log
+                    .records
+                    .iter()
+                    .filter_map(|x| x.capacity.as_ref().map(|cap| (x.time_s, 100.0 * cap[c])));
+                line(&mut force, points, CHANNEL_COLOURS[c % 2], 2, group.name())?;
+            }
+            legend(&mut force)?;
+        }
+    }
+    root.present().map_err(|e| e.to_string())
+}

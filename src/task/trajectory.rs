@@ -1,0 +1,143 @@
+//! Target trajectories: piecewise linear in time, with steps where two points share a time.
+
+use std::path::Path;
+
+use rand::{Rng, RngExt};
+
+use crate::input::{InputError, check_times, read_numeric_csv};
+
+/// Elbow-angle target over time. Between points the target is interpolated linearly; two points
+/// at the same time make a step (the later point holds from that time on).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// (time s, target rad), times non-decreasing, the first at 0.
+    points: Vec<(f64, f64)>,
+}
+
+impl Trajectory {
+    /// From (time s, target deg) points; times must be non-decreasing and start at 0.
+    pub fn from_degrees(points: &[(f64, f64)]) -> Self {
+        assert!(!points.is_empty(), "a trajectory needs a point");
+        assert!(points.windows(2).all(|w| w[1].0 >= w[0].0), "times ascend");
+        Self {
+            points: points.iter().map(|&(t, d)| (t, d.to_radians())).collect(),
+        }
+    }
+
+    /// Reads a `t,target_deg` CSV (seconds from the start). The run lasts until the last time.
+    pub fn load_csv(path: &Path) -> Result<Self, InputError> {
+        let rows = read_numeric_csv(path, &["t", "target_deg"])?;
+        check_times(path, &rows, true)?;
+        for (line, row) in &rows {
+            if !(-10.0..=150.0).contains(&row[1]) {
+                return Err(InputError::line(
+                    path,
+                    *line,
+                    format!("target_deg must be within -10..150 deg, got {}", row[1]),
+                ));
+            }
+        }
+        let mut points: Vec<(f64, f64)> = rows.iter().map(|(_, r)| (r[0], r[1])).collect();
+        if points[0].0 > 0.0 {
+            points.insert(0, (0.0, points[0].1));
+        }
+        let t = Self::from_degrees(&points);
+        if t.duration() < crate::limb::CONTROL_PERIOD_S {
+            return Err(InputError::file(
+                path,
+                "the trajectory must last at least one control period (0.1 s)",
+            ));
+        }
+        Ok(t)
+    }
+
+    /// Random steps as in the paper's training: a new uniform target in `range_deg` every
+    /// `hold_s` seconds, for `duration_s`.
+    pub fn random_steps(
+        rng: &mut impl Rng,
+        duration_s: f64,
+        hold_s: f64,
+        range_deg: (f64, f64),
+    ) -> Self {
+        let mut points = Vec::new();
+        let mut t = 0.0;
+        while t < duration_s - 1e-9 {
+            let target = rng.random_range(range_deg.0..range_deg.1);
+            let end = (t + hold_s).min(duration_s);
+            points.push((t, target));
+            points.push((end, target));
+            t = end;
+        }
+        Self::from_degrees(&points)
+    }
+
+    pub fn duration(&self) -> f64 {
+        self.points[self.points.len() - 1].0
+    }
+
+    /// Target at time t (rad); right-continuous at steps.
+    pub fn target_at(&self, t: f64) -> f64 {
+        // Index of the first point later than t (a small tolerance keeps k * 0.1 on its step).
+        let i = self.points.partition_point(|p| p.0 <= t + 1e-9);
+        if i == 0 {
+            return self.points[0].1;
+        }
+        if i == self.points.len() {
+            return self.points[i - 1].1;
+        }
+        let (t0, y0) = self.points[i - 1];
+        let (t1, y1) = self.points[i];
+        y0 + (y1 - y0) * (t - t0) / (t1 - t0)
+    }
+
+    /// (time s, target deg) points, for writing the trajectory back out.
+    pub fn points_deg(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.points.iter().map(|&(t, r)| (t, r.to_degrees()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn interpolates_and_steps() {
+        let t = Trajectory::from_degrees(&[(0.0, 10.0), (10.0, 30.0), (10.0, 50.0), (20.0, 50.0)]);
+        assert!((t.target_at(5.0).to_degrees() - 20.0).abs() < 1e-9);
+        assert!((t.target_at(10.0).to_degrees() - 50.0).abs() < 1e-9);
+        assert!((t.target_at(9.99).to_degrees() - 29.98).abs() < 1e-6);
+        assert!((t.target_at(99.0).to_degrees() - 50.0).abs() < 1e-9);
+        assert_eq!(t.duration(), 20.0);
+    }
+
+    #[test]
+    fn random_steps_hold_and_stay_in_range() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let t = Trajectory::random_steps(&mut rng, 180.0, 5.0, (10.0, 120.0));
+        assert_eq!(t.duration(), 180.0);
+        for k in 0..1800 {
+            let time = f64::from(k) * 0.1;
+            let deg = t.target_at(time).to_degrees();
+            assert!((10.0..120.0).contains(&deg));
+            // Constant within each 5 s block.
+            let block_start = (time / 5.0 + 1e-9).floor() * 5.0;
+            assert!((t.target_at(block_start) - t.target_at(time)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn csv_errors_name_the_line() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("traj.csv");
+        std::fs::write(&path, "t,target_deg\n0,20\n5,200\n").expect("write");
+        let e = Trajectory::load_csv(&path).unwrap_err().to_string();
+        assert!(
+            e.ends_with("traj.csv:3: target_deg must be within -10..150 deg, got 200"),
+            "{e}"
+        );
+        std::fs::write(&path, "t,target_deg\n1,20\n5,40\n").expect("write");
+        let t = Trajectory::load_csv(&path).expect("valid");
+        assert_eq!(t.target_at(0.0), 20f64.to_radians());
+    }
+}

@@ -1,0 +1,214 @@
+//! The `stimloop` binary end to end: real files in, real files out.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn stimloop(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_stimloop"))
+        .args(args)
+        .output()
+        .expect("stimloop runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = stimloop(args);
+    assert!(
+        out.status.success(),
+        "stimloop {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for args in [
+        vec!["--help"],
+        vec!["sim", "--help"],
+        vec!["eval", "--help"],
+        vec!["tune-pid", "--help"],
+        vec!["bench", "--help"],
+        vec!["bench", "sim", "--help"],
+    ] {
+        let text = ok(&args);
+        assert!(text.contains("Usage"), "{args:?}: {text}");
+    }
+}
+
+#[test]
+fn sim_writes_rows_every_10_ms_with_all_columns() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let excitation = dir.path().join("e.csv");
+    std::fs::write(
+        &excitation,
+        "t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA\n0,0.01,0.01,0.01,0.3,0.3,0.3\n0.5,0.01,0.01,0.01,0,0,0\n1.0,0,0,0,0,0,0\n",
+    )
+    .expect("write");
+    let out = dir.path().join("out.csv");
+    let stdout = ok(&[
+        "sim",
+        "--plant",
+        "vertical-arm",
+        "--excitation",
+        s(&excitation),
+        "--out",
+        s(&out),
+    ]);
+    assert!(stdout.contains("simulated 1.00 s"), "{stdout}");
+    let text = std::fs::read_to_string(&out).expect("output");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    assert_eq!(&header[..3], ["t", "elbow_rad", "elbow_rad_s"]);
+    for prefix in ["a_", "F_", "fatigue_"] {
+        for m in ["TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA"] {
+            assert!(
+                header.contains(&format!("{prefix}{m}").as_str()),
+                "{prefix}{m}"
+            );
+        }
+    }
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(rows.len(), 100);
+    assert!((rows[0][0] - 0.01).abs() < 1e-9 && (rows[99][0] - 1.0).abs() < 1e-9);
+    // The biceps pulse lifts the forearm, which then falls back.
+    let peak = rows.iter().map(|r| r[1]).fold(f64::MIN, f64::max);
+    assert!(peak > 0.3, "peak {peak}");
+    assert!(rows[99][1] < peak);
+}
+
+#[test]
+fn sim_reports_bad_input_with_file_and_line() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let excitation = dir.path().join("bad.csv");
+    std::fs::write(
+        &excitation,
+        "t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA\n0,0,0,0,0,0,0\n0.5,0,0,0,x,0,0\n",
+    )
+    .expect("write");
+    let out = stimloop(&[
+        "sim",
+        "--plant",
+        "vertical-arm",
+        "--excitation",
+        s(&excitation),
+        "--out",
+        s(&dir.path().join("o.csv")),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("bad.csv:3: column `BIClong`: expected a finite number, found `x`"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.path().join("o.csv").exists(),
+        "nothing written on bad input"
+    );
+}
+
+#[test]
+fn eval_pid_writes_json_plot_and_series() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let json = dir.path().join("m.json");
+    let plot = dir.path().join("p.png");
+    let series = dir.path().join("s.csv");
+    let stdout = ok(&[
+        "eval",
+        "--plant",
+        "vertical-arm",
+        "--controller",
+        "pid",
+        "--task",
+        "periodic",
+        "--seed",
+        "3",
+        "--json",
+        s(&json),
+        "--plot",
+        s(&plot),
+        "--out",
+        s(&series),
+    ]);
+    assert!(stdout.contains("RMSE"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid JSON");
+    for key in [
+        "rmse_deg",
+        "mae_deg",
+        "rmse_first_half_deg",
+        "rmse_second_half_deg",
+        "overshoot_count",
+        "overshoot_mean_deg",
+    ] {
+        assert!(report[key].is_number(), "{key} in {report}");
+    }
+    assert_eq!(report["settings"]["seed"], 3);
+    assert_eq!(report["settings"]["task"], "periodic");
+    assert!(report["settings"]["patient"]["biceps"]["initial_fatigue"].is_number());
+    let png = std::fs::read(&plot).expect("png");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(
+        png.len() > 20_000,
+        "a real figure, not a blank: {} bytes",
+        png.len()
+    );
+    let rows = std::fs::read_to_string(&series)
+        .expect("csv")
+        .lines()
+        .count();
+    assert_eq!(rows, 1 + 1800);
+}
+
+#[test]
+fn eval_reproduces_a_patient_file_exactly() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let patient = dir.path().join("p.toml");
+    std::fs::write(
+        &patient,
+        "[biceps]\ninitial_fatigue = 0.2\nfatigue_rate = 0.01\nstrength = 0.9\n\n[triceps]\ninitial_fatigue = 0.0\nfatigue_rate = 0.008\n",
+    )
+    .expect("write");
+    let trajectory = dir.path().join("t.csv");
+    std::fs::write(&trajectory, "t,target_deg\n0,30\n10,30\n10,80\n20,80\n").expect("write");
+    let run = |name: &str| {
+        let json = dir.path().join(name);
+        ok(&[
+            "eval",
+            "--plant",
+            "horizontal-arm",
+            "--trajectory",
+            s(&trajectory),
+            "--patient",
+            s(&patient),
+            "--json",
+            s(&json),
+        ]);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("JSON");
+        v
+    };
+    let (a, b) = (run("a.json"), run("b.json"));
+    assert_eq!(a["rmse_deg"], b["rmse_deg"]);
+    assert_eq!(a["steps"], 200);
+    assert_eq!(a["settings"]["patient"]["biceps"]["strength"], 0.9);
+}
+
+#[test]
+fn bad_patient_file_names_the_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let patient = dir.path().join("p.toml");
+    std::fs::write(&patient, "[biceps]\ninitial_fatigue = 0.2\nfatigue_rate = -1\n\n[triceps]\ninitial_fatigue = 0.0\nfatigue_rate = 0.008\n").expect("write");
+    let out = stimloop(&["eval", "--plant", "vertical-arm", "--patient", s(&patient)]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("p.toml: biceps.fatigue_rate must be in 0..1 (1/s), got -1"),
+        "{stderr}"
+    );
+}

@@ -1,0 +1,94 @@
+//! Closed loop on the simulated patient: the PID tracks, fatigue shows, runs are deterministic.
+
+use rand::SeedableRng;
+use stimloop::control::Controller;
+use stimloop::control::pid::{Pid, PidGains};
+use stimloop::limb::Observation;
+use stimloop::model::arm::Plant;
+use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::task::builtin::TaskName;
+use stimloop::task::episode::{self, EpisodeLog};
+
+/// Stimulates nothing: the floor any controller must beat.
+struct Off(usize);
+
+impl Controller for Off {
+    fn name(&self) -> &str {
+        "off"
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        vec![0.0; self.0]
+    }
+}
+
+fn run(plant: Plant, task: TaskName, seed: u64, controller: &mut dyn Controller) -> EpisodeLog {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = task.trajectory(plant, &mut rng);
+    let q0 = if plant == Plant::VerticalArm {
+        0.0
+    } else {
+        1.0
+    };
+    let mut limb = SimulatedPatient::new(plant, params, q0, true);
+    episode::run(&mut limb, controller, &trajectory).expect("simulated limb never faults")
+}
+
+#[test]
+fn pid_tracks_far_better_than_no_stimulation() {
+    for (plant, task) in [
+        (Plant::VerticalArm, TaskName::Periodic),
+        (Plant::VerticalArm, TaskName::Ramps),
+        (Plant::HorizontalArm, TaskName::Random),
+    ] {
+        let channels = plant_channels(plant).len();
+        let mut pid = Pid::new(PidGains::tuned(plant), channels);
+        let pid_rmse = run(plant, task, 11, &mut pid).metrics().rmse_deg;
+        let off_rmse = run(plant, task, 11, &mut Off(channels)).metrics().rmse_deg;
+        println!("{plant} {task:?}: pid {pid_rmse:.2} deg, off {off_rmse:.2} deg");
+        assert!(
+            pid_rmse < 0.35 * off_rmse,
+            "{plant} {task:?}: pid {pid_rmse} vs off {off_rmse}"
+        );
+        assert!(pid_rmse < 12.0, "{plant} {task:?}: {pid_rmse}");
+    }
+}
+
+#[test]
+fn fatigue_lowers_capacity_and_the_pid_stimulates_harder() {
+    let mut pid = Pid::new(PidGains::tuned(Plant::VerticalArm), 1);
+    let log = run(Plant::VerticalArm, TaskName::Periodic, 5, &mut pid);
+    let capacity: Vec<f64> = log
+        .records
+        .iter()
+        .map(|r| r.capacity.as_ref().expect("sim")[0])
+        .collect();
+    assert!(
+        capacity[capacity.len() - 1] < capacity[0] - 0.05,
+        "{} -> {}",
+        capacity[0],
+        capacity[capacity.len() - 1]
+    );
+    // Mean stimulation while holding 70 deg: the first hold against the last.
+    let mean_stim = |from: f64, to: f64| {
+        let v: Vec<f64> = log
+            .records
+            .iter()
+            .filter(|r| r.time_s > from && r.time_s <= to)
+            .map(|r| r.stimulation[0])
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(mean_stim(163.0, 170.0) > 1.05 * mean_stim(3.0, 10.0));
+}
+
+#[test]
+fn a_seed_fixes_the_whole_run() {
+    let mut a = Pid::new(PidGains::tuned(Plant::HorizontalArm), 2);
+    let mut b = Pid::new(PidGains::tuned(Plant::HorizontalArm), 2);
+    assert_eq!(
+        run(Plant::HorizontalArm, TaskName::Random, 9, &mut a),
+        run(Plant::HorizontalArm, TaskName::Random, 9, &mut b)
+    );
+}

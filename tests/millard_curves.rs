@@ -1,0 +1,52 @@
+//! The Millard 2012 default curves against OpenSim's own samples (reference/data/millard_curves.csv).
+
+use stimloop::model::curves::{
+    BezierCurve, active_force_length, force_velocity, passive_force_length, tendon_force_length,
+};
+
+const SAMPLES: &str = include_str!("data/millard_curves.csv");
+
+fn column_pairs() -> Vec<Vec<f64>> {
+    SAMPLES
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.trim().parse().expect("number"))
+                .collect()
+        })
+        .collect()
+}
+
+fn max_error(curve: &BezierCurve, x_col: usize, y_col: usize) -> f64 {
+    column_pairs()
+        .iter()
+        .map(|row| (curve.eval(row[x_col]) - row[y_col]).abs())
+        .fold(0.0, f64::max)
+}
+
+// Columns: x, fal_default(min0.1), fal_min0, fpe, x_v, fv, x_tendon, fse.
+
+#[test]
+fn active_force_length_matches_opensim() {
+    let e = max_error(&active_force_length(), 0, 2);
+    assert!(e <= 1e-4, "max abs error {e}");
+}
+
+#[test]
+fn passive_force_length_matches_opensim() {
+    let e = max_error(&passive_force_length(), 0, 3);
+    assert!(e <= 1e-4, "max abs error {e}");
+}
+
+#[test]
+fn force_velocity_matches_opensim() {
+    let e = max_error(&force_velocity(), 4, 5);
+    assert!(e <= 1e-4, "max abs error {e}");
+}
+
+#[test]
+fn tendon_force_length_matches_opensim() {
+    let e = max_error(&tendon_force_length(), 6, 7);
+    assert!(e <= 1e-4, "max abs error {e}");
+}
