@@ -24,10 +24,10 @@ pub struct TuneArgs {
     pub seed: u64,
 }
 
-// Log-spaced: arm26's muscles are strong for the forearm, so small stimulation changes move it far.
-const KP: [f64; 8] = [0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.5];
-const KI: [f64; 6] = [0.01, 0.02, 0.05, 0.1, 0.2, 0.4];
-const KD: [f64; 5] = [0.0, 0.005, 0.01, 0.02, 0.04];
+// Roughly log-spaced around the gains that work.
+const KP: [f64; 8] = [0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.5];
+const KI: [f64; 8] = [0.1, 0.2, 0.4, 0.8, 1.2, 1.6, 2.4, 3.2];
+const KD: [f64; 6] = [0.0, 0.04, 0.07, 0.1, 0.15, 0.22];
 
 /// Mean RMSE (deg) and mean overshoot count of `gains` over the episodes.
 fn score(plant: Plant, gains: PidGains, episodes: u64, seed: u64) -> Result<(f64, f64)> {

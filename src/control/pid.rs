@@ -30,14 +30,14 @@ impl PidGains {
     pub fn tuned(plant: Plant) -> Self {
         match plant {
             Plant::VerticalArm => Self {
-                kp: 0.15,
-                ki: 0.4,
-                kd: 0.02,
+                kp: 0.8,
+                ki: 2.4,
+                kd: 0.1,
             },
             Plant::HorizontalArm => Self {
-                kp: 0.15,
-                ki: 0.2,
-                kd: 0.02,
+                kp: 0.6,
+                ki: 1.2,
+                kd: 0.1,
             },
         }
     }

@@ -155,6 +155,17 @@ pub struct MuscleCondition {
     /// Force scale relative to arm26 (1 = the model's strength).
     pub strength: f64,
     pub fatigue_rates: FatigueRates,
+    /// Share of the muscle the stimulation reaches (0..1]: fatigue load = activation above the
+    /// minimum / reach. 1 = the whole muscle (voluntary-like, as OpenSim's model).
+    pub reach: f64,
+}
+
+impl MuscleCondition {
+    /// Load on the stimulated pool (0..1) for an activation.
+    #[inline]
+    fn pool_load(&self, activation: f64) -> f64 {
+        ((activation - MIN_ACTIVATION) / self.reach).clamp(0.0, 1.0)
+    }
 }
 
 /// The simulated elbow with its muscles.
@@ -178,6 +189,7 @@ impl Arm {
         let fresh = MuscleCondition {
             strength: 1.0,
             fatigue_rates: FatigueRates::new(0.0, 0.0),
+            reach: 1.0,
         };
         let paths = arm26_paths();
         let curves = MuscleCurves::shared();
@@ -295,7 +307,9 @@ impl Arm {
             muscle.fiber_step(self.curves, &mut s.fiber[i], length, effective, dt);
             s.tendon_force[i] = self.condition[i].strength * s.fiber[i].tendon_force;
             if self.fatigue_enabled {
-                s.fatigue[i].step(&self.condition[i].fatigue_rates, s.activation[i], dt);
+                let condition = &self.condition[i];
+                let load = condition.pool_load(s.activation[i]);
+                s.fatigue[i].step(&condition.fatigue_rates, load, dt);
             }
             s.activation[i] = muscle.activation_step(s.activation[i], excitation[i], dt);
         }
@@ -360,6 +374,7 @@ mod tests {
         let condition = MuscleCondition {
             strength: 1.0,
             fatigue_rates: FatigueRates::new(0.012, 0.00094),
+            reach: 1.0,
         };
         for m in 3..6 {
             arm.set_condition(m, condition, 0.1);

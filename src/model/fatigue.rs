@@ -1,10 +1,11 @@
 //! Three-compartment muscle fatigue (Xia & Frey Law 2008), with the 3CC-r rest extension
 //! (Looft et al. 2018) as an option.
 //!
-//! Motor units are active (MA), fatigued (MF) or resting (MR), summing to 1. The target load is the
-//! activation the stimulation demands. Under FES the stimulated motor units are fixed by the
-//! electrodes, so fatigue scales force: force capacity = 1 - MF, and the effective activation is
-//! activation x capacity.
+//! Motor units are active (MA), fatigued (MF) or resting (MR), summing to 1. Under FES the
+//! compartments describe the pool of motor units the electrode reaches: the target load is the
+//! share of that pool the stimulation drives (1 at full stimulation), and since FES cannot
+//! recruit other units in their place, fatigue scales the force: capacity = 1 - MF, effective
+//! activation = activation x capacity.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,8 +30,8 @@ fn one() -> f64 {
 const DEVELOPMENT_GAIN: f64 = 10.0;
 const RELAXATION_GAIN: f64 = 10.0;
 
-/// Target loads at or below this count as rest for 3CC-r (the minimum activation is 0.01).
-const REST_LOAD: f64 = 0.011;
+/// Target loads at or below this count as rest for 3CC-r.
+const REST_LOAD: f64 = 1e-3;
 
 /// Elbow recovery rate from Frey-Law et al. 2012, 1/s.
 pub const ELBOW_RECOVERY_RATE: f64 = 0.00094;

@@ -1,9 +1,13 @@
 //! A simulated patient: the arm26 elbow with one person's strength, fatigue and recruitment.
 //!
-//! As in the paper, a channel's stimulation (0..1) is the excitation of every muscle in its group
-//! (one electrode pair excites its group equally). Initial fatigue and fatigue rates are drawn per
-//! muscle group: initial fatigue uniform in 0..30 %, fatigue rate uniform between the rates that
-//! bring a fresh muscle to 50 % fatigue after 2 and after 1 minute of maximal stimulation.
+//! As in the paper, one electrode pair excites every muscle of its group equally. A channel's
+//! stimulation (0..1) is scaled by the electrode's reach (the share of the muscle it recruits,
+//! `recruitment.saturation`) to give the muscles' excitation; reach 1 is the paper's mapping
+//! (excitation = stimulation). Fatigue acts on the recruited pool: full stimulation is full load.
+//! Initial fatigue and fatigue rates are drawn per muscle group as in the paper: initial fatigue
+//! uniform in 0..30 %, fatigue rate uniform between the rates that bring a fresh pool to 50 %
+//! fatigue after 2 and after 1 minute of maximal stimulation; strength in 0.85..1.15 and reach in
+//! 0.2..0.35 go beyond it.
 
 use std::path::Path;
 
@@ -59,7 +63,7 @@ impl GroupCondition {
         })
     }
 
-    /// Draws a condition as the paper does; strength uniform in 0.85..1.15.
+    /// Draws a condition as the paper does, plus strength and reach.
     pub fn sample(rng: &mut impl Rng) -> Self {
         let (slow, fast) = Self::fatigue_rate_range();
         Self {
@@ -68,7 +72,10 @@ impl GroupCondition {
             recovery_rate: ELBOW_RECOVERY_RATE,
             rest_recovery_multiplier: 1.0,
             strength: rng.random_range(0.85..1.15),
-            recruitment: Recruitment::default(),
+            recruitment: Recruitment {
+                saturation: rng.random_range(0.2..0.35),
+                ..Recruitment::default()
+            },
         }
     }
 
@@ -202,6 +209,7 @@ impl PatientParams {
                     recovery: g.recovery_rate,
                     rest_recovery_multiplier: g.rest_recovery_multiplier,
                 },
+                reach: g.recruitment.saturation,
             };
             arm.set_condition(m, condition, g.initial_fatigue);
         }
@@ -256,14 +264,14 @@ impl SimulatedPatient {
         &self.arm
     }
 
-    /// Excitation of every muscle for the given channel stimulation.
+    /// Excitation of every muscle for the given channel stimulation (scaled by the reach).
     fn excitation(&self, stimulation: &[f64]) -> [f64; MUSCLE_COUNT] {
         let channels = plant_channels(self.plant);
         std::array::from_fn(|m| {
-            channels
-                .iter()
-                .position(|g| *g == MUSCLE_GROUPS[m])
-                .map_or(0.0, |c| stimulation[c].clamp(0.0, 1.0))
+            let group = MUSCLE_GROUPS[m];
+            channels.iter().position(|g| *g == group).map_or(0.0, |c| {
+                stimulation[c].clamp(0.0, 1.0) * self.params.group(group).recruitment.saturation
+            })
         })
     }
 

@@ -1,10 +1,12 @@
 //! Stimulation-to-excitation recruitment of one electrode channel.
 //!
 //! A surface electrode recruits motor units in proportion to the charge per pulse (current x pulse
-//! width): nothing below a threshold, then a sigmoidal rise, then saturation when every reachable
-//! unit fires. The curve differs between patients and placements, so it is part of the simulated
-//! patient and used on the emulated hardware path, where the controller's output becomes a
-//! (current, pulse width) level before it reaches the muscle.
+//! width): nothing below a threshold, then a sigmoidal rise, then saturation when every unit it
+//! can reach fires. The units it reaches are only part of the muscle (`saturation`, its reach);
+//! FES fires that same pool over and over, which is why FES fatigues muscles much faster than
+//! voluntary use. The curve differs between patients and placements, so it is part of the
+//! simulated patient; the emulated hardware path turns each (current, pulse width) level into
+//! excitation through it.
 
 use serde::{Deserialize, Serialize};
 
@@ -18,21 +20,25 @@ pub struct Recruitment {
     pub half_nc: f64,
     /// Width of the sigmoid (charge from midpoint to 73 %), nC.
     pub spread_nc: f64,
-    /// Excitation when every reachable motor unit fires, 0..1.
+    /// Excitation when every motor unit the electrode reaches fires (its share of the muscle), 0..1.
     pub saturation: f64,
 }
 
 impl Default for Recruitment {
-    /// A typical biceps placement: threshold 2 uC (e.g. 10 mA x 200 us), half at 5 uC, full near 9 uC.
+    /// A typical biceps placement: threshold 2 uC (e.g. 10 mA x 200 us), half at 5 uC, full near
+    /// 9 uC, reaching a quarter of the muscle.
     fn default() -> Self {
         Self {
             threshold_nc: 2000.0,
             half_nc: 5000.0,
             spread_nc: 1000.0,
-            saturation: 1.0,
+            saturation: TYPICAL_REACH,
         }
     }
 }
+
+/// Share of a muscle a typical surface electrode reaches.
+pub const TYPICAL_REACH: f64 = 0.25;
 
 impl Recruitment {
     /// Excitation for a pulse of `charge_nc`: 0 up to the threshold, continuous and rising after it.
@@ -83,8 +89,8 @@ mod tests {
         assert_eq!(r.excitation(0.0), 0.0);
         assert_eq!(r.excitation(2000.0), 0.0);
         assert!(r.excitation(2100.0) > 0.0 && r.excitation(2100.0) < 0.02);
-        assert!((r.excitation(5000.0) - 0.5).abs() < 0.05);
-        assert!(r.excitation(20_000.0) > 0.99);
+        assert!((r.excitation(5000.0) - 0.5 * r.saturation).abs() < 0.05 * r.saturation);
+        assert!(r.excitation(20_000.0) > 0.99 * r.saturation);
         let mut last = 0.0;
         for q in (2000..20_000).step_by(100) {
             let e = r.excitation(f64::from(q));
