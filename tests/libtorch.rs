@@ -13,7 +13,12 @@ fn tensor_arithmetic_runs_on_the_cpu() {
 fn loads_through_the_rpath_alone() {
     let exe = std::env::current_exe().expect("test binary path");
     let out = std::process::Command::new(exe)
-        .args(["--exact", "tensor_arithmetic_runs_on_the_cpu", "--test-threads", "1"])
+        .args([
+            "--exact",
+            "tensor_arithmetic_runs_on_the_cpu",
+            "--test-threads",
+            "1",
+        ])
         .env_remove("LD_LIBRARY_PATH")
         .output()
         .expect("test binary runs");

@@ -18,10 +18,29 @@ fn column_pairs() -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The x columns are evenly spaced samples printed to 5 decimals; where a curve is steep (the
+/// tendon's slope is 28) that rounding alone moves y by 1e-4. Snap each x back onto its grid.
+fn exact_x(rows: &[Vec<f64>], col: usize) -> Vec<f64> {
+    let (first, last) = (rows[0][col], rows[rows.len() - 1][col]);
+    let step = (last - first) / (rows.len() - 1) as f64;
+    rows.iter()
+        .map(|r| {
+            let snapped = first + ((r[col] - first) / step).round() * step;
+            assert!(
+                (snapped - r[col]).abs() < 5.1e-6,
+                "column {col} is an even grid"
+            );
+            snapped
+        })
+        .collect()
+}
+
 fn max_error(curve: &BezierCurve, x_col: usize, y_col: usize) -> f64 {
-    column_pairs()
+    let rows = column_pairs();
+    exact_x(&rows, x_col)
         .iter()
-        .map(|row| (curve.eval(row[x_col]) - row[y_col]).abs())
+        .zip(&rows)
+        .map(|(x, row)| (curve.eval(*x) - row[y_col]).abs())
         .fold(0.0, f64::max)
 }
 

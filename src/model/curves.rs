@@ -237,7 +237,7 @@ impl CurveTable {
 }
 
 /// Active force-length: normalised fibre length -> force multiplier (minimum 0, as in the damped
-/// equilibrium model).
+/// equilibrium model). OpenSim's default curviness 1 (c = 0.9) matches its samples to 1e-6.
 pub fn active_force_length() -> BezierCurve {
     BezierCurve::new(
         &[
@@ -248,7 +248,7 @@ pub fn active_force_length() -> BezierCurve {
             knot(1.43115, 0.5, -1.403903),
             knot(1.8123, 0.0, 0.0),
         ],
-        &[0.9; 5],
+        &[1.0; 5],
     )
 }
 
