@@ -49,23 +49,27 @@ fn max_error(curve: &BezierCurve, x_col: usize, y_col: usize) -> f64 {
 #[test]
 fn active_force_length_matches_opensim() {
     let e = max_error(&active_force_length(), 0, 2);
+    println!("max abs error {e:.1e}");
     assert!(e <= 1e-4, "max abs error {e}");
 }
 
 #[test]
 fn passive_force_length_matches_opensim() {
     let e = max_error(&passive_force_length(), 0, 3);
+    println!("max abs error {e:.1e}");
     assert!(e <= 1e-4, "max abs error {e}");
 }
 
 #[test]
 fn force_velocity_matches_opensim() {
     let e = max_error(&force_velocity(), 4, 5);
+    println!("max abs error {e:.1e}");
     assert!(e <= 1e-4, "max abs error {e}");
 }
 
 #[test]
 fn tendon_force_length_matches_opensim() {
     let e = max_error(&tendon_force_length(), 6, 7);
+    println!("max abs error {e:.1e}");
     assert!(e <= 1e-4, "max abs error {e}");
 }
