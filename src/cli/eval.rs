@@ -100,6 +100,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     };
     let q0 = args.q0.unwrap_or(default_q0(args.plant));
+    tracing::info!(
+        ?patient,
+        duration_s = trajectory.duration(),
+        q0,
+        "simulated patient"
+    );
     let mut limb = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
     let channels = plant_channels(args.plant).len();
     let gains = PidGains::tuned(args.plant);
@@ -151,14 +157,17 @@ fn write_outputs(
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(report)?;
         std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
     }
     if let Some(path) = &args.out {
         log.write_csv(path)
             .with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
     }
     if let Some(path) = &args.plot {
         let title = format!("{name} on the {}: {what}", args.plant);
         stimloop::report::plot_runs(path, &title, &[(name, log)])?;
+        println!("wrote {}", path.display());
     }
     Ok(())
 }

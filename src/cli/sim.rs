@@ -48,6 +48,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         Some(path) => PatientParams::load(path)?,
         None => PatientParams::typical(),
     };
+    tracing::info!(?patient, duration, q0 = args.q0, "open-loop run");
     let mut arm = patient.build_arm(args.plant, args.q0, !args.no_fatigue);
     let samples = open_loop::run(&mut arm, &schedule, duration, SAMPLE_S);
     open_loop::write_csv(&args.out, &samples)

@@ -53,6 +53,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             for kd in KD {
                 let gains = PidGains { kp, ki, kd };
                 let (rmse, overshoots) = score(args.plant, gains, args.episodes, args.seed)?;
+                tracing::debug!(?gains, rmse, overshoots, "candidate");
                 results.push((rmse, overshoots, gains));
             }
         }

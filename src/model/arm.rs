@@ -1,8 +1,7 @@
 //! The arm26 elbow: six muscles on a one-degree-of-freedom forearm, vertical (gravity) or on a table.
 //!
 //! Integration, staggered per substep: the elbow's velocity from the tendon forces of the current
-//! state (the linear damping and the stiffness of gravity and the joint limit taken implicitly),
-//! the angle from the new velocity, then each fibre by implicit Euler to its musculotendon length
+//! state (joint damping and the stiff joint limit implicit), the angle from the new velocity, then each fibre by implicit Euler to its musculotendon length
 //! at the new angle, then activations and fatigue. The default 10 ms substep keeps every OpenSim
 //! reference run within 1.6 deg RMSE at 50x MuJoCo's speed; 2 ms brings it under 1 deg.
 
@@ -126,8 +125,8 @@ impl ArmParams {
             joint_damping: 0.02,
             lower_limit: 0.0,
             upper_limit: 130f64.to_radians(),
-            limit_stiffness: 500.0,
-            limit_damping: 5.0,
+            limit_stiffness: 20000.0,
+            limit_damping: 40.0,
             substep: 0.01,
         }
     }
@@ -252,9 +251,9 @@ impl Arm {
         }
     }
 
-    /// Net elbow torque of the current state (N m) and its derivatives with respect to the elbow
-    /// velocity (damping) and angle (the joint limit's stiffness).
-    fn torque(&self) -> (f64, f64, f64) {
+    /// Net elbow torque of the current state without the joint limit (N m), and its derivative
+    /// with respect to the elbow velocity (the joint damping).
+    fn torque(&self) -> (f64, f64) {
         let s = &self.state;
         let muscles: f64 = self
             .moment_arms
@@ -264,41 +263,38 @@ impl Arm {
             .sum();
         let p = &self.params;
         let passive = -p.gravity_torque * s.angle.sin() - p.joint_damping * s.velocity;
-        let (limit, d_limit_velocity, d_limit_angle) = self.limit_torque();
-        (
-            muscles + passive + limit,
-            d_limit_velocity - p.joint_damping,
-            d_limit_angle,
-        )
+        (muscles + passive, -p.joint_damping)
     }
 
-    /// Passive torque that keeps the elbow inside its range, and its velocity and angle derivatives.
-    fn limit_torque(&self) -> (f64, f64, f64) {
+    /// Velocity at the end of a substep with the joint limit: a stiff spring-damper on the
+    /// penetration at the end of the step, implicit, so a fast swing cannot jump through the stop
+    /// within one substep. It only ever pushes back.
+    fn limited_velocity(&self, free: f64, torque: f64, d_velocity: f64, dt: f64) -> f64 {
         let p = &self.params;
-        let (q, qd) = (self.state.angle, self.state.velocity);
-        let beyond = if q < p.lower_limit {
-            q - p.lower_limit
-        } else if q > p.upper_limit {
-            q - p.upper_limit
+        let (q, v, inertia) = (self.state.angle, self.state.velocity, p.inertia);
+        let end = q + dt * free;
+        let (limit, outward) = if end > p.upper_limit {
+            (p.upper_limit, -1.0)
+        } else if end < p.lower_limit {
+            (p.lower_limit, 1.0)
         } else {
-            return (0.0, 0.0, 0.0);
+            return free;
         };
-        let t = -p.limit_stiffness * beyond - p.limit_damping * qd;
-        // Pushes back only: no pull while the elbow leaves the limit region.
-        if t * beyond < 0.0 {
-            (t, -p.limit_damping, -p.limit_stiffness)
-        } else {
-            (0.0, 0.0, 0.0)
-        }
+        let (k, c) = (p.limit_stiffness, p.limit_damping);
+        // I (v1 - v) = dt [torque + dv (v1 - v) - k (q + dt v1 - limit) - c v1]
+        let v1 = (inertia * v + dt * (torque - d_velocity * v - k * (q - limit)))
+            / (inertia - dt * d_velocity + dt * dt * k + dt * c);
+        let push = -k * (q + dt * v1 - limit) - c * v1;
+        if push * outward > 0.0 { v1 } else { free }
     }
 
     fn substep(&mut self, excitation: &[f64; MUSCLE_COUNT], dt: f64) {
-        let (torque, d_velocity, d_angle) = self.torque();
+        let (torque, d_velocity) = self.torque();
+        // Joint damping implicit; gravity explicit (implicit gravity would damp the swing).
+        let free = self.state.velocity + dt * torque / (self.params.inertia - dt * d_velocity);
+        let velocity = self.limited_velocity(free, torque, d_velocity, dt);
         let s = &mut self.state;
-        // Linearly implicit Euler for damping and the stiff joint limit (gravity stays explicit:
-        // implicit gravity would damp the swing numerically).
-        s.velocity += dt * (torque + dt * d_angle * s.velocity)
-            / (self.params.inertia - dt * d_velocity - dt * dt * d_angle);
+        s.velocity = velocity;
         s.angle += dt * s.velocity;
         for (i, muscle) in self.muscles.iter().enumerate() {
             let (length, arm) = self.paths[i].length_and_moment_arm(s.angle);
