@@ -20,6 +20,8 @@ enum Command {
     Sim(cli::sim::SimArgs),
     /// Closed-loop evaluation of a controller on a simulated patient.
     Eval(cli::eval::EvalArgs),
+    /// Train the GRU + SAC controller in simulation.
+    Train(cli::train::TrainArgs),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
     /// Throughput benchmarks.
@@ -42,6 +44,7 @@ fn main() -> std::process::ExitCode {
     let result = match args.command {
         Command::Sim(a) => cli::sim::run(&a),
         Command::Eval(a) => cli::eval::run(&a),
+        Command::Train(a) => cli::train::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };

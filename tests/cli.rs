@@ -31,6 +31,8 @@ fn every_subcommand_has_help() {
         vec!["sim", "--help"],
         vec!["eval", "--help"],
         vec!["tune-pid", "--help"],
+        vec!["train", "--help"],
+        vec!["bench", "learner", "--help"],
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
     ] {
@@ -211,4 +213,102 @@ fn bad_patient_file_names_the_field() {
         stderr.contains("p.toml: biceps.fatigue_rate must be in 0..1 (1/s), got -1"),
         "{stderr}"
     );
+}
+
+#[test]
+fn train_writes_a_policy_that_eval_runs_against_pid() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let policy = dir.path().join("policy");
+    let stdout = ok(&[
+        "train",
+        "--plant",
+        "vertical-arm",
+        "--episodes",
+        "1",
+        "--gradient-steps",
+        "50",
+        "--seed",
+        "4",
+        "--out",
+        s(&policy),
+    ]);
+    assert!(stdout.contains("episode   1  mean abs error"), "{stdout}");
+    for file in [
+        "manifest.json",
+        "state_model.safetensors",
+        "actor.safetensors",
+        "critics.safetensors",
+        "learning_curve.csv",
+    ] {
+        assert!(policy.join(file).exists(), "{file}");
+    }
+    let curve = std::fs::read_to_string(policy.join("learning_curve.csv")).expect("curve");
+    assert!(
+        curve.starts_with("episode,mean_abs_error_deg,gru_loss,critic_loss,alpha,learning_s\n1,"),
+        "{curve}"
+    );
+
+    let json = dir.path().join("cmp.json");
+    let plot = dir.path().join("cmp.png");
+    let stdout = ok(&[
+        "eval",
+        "--plant",
+        "vertical-arm",
+        "--controller",
+        "rl",
+        "--policy",
+        s(&policy),
+        "--compare",
+        "pid",
+        "--task",
+        "periodic",
+        "--json",
+        s(&json),
+        "--plot",
+        s(&plot),
+    ]);
+    assert!(stdout.contains("rl       pid"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("JSON");
+    for controller in ["rl", "pid"] {
+        for key in [
+            "rmse_deg",
+            "mae_deg",
+            "rmse_first_half_deg",
+            "rmse_second_half_deg",
+            "overshoot_count",
+            "overshoot_mean_deg",
+        ] {
+            assert!(report[controller][key].is_number(), "{controller}.{key}");
+        }
+    }
+    assert_eq!(
+        report["settings"]["policy_manifest"]["plant"],
+        "vertical-arm"
+    );
+    assert!(std::fs::metadata(&plot).expect("png").len() > 20_000);
+
+    // The vertical-arm policy refuses the horizontal arm, with the reason.
+    let out = stimloop(&[
+        "eval",
+        "--plant",
+        "horizontal-arm",
+        "--controller",
+        "rl",
+        "--policy",
+        s(&policy),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("the policy is for vertical-arm, not horizontal-arm"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn rl_needs_a_policy() {
+    let out = stimloop(&["eval", "--plant", "vertical-arm", "--controller", "rl"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--policy"));
 }

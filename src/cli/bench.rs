@@ -11,6 +11,15 @@ use stimloop::limb::CONTROL_PERIOD_S;
 pub enum BenchCommand {
     /// Simulated seconds per wall second of the vertical arm with fatigue, one thread.
     Sim(SimBenchArgs),
+    /// SAC gradient steps per second and GRU training throughput.
+    Learner(LearnerBenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct LearnerBenchArgs {
+    /// SAC gradient steps to time.
+    #[arg(long, default_value_t = 500)]
+    pub steps: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -32,6 +41,7 @@ pub struct SimBenchArgs {
 pub fn run(command: &BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Sim(args) => sim(args),
+        BenchCommand::Learner(args) => learner(args),
     }
 }
 
@@ -110,4 +120,29 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
     value["realtime_factor"]
         .as_f64()
         .context("no realtime_factor in the MuJoCo benchmark output")
+}
+
+fn learner(args: &LearnerBenchArgs) -> Result<()> {
+    use stimloop::control::rl::config::RlConfig;
+    use stimloop::control::rl::replay::{Replay, observation_size};
+    use stimloop::control::rl::sac::Sac;
+    let config = RlConfig::default();
+    let observation = observation_size(config.hidden_size);
+    let mut sac = Sac::new(observation, 1, &config)?;
+    let replay = Replay::random(100_000, observation, 1);
+    for _ in 0..20 {
+        sac.update(&replay.sample(config.batch_size));
+    }
+    let start = Instant::now();
+    for _ in 0..args.steps {
+        sac.update(&replay.sample(config.batch_size));
+    }
+    let per_s = args.steps as f64 / start.elapsed().as_secs_f64();
+    println!(
+        "SAC: {per_s:.0} gradient steps/s (batch {}, two hidden layers of {}, observation {observation}, 1 action; torch threads {})",
+        config.batch_size,
+        config.layer_width,
+        tch::get_num_threads()
+    );
+    Ok(())
 }

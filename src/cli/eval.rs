@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use stimloop::control::Controller;
 use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::rl::agent::{Agent, Manifest};
 use stimloop::model::arm::Plant;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
 use stimloop::task::metrics::Metrics;
@@ -20,6 +20,17 @@ use super::patient_choice::PatientChoice;
 pub enum ControllerKind {
     /// The PID baseline with the tuned gains for the plant.
     Pid,
+    /// The GRU + SAC policy given by --policy.
+    Rl,
+}
+
+impl ControllerKind {
+    fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Pid => "pid",
+            ControllerKind::Rl => "rl",
+        }
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -30,6 +41,12 @@ pub struct EvalArgs {
     /// Which controller.
     #[arg(long, value_enum, default_value = "pid")]
     pub controller: ControllerKind,
+    /// Policy directory (from `stimloop train`), for --controller rl.
+    #[arg(long, value_name = "DIR", required_if_eq("controller", "rl"))]
+    pub policy: Option<PathBuf>,
+    /// Also run this controller on the same patient and trajectory and print both.
+    #[arg(long, value_enum)]
+    pub compare: Option<ControllerKind>,
     /// Built-in task (default: ramps on the vertical arm, horizontal-6min on the horizontal arm).
     #[arg(long, value_enum, conflicts_with = "trajectory")]
     pub task: Option<TaskName>,
@@ -51,7 +68,7 @@ pub struct EvalArgs {
     /// Draw angle and target, stimulation and %max force over time as PNG.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
-    /// Write the time series as CSV.
+    /// Write the time series as CSV (with --compare: one file per controller, `<stem>-<name>.csv`).
     #[arg(long, value_name = "FILE.csv")]
     pub out: Option<PathBuf>,
 }
@@ -60,8 +77,10 @@ pub struct EvalArgs {
 #[derive(Debug, Serialize)]
 struct Settings {
     plant: Plant,
-    controller: ControllerKind,
-    pid_gains: Option<PidGains>,
+    controllers: Vec<ControllerKind>,
+    pid_gains: PidGains,
+    policy: Option<PathBuf>,
+    policy_manifest: Option<Manifest>,
     task: Option<TaskName>,
     trajectory: Option<PathBuf>,
     seed: u64,
@@ -70,20 +89,6 @@ struct Settings {
     q0_rad: f64,
     fatigue: bool,
     software_version: &'static str,
-}
-
-#[derive(Debug, Serialize)]
-struct Report {
-    settings: Settings,
-    #[serde(flatten)]
-    metrics: Metrics,
-}
-
-pub fn default_q0(plant: Plant) -> f64 {
-    match plant {
-        Plant::VerticalArm => 0.0,
-        Plant::HorizontalArm => 1.0,
-    }
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -99,21 +104,27 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             (Some(task), task.trajectory(args.plant, &mut rng))
         }
     };
-    let q0 = args.q0.unwrap_or(default_q0(args.plant));
+    let q0 = args.q0.unwrap_or(rest_angle(args.plant));
     tracing::info!(
         ?patient,
         duration_s = trajectory.duration(),
         q0,
         "simulated patient"
     );
-    let mut limb = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
-    let channels = plant_channels(args.plant).len();
-    let gains = PidGains::tuned(args.plant);
-    let mut controller: Box<dyn Controller> = match args.controller {
-        ControllerKind::Pid => Box::new(Pid::new(gains, channels)),
+    let mut kinds = vec![args.controller];
+    if let Some(other) = args.compare.filter(|c| *c != args.controller) {
+        kinds.push(other);
+    }
+    let agent = if kinds.contains(&ControllerKind::Rl) {
+        let dir = args
+            .policy
+            .as_ref()
+            .context("--policy DIR is needed to run the rl controller")?;
+        Some(Agent::load(dir, Some(args.plant))?)
+    } else {
+        None
     };
-    let log = episode::run(&mut limb, controller.as_mut(), &trajectory)?;
-    let metrics = log.metrics();
+    let gains = PidGains::tuned(args.plant);
     let what = task.map_or_else(
         || {
             args.trajectory
@@ -122,31 +133,50 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         },
         |t| t.name().to_owned(),
     );
-    print_metrics(controller.name(), args.plant, &what, &metrics);
-    let report = Report {
-        settings: Settings {
-            plant: args.plant,
-            controller: args.controller,
-            pid_gains: matches!(args.controller, ControllerKind::Pid).then_some(gains),
-            task,
-            trajectory: args.trajectory.clone(),
-            seed: args.patient.seed,
-            patient_file: args.patient.patient.clone(),
-            patient,
-            q0_rad: q0,
-            fatigue: !args.no_fatigue,
-            software_version: env!("CARGO_PKG_VERSION"),
-        },
-        metrics,
+    let mut runs: Vec<(ControllerKind, EpisodeLog)> = Vec::new();
+    for kind in &kinds {
+        let mut limb = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
+        let log = match (kind, &agent) {
+            (ControllerKind::Rl, Some(agent)) => {
+                episode::run(&mut limb, &mut agent.controller(false), &trajectory)?
+            }
+            _ => {
+                let mut pid = Pid::new(gains, plant_channels(args.plant).len());
+                episode::run(&mut limb, &mut pid, &trajectory)?
+            }
+        };
+        runs.push((*kind, log));
+    }
+    let metrics: Vec<(ControllerKind, Metrics)> =
+        runs.iter().map(|(k, log)| (*k, log.metrics())).collect();
+    if let [(kind, m)] = metrics.as_slice() {
+        print_metrics(kind.name(), args.plant, &what, m);
+    } else {
+        print_comparison(args.plant, &what, &metrics);
+    }
+    let settings = Settings {
+        plant: args.plant,
+        controllers: kinds.clone(),
+        pid_gains: gains,
+        policy: args.policy.clone().filter(|_| agent.is_some()),
+        policy_manifest: agent.as_ref().map(Agent::manifest),
+        task,
+        trajectory: args.trajectory.clone(),
+        seed: args.patient.seed,
+        patient_file: args.patient.patient.clone(),
+        patient,
+        q0_rad: q0,
+        fatigue: !args.no_fatigue,
+        software_version: env!("CARGO_PKG_VERSION"),
     };
-    write_outputs(args, &report, &log, controller.name(), &what)
+    write_outputs(args, settings, &metrics, &runs, &what)
 }
 
 fn write_outputs(
     args: &EvalArgs,
-    report: &Report,
-    log: &EpisodeLog,
-    name: &str,
+    settings: Settings,
+    metrics: &[(ControllerKind, Metrics)],
+    runs: &[(ControllerKind, EpisodeLog)],
     what: &str,
 ) -> Result<()> {
     for path in [&args.json, &args.plot, &args.out].into_iter().flatten() {
@@ -155,21 +185,77 @@ fn write_outputs(
         }
     }
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(report)?;
+        // One run: the metrics at the top level; a comparison: one object per controller.
+        let mut report = match metrics {
+            [(_, m)] => serde_json::to_value(m)?,
+            _ => serde_json::Value::Object(
+                metrics
+                    .iter()
+                    .map(|(k, m)| Ok((k.name().to_owned(), serde_json::to_value(m)?)))
+                    .collect::<Result<_, serde_json::Error>>()?,
+            ),
+        };
+        report["settings"] = serde_json::to_value(settings)?;
+        let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     if let Some(path) = &args.out {
-        log.write_csv(path)
-            .with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        for (kind, log) in runs {
+            let path = if runs.len() == 1 {
+                path.clone()
+            } else {
+                let stem = path
+                    .file_stem()
+                    .map_or("series".into(), |s| s.to_string_lossy());
+                path.with_file_name(format!("{stem}-{}.csv", kind.name()))
+            };
+            log.write_csv(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+            println!("wrote {}", path.display());
+        }
     }
     if let Some(path) = &args.plot {
-        let title = format!("{name} on the {}: {what}", args.plant);
-        stimloop::report::plot_runs(path, &title, &[(name, log)])?;
+        let names: Vec<&str> = runs.iter().map(|(k, _)| k.name()).collect();
+        let title = format!("{} on the {}: {what}", names.join(" vs "), args.plant);
+        let panels: Vec<(&str, &EpisodeLog)> =
+            runs.iter().map(|(k, log)| (k.name(), log)).collect();
+        stimloop::report::plot_runs(path, &title, &panels)?;
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+fn print_comparison(plant: Plant, what: &str, metrics: &[(ControllerKind, Metrics)]) {
+    let steps = metrics.first().map_or(0, |(_, m)| m.steps);
+    println!("on the {plant}, {what} ({steps} steps of 100 ms)");
+    let header: Vec<String> = metrics
+        .iter()
+        .map(|(k, _)| format!("{:>10}", k.name()))
+        .collect();
+    println!("  {:20}{}", "", header.join(""));
+    let row = |label: &str, f: &dyn Fn(&Metrics) -> String| {
+        let cells: Vec<String> = metrics
+            .iter()
+            .map(|(_, m)| format!("{:>10}", f(m)))
+            .collect();
+        println!("  {label:20}{}", cells.join(""));
+    };
+    row("RMSE deg", &|m| format!("{:.3}", m.rmse_deg));
+    row("MAE deg", &|m| format!("{:.3}", m.mae_deg));
+    row("RMSE 1st half deg", &|m| {
+        format!("{:.3}", m.rmse_first_half_deg)
+    });
+    row("RMSE 2nd half deg", &|m| {
+        format!("{:.3}", m.rmse_second_half_deg)
+    });
+    row("overshoots", &|m| format!("{}", m.overshoot_count));
+    row("overshoot mean deg", &|m| {
+        format!("{:.3}", m.overshoot_mean_deg)
+    });
+    row("overshoot max deg", &|m| {
+        format!("{:.3}", m.overshoot_max_deg)
+    });
 }
 
 pub fn print_metrics(controller: &str, plant: Plant, what: &str, m: &Metrics) {

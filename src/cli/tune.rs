@@ -5,11 +5,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::model::arm::Plant;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode;
-
-use super::eval::default_q0;
 
 #[derive(clap::Args, Debug)]
 pub struct TuneArgs {
@@ -37,7 +35,7 @@ fn score(plant: Plant, gains: PidGains, episodes: u64, seed: u64) -> Result<(f64
         let mut rng = ChaCha8Rng::seed_from_u64(seed + i);
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
-        let mut limb = SimulatedPatient::new(plant, params, default_q0(plant), true);
+        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
         let mut pid = Pid::new(gains, plant_channels(plant).len());
         let m = episode::run(&mut limb, &mut pid, &trajectory)?.metrics();
         rmse += m.rmse_deg;

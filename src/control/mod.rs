@@ -1,5 +1,6 @@
 //! Controllers: observation + target -> stimulation per channel.
 pub mod pid;
+pub mod rl;
 
 use crate::limb::Observation;
 

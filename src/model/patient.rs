@@ -226,6 +226,15 @@ impl PatientParams {
     }
 }
 
+/// Where a run starts by default, rad: hanging (vertical arm) or at 1 rad (arm on the table, as
+/// OpenSim's reference run).
+pub fn rest_angle(plant: Plant) -> f64 {
+    match plant {
+        Plant::VerticalArm => 0.0,
+        Plant::HorizontalArm => 1.0,
+    }
+}
+
 /// Muscle groups stimulated on each plant, in channel order.
 pub fn plant_channels(plant: Plant) -> &'static [MuscleGroup] {
     match plant {

@@ -37,6 +37,7 @@ impl StepRecord {
 pub struct EpisodeLog {
     pub channels: Vec<MuscleGroup>,
     pub initial_angle_rad: f64,
+    pub initial_velocity_rad_s: f64,
     pub records: Vec<StepRecord>,
 }
 
@@ -115,6 +116,7 @@ pub fn run(
     let mut log = EpisodeLog {
         channels: limb.channels().to_vec(),
         initial_angle_rad: observation.angle_rad,
+        initial_velocity_rad_s: observation.velocity_rad_s,
         records: Vec::with_capacity(steps),
     };
     for k in 0..steps {

@@ -1,0 +1,98 @@
+//! `stimloop train`: trains the GRU + SAC controller in simulation.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use stimloop::control::rl::config::RlConfig;
+use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
+use stimloop::model::arm::Plant;
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// Which arm to train for.
+    #[arg(long, value_enum)]
+    pub plant: Plant,
+    /// Training episodes (3 min each, a new simulated patient and random targets every time).
+    #[arg(long)]
+    pub episodes: usize,
+    /// Seed of the patients, targets and network initialisation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// SAC gradient steps after each episode (default: the config's 1500).
+    #[arg(long)]
+    pub gradient_steps: Option<usize>,
+    /// Output directory: the policy, learning_curve.csv and learning_curve.png.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+pub fn run(args: &TrainArgs) -> Result<()> {
+    let mut config = RlConfig::default();
+    if let Some(steps) = args.gradient_steps {
+        config.gradient_steps = steps;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut trainer = Trainer::new(args.plant, config, args.seed)?;
+    let progress = indicatif::ProgressBar::new(args.episodes as u64);
+    progress.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} episodes, {elapsed} ({eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut reports: Vec<EpisodeReport> = Vec::with_capacity(args.episodes);
+    for _ in 0..args.episodes {
+        let r = trainer.run_episode()?;
+        let line = format!(
+            "episode {:3}  mean abs error {:6.2} deg  GRU loss {:.5}  critic loss {:.5}  alpha {:.4}  learning {:5.2} s",
+            r.episode + 1,
+            r.mean_abs_error_deg,
+            r.learn.model_loss,
+            r.learn.sac.critic_loss,
+            r.learn.sac.alpha,
+            r.learn.learning_s
+        );
+        // A hidden bar (output not a terminal) drops its println: print plainly then.
+        if progress.is_hidden() {
+            println!("{line}");
+        } else {
+            progress.println(line);
+        }
+        progress.inc(1);
+        reports.push(r);
+    }
+    progress.finish_and_clear();
+    trainer.agent().save(&args.out)?;
+    write_curve(&args.out.join("learning_curve.csv"), &reports)?;
+    println!(
+        "wrote the policy and its learning curve to {}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn write_curve(path: &std::path::Path, reports: &[EpisodeReport]) -> Result<()> {
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?,
+    );
+    writeln!(
+        out,
+        "episode,mean_abs_error_deg,gru_loss,critic_loss,alpha,learning_s"
+    )?;
+    for r in reports {
+        writeln!(
+            out,
+            "{},{:.4},{:.6},{:.6},{:.5},{:.3}",
+            r.episode + 1,
+            r.mean_abs_error_deg,
+            r.learn.model_loss,
+            r.learn.sac.critic_loss,
+            r.learn.sac.alpha,
+            r.learn.learning_s
+        )?;
+    }
+    out.flush()?;
+    Ok(())
+}

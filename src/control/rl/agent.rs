@@ -1,0 +1,247 @@
+//! The learning controller: state model (GRU) + SAC agent, its saved form, and its Controller.
+//!
+//! A saved policy is a directory: `manifest.json` (plant, channels, sizes, training settings,
+//! software version), `state_model.safetensors`, `actor.safetensors` and `critics.safetensors`
+//! (kept so the policy can be fine-tuned later).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor, nn};
+
+use super::config::RlConfig;
+use super::features;
+use super::replay::observation_size;
+use super::sac::Sac;
+use super::state_model::StateModel;
+use crate::control::Controller;
+use crate::limb::Observation;
+use crate::model::arm::{MuscleGroup, Plant};
+use crate::model::patient::plant_channels;
+
+/// Version of the policy directory layout.
+const FORMAT: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a StimLoop policy manifest: {message}", path.display())]
+    Manifest { path: PathBuf, message: String },
+    #[error("{}: the policy is for {found}, not {expected}", path.display())]
+    Mismatch {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+    #[error("{}: {source}", path.display())]
+    Weights {
+        path: PathBuf,
+        source: tch::TchError,
+    },
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+}
+
+/// How a policy was trained: written into its manifest.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainingRecord {
+    pub episodes: usize,
+    pub seed: u64,
+    /// Seconds spent learning (between episodes), in total.
+    pub learning_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: u32,
+    pub plant: Plant,
+    pub channels: Vec<MuscleGroup>,
+    pub config: RlConfig,
+    pub training: TrainingRecord,
+    pub software_version: String,
+}
+
+pub struct Agent {
+    pub plant: Plant,
+    pub config: RlConfig,
+    pub training: TrainingRecord,
+    model_vs: nn::VarStore,
+    pub model: StateModel,
+    pub sac: Sac,
+}
+
+impl Agent {
+    pub fn new(plant: Plant, config: RlConfig) -> Result<Self, PolicyError> {
+        let channels = plant_channels(plant).len() as i64;
+        let model_vs = nn::VarStore::new(tch::Device::Cpu);
+        let model = StateModel::new(&model_vs.root(), channels, config.hidden_size);
+        let sac = Sac::new(observation_size(config.hidden_size), channels, &config)?;
+        Ok(Self {
+            plant,
+            config,
+            training: TrainingRecord::default(),
+            model_vs,
+            model,
+            sac,
+        })
+    }
+
+    pub fn channels(&self) -> &'static [MuscleGroup] {
+        plant_channels(self.plant)
+    }
+
+    pub fn model_vs(&self) -> &nn::VarStore {
+        &self.model_vs
+    }
+
+    pub fn manifest(&self) -> Manifest {
+        Manifest {
+            format: FORMAT,
+            plant: self.plant,
+            channels: self.channels().to_vec(),
+            config: self.config.clone(),
+            training: self.training.clone(),
+            software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        }
+    }
+
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| PolicyError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let weights = |vs: &nn::VarStore, name: &str| {
+            let path = dir.join(name);
+            vs.save(&path)
+                .map_err(|source| PolicyError::Weights { path, source })
+        };
+        weights(&self.model_vs, "state_model.safetensors")?;
+        weights(&self.sac.actor_vs, "actor.safetensors")?;
+        weights(self.sac.critic_vs(), "critics.safetensors")?;
+        let manifest = dir.join("manifest.json");
+        let text = serde_json::to_string_pretty(&self.manifest()).expect("manifest serializes");
+        std::fs::write(&manifest, text + "\n").map_err(io(&manifest))
+    }
+
+    /// Loads a policy; `expected` refuses a policy for another plant.
+    pub fn load(dir: &Path, expected: Option<Plant>) -> Result<Self, PolicyError> {
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| PolicyError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Manifest {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+        if manifest.format != FORMAT {
+            return Err(PolicyError::Mismatch {
+                path,
+                expected: format!("policy format {FORMAT}"),
+                found: format!("format {}", manifest.format),
+            });
+        }
+        if let Some(plant) = expected
+            && plant != manifest.plant
+        {
+            return Err(PolicyError::Mismatch {
+                path,
+                expected: plant.to_string(),
+                found: manifest.plant.to_string(),
+            });
+        }
+        if manifest.channels != plant_channels(manifest.plant) {
+            return Err(PolicyError::Mismatch {
+                path,
+                expected: format!("the channels of the {}", manifest.plant),
+                found: format!("{:?}", manifest.channels),
+            });
+        }
+        let mut agent = Self::new(manifest.plant, manifest.config)?;
+        agent.training = manifest.training;
+        let weights = |vs: &mut nn::VarStore, name: &str| {
+            let path = dir.join(name);
+            vs.load(&path)
+                .map_err(|source| PolicyError::Weights { path, source })
+        };
+        weights(&mut agent.model_vs, "state_model.safetensors")?;
+        weights(&mut agent.sac.actor_vs, "actor.safetensors")?;
+        weights(agent.sac.critic_vs_mut(), "critics.safetensors")?;
+        agent.sac.sync_target();
+        Ok(agent)
+    }
+
+    /// A controller running this policy: the mean action, or sampled actions to explore.
+    pub fn controller(&self, explore: bool) -> AgentController<'_> {
+        AgentController {
+            agent: self,
+            state: self.model.zero_state(),
+            previous_input: None,
+            explore,
+        }
+    }
+}
+
+/// Runs an [`Agent`] step by step: feeds the last observation and action to the GRU, then asks
+/// the actor for the next stimulation.
+pub struct AgentController<'a> {
+    agent: &'a Agent,
+    state: nn::GRUState,
+    previous_input: Option<Vec<f32>>,
+    explore: bool,
+}
+
+impl AgentController<'_> {
+    /// The GRU's current hidden state.
+    pub fn hidden(&self) -> Vec<f32> {
+        Vec::<f32>::try_from(&self.state.value().view([-1])).unwrap_or_default()
+    }
+}
+
+impl Controller for AgentController<'_> {
+    fn name(&self) -> &str {
+        "rl"
+    }
+
+    fn reset(&mut self) {
+        self.state = self.agent.model.zero_state();
+        self.previous_input = None;
+    }
+
+    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+        tch::no_grad(|| {
+            if let Some(input) = self.previous_input.take() {
+                let input = Tensor::from_slice(&input).view([1, -1]);
+                self.state = self.agent.model.step(&input, &self.state);
+            }
+            let obs = features::observation(observation);
+            let x = Tensor::cat(
+                &[
+                    self.state.value().view([1, -1]),
+                    Tensor::from_slice(&[obs[0], obs[1], features::angle(target_rad)]).view([1, 3]),
+                ],
+                -1,
+            );
+            let action = if self.explore {
+                self.agent.sac.actor.sample(&x).0
+            } else {
+                self.agent.sac.actor.mean_action(&x)
+            };
+            let action: Vec<f32> =
+                Vec::try_from(&action.to_kind(Kind::Float).view([-1])).unwrap_or_default();
+            let mut input = obs.to_vec();
+            input.extend(&action);
+            self.previous_input = Some(input);
+            action
+                .iter()
+                .map(|&a| ((f64::from(a) + 1.0) / 2.0).clamp(0.0, 1.0))
+                .collect()
+        })
+    }
+}

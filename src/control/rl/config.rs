@@ -1,0 +1,48 @@
+//! Sizes and learning settings of the GRU + SAC controller. Stored in every policy's manifest.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RlConfig {
+    /// GRU hidden size (the paper: 20; below 10 fatigue is not learnt, above 30 learning slows).
+    pub hidden_size: i64,
+    /// Width of the two hidden layers of the actor and of each critic.
+    pub layer_width: i64,
+    /// Discount per 100 ms step.
+    pub gamma: f64,
+    /// Polyak factor of the target critics.
+    pub tau: f64,
+    /// Learning rates of the actor, critics and temperature.
+    pub learning_rate: f64,
+    /// Learning rate of the state model (GRU and head).
+    pub model_learning_rate: f64,
+    /// SAC minibatch size.
+    pub batch_size: i64,
+    /// SAC gradient steps after each episode.
+    pub gradient_steps: usize,
+    /// State-model gradient steps (one over every kept series each) after each episode.
+    pub model_steps: usize,
+    /// Episodes of raw time series kept for learning (oldest dropped first).
+    pub kept_episodes: usize,
+    /// Add a hindsight copy of every series with target := the angle reached.
+    pub hindsight: bool,
+}
+
+impl Default for RlConfig {
+    fn default() -> Self {
+        Self {
+            hidden_size: 20,
+            layer_width: 64,
+            gamma: 0.95,
+            tau: 0.005,
+            learning_rate: 1e-3,
+            model_learning_rate: 3e-3,
+            batch_size: 256,
+            gradient_steps: 1500,
+            model_steps: 40,
+            kept_episodes: 50,
+            hindsight: true,
+        }
+    }
+}

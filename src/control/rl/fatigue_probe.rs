@@ -1,0 +1,114 @@
+//! Fatigue estimate: a linear probe from the GRU's hidden state to the stimulated pool's fatigue
+//! (1 - force capacity) of each channel, fitted by ridge regression in simulation, where the
+//! true fatigue is known. The GUI shows its estimate live; R^2 on patients not used to fit it says
+//! how much of the hidden state is fatigue.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::agent::Agent;
+use crate::control::Controller;
+use crate::limb::{CONTROL_PERIOD_S, Limb, LimbFault};
+use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::task::builtin::TaskName;
+
+/// Hidden state and true fatigue per channel at one step.
+pub struct Sample {
+    pub hidden: Vec<f32>,
+    pub fatigue: Vec<f64>,
+}
+
+/// Runs the agent (mean actions) on `episodes` sampled patients with random targets and records
+/// (hidden state, true fatigue) at every step. Patients come from `seed`.
+pub fn collect(agent: &Agent, episodes: usize, seed: u64) -> Result<Vec<Sample>, LimbFault> {
+    let plant = agent.plant;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut samples = Vec::new();
+    for _ in 0..episodes {
+        let params = PatientParams::sample(&mut rng);
+        let trajectory = TaskName::Random.trajectory(plant, &mut rng);
+        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let mut controller = agent.controller(false);
+        let mut observation = limb.observe();
+        let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
+        for k in 0..steps {
+            let target = trajectory.target_at(k as f64 * CONTROL_PERIOD_S);
+            let stimulation = controller.act(&observation, target);
+            observation = limb.step(&stimulation)?;
+            let capacity = limb.true_capacity().unwrap_or_default();
+            samples.push(Sample {
+                hidden: controller.hidden(),
+                fatigue: capacity.iter().map(|c| 1.0 - c).collect(),
+            });
+        }
+    }
+    Ok(samples)
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FatigueProbe {
+    /// Per channel: weights of the hidden state, then the bias.
+    pub weights: Vec<Vec<f64>>,
+}
+
+fn design(samples: &[Sample]) -> DMatrix<f64> {
+    let width = samples.first().map_or(0, |s| s.hidden.len()) + 1;
+    DMatrix::from_fn(samples.len(), width, |i, j| {
+        samples[i].hidden.get(j).map_or(1.0, |&h| f64::from(h))
+    })
+}
+
+impl FatigueProbe {
+    /// Ridge regression with penalty `lambda` (bias not penalised).
+    pub fn fit(samples: &[Sample], lambda: f64) -> Option<Self> {
+        let x = design(samples);
+        let channels = samples.first()?.fatigue.len();
+        let mut gram = x.transpose() * &x;
+        for j in 0..gram.ncols() - 1 {
+            gram[(j, j)] += lambda;
+        }
+        let cholesky = gram.cholesky()?;
+        let weights = (0..channels)
+            .map(|c| {
+                let y = DVector::from_iterator(samples.len(), samples.iter().map(|s| s.fatigue[c]));
+                cholesky
+                    .solve(&(x.transpose() * y))
+                    .iter()
+                    .copied()
+                    .collect()
+            })
+            .collect();
+        Some(Self { weights })
+    }
+
+    /// Estimated fatigue (0..1) per channel.
+    pub fn estimate(&self, hidden: &[f32]) -> Vec<f64> {
+        self.weights
+            .iter()
+            .map(|w| {
+                let bias = w.last().copied().unwrap_or(0.0);
+                let dot: f64 = w.iter().zip(hidden).map(|(w, &h)| w * f64::from(h)).sum();
+                (dot + bias).clamp(0.0, 1.0)
+            })
+            .collect()
+    }
+
+    /// Coefficient of determination per channel on `samples`.
+    pub fn r_squared(&self, samples: &[Sample]) -> Vec<f64> {
+        (0..self.weights.len())
+            .map(|c| {
+                let truth: Vec<f64> = samples.iter().map(|s| s.fatigue[c]).collect();
+                let mean = truth.iter().sum::<f64>() / truth.len() as f64;
+                let total: f64 = truth.iter().map(|t| (t - mean).powi(2)).sum();
+                let residual: f64 = samples
+                    .iter()
+                    .zip(&truth)
+                    .map(|(s, t)| (self.estimate(&s.hidden)[c] - t).powi(2))
+                    .sum();
+                1.0 - residual / total
+            })
+            .collect()
+    }
+}

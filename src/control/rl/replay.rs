@@ -1,0 +1,144 @@
+//! The temporary replay buffer, rebuilt from raw time series after every state-model update.
+//!
+//! Transitions are not stored: the agent's observation contains the GRU's hidden state, which
+//! changes whenever the GRU learns. So the raw series are kept, and after each GRU update their
+//! hidden states are regenerated and joined with the targets into transitions. The agent at step t
+//! sees [h_t, angle_t, velocity_t, target_t] (h_0 = 0); the reward is -|target_t - angle_{t+1}|.
+//!
+//! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
+//! target at each step is the angle its action actually reached, angle_{t+1}, so the buffer always
+//! holds examples of actions that hit their target.
+
+use tch::{Kind, Tensor};
+
+use super::features;
+use super::sac::Batch;
+use super::state_model::{SeriesTensors, StateModel};
+
+/// All transitions of the kept series, as [N, ...] tensors.
+pub struct Replay {
+    observation: Tensor,
+    action: Tensor,
+    reward: Tensor,
+    next_observation: Tensor,
+}
+
+/// Observation size of the agent for a given hidden size: h, angle, velocity, target.
+pub fn observation_size(hidden: i64) -> i64 {
+    hidden + 3
+}
+
+/// Agent observations for every step 0..=T of a series: [T + 1, hidden + 3], with the target of
+/// step t (the last step repeats the last target).
+pub fn agent_observations(hidden: &Tensor, series: &SeriesTensors, targets_rad: &Tensor) -> Tensor {
+    let steps = series.steps();
+    let h = Tensor::cat(
+        &[hidden.zeros_like().narrow(0, 0, 1), hidden.shallow_clone()],
+        0,
+    );
+    let last = targets_rad.narrow(0, steps - 1, 1);
+    let targets = Tensor::cat(&[targets_rad.shallow_clone(), last], 0);
+    let target_features = targets
+        .g_sub_scalar(features::ANGLE_CENTER)
+        .g_div_scalar(features::ANGLE_SCALE)
+        .unsqueeze(-1);
+    Tensor::cat(
+        &[h, series.observations.shallow_clone(), target_features],
+        -1,
+    )
+}
+
+/// Transitions of one series for one choice of targets.
+fn transitions(hidden: &Tensor, series: &SeriesTensors, targets_rad: &Tensor) -> [Tensor; 4] {
+    let steps = series.steps();
+    let x = agent_observations(hidden, series, targets_rad);
+    let channels = series.inputs.size()[1] - 2;
+    let action = series.inputs.narrow(1, 2, channels);
+    let reached = series.angles.narrow(0, 1, steps);
+    let reward = -(targets_rad - reached).abs().unsqueeze(-1);
+    [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)]
+}
+
+impl Replay {
+    /// A buffer of random transitions of the given sizes (for benchmarks).
+    pub fn random(transitions: i64, observation: i64, actions: i64) -> Self {
+        let opts = (Kind::Float, tch::Device::Cpu);
+        Self {
+            observation: Tensor::randn([transitions, observation], opts),
+            action: Tensor::rand([transitions, actions], opts) * 2.0 - 1.0,
+            reward: -Tensor::rand([transitions, 1], opts),
+            next_observation: Tensor::randn([transitions, observation], opts),
+        }
+    }
+
+    /// Regenerates the hidden states of every series with the current state model and builds the
+    /// transitions (and their hindsight copies).
+    pub fn build(model: &StateModel, series: &[SeriesTensors], hindsight: bool) -> Self {
+        let mut parts: Vec<[Tensor; 4]> = Vec::new();
+        tch::no_grad(|| {
+            for s in series {
+                let (hidden, _) = model.forward(&s.inputs.unsqueeze(0));
+                let hidden = hidden.squeeze_dim(0);
+                parts.push(transitions(&hidden, s, &s.targets));
+                if hindsight {
+                    let achieved = s.angles.narrow(0, 1, s.steps());
+                    parts.push(transitions(&hidden, s, &achieved));
+                }
+            }
+        });
+        let column = |i: usize| {
+            Tensor::cat(
+                &parts
+                    .iter()
+                    .map(|p| p[i].shallow_clone())
+                    .collect::<Vec<_>>(),
+                0,
+            )
+        };
+        Self {
+            observation: column(0),
+            action: column(1),
+            reward: column(2),
+            next_observation: column(3),
+        }
+    }
+
+    /// Agent observations [N, hidden + 3] (for inspection).
+    pub fn observations(&self) -> &Tensor {
+        &self.observation
+    }
+
+    /// Rewards [N, 1] (for inspection).
+    pub fn rewards(&self) -> &Tensor {
+        &self.reward
+    }
+
+    /// Actions [N, channels] in -1..1 (for inspection).
+    pub fn actions(&self) -> &Tensor {
+        &self.action
+    }
+
+    pub fn len(&self) -> i64 {
+        self.reward.size()[0]
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// A uniformly sampled minibatch.
+    pub fn sample(&self, batch_size: i64) -> Batch {
+        let index = Tensor::randint(self.len(), [batch_size], (Kind::Int64, tch::Device::Cpu));
+        Batch {
+            observation: self.observation.index_select(0, &index),
+            action: self.action.index_select(0, &index),
+            reward: self.reward.index_select(0, &index),
+            next_observation: self.next_observation.index_select(0, &index),
+        }
+    }
+
+    /// Mean reward of the buffer (hindsight copies included).
+    pub fn mean_reward(&self) -> f64 {
+        self.reward.mean(Kind::Float).double_value(&[])
+    }
+}

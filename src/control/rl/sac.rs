@@ -1,0 +1,221 @@
+//! Control learning unit: Soft Actor-Critic (Haarnoja et al. 2018) with twin critics, target
+//! critics and automatic entropy tuning. The squashed Gaussian policy's tanh output a in -1..1
+//! maps to stimulation (a + 1) / 2 in 0..1 per channel.
+
+use tch::nn::{self, Module, OptimizerConfig};
+use tch::{Kind, Tensor};
+
+use super::config::RlConfig;
+
+const LOG_STD_MIN: f64 = -5.0;
+const LOG_STD_MAX: f64 = 2.0;
+
+fn mlp(path: &nn::Path, input: i64, width: i64, output: i64) -> nn::Sequential {
+    nn::seq()
+        .add(nn::linear(path / "l1", input, width, Default::default()))
+        .add_fn(|x| x.relu())
+        .add(nn::linear(path / "l2", width, width, Default::default()))
+        .add_fn(|x| x.relu())
+        .add(nn::linear(path / "out", width, output, Default::default()))
+}
+
+/// The policy network: observation -> mean and log standard deviation of the pre-squash Gaussian.
+#[derive(Debug)]
+pub struct Actor {
+    body: nn::Sequential,
+    actions: i64,
+}
+
+impl Actor {
+    pub fn new(path: &nn::Path, observation: i64, actions: i64, width: i64) -> Self {
+        Self {
+            body: mlp(path, observation, width, 2 * actions),
+            actions,
+        }
+    }
+
+    fn mean_log_std(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let out = self.body.forward(x);
+        let mean = out.narrow(-1, 0, self.actions);
+        let log_std = out
+            .narrow(-1, self.actions, self.actions)
+            .clamp(LOG_STD_MIN, LOG_STD_MAX);
+        (mean, log_std)
+    }
+
+    /// The deterministic action (tanh of the mean), in -1..1.
+    pub fn mean_action(&self, x: &Tensor) -> Tensor {
+        self.mean_log_std(x).0.tanh()
+    }
+
+    /// A sampled action in -1..1 and its log-probability [B, 1] (with the tanh correction).
+    pub fn sample(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let (mean, log_std) = self.mean_log_std(x);
+        let std = log_std.exp();
+        let noise = mean.randn_like();
+        let u = &mean + &std * &noise;
+        let a = u.tanh();
+        let log_normal =
+            (noise.square() * -0.5 - &log_std - 0.5 * (2.0 * std::f64::consts::PI).ln())
+                .sum_dim_intlist(-1, true, Kind::Float);
+        let squash = (a.square().neg() + (1.0 + 1e-6))
+            .log()
+            .sum_dim_intlist(-1, true, Kind::Float);
+        (a, log_normal - squash)
+    }
+}
+
+/// Twin Q networks.
+#[derive(Debug)]
+struct Critics {
+    q1: nn::Sequential,
+    q2: nn::Sequential,
+}
+
+impl Critics {
+    fn new(path: &nn::Path, observation: i64, actions: i64, width: i64) -> Self {
+        Self {
+            q1: mlp(&(path / "q1"), observation + actions, width, 1),
+            q2: mlp(&(path / "q2"), observation + actions, width, 1),
+        }
+    }
+
+    fn both(&self, x: &Tensor, a: &Tensor) -> (Tensor, Tensor) {
+        let xa = Tensor::cat(&[x, a], -1);
+        (self.q1.forward(&xa), self.q2.forward(&xa))
+    }
+}
+
+/// A minibatch of transitions.
+pub struct Batch {
+    pub observation: Tensor,
+    pub action: Tensor,
+    pub reward: Tensor,
+    pub next_observation: Tensor,
+}
+
+/// Losses and temperature of one update, for progress lines.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub alpha: f64,
+}
+
+pub struct Sac {
+    pub actor_vs: nn::VarStore,
+    pub actor: Actor,
+    critic_vs: nn::VarStore,
+    critics: Critics,
+    _target_vs: nn::VarStore,
+    target: Critics,
+    /// (target, source) parameter pairs for the Polyak update, matched by name once.
+    target_pairs: Vec<(Tensor, Tensor)>,
+    log_alpha: Tensor,
+    _alpha_vs: nn::VarStore,
+    actor_opt: nn::Optimizer,
+    critic_opt: nn::Optimizer,
+    alpha_opt: nn::Optimizer,
+    target_entropy: f64,
+    gamma: f64,
+    tau: f64,
+}
+
+impl Sac {
+    pub fn new(observation: i64, actions: i64, config: &RlConfig) -> Result<Self, tch::TchError> {
+        let device = tch::Device::Cpu;
+        let actor_vs = nn::VarStore::new(device);
+        let actor = Actor::new(&actor_vs.root(), observation, actions, config.layer_width);
+        let critic_vs = nn::VarStore::new(device);
+        let critics = Critics::new(&critic_vs.root(), observation, actions, config.layer_width);
+        let mut target_vs = nn::VarStore::new(device);
+        let target = Critics::new(&target_vs.root(), observation, actions, config.layer_width);
+        target_vs.copy(&critic_vs)?;
+        target_vs.freeze();
+        let sources = critic_vs.variables();
+        let target_pairs = target_vs
+            .variables()
+            .into_iter()
+            .filter_map(|(name, t)| sources.get(&name).map(|s| (t, s.shallow_clone())))
+            .collect();
+        let alpha_vs = nn::VarStore::new(device);
+        let log_alpha = alpha_vs
+            .root()
+            .var("log_alpha", &[1], nn::Init::Const(0.1f64.ln()));
+        let lr = config.learning_rate;
+        Ok(Self {
+            actor_opt: nn::Adam::default().build(&actor_vs, lr)?,
+            critic_opt: nn::Adam::default().build(&critic_vs, lr)?,
+            alpha_opt: nn::Adam::default().build(&alpha_vs, lr)?,
+            actor_vs,
+            actor,
+            critic_vs,
+            critics,
+            _target_vs: target_vs,
+            target,
+            target_pairs,
+            log_alpha,
+            _alpha_vs: alpha_vs,
+            target_entropy: -(actions as f64),
+            gamma: config.gamma,
+            tau: config.tau,
+        })
+    }
+
+    pub fn critic_vs(&self) -> &nn::VarStore {
+        &self.critic_vs
+    }
+
+    pub fn critic_vs_mut(&mut self) -> &mut nn::VarStore {
+        &mut self.critic_vs
+    }
+
+    /// Sets the target critics to the critics (after loading them).
+    pub fn sync_target(&mut self) {
+        tch::no_grad(|| {
+            for (target, source) in &mut self.target_pairs {
+                target.copy_(source);
+            }
+        });
+    }
+
+    pub fn alpha(&self) -> f64 {
+        self.log_alpha.exp().double_value(&[0])
+    }
+
+    /// One SAC update on a minibatch.
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let alpha = self.log_alpha.exp().detach();
+        let target_q = tch::no_grad(|| {
+            let (next_action, next_log_prob) = self.actor.sample(&batch.next_observation);
+            let (t1, t2) = self.target.both(&batch.next_observation, &next_action);
+            let soft = t1.minimum(&t2) - &alpha * next_log_prob;
+            &batch.reward + self.gamma * soft
+        });
+        let (q1, q2) = self.critics.both(&batch.observation, &batch.action);
+        let critic_loss = (&q1 - &target_q).square().mean(Kind::Float)
+            + (&q2 - &target_q).square().mean(Kind::Float);
+        self.critic_opt.backward_step(&critic_loss);
+
+        let (action, log_prob) = self.actor.sample(&batch.observation);
+        let (p1, p2) = self.critics.both(&batch.observation, &action);
+        let actor_loss = (&alpha * &log_prob - p1.minimum(&p2)).mean(Kind::Float);
+        self.actor_opt.backward_step(&actor_loss);
+        // The actor step left gradients on the critics; the next critic step zeroes them first.
+
+        let alpha_loss =
+            -(&self.log_alpha * (log_prob.detach() + self.target_entropy)).mean(Kind::Float);
+        self.alpha_opt.backward_step(&alpha_loss);
+
+        tch::no_grad(|| {
+            for (target, source) in &mut self.target_pairs {
+                let _ = target.lerp_(source, self.tau);
+            }
+        });
+        UpdateStats {
+            critic_loss: critic_loss.double_value(&[]),
+            actor_loss: actor_loss.double_value(&[]),
+            alpha: alpha.double_value(&[0]),
+        }
+    }
+}

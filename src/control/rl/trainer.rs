@@ -1,0 +1,168 @@
+//! Episodic training, as in the paper: run an episode with the current policy, then learn from
+//! the raw time series kept so far: state model first, then the replay buffer is rebuilt with
+//! the new hidden states (and hindsight copies), then SAC gradient steps.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tch::nn::{self, OptimizerConfig};
+
+use super::agent::{Agent, PolicyError};
+use super::config::RlConfig;
+use super::replay::Replay;
+use super::sac::UpdateStats;
+use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
+use crate::limb::LimbFault;
+use crate::model::arm::Plant;
+use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::task::builtin::TaskName;
+use crate::task::episode::{self, EpisodeLog};
+
+/// What one round of learning did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LearnReport {
+    /// State-model loss (scaled units) after its updates.
+    pub model_loss: f64,
+    /// Losses and temperature of the last SAC update.
+    pub sac: UpdateStats,
+    /// Transitions in the rebuilt buffer.
+    pub transitions: i64,
+    /// Wall-clock seconds spent learning.
+    pub learning_s: f64,
+}
+
+/// One training episode: how it went and what was learnt after it.
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeReport {
+    pub episode: usize,
+    pub mean_abs_error_deg: f64,
+    pub learn: LearnReport,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+    #[error(transparent)]
+    Limb(#[from] LimbFault),
+}
+
+pub struct Trainer {
+    agent: Agent,
+    model_opt: nn::Optimizer,
+    series: VecDeque<SeriesTensors>,
+    rng: ChaCha8Rng,
+    episodes: usize,
+}
+
+impl Trainer {
+    pub fn new(plant: Plant, config: RlConfig, seed: u64) -> Result<Self, TrainError> {
+        tch::manual_seed(seed as i64);
+        let mut agent = Agent::new(plant, config)?;
+        agent.training.seed = seed;
+        Self::from_agent(agent, seed)
+    }
+
+    /// Continues training a loaded agent (fine-tuning).
+    pub fn from_agent(agent: Agent, seed: u64) -> Result<Self, TrainError> {
+        let model_opt =
+            nn::Adam::default().build(agent.model_vs(), agent.config.model_learning_rate)?;
+        Ok(Self {
+            episodes: agent.training.episodes,
+            agent,
+            model_opt,
+            series: VecDeque::new(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        })
+    }
+
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    pub fn into_agent(self) -> Agent {
+        self.agent
+    }
+
+    /// A training episode on a freshly sampled patient with random targets (the paper's setup),
+    /// the policy exploring; then learning.
+    pub fn run_episode(&mut self) -> Result<EpisodeReport, TrainError> {
+        let plant = self.agent.plant;
+        let params = PatientParams::sample(&mut self.rng);
+        let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
+        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let log = {
+            let mut controller = self.agent.controller(true);
+            episode::run(&mut limb, &mut controller, &trajectory)?
+        };
+        let episode = self.episodes;
+        let learn = self.learn_from(&log)?;
+        Ok(EpisodeReport {
+            episode,
+            mean_abs_error_deg: log.metrics().mae_deg,
+            learn,
+        })
+    }
+
+    /// Learns from one more recorded episode (simulated or real).
+    pub fn learn_from(&mut self, log: &EpisodeLog) -> Result<LearnReport, TrainError> {
+        let start = Instant::now();
+        let config = self.agent.config.clone();
+        self.series.push_back(SeriesTensors::from_log(log));
+        while self.series.len() > config.kept_episodes {
+            self.series.pop_front();
+        }
+        let model_loss = self.train_state_model(config.model_steps);
+        let model_s = start.elapsed().as_secs_f64();
+        let replay = Replay::build(
+            &self.agent.model,
+            self.series.make_contiguous(),
+            config.hindsight,
+        );
+        let replay_s = start.elapsed().as_secs_f64() - model_s;
+        let mut sac = UpdateStats::default();
+        for _ in 0..config.gradient_steps {
+            sac = self.agent.sac.update(&replay.sample(config.batch_size));
+        }
+        tracing::info!(
+            model_s,
+            replay_s,
+            sac_s = start.elapsed().as_secs_f64() - model_s - replay_s,
+            "learning time"
+        );
+        self.episodes += 1;
+        let learning_s = start.elapsed().as_secs_f64();
+        self.agent.training.episodes = self.episodes;
+        self.agent.training.learning_s += learning_s;
+        Ok(LearnReport {
+            model_loss,
+            sac: UpdateStats {
+                alpha: self.agent.sac.alpha(),
+                ..sac
+            },
+            transitions: replay.len(),
+            learning_s,
+        })
+    }
+
+    /// Supervised steps of the state model over all kept series (truncated BPTT in chunks).
+    /// Returns the last loss.
+    fn train_state_model(&mut self, steps: usize) -> f64 {
+        let series = self.series.make_contiguous();
+        if series.iter().all(|s| s.steps() < CHUNK_STEPS) {
+            return f64::NAN;
+        }
+        let batch = ChunkBatch::new(&self.agent.model, series);
+        let mut last = f64::NAN;
+        for _ in 0..steps {
+            let loss = batch.loss(&self.agent.model);
+            self.model_opt.backward_step_clip_norm(&loss, 1.0);
+            last = loss.double_value(&[]);
+        }
+        last
+    }
+}

@@ -1,0 +1,244 @@
+//! The learning controller with real networks, CI-sized: the GRU learns, hindsight and replay
+//! regeneration do what the paper says, policies save and load, a tiny training beats doing
+//! nothing.
+
+use rand::SeedableRng;
+use stimloop::control::Controller;
+use stimloop::control::rl::agent::{Agent, PolicyError};
+use stimloop::control::rl::config::RlConfig;
+use stimloop::control::rl::replay::Replay;
+use stimloop::control::rl::state_model::{ChunkBatch, SeriesTensors, StateModel, persistence_loss};
+use stimloop::control::rl::trainer::Trainer;
+use stimloop::limb::Observation;
+use stimloop::model::arm::Plant;
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::task::builtin::TaskName;
+use stimloop::task::episode::{self, EpisodeLog};
+use tch::nn::OptimizerConfig;
+
+/// Piecewise-constant random stimulation held for 1 s: rich data for the state model.
+struct Babble(rand_chacha::ChaCha8Rng, f64, usize);
+
+impl Controller for Babble {
+    fn name(&self) -> &str {
+        "babble"
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        use rand::RngExt;
+        if self.2.is_multiple_of(10) {
+            self.1 = self.0.random_range(0.0..0.8);
+        }
+        self.2 += 1;
+        vec![self.1]
+    }
+}
+
+struct Off;
+
+impl Controller for Off {
+    fn name(&self) -> &str {
+        "off"
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        vec![0.0]
+    }
+}
+
+fn episode_with(controller: &mut dyn Controller, seed: u64) -> EpisodeLog {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = TaskName::Random.trajectory(Plant::VerticalArm, &mut rng);
+    let mut limb = SimulatedPatient::new(
+        Plant::VerticalArm,
+        params,
+        rest_angle(Plant::VerticalArm),
+        true,
+    );
+    episode::run(&mut limb, controller, &trajectory).expect("simulated")
+}
+
+fn babble(seed: u64) -> SeriesTensors {
+    let mut controller = Babble(rand_chacha::ChaCha8Rng::seed_from_u64(seed + 100), 0.0, 0);
+    SeriesTensors::from_log(&episode_with(&mut controller, seed))
+}
+
+#[test]
+fn state_model_predicts_far_better_than_persistence_on_unseen_series() {
+    tch::manual_seed(0);
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 1, 20);
+    let mut opt = tch::nn::Adam::default().build(&vs, 3e-3).expect("adam");
+    let train = [babble(1), babble(2)];
+    let held_out = [babble(3)];
+    for round in 0..8 {
+        let batch = ChunkBatch::new(&model, &train);
+        for _ in 0..40 {
+            opt.backward_step(&batch.loss(&model));
+        }
+        println!(
+            "round {round}: train loss {}",
+            batch.loss(&model).double_value(&[])
+        );
+    }
+    let test = ChunkBatch::new(&model, &held_out)
+        .loss(&model)
+        .double_value(&[]);
+    let trivial = persistence_loss(&held_out);
+    println!("held-out loss {test:.5}, persistence {trivial:.5}");
+    assert!(test < 0.3 * trivial, "GRU {test} vs persistence {trivial}");
+}
+
+#[test]
+fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 1, 20);
+    let series = [babble(4)];
+    let steps = series[0].steps();
+    let plain = Replay::build(&model, &series, false);
+    let with = Replay::build(&model, &series, true);
+    assert_eq!(plain.len(), steps);
+    assert_eq!(with.len(), 2 * steps);
+    let copy_rewards = with.rewards().narrow(0, steps, steps);
+    assert_eq!(copy_rewards.abs().max().double_value(&[]), 0.0);
+    assert!(
+        plain.rewards().max().double_value(&[]) < 0.0,
+        "real targets are missed somewhat"
+    );
+    // The copy's target feature (last column) is the angle reached at the end of each step,
+    // which is the next step's angle feature (column hidden + 0).
+    let obs = with.observations().narrow(0, steps, steps);
+    let target = obs.narrow(1, 22, 1).narrow(0, 0, steps - 1);
+    let next_angle = obs.narrow(1, 20, 1).narrow(0, 1, steps - 1);
+    assert!((target - next_angle).abs().max().double_value(&[]) < 1e-5);
+    // Actions are the same in both copies.
+    assert!(
+        (with.actions().narrow(0, 0, steps) - with.actions().narrow(0, steps, steps))
+            .abs()
+            .max()
+            .double_value(&[])
+            == 0.0
+    );
+}
+
+#[test]
+fn replay_regenerates_hidden_states_after_a_state_model_update() {
+    tch::manual_seed(1);
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 1, 20);
+    let series = [babble(5)];
+    let before = Replay::build(&model, &series, true);
+    let mut opt = tch::nn::Adam::default().build(&vs, 1e-2).expect("adam");
+    let batch = ChunkBatch::new(&model, &series);
+    for _ in 0..5 {
+        opt.backward_step(&batch.loss(&model));
+    }
+    let after = Replay::build(&model, &series, true);
+    let hidden = |r: &Replay| r.observations().narrow(1, 0, 20).shallow_clone();
+    let rest = |r: &Replay| r.observations().narrow(1, 20, 3).shallow_clone();
+    assert!(
+        (hidden(&before) - hidden(&after))
+            .abs()
+            .max()
+            .double_value(&[])
+            > 1e-3,
+        "hidden states changed"
+    );
+    assert_eq!(
+        (rest(&before) - rest(&after)).abs().max().double_value(&[]),
+        0.0,
+        "observations and targets did not"
+    );
+    assert_eq!(
+        (before.rewards() - after.rewards())
+            .abs()
+            .max()
+            .double_value(&[]),
+        0.0
+    );
+}
+
+fn tiny() -> RlConfig {
+    RlConfig {
+        gradient_steps: 500,
+        model_steps: 15,
+        ..RlConfig::default()
+    }
+}
+
+#[test]
+fn a_few_training_episodes_beat_no_stimulation() {
+    let mut trainer = Trainer::new(Plant::VerticalArm, tiny(), 3).expect("trainer");
+    for _ in 0..3 {
+        let r = trainer.run_episode().expect("episode");
+        println!(
+            "episode {}: MAE {:.2} deg, {:.1} s learning",
+            r.episode, r.mean_abs_error_deg, r.learn.learning_s
+        );
+    }
+    let agent = trainer.into_agent();
+    let learnt = episode_with(&mut agent.controller(false), 77)
+        .metrics()
+        .mae_deg;
+    let off = episode_with(&mut Off, 77).metrics().mae_deg;
+    println!("learnt {learnt:.2} deg, off {off:.2} deg");
+    assert!(learnt < 0.6 * off, "learnt {learnt} vs off {off}");
+}
+
+#[test]
+fn policies_round_trip_and_refuse_the_wrong_plant() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    tch::manual_seed(2);
+    let agent = Agent::new(Plant::HorizontalArm, RlConfig::default()).expect("agent");
+    agent.save(dir.path()).expect("save");
+    let loaded = Agent::load(dir.path(), Some(Plant::HorizontalArm)).expect("load");
+    let o = Observation {
+        time_s: 0.0,
+        angle_rad: 0.7,
+        velocity_rad_s: 0.3,
+    };
+    let (mut a, mut b) = (agent.controller(false), loaded.controller(false));
+    for k in 0..5 {
+        let target = 0.5 + 0.1 * f64::from(k);
+        assert_eq!(a.act(&o, target), b.act(&o, target));
+    }
+    assert_eq!(a.hidden(), b.hidden());
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("manifest.json")).expect("manifest"),
+    )
+    .expect("json");
+    assert_eq!(manifest["plant"], "horizontal-arm");
+    assert_eq!(manifest["config"]["hidden_size"], 20);
+    match Agent::load(dir.path(), Some(Plant::VerticalArm)) {
+        Err(e @ PolicyError::Mismatch { .. }) => {
+            assert!(
+                e.to_string()
+                    .contains("the policy is for horizontal-arm, not vertical-arm"),
+                "{e}"
+            )
+        }
+        other => panic!("expected a mismatch, got {:?}", other.err()),
+    }
+    std::fs::write(dir.path().join("manifest.json"), "{").expect("write");
+    assert!(matches!(
+        Agent::load(dir.path(), None),
+        Err(PolicyError::Manifest { .. })
+    ));
+}
+
+#[test]
+fn actions_stay_in_the_stimulation_range() {
+    let agent = Agent::new(Plant::HorizontalArm, RlConfig::default()).expect("agent");
+    let mut c = agent.controller(true);
+    for k in 0..200 {
+        let o = Observation {
+            time_s: 0.0,
+            angle_rad: f64::from(k % 30) * 0.08,
+            velocity_rad_s: 3.0,
+        };
+        let a = c.act(&o, 1.0);
+        assert_eq!(a.len(), 2);
+        assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
+    }
+}
