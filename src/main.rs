@@ -22,6 +22,10 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Train the GRU + SAC controller in simulation.
     Train(cli::train::TrainArgs),
+    /// Learning curves of several trainings (mean and spread) as PNG.
+    Curves(cli::curves::CurvesArgs),
+    /// Fit a policy's fatigue estimate (hidden state -> fatigue) and score it on new patients.
+    FatigueProbe(cli::probe::ProbeArgs),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
     /// Throughput benchmarks.
@@ -45,6 +49,8 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => cli::sim::run(&a),
         Command::Eval(a) => cli::eval::run(&a),
         Command::Train(a) => cli::train::run(&a),
+        Command::Curves(a) => cli::curves::run(&a),
+        Command::FatigueProbe(a) => cli::probe::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };

@@ -157,3 +157,62 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
     }
     root.present().map_err(|e| e.to_string())
 }
+
+/// Learning curves: mean abs error per episode, the mean of several training runs (seeds) with a
+/// band of one standard deviation, like the paper's Fig. 3.
+pub fn plot_learning_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), PlotError> {
+    draw_curves(path, title, runs).map_err(|message| PlotError {
+        path: path.display().to_string(),
+        message,
+    })
+}
+
+fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String> {
+    register_font();
+    let episodes = runs.iter().map(Vec::len).min().unwrap_or(0);
+    if episodes == 0 {
+        return Err("no episodes to draw".into());
+    }
+    let stats: Vec<(f64, f64, f64)> = (0..episodes)
+        .map(|e| {
+            let values: Vec<f64> = runs.iter().map(|r| r[e]).collect();
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64;
+            ((e + 1) as f64, mean, var.sqrt())
+        })
+        .collect();
+    let top = stats.iter().map(|(_, m, s)| m + s).fold(1.0, f64::max) * 1.05;
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(1.0..episodes.max(2) as f64, 0.0..top)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .y_desc("mean abs tracking error (deg)")
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let band: Vec<(f64, f64)> = stats
+        .iter()
+        .map(|(e, m, s)| (*e, m + s))
+        .chain(stats.iter().rev().map(|(e, m, s)| (*e, (m - s).max(0.0))))
+        .collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2).filled())))
+        .map_err(|e| e.to_string())?;
+    let label = format!("mean of {} runs (band: one standard deviation)", runs.len());
+    line(
+        &mut chart,
+        stats.iter().map(|(e, m, _)| (*e, *m)),
+        BLUE,
+        2,
+        &label,
+    )?;
+    legend(&mut chart)?;
+    root.present().map_err(|e| e.to_string())
+}

@@ -126,6 +126,7 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::config::RlConfig;
     use stimloop::control::rl::replay::{Replay, observation_size};
     use stimloop::control::rl::sac::Sac;
+    stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig::default();
     let observation = observation_size(config.hidden_size);
     let mut sac = Sac::new(observation, 1, &config)?;

@@ -1,7 +1,9 @@
 //! Subcommands of the `stimloop` binary.
 pub mod bench;
+pub mod curves;
 pub mod eval;
 pub mod patient_choice;
+pub mod probe;
 pub mod sim;
 pub mod train;
 pub mod tune;

@@ -66,6 +66,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     progress.finish_and_clear();
     trainer.agent().save(&args.out)?;
     write_curve(&args.out.join("learning_curve.csv"), &reports)?;
+    let errors: Vec<f64> = reports.iter().map(|r| r.mean_abs_error_deg).collect();
+    stimloop::report::plot_learning_curves(
+        &args.out.join("learning_curve.png"),
+        &format!("Training on the {} (seed {})", args.plant, args.seed),
+        &[errors],
+    )?;
     println!(
         "wrote the policy and its learning curve to {}",
         args.out.display()

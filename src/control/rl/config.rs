@@ -39,7 +39,7 @@ impl Default for RlConfig {
             learning_rate: 1e-3,
             model_learning_rate: 3e-3,
             batch_size: 256,
-            gradient_steps: 1500,
+            gradient_steps: 1200,
             model_steps: 40,
             kept_episodes: 50,
             hindsight: true,

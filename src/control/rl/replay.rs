@@ -13,7 +13,7 @@ use tch::{Kind, Tensor};
 
 use super::features;
 use super::sac::Batch;
-use super::state_model::{SeriesTensors, StateModel};
+use super::state_model::{SeriesTensors, StateModel, hidden_states};
 
 /// All transitions of the kept series, as [N, ...] tensors.
 pub struct Replay {
@@ -75,14 +75,13 @@ impl Replay {
     /// transitions (and their hindsight copies).
     pub fn build(model: &StateModel, series: &[SeriesTensors], hindsight: bool) -> Self {
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
+        let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
-            for s in series {
-                let (hidden, _) = model.forward(&s.inputs.unsqueeze(0));
-                let hidden = hidden.squeeze_dim(0);
-                parts.push(transitions(&hidden, s, &s.targets));
+            for (s, hidden) in series.iter().zip(&hidden_all) {
+                parts.push(transitions(hidden, s, &s.targets));
                 if hindsight {
                     let achieved = s.angles.narrow(0, 1, s.steps());
-                    parts.push(transitions(&hidden, s, &achieved));
+                    parts.push(transitions(hidden, s, &achieved));
                 }
             }
         });

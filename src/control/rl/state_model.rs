@@ -110,6 +110,29 @@ impl SeriesTensors {
     }
 }
 
+/// The hidden states [T, hidden] of every series under the current model (no gradients). Series of
+/// equal length run as one batch: the sequential cost is one series', whatever their number.
+pub fn hidden_states(model: &StateModel, series: &[SeriesTensors]) -> Vec<Tensor> {
+    let mut by_length: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+    for (i, s) in series.iter().enumerate() {
+        by_length.entry(s.steps()).or_default().push(i);
+    }
+    let mut hidden: Vec<Option<Tensor>> = series.iter().map(|_| None).collect();
+    tch::no_grad(|| {
+        for indices in by_length.values() {
+            let inputs: Vec<Tensor> = indices
+                .iter()
+                .map(|&i| series[i].inputs.shallow_clone())
+                .collect();
+            let (h, _) = model.forward(&Tensor::stack(&inputs, 0));
+            for (row, &i) in indices.iter().enumerate() {
+                hidden[i] = Some(h.get(row as i64));
+            }
+        }
+    });
+    hidden.into_iter().flatten().collect()
+}
+
 /// Steps per chunk of truncated backpropagation through time: the GRU learns from chunks of
 /// 6 s that start from the hidden state the whole series led to, so 1800-step episodes train as a
 /// batch of short sequences instead of one long one (30x fewer sequential steps).
@@ -128,14 +151,10 @@ impl ChunkBatch {
         let mut inputs = Vec::new();
         let mut next = Vec::new();
         let mut initial = Vec::new();
+        let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
-            for s in series {
+            for (s, hidden) in series.iter().zip(&hidden_all) {
                 let chunks = s.steps() / CHUNK_STEPS;
-                if chunks == 0 {
-                    continue;
-                }
-                let (hidden, _) = model.forward(&s.inputs.unsqueeze(0));
-                let hidden = hidden.squeeze_dim(0);
                 for k in 0..chunks {
                     let start = k * CHUNK_STEPS;
                     inputs.push(s.inputs.narrow(0, start, CHUNK_STEPS));
@@ -159,6 +178,27 @@ impl ChunkBatch {
     pub fn loss(&self, model: &StateModel) -> Tensor {
         let (_, prediction) = model.forward_from(&self.inputs, &self.initial);
         (prediction - &self.next).square().mean(Kind::Float)
+    }
+
+    pub fn chunks(&self) -> i64 {
+        self.inputs.size()[0]
+    }
+
+    /// The loss on `size` chunks drawn at random (all of them if there are fewer), so a step's
+    /// cost does not grow with the number of kept episodes.
+    pub fn minibatch_loss(&self, model: &StateModel, size: i64) -> Tensor {
+        if self.chunks() <= size {
+            return self.loss(model);
+        }
+        let index =
+            Tensor::randperm(self.chunks(), (Kind::Int64, tch::Device::Cpu)).narrow(0, 0, size);
+        let (_, prediction) = model.forward_from(
+            &self.inputs.index_select(0, &index),
+            &self.initial.index_select(1, &index),
+        );
+        (prediction - self.next.index_select(0, &index))
+            .square()
+            .mean(Kind::Float)
     }
 }
 

@@ -51,6 +51,16 @@ pub enum TrainError {
     Limb(#[from] LimbFault),
 }
 
+/// One intra-op thread: these networks are small, a second thread gains ~5 %, and OpenMP's
+/// spinning threads slow to a crawl when another process (the session, the GUI, a build) takes a
+/// core (measured: 10x longer learning rounds).
+pub fn use_one_torch_thread() {
+    tch::set_num_threads(1);
+}
+
+/// Chunks (of 6 s) per state-model step: about four episodes' worth.
+const MODEL_BATCH_CHUNKS: i64 = 128;
+
 pub struct Trainer {
     agent: Agent,
     model_opt: nn::Optimizer,
@@ -61,6 +71,7 @@ pub struct Trainer {
 
 impl Trainer {
     pub fn new(plant: Plant, config: RlConfig, seed: u64) -> Result<Self, TrainError> {
+        use_one_torch_thread();
         tch::manual_seed(seed as i64);
         let mut agent = Agent::new(plant, config)?;
         agent.training.seed = seed;
@@ -159,7 +170,7 @@ impl Trainer {
         let batch = ChunkBatch::new(&self.agent.model, series);
         let mut last = f64::NAN;
         for _ in 0..steps {
-            let loss = batch.loss(&self.agent.model);
+            let loss = batch.minibatch_loss(&self.agent.model, MODEL_BATCH_CHUNKS);
             self.model_opt.backward_step_clip_norm(&loss, 1.0);
             last = loss.double_value(&[]);
         }
