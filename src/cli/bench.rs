@@ -145,5 +145,38 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
         config.layer_width,
         tch::get_num_threads()
     );
+    control_step_latency()
+}
+
+/// Real-time inference: one control step (GRU step + actor mean), p50 and p99 over 5000 steps.
+fn control_step_latency() -> Result<()> {
+    use stimloop::control::Controller;
+    use stimloop::control::rl::agent::Agent;
+    use stimloop::control::rl::config::RlConfig;
+    use stimloop::limb::Observation;
+    use stimloop::model::arm::Plant;
+    let agent = Agent::new(Plant::VerticalArm, RlConfig::default())?;
+    let mut controller = agent.controller(false);
+    let mut times: Vec<f64> = (0..5200)
+        .map(|k| {
+            let o = Observation {
+                time_s: 0.1 * f64::from(k),
+                angle_rad: 1.0 + 0.5 * (0.01 * f64::from(k)).sin(),
+                velocity_rad_s: 0.2,
+            };
+            let start = Instant::now();
+            std::hint::black_box(controller.act(&o, 1.2));
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .skip(200)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let at = |q: f64| times[((times.len() - 1) as f64 * q) as usize];
+    println!(
+        "control step (GRU step + actor mean): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        at(0.5),
+        at(0.99),
+        times[times.len() - 1]
+    );
     Ok(())
 }

@@ -1,0 +1,47 @@
+//! The shipped policy loads and tracks: it is what a new user runs first.
+
+use rand::SeedableRng;
+use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::rl::agent::Agent;
+use stimloop::control::rl::fatigue_probe::FatigueProbe;
+use stimloop::model::arm::Plant;
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::task::builtin::TaskName;
+use stimloop::task::episode;
+
+#[test]
+fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/vertical-arm");
+    let agent = Agent::load(&dir, Some(Plant::VerticalArm)).expect("the shipped policy loads");
+    assert_eq!(agent.training.episodes, 30);
+    let plant = Plant::VerticalArm;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = TaskName::Periodic.trajectory(plant, &mut rng);
+    let run = |controller: &mut dyn stimloop::control::Controller| {
+        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        episode::run(&mut limb, controller, &trajectory)
+            .expect("simulated")
+            .metrics()
+    };
+    let rl = run(&mut agent.controller(false));
+    let pid = run(&mut Pid::new(PidGains::tuned(plant), 1));
+    println!(
+        "periodic, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
+        rl.rmse_deg, pid.rmse_deg
+    );
+    assert!(
+        rl.rmse_deg < 1.25 * pid.rmse_deg,
+        "rl {} vs pid {}",
+        rl.rmse_deg,
+        pid.rmse_deg
+    );
+
+    let probe: FatigueProbe = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("fatigue_probe.json")).expect("probe file"),
+    )
+    .expect("probe JSON");
+    assert_eq!(probe.weights.len(), 1);
+    assert_eq!(probe.weights[0].len(), 21, "20 hidden units and a bias");
+}
