@@ -34,6 +34,12 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // Die quietly on a closed pipe (`stimloop eval ... | head`) as command-line tools do, instead
+    // of panicking on the next print. Rust sets SIGPIPE to ignore before main.
+    // SAFETY: restoring a signal's default disposition at start-up, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let args = Args::parse();
     let level = match args.verbose {
         0 => tracing::Level::WARN,

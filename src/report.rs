@@ -49,6 +49,7 @@ fn panel<'a, 'b>(
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
+        .light_line_style(TRANSPARENT)
         .x_desc("time (s)")
         .y_desc(y_desc)
         .draw()
@@ -193,6 +194,7 @@ fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
+        .light_line_style(TRANSPARENT)
         .x_desc("training episode")
         .y_desc("mean abs tracking error (deg)")
         .draw()
