@@ -20,6 +20,12 @@ pub struct LearnerBenchArgs {
     /// SAC gradient steps to time.
     #[arg(long, default_value_t = 500)]
     pub steps: usize,
+    /// Also time Stable-Baselines3's SAC at the same sizes (benches/sb3_sac.py) and print the ratio.
+    #[arg(long)]
+    pub compare_sb3: bool,
+    /// Python with `stable-baselines3` installed (default: the tools venv of `make reference-tools`).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -84,18 +90,26 @@ fn sim(args: &SimBenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
-    let python = args.python.clone().unwrap_or_else(|| {
+/// The tools venv's Python, or the one given.
+fn peer_python(given: &Option<PathBuf>) -> PathBuf {
+    given.clone().unwrap_or_else(|| {
         let cache = std::env::var_os("XDG_CACHE_HOME")
             .map(PathBuf::from)
             .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
             .unwrap_or_default();
         cache.join("stimloop/tools-venv/bin/python")
-    });
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_elbow.py");
+    })
+}
+
+/// Runs a peer benchmark script from benches/ and returns the JSON line it prints last.
+fn run_peer(python: &Option<PathBuf>, script: &str, args: &[String]) -> Result<serde_json::Value> {
+    let python = peer_python(python);
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("benches")
+        .join(script);
     let output = Command::new(&python)
         .arg(&script)
-        .args(["--seconds", &format!("{}", args.seconds.min(120.0))])
+        .args(args)
         .output()
         .with_context(|| {
             format!(
@@ -115,9 +129,17 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
         .lines()
         .rev()
         .find(|l| l.trim_start().starts_with('{'))
-        .context("the MuJoCo benchmark printed no JSON line")?;
-    let value: serde_json::Value = serde_json::from_str(line)?;
-    value["realtime_factor"]
+        .with_context(|| format!("{} printed no JSON line", script.display()))?;
+    Ok(serde_json::from_str(line)?)
+}
+
+fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
+    let seconds = format!("{}", args.seconds.min(120.0));
+    run_peer(
+        &args.python,
+        "mujoco_elbow.py",
+        &["--seconds".into(), seconds],
+    )?["realtime_factor"]
         .as_f64()
         .context("no realtime_factor in the MuJoCo benchmark output")
 }
@@ -145,7 +167,59 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
         config.layer_width,
         tch::get_num_threads()
     );
+    if args.compare_sb3 {
+        let peer = run_peer(
+            &args.python,
+            "sb3_sac.py",
+            &[
+                "--steps".into(),
+                args.steps.to_string(),
+                "--threads".into(),
+                "1".into(),
+            ],
+        )?;
+        let theirs = peer["gradient_steps_per_s"]
+            .as_f64()
+            .context("no gradient_steps_per_s in the SB3 benchmark output")?;
+        println!("Stable-Baselines3 SAC, same sizes, 1 torch thread: {theirs:.0} gradient steps/s");
+        println!("ratio stimloop / SB3: {:.2}x", per_s / theirs);
+    }
+    state_model_throughput()?;
     control_step_latency()
+}
+
+/// State-model training: series steps learnt per second (truncated BPTT minibatches of 128 chunks
+/// of 60 steps, the trainer's setting), on four synthetic 1800-step series.
+fn state_model_throughput() -> Result<()> {
+    use stimloop::control::rl::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors, StateModel};
+    use tch::nn::OptimizerConfig;
+    let opts = (tch::Kind::Float, tch::Device::Cpu);
+    let steps = 1800;
+    let series: Vec<SeriesTensors> = (0..4)
+        .map(|_| SeriesTensors {
+            inputs: tch::Tensor::randn([steps, 3], opts),
+            observations: tch::Tensor::randn([steps + 1, 2], opts),
+            targets: tch::Tensor::rand([steps], opts),
+            angles: tch::Tensor::rand([steps + 1], opts),
+        })
+        .collect();
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 1, 20);
+    let mut opt = tch::nn::Adam::default().build(&vs, 1e-3)?;
+    let batch = ChunkBatch::new(&model, &series);
+    let updates = 20;
+    let start = Instant::now();
+    for _ in 0..updates {
+        opt.backward_step(&batch.minibatch_loss(&model, 128));
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let learnt = (updates as i64 * 128.min(batch.chunks()) * CHUNK_STEPS) as f64;
+    println!(
+        "GRU state model: {:.0} series steps/s trained ({:.1} updates/s of 128 chunks x {CHUNK_STEPS} steps, hidden 20)",
+        learnt / seconds,
+        f64::from(updates) / seconds
+    );
+    Ok(())
 }
 
 /// Real-time inference: one control step (GRU step + actor mean), p50 and p99 over 5000 steps.
