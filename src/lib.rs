@@ -4,6 +4,7 @@
 //! controllers, `limb` the seam between simulated and real patients.
 pub mod bench;
 pub mod control;
+pub mod hw;
 pub mod input;
 pub mod limb;
 pub mod model;

@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use stimloop::control::Controller;
 use stimloop::control::rl::agent::{Agent, PolicyError};
 use stimloop::control::rl::config::RlConfig;
-use stimloop::control::rl::replay::Replay;
+use stimloop::control::rl::replay::{Penalties, Replay};
 use stimloop::control::rl::state_model::{ChunkBatch, SeriesTensors, StateModel, persistence_loss};
 use stimloop::control::rl::trainer::Trainer;
 use stimloop::limb::Observation;
@@ -96,8 +96,8 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     let model = StateModel::new(&vs.root(), 1, 20);
     let series = [babble(4)];
     let steps = series[0].steps();
-    let plain = Replay::build(&model, &series, false);
-    let with = Replay::build(&model, &series, true);
+    let plain = Replay::build(&model, &series, false, Penalties::default());
+    let with = Replay::build(&model, &series, true, Penalties::default());
     assert_eq!(plain.len(), steps);
     assert_eq!(with.len(), 2 * steps);
     let copy_rewards = with.rewards().narrow(0, steps, steps);
@@ -128,13 +128,13 @@ fn replay_regenerates_hidden_states_after_a_state_model_update() {
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
     let model = StateModel::new(&vs.root(), 1, 20);
     let series = [babble(5)];
-    let before = Replay::build(&model, &series, true);
+    let before = Replay::build(&model, &series, true, Penalties::default());
     let mut opt = tch::nn::Adam::default().build(&vs, 1e-2).expect("adam");
     let batch = ChunkBatch::new(&model, &series);
     for _ in 0..5 {
         opt.backward_step(&batch.loss(&model));
     }
-    let after = Replay::build(&model, &series, true);
+    let after = Replay::build(&model, &series, true, Penalties::default());
     let hidden = |r: &Replay| r.observations().narrow(1, 0, 20).shallow_clone();
     let rest = |r: &Replay| r.observations().narrow(1, 20, 3).shallow_clone();
     assert!(

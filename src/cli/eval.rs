@@ -270,4 +270,9 @@ pub fn print_metrics(controller: &str, plant: Plant, what: &str, m: &Metrics) {
     println!("  overshoots          {:8}", m.overshoot_count);
     println!("  overshoot mean      {:8.3} deg", m.overshoot_mean_deg);
     println!("  overshoot max       {:8.3} deg", m.overshoot_max_deg);
+    println!("  mean stimulation    {:8.3}", m.mean_stimulation);
+    println!(
+        "  stimulation change  {:8.3} per step",
+        m.mean_stimulation_change
+    );
 }

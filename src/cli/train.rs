@@ -22,6 +22,12 @@ pub struct TrainArgs {
     /// SAC gradient steps after each episode (default: the config's 1500).
     #[arg(long)]
     pub gradient_steps: Option<usize>,
+    /// Reward cost per unit of mean stimulation (default 0: the paper's reward).
+    #[arg(long)]
+    pub effort_penalty: Option<f64>,
+    /// Reward cost per unit of stimulation change per step (default 0).
+    #[arg(long)]
+    pub chatter_penalty: Option<f64>,
     /// Output directory: the policy, learning_curve.csv and learning_curve.png.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -31,6 +37,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let mut config = RlConfig::default();
     if let Some(steps) = args.gradient_steps {
         config.gradient_steps = steps;
+    }
+    if let Some(p) = args.effort_penalty {
+        config.effort_penalty = p;
+    }
+    if let Some(p) = args.chatter_penalty {
+        config.chatter_penalty = p;
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -57,7 +57,9 @@ impl EpisodeLog {
     }
 
     pub fn metrics(&self) -> Metrics {
-        Metrics::compute(&self.targets_deg(), &self.angles_deg())
+        let stimulation: Vec<Vec<f64>> =
+            self.records.iter().map(|r| r.stimulation.clone()).collect();
+        Metrics::compute(&self.targets_deg(), &self.angles_deg(), &stimulation)
     }
 
     /// Writes the series as CSV: `t,target_deg,angle_deg,velocity_deg_s,reward`, then

@@ -26,6 +26,10 @@ pub struct Metrics {
     /// Mean peak overshoot, deg (0 when there is none).
     pub overshoot_mean_deg: f64,
     pub overshoot_max_deg: f64,
+    /// Mean stimulation over channels and steps, 0..1 (effort: fatigue and discomfort).
+    pub mean_stimulation: f64,
+    /// Mean absolute change of stimulation from one step to the next, 0..1 (chatter).
+    pub mean_stimulation_change: f64,
 }
 
 fn rmse(errors: &[f64]) -> f64 {
@@ -78,8 +82,9 @@ pub fn overshoots(targets_deg: &[f64], angles_deg: &[f64]) -> Vec<f64> {
 }
 
 impl Metrics {
-    /// Metrics of a run from its targets and angles (deg), one pair per control period.
-    pub fn compute(targets_deg: &[f64], angles_deg: &[f64]) -> Self {
+    /// Metrics of a run from its targets and angles (deg), one pair per control period, and the
+    /// stimulation applied in each period (one value per channel).
+    pub fn compute(targets_deg: &[f64], angles_deg: &[f64], stimulation: &[Vec<f64>]) -> Self {
         assert_eq!(targets_deg.len(), angles_deg.len());
         let errors: Vec<f64> = angles_deg
             .iter()
@@ -106,8 +111,19 @@ impl Metrics {
                 peaks.iter().sum::<f64>() / peaks.len() as f64
             },
             overshoot_max_deg: peaks.iter().copied().fold(0.0, f64::max),
+            mean_stimulation: mean(stimulation.iter().flatten().copied()),
+            mean_stimulation_change: mean(
+                stimulation
+                    .windows(2)
+                    .flat_map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (b - a).abs())),
+            ),
         }
     }
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 { 0.0 } else { sum / n as f64 }
 }
 
 #[cfg(test)]
@@ -116,7 +132,13 @@ mod tests {
 
     #[test]
     fn errors_by_hand() {
-        let m = Metrics::compute(&[10.0, 10.0, 10.0, 10.0], &[7.0, 11.0, 10.0, 14.0]);
+        let m = Metrics::compute(
+            &[10.0, 10.0, 10.0, 10.0],
+            &[7.0, 11.0, 10.0, 14.0],
+            &[vec![0.2], vec![0.4], vec![0.4], vec![0.0]],
+        );
+        assert!((m.mean_stimulation - 0.25).abs() < 1e-12);
+        assert!((m.mean_stimulation_change - 0.2).abs() < 1e-12);
         assert!((m.rmse_deg - (26.0f64 / 4.0).sqrt()).abs() < 1e-12);
         assert!((m.mae_deg - 2.0).abs() < 1e-12);
         assert!((m.rmse_first_half_deg - 5.0f64.sqrt()).abs() < 1e-12);
@@ -144,7 +166,7 @@ mod tests {
         let targets = [70.0, 70.0, 20.0, 20.0, 20.0];
         let angles = [74.0, 73.0, 70.0, 40.0, 21.0];
         assert!(overshoots(&targets, &angles).is_empty());
-        let m = Metrics::compute(&targets, &angles);
+        let m = Metrics::compute(&targets, &angles, &[]);
         assert_eq!(m.overshoot_count, 0);
         assert_eq!(m.overshoot_mean_deg, 0.0);
     }

@@ -27,6 +27,11 @@ pub struct RlConfig {
     pub kept_episodes: usize,
     /// Add a hindsight copy of every series with target := the angle reached.
     pub hindsight: bool,
+    /// Reward cost per unit of mean stimulation (0..1), rad-equivalent: effort, hence fatigue and
+    /// discomfort. 0 = the paper's reward.
+    pub effort_penalty: f64,
+    /// Reward cost per unit of mean stimulation change from the previous step: chatter.
+    pub chatter_penalty: f64,
 }
 
 impl Default for RlConfig {
@@ -43,6 +48,8 @@ impl Default for RlConfig {
             model_steps: 40,
             kept_episodes: 50,
             hindsight: true,
+            effort_penalty: 0.0,
+            chatter_penalty: 0.0,
         }
     }
 }

@@ -7,7 +7,7 @@
 //!
 //! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
 //! target at each step is the angle its action actually reached, angle_{t+1}, so the buffer always
-//! holds examples of actions that hit their target.
+//! holds examples of actions that hit their target (reward 0, less any stimulation penalties).
 
 use tch::{Kind, Tensor};
 
@@ -48,14 +48,35 @@ pub fn agent_observations(hidden: &Tensor, series: &SeriesTensors, targets_rad: 
     )
 }
 
+/// Costs of stimulating, per unit of mean stimulation and of its change per step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Penalties {
+    pub effort: f64,
+    pub chatter: f64,
+}
+
 /// Transitions of one series for one choice of targets.
-fn transitions(hidden: &Tensor, series: &SeriesTensors, targets_rad: &Tensor) -> [Tensor; 4] {
+fn transitions(
+    hidden: &Tensor,
+    series: &SeriesTensors,
+    targets_rad: &Tensor,
+    penalties: Penalties,
+) -> [Tensor; 4] {
     let steps = series.steps();
     let x = agent_observations(hidden, series, targets_rad);
     let channels = series.inputs.size()[1] - 2;
     let action = series.inputs.narrow(1, 2, channels);
     let reached = series.angles.narrow(0, 1, steps);
-    let reward = -(targets_rad - reached).abs().unsqueeze(-1);
+    let mut reward = -(targets_rad - reached).abs().unsqueeze(-1);
+    if penalties.effort > 0.0 || penalties.chatter > 0.0 {
+        // Actions are 2s - 1: stimulation s = (a + 1) / 2, a change of a is twice that of s.
+        let stimulation = (&action + 1.0) * 0.5;
+        let previous = Tensor::cat(&[action.narrow(0, 0, 1), action.narrow(0, 0, steps - 1)], 0);
+        let change = (&action - previous).abs() * 0.5;
+        reward = reward
+            - stimulation.mean_dim(-1, true, Kind::Float) * penalties.effort
+            - change.mean_dim(-1, true, Kind::Float) * penalties.chatter;
+    }
     [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)]
 }
 
@@ -73,15 +94,20 @@ impl Replay {
 
     /// Regenerates the hidden states of every series with the current state model and builds the
     /// transitions (and their hindsight copies).
-    pub fn build(model: &StateModel, series: &[SeriesTensors], hindsight: bool) -> Self {
+    pub fn build(
+        model: &StateModel,
+        series: &[SeriesTensors],
+        hindsight: bool,
+        penalties: Penalties,
+    ) -> Self {
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
         let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
-                parts.push(transitions(hidden, s, &s.targets));
+                parts.push(transitions(hidden, s, &s.targets, penalties));
                 if hindsight {
                     let achieved = s.angles.narrow(0, 1, s.steps());
-                    parts.push(transitions(hidden, s, &achieved));
+                    parts.push(transitions(hidden, s, &achieved, penalties));
                 }
             }
         });

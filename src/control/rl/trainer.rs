@@ -11,7 +11,7 @@ use tch::nn::{self, OptimizerConfig};
 
 use super::agent::{Agent, PolicyError};
 use super::config::RlConfig;
-use super::replay::Replay;
+use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::limb::LimbFault;
@@ -129,10 +129,15 @@ impl Trainer {
         }
         let model_loss = self.train_state_model(config.model_steps);
         let model_s = start.elapsed().as_secs_f64();
+        let penalties = Penalties {
+            effort: config.effort_penalty,
+            chatter: config.chatter_penalty,
+        };
         let replay = Replay::build(
             &self.agent.model,
             self.series.make_contiguous(),
             config.hindsight,
+            penalties,
         );
         let replay_s = start.elapsed().as_secs_f64() - model_s;
         let mut sac = UpdateStats::default();
