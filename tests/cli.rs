@@ -20,6 +20,14 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Runs stimloop expecting failure with `expected` in its error output.
+fn fails_with(args: &[&str], expected: &str) {
+    let out = stimloop(args);
+    assert!(!out.status.success(), "stimloop {args:?} should fail");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(expected), "{stderr}");
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
@@ -93,20 +101,17 @@ fn sim_reports_bad_input_with_file_and_line() {
         "t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA\n0,0,0,0,0,0,0\n0.5,0,0,0,x,0,0\n",
     )
     .expect("write");
-    let out = stimloop(&[
-        "sim",
-        "--plant",
-        "vertical-arm",
-        "--excitation",
-        s(&excitation),
-        "--out",
-        s(&dir.path().join("o.csv")),
-    ]);
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("bad.csv:3: column `BIClong`: expected a finite number, found `x`"),
-        "{stderr}"
+    fails_with(
+        &[
+            "sim",
+            "--plant",
+            "vertical-arm",
+            "--excitation",
+            s(&excitation),
+            "--out",
+            s(&dir.path().join("o.csv")),
+        ],
+        "bad.csv:3: column `BIClong`: expected a finite number, found `x`",
     );
     assert!(
         !dir.path().join("o.csv").exists(),
@@ -206,12 +211,9 @@ fn bad_patient_file_names_the_field() {
     let dir = tempfile::tempdir().expect("temp dir");
     let patient = dir.path().join("p.toml");
     std::fs::write(&patient, "[biceps]\ninitial_fatigue = 0.2\nfatigue_rate = -1\n\n[triceps]\ninitial_fatigue = 0.0\nfatigue_rate = 0.008\n").expect("write");
-    let out = stimloop(&["eval", "--plant", "vertical-arm", "--patient", s(&patient)]);
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("p.toml: biceps.fatigue_rate must be in 0..1 (1/s), got -1"),
-        "{stderr}"
+    fails_with(
+        &["eval", "--plant", "vertical-arm", "--patient", s(&patient)],
+        "p.toml: biceps.fatigue_rate must be in 0..1 (1/s), got -1",
     );
 }
 
@@ -289,26 +291,24 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     assert!(std::fs::metadata(&plot).expect("png").len() > 20_000);
 
     // The vertical-arm policy refuses the horizontal arm, with the reason.
-    let out = stimloop(&[
-        "eval",
-        "--plant",
-        "horizontal-arm",
-        "--controller",
-        "rl",
-        "--policy",
-        s(&policy),
-    ]);
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("the policy is for vertical-arm, not horizontal-arm"),
-        "{stderr}"
+    fails_with(
+        &[
+            "eval",
+            "--plant",
+            "horizontal-arm",
+            "--controller",
+            "rl",
+            "--policy",
+            s(&policy),
+        ],
+        "the policy is for vertical-arm, not horizontal-arm",
     );
 }
 
 #[test]
 fn rl_needs_a_policy() {
-    let out = stimloop(&["eval", "--plant", "vertical-arm", "--controller", "rl"]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--policy"));
+    fails_with(
+        &["eval", "--plant", "vertical-arm", "--controller", "rl"],
+        "--policy",
+    );
 }
