@@ -30,9 +30,11 @@ $(TORCH_STAMP):
 	    touch "$(TORCH_STAMP)"; \
 	  fi'
 
+# Until the desktop app exists: the shipped policy against the PID on the paper's periodic task.
 run: setup
-	cargo run --release -- eval --plant vertical-arm --controller pid --task periodic \
-	  --plot target/demo/periodic-pid.png --json target/demo/periodic-pid.json
+	cargo run --release -- eval --plant vertical-arm --controller rl \
+	  --policy assets/pretrained/vertical-arm --compare pid --task periodic \
+	  --plot target/demo/periodic-rl-vs-pid.png --json target/demo/periodic-rl-vs-pid.json
 
 test: setup
 	cargo test --all-targets
