@@ -1,2 +1,4 @@
-//! Hardware side of the loop: the pure RehaStim 1 wire codec (drivers and emulators build on it).
+//! Hardware side of the loop: the pure RehaStim 1 wire codec and the elbow sensor's protocol
+//! (drivers and emulators build on them).
+pub mod imu;
 pub mod sciencemode;
