@@ -8,5 +8,6 @@ pub mod hw;
 pub mod input;
 pub mod limb;
 pub mod model;
+pub mod profile;
 pub mod report;
 pub mod task;

@@ -1,0 +1,305 @@
+//! Patient profiles (`profiles/*.toml`): who the patient is, where the electrodes are, the
+//! patient's own table of 20 safe stimulation intensities per channel, the safety limits, and
+//! the controller settings. A profile that is invalid is refused with a message naming the field.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::input::{InputError, read_text};
+use crate::model::arm::{MuscleGroup, Plant};
+
+/// Levels in every intensity table (level 0, off, is implicit).
+pub const LEVELS: usize = 20;
+
+/// Device ranges of the RehaStim 1 (docs: sciencemode1): current 0..126 mA in 2 mA steps, pulse
+/// width 20..500 us, frequency up to the channel-list limits; FES at 20..50 Hz.
+const MAX_DEVICE_CURRENT_MA: u8 = 126;
+const PULSE_WIDTH_US: std::ops::RangeInclusive<u16> = 20..=500;
+const FREQUENCY_HZ: std::ops::RangeInclusive<f64> = 10.0..=100.0;
+
+/// One stimulation intensity: a (current, pulse width) pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Intensity {
+    pub current_ma: u8,
+    pub pulse_width_us: u16,
+}
+
+impl Intensity {
+    /// Charge per pulse, nC (what recruits motor units).
+    pub fn charge_nc(self) -> u32 {
+        u32::from(self.current_ma) * u32::from(self.pulse_width_us)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelProfile {
+    /// Muscle group this electrode pair stimulates.
+    pub group: MuscleGroup,
+    /// Stimulator output, 1..8.
+    pub stimulator_channel: u8,
+    /// Where the electrodes are (free text for the clinician).
+    #[serde(default)]
+    pub electrodes: String,
+    /// Levels 1..=20 in increasing strength.
+    pub levels: Vec<Intensity>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyLimits {
+    /// Highest level that may be used, 1..=20.
+    pub max_level: u8,
+    /// Highest current and pulse width that may be sent, whatever the table says.
+    pub max_current_ma: u8,
+    pub max_pulse_width_us: u16,
+    /// Largest rise in level from one 100 ms step to the next (falls are always allowed).
+    pub max_rise_per_step: u8,
+    /// Stimulation stops when the elbow leaves this range, deg.
+    pub elbow_min_deg: f64,
+    pub elbow_max_deg: f64,
+    /// Longest uninterrupted stimulation of a channel, s.
+    pub max_continuous_stimulation_s: f64,
+    /// Stimulation stops when no fresh sensor sample arrived for this long, ms.
+    #[serde(default = "default_sensor_timeout")]
+    pub sensor_timeout_ms: u32,
+}
+
+fn default_sensor_timeout() -> u32 {
+    300
+}
+
+fn default_frequency() -> f64 {
+    35.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// Pseudonymous identifier, also the file name.
+    pub id: String,
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub notes: String,
+    pub plant: Plant,
+    /// Stimulation frequency, Hz (default 35, the paper's).
+    #[serde(default = "default_frequency")]
+    pub frequency_hz: f64,
+    pub channels: Vec<ChannelProfile>,
+    pub limits: SafetyLimits,
+}
+
+impl Profile {
+    /// Why the profile is unusable, naming the field, or None.
+    pub fn problem(&self) -> Option<String> {
+        let l = &self.limits;
+        if self.id.trim().is_empty() || self.id.contains(['/', '\\']) {
+            return Some("id: must be a non-empty name without slashes".into());
+        }
+        if !FREQUENCY_HZ.contains(&self.frequency_hz) {
+            return Some(format!(
+                "frequency_hz: must be within 10..100 Hz, got {}",
+                self.frequency_hz
+            ));
+        }
+        let expected = crate::model::patient::plant_channels(self.plant);
+        let groups: Vec<MuscleGroup> = self.channels.iter().map(|c| c.group).collect();
+        if groups != expected {
+            return Some(format!(
+                "channels: the {} needs one channel per group {:?}, found {:?}",
+                self.plant, expected, groups
+            ));
+        }
+        if !(1..=LEVELS as u8).contains(&l.max_level) {
+            return Some(format!(
+                "limits.max_level: must be within 1..20, got {}",
+                l.max_level
+            ));
+        }
+        if l.max_current_ma > MAX_DEVICE_CURRENT_MA || !l.max_current_ma.is_multiple_of(2) {
+            return Some(format!(
+                "limits.max_current_ma: must be even and at most 126 mA, got {}",
+                l.max_current_ma
+            ));
+        }
+        if !PULSE_WIDTH_US.contains(&l.max_pulse_width_us) {
+            return Some(format!(
+                "limits.max_pulse_width_us: must be within 20..500 us, got {}",
+                l.max_pulse_width_us
+            ));
+        }
+        if l.max_rise_per_step == 0 {
+            return Some("limits.max_rise_per_step: must be at least 1".into());
+        }
+        if !(0.0..=130.0).contains(&l.elbow_min_deg)
+            || !(0.0..=130.0).contains(&l.elbow_max_deg)
+            || l.elbow_min_deg >= l.elbow_max_deg
+        {
+            return Some(format!(
+                "limits.elbow_min_deg/elbow_max_deg: need 0 <= min < max <= 130 deg, got {}..{}",
+                l.elbow_min_deg, l.elbow_max_deg
+            ));
+        }
+        if !(l.max_continuous_stimulation_s > 0.0 && l.max_continuous_stimulation_s <= 600.0) {
+            return Some(format!(
+                "limits.max_continuous_stimulation_s: must be within (0, 600] s, got {}",
+                l.max_continuous_stimulation_s
+            ));
+        }
+        if !(50..=1000).contains(&l.sensor_timeout_ms) {
+            return Some(format!(
+                "limits.sensor_timeout_ms: must be within 50..1000 ms, got {}",
+                l.sensor_timeout_ms
+            ));
+        }
+        let mut outputs = std::collections::HashSet::new();
+        for (c, channel) in self.channels.iter().enumerate() {
+            let at = format!("channels[{c}]");
+            if !(1..=8).contains(&channel.stimulator_channel)
+                || !outputs.insert(channel.stimulator_channel)
+            {
+                return Some(format!(
+                    "{at}.stimulator_channel: must be a distinct output 1..8, got {}",
+                    channel.stimulator_channel
+                ));
+            }
+            if channel.levels.len() != LEVELS {
+                return Some(format!(
+                    "{at}.levels: needs exactly {LEVELS} levels, got {}",
+                    channel.levels.len()
+                ));
+            }
+            for (i, level) in channel.levels.iter().enumerate() {
+                let at = format!("{at}.levels[{i}] (level {})", i + 1);
+                if !level.current_ma.is_multiple_of(2) || level.current_ma > l.max_current_ma {
+                    return Some(format!(
+                        "{at}.current_ma: must be even and at most limits.max_current_ma ({} mA), got {}",
+                        l.max_current_ma, level.current_ma
+                    ));
+                }
+                if !PULSE_WIDTH_US.contains(&level.pulse_width_us)
+                    || level.pulse_width_us > l.max_pulse_width_us
+                {
+                    return Some(format!(
+                        "{at}.pulse_width_us: must be within 20..limits.max_pulse_width_us ({} us), got {}",
+                        l.max_pulse_width_us, level.pulse_width_us
+                    ));
+                }
+                if let Some(previous) = i.checked_sub(1).map(|p| channel.levels[p])
+                    && level.charge_nc() <= previous.charge_nc()
+                {
+                    return Some(format!(
+                        "{at}: must be stronger (charge = current x pulse width) than level {i}"
+                    ));
+                }
+            }
+        }
+        None
+    }
+
+    pub fn from_toml(path: &Path, text: &str) -> Result<Self, InputError> {
+        let profile: Self = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+            match line {
+                Some(line) => InputError::line(path, line as u64, e.message().to_owned()),
+                None => InputError::file(path, e.message().to_owned()),
+            }
+        })?;
+        match profile.problem() {
+            Some(problem) => Err(InputError::file(path, problem)),
+            None => Ok(profile),
+        }
+    }
+
+    pub fn load(path: &Path) -> Result<Self, InputError> {
+        Self::from_toml(path, &read_text(path)?)
+    }
+
+    /// The intensity for a controller output u in 0..1 on a channel: level round(20 u), capped at
+    /// the profile's maximum level; None for level 0 (off).
+    pub fn intensity(&self, channel: usize, u: f64) -> Option<Intensity> {
+        let level = (u.clamp(0.0, 1.0) * LEVELS as f64).round() as usize;
+        let level = level.min(usize::from(self.limits.max_level));
+        let levels = &self.channels.get(channel)?.levels;
+        level.checked_sub(1).and_then(|i| levels.get(i)).copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DEMO: &str = include_str!("../profiles/demo.toml");
+
+    fn demo() -> Profile {
+        Profile::from_toml(Path::new("demo.toml"), DEMO).expect("the demo profile is valid")
+    }
+
+    fn refused(edit: impl FnOnce(&mut Profile), field: &str) {
+        let mut p = demo();
+        edit(&mut p);
+        let problem = p.problem().expect("refused");
+        assert!(problem.starts_with(field), "{problem}");
+    }
+
+    #[test]
+    fn demo_profile_is_valid_and_maps_outputs_to_levels() {
+        let p = demo();
+        assert_eq!(p.channels[0].levels.len(), LEVELS);
+        assert_eq!(p.intensity(0, 0.0), None, "0 is off");
+        assert_eq!(p.intensity(0, 0.02), None, "rounds to level 0");
+        assert_eq!(p.intensity(0, 0.05), Some(p.channels[0].levels[0]));
+        let top = usize::from(p.limits.max_level) - 1;
+        assert_eq!(
+            p.intensity(0, 1.0),
+            Some(p.channels[0].levels[top]),
+            "capped at max_level"
+        );
+    }
+
+    #[test]
+    fn invalid_profiles_name_the_field() {
+        refused(
+            |p| p.channels[0].levels.swap(3, 4),
+            "channels[0].levels[4] (level 5)",
+        );
+        refused(
+            |p| p.channels[0].levels[2].current_ma = 31,
+            "channels[0].levels[2] (level 3).current_ma",
+        );
+        refused(
+            |p| p.channels[0].levels[19].pulse_width_us = 600,
+            "channels[0].levels[19] (level 20).pulse_width_us",
+        );
+        refused(
+            |p| p.channels[0].levels.pop().map(drop).unwrap_or(()),
+            "channels[0].levels",
+        );
+        refused(|p| p.limits.max_current_ma = 128, "limits.max_current_ma");
+        refused(
+            |p| p.limits.elbow_min_deg = 120.0,
+            "limits.elbow_min_deg/elbow_max_deg",
+        );
+        refused(|p| p.limits.max_level = 0, "limits.max_level");
+        refused(|p| p.frequency_hz = 200.0, "frequency_hz");
+        refused(
+            |p| p.channels[0].stimulator_channel = 9,
+            "channels[0].stimulator_channel",
+        );
+        refused(|p| p.plant = Plant::HorizontalArm, "channels");
+        // A limit below the table's own values is a contradiction too.
+        refused(|p| p.limits.max_current_ma = 20, "channels[0].levels");
+    }
+
+    #[test]
+    fn toml_errors_have_a_line() {
+        let bad = DEMO.replacen("frequency_hz", "frequency", 1);
+        let e = Profile::from_toml(Path::new("p.toml"), &bad).expect_err("unknown key");
+        assert!(e.to_string().starts_with("p.toml:"), "{e}");
+    }
+}
