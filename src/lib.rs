@@ -10,4 +10,5 @@ pub mod limb;
 pub mod model;
 pub mod profile;
 pub mod report;
+pub mod safety;
 pub mod task;
