@@ -45,6 +45,21 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
             args.test_episodes
         );
     }
+    let (fit_t, test_t) = (
+        fatigue_probe::time_only(&fit),
+        fatigue_probe::time_only(&test),
+    );
+    if let Some(baseline) = FatigueProbe::fit(&fit_t, args.lambda) {
+        let r2: Vec<String> = baseline
+            .r_squared(&test_t)
+            .iter()
+            .map(|r| format!("{r:.3}"))
+            .collect();
+        println!(
+            "baseline from elapsed time alone: R^2 {} on the unseen patients",
+            r2.join(", ")
+        );
+    }
     let path = args.policy.join("fatigue_probe.json");
     std::fs::write(&path, serde_json::to_string_pretty(&probe)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;

@@ -18,6 +18,24 @@ use crate::task::builtin::TaskName;
 pub struct Sample {
     pub hidden: Vec<f32>,
     pub fatigue: Vec<f64>,
+    /// Time since the episode started, s (for the time-only baseline).
+    pub time_s: f64,
+}
+
+/// The same samples with the elapsed time (and its square) in place of the hidden state: a
+/// baseline that knows only how long the patient has been stimulated.
+pub fn time_only(samples: &[Sample]) -> Vec<Sample> {
+    samples
+        .iter()
+        .map(|s| {
+            let t = (s.time_s / 180.0) as f32;
+            Sample {
+                hidden: vec![t, t * t],
+                fatigue: s.fatigue.clone(),
+                time_s: s.time_s,
+            }
+        })
+        .collect()
 }
 
 /// Runs the agent (mean actions) on `episodes` sampled patients with random targets and records
@@ -41,6 +59,7 @@ pub fn collect(agent: &Agent, episodes: usize, seed: u64) -> Result<Vec<Sample>,
             samples.push(Sample {
                 hidden: controller.hidden(),
                 fatigue: capacity.iter().map(|c| 1.0 - c).collect(),
+                time_s: observation.time_s,
             });
         }
     }
