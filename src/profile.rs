@@ -6,16 +6,24 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::hw::sciencemode::{Current, PulseWidth};
 use crate::input::{InputError, read_text};
 use crate::model::arm::{MuscleGroup, Plant};
 
 /// Levels in every intensity table (level 0, off, is implicit).
 pub const LEVELS: usize = 20;
 
-/// Device ranges of the RehaStim 1 (docs: sciencemode1): current 0..126 mA in 2 mA steps, pulse
-/// width 20..500 us, frequency up to the channel-list limits; FES at 20..50 Hz.
-const MAX_DEVICE_CURRENT_MA: u8 = 126;
-const PULSE_WIDTH_US: std::ops::RangeInclusive<u16> = 20..=500;
+/// The device's current and pulse-width ranges are the ScienceMode codec's (one definition);
+/// a level also needs a pulse, so a pulse width of 0 is refused here.
+fn device_current(ma: u8) -> bool {
+    Current::from_milliamps(ma).is_ok()
+}
+
+fn device_pulse_width(us: u16) -> bool {
+    us > 0 && PulseWidth::from_micros(us).is_ok()
+}
+
+/// Stimulation frequencies a profile may ask for (FES uses 20..50 Hz).
 const FREQUENCY_HZ: std::ops::RangeInclusive<f64> = 10.0..=100.0;
 
 /// One stimulation intensity: a (current, pulse width) pair.
@@ -119,13 +127,13 @@ impl Profile {
                 l.max_level
             ));
         }
-        if l.max_current_ma > MAX_DEVICE_CURRENT_MA || !l.max_current_ma.is_multiple_of(2) {
+        if !device_current(l.max_current_ma) {
             return Some(format!(
                 "limits.max_current_ma: must be even and at most 126 mA, got {}",
                 l.max_current_ma
             ));
         }
-        if !PULSE_WIDTH_US.contains(&l.max_pulse_width_us) {
+        if !device_pulse_width(l.max_pulse_width_us) {
             return Some(format!(
                 "limits.max_pulse_width_us: must be within 20..500 us, got {}",
                 l.max_pulse_width_us
@@ -180,7 +188,7 @@ impl Profile {
                         l.max_current_ma, level.current_ma
                     ));
                 }
-                if !PULSE_WIDTH_US.contains(&level.pulse_width_us)
+                if !device_pulse_width(level.pulse_width_us)
                     || level.pulse_width_us > l.max_pulse_width_us
                 {
                     return Some(format!(

@@ -28,6 +28,11 @@ fn fails_with(args: &[&str], expected: &str) {
     assert!(stderr.contains(expected), "{stderr}");
 }
 
+fn read_json(path: impl AsRef<Path>) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).expect("JSON file written");
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
@@ -143,8 +148,7 @@ fn eval_pid_writes_json_plot_and_series() {
         s(&series),
     ]);
     assert!(stdout.contains("RMSE"), "{stdout}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid JSON");
+    let report = read_json(&json);
     for key in [
         "rmse_deg",
         "mae_deg",
@@ -196,9 +200,7 @@ fn eval_reproduces_a_patient_file_exactly() {
             "--json",
             s(&json),
         ]);
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("JSON");
-        v
+        read_json(json)
     };
     let (a, b) = (run("a.json"), run("b.json"));
     assert_eq!(a["rmse_deg"], b["rmse_deg"]);
@@ -270,8 +272,7 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         s(&plot),
     ]);
     assert!(stdout.contains("rl       pid"), "{stdout}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("JSON");
+    let report = read_json(&json);
     for controller in ["rl", "pid"] {
         for key in [
             "rmse_deg",
