@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::profile::{Intensity, Profile};
 
 /// Why stimulation stopped.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum StopReason {
     EmergencyStop,
     AngleOutOfRange {
@@ -62,14 +62,14 @@ impl std::fmt::Display for StopReason {
 }
 
 /// Something the gate did.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SafetyEvent {
     /// A channel's level was lowered from what the controller asked.
     Limited {
         channel: usize,
         requested: u8,
         sent: u8,
-        why: &'static str,
+        why: String,
     },
     /// Stimulation stopped; it stays off until re-armed.
     Stopped(StopReason),
@@ -214,7 +214,7 @@ impl SafetyGate {
                     channel: c,
                     requested,
                     sent: level,
-                    why: "above the profile's max_level",
+                    why: "above the profile's max_level".into(),
                 });
             }
             let ceiling = self.levels[c].saturating_add(limits.max_rise_per_step);
@@ -223,7 +223,7 @@ impl SafetyGate {
                     channel: c,
                     requested,
                     sent: ceiling,
-                    why: "rise per step above max_rise_per_step",
+                    why: "rise per step above max_rise_per_step".into(),
                 });
                 level = ceiling;
             }

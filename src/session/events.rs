@@ -1,0 +1,121 @@
+//! What a session publishes, step by step: the one stream the recorder, the GUI and the learner
+//! consume. Every type here is plain data that serialises to JSON (the MCAP channels' messages).
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::arm::{MuscleGroup, Plant};
+use crate::profile::{Intensity, Profile};
+use crate::safety::SafetyEvent;
+use crate::task::metrics::Metrics;
+
+/// How a session was started: written once, at its start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionInfo {
+    pub profile: Profile,
+    pub plant: Plant,
+    pub channels: Vec<MuscleGroup>,
+    /// "pid" or "rl".
+    pub controller: String,
+    /// Folder of the policy used, for "rl".
+    pub policy: Option<std::path::PathBuf>,
+    /// True against the built-in simulated patient, false on a stimulator (real or emulated).
+    pub simulated: bool,
+    /// Task name or trajectory file.
+    pub task: String,
+    pub episodes: usize,
+    pub episode_s: f64,
+    pub rest_s: f64,
+    pub software_version: String,
+    /// Wall-clock start, Unix time in ns.
+    pub started_unix_ns: u64,
+}
+
+/// One control step: what was seen, asked and sent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepSample {
+    /// Session time, s (from the session's start, rests included).
+    pub time_s: f64,
+    pub episode: usize,
+    pub angle_deg: f64,
+    pub velocity_deg_s: f64,
+    pub target_deg: f64,
+    /// Controller output per channel, 0..1 (before the safety gate).
+    pub action: Vec<f64>,
+    /// Level sent per channel (0 = off), after the safety gate.
+    pub levels: Vec<u8>,
+    /// Intensity sent per channel (None = off).
+    pub intensities: Vec<Option<Intensity>>,
+    /// Estimated fatigue per channel, 0 (fresh) .. 1 (exhausted), where a probe exists.
+    pub estimated_fatigue: Option<Vec<f64>>,
+    /// True fatigue per channel (1 - force capacity), when the patient is simulated.
+    pub true_fatigue: Option<Vec<f64>>,
+    /// The GRU's hidden state, for the learning controller.
+    pub hidden: Option<Vec<f32>>,
+    /// Sensor sample to stimulator command, us.
+    pub latency_us: u64,
+    /// Deviation of this step's start from its scheduled time, us (0 in simulated time).
+    pub jitter_us: u64,
+}
+
+/// Why a session ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum EndReason {
+    /// Every episode ran.
+    Completed,
+    /// The clinician stopped it.
+    StoppedByUser,
+    /// The safety gate stopped stimulation; the reason as text.
+    Safety(String),
+    /// The rig failed (link lost, device error).
+    Fault(String),
+}
+
+/// A learner round between two episodes (online fine-tuning).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerUpdate {
+    pub after_episode: usize,
+    pub model_loss: f64,
+    pub critic_loss: f64,
+    pub alpha: f64,
+    pub transitions: i64,
+    pub learning_s: f64,
+}
+
+/// Everything a session publishes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SessionEvent {
+    Started(Box<SessionInfo>),
+    EpisodeStarted {
+        time_s: f64,
+        episode: usize,
+    },
+    Step(StepSample),
+    Safety {
+        time_s: f64,
+        event: SafetyEvent,
+    },
+    EpisodeEnded {
+        time_s: f64,
+        episode: usize,
+        metrics: Metrics,
+    },
+    RestStarted {
+        time_s: f64,
+        seconds: f64,
+    },
+    Learner {
+        time_s: f64,
+        update: LearnerUpdate,
+    },
+    /// Pause and resume by the clinician (stimulation is off while paused).
+    Paused {
+        time_s: f64,
+    },
+    Resumed {
+        time_s: f64,
+    },
+    Ended {
+        time_s: f64,
+        reason: EndReason,
+    },
+}

@@ -1,0 +1,6 @@
+//! Sessions: the one loop of the design, run against a simulated or a real patient.
+//!
+//! `rig` is what the loop drives (a limb behind the safety gate's pulses), `events` what it
+//! publishes (to the recorder, the GUI and the learner), `runner` the loop and its clock.
+pub mod events;
+pub mod rig;

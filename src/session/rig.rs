@@ -1,0 +1,57 @@
+//! What a session drives: a patient's limb, stimulated with the safety gate's pulses.
+//!
+//! Two kinds exist: the built-in simulated patient (pulses -> recruitment -> excitation) and the
+//! hardware rig (RehaStim 1 + IMU, real or emulated behind pseudo-terminals). The session loop
+//! never knows which it drives. Only the safety gate's decisions reach `apply`.
+
+use std::time::Instant;
+
+use crate::model::arm::MuscleGroup;
+use crate::profile::Intensity;
+
+/// The newest elbow reading a rig has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ElbowSample {
+    pub angle_deg: f64,
+    pub velocity_deg_s: f64,
+    /// When it arrived (hardware) or was computed (simulation).
+    pub received: Instant,
+    /// The sensor's own flags say its estimate is degraded (saturated gyro, disturbed accel).
+    pub degraded: bool,
+}
+
+/// Why a rig could not do what it was asked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigFault {
+    #[error("stimulator: {0}")]
+    Stimulator(String),
+    #[error("sensor: {0}")]
+    Sensor(String),
+    #[error("pulses for {got} channels, the rig has {expected}")]
+    ChannelCount { expected: usize, got: usize },
+}
+
+pub trait Rig: Send {
+    /// Muscle group on each channel, in the profile's channel order.
+    fn channels(&self) -> &[MuscleGroup];
+
+    /// Prepares stimulation (Channel List Mode initialisation on a RehaStim); nothing is
+    /// stimulated yet.
+    fn start(&mut self) -> Result<(), RigFault>;
+
+    /// The newest elbow sample, if any arrived yet.
+    fn sample(&mut self) -> Option<ElbowSample>;
+
+    /// Applies one control period's pulses (None = channel off). A simulated rig advances its
+    /// model by `period_s`; hardware sends an update and returns once it is acknowledged.
+    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault>;
+
+    /// Stops all stimulation (the ScienceMode Stop command). Must be safe to call at any time,
+    /// repeatedly, and after a fault.
+    fn stop(&mut self) -> Result<(), RigFault>;
+
+    /// Fatigue per channel (1 - force capacity) where it is known: in simulation.
+    fn true_fatigue(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
