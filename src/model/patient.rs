@@ -284,6 +284,30 @@ impl SimulatedPatient {
         })
     }
 
+    /// Applies `stimulation` (0..1 per channel) for `dt_s` seconds, any length (the emulator
+    /// advances in real-time slices; [`Limb::step`] is one control period).
+    pub fn advance(&mut self, stimulation: &[f64], dt_s: f64) -> Result<Observation, LimbFault> {
+        let expected = self.channels().len();
+        if stimulation.len() != expected {
+            return Err(LimbFault::ChannelCount {
+                expected,
+                got: stimulation.len(),
+            });
+        }
+        let excitation = self.excitation(stimulation);
+        self.arm.advance(&excitation, dt_s);
+        Ok(self.observe())
+    }
+
+    /// Stimulation (0..1, the share of the electrode's reach) that a pulse of `charge_nc`
+    /// recruits on `channel`, through the patient's recruitment curve.
+    pub fn stimulation_for_charge(&self, channel: usize, charge_nc: f64) -> f64 {
+        plant_channels(self.plant).get(channel).map_or(0.0, |g| {
+            let curve = &self.params.group(*g).recruitment;
+            curve.excitation(charge_nc) / curve.saturation
+        })
+    }
+
     /// Mean force capacity of a group's muscles, 0..1.
     pub fn group_capacity(&self, group: MuscleGroup) -> f64 {
         let state = self.arm.state();
@@ -311,16 +335,7 @@ impl Limb for SimulatedPatient {
     }
 
     fn step(&mut self, stimulation: &[f64]) -> Result<Observation, LimbFault> {
-        let expected = self.channels().len();
-        if stimulation.len() != expected {
-            return Err(LimbFault::ChannelCount {
-                expected,
-                got: stimulation.len(),
-            });
-        }
-        let excitation = self.excitation(stimulation);
-        self.arm.advance(&excitation, CONTROL_PERIOD_S);
-        Ok(self.observe())
+        self.advance(stimulation, CONTROL_PERIOD_S)
     }
 
     fn true_capacity(&self) -> Option<Vec<f64>> {
