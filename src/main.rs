@@ -26,6 +26,8 @@ enum Command {
     Curves(cli::curves::CurvesArgs),
     /// Fit a policy's fatigue estimate (hidden state -> fatigue) and score it on new patients.
     FatigueProbe(cli::probe::ProbeArgs),
+    /// A therapy session on the stimulator or the simulated patient, recorded to MCAP.
+    Session(Box<cli::session::SessionArgs>),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
     /// Throughput benchmarks.
@@ -58,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Curves(a) => cli::curves::run(&a),
         Command::FatigueProbe(a) => cli::probe::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
+        Command::Session(a) => cli::session::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
     match result {

@@ -10,6 +10,8 @@ use crate::hw::sciencemode::{Current, PulseWidth};
 use crate::input::{InputError, read_text};
 use crate::model::arm::{MuscleGroup, Plant};
 
+const DEMO_TOML: &str = include_str!("../profiles/demo.toml");
+
 /// Levels in every intensity table (level 0, off, is implicit).
 pub const LEVELS: usize = 20;
 
@@ -142,12 +144,13 @@ impl Profile {
         if l.max_rise_per_step == 0 {
             return Some("limits.max_rise_per_step: must be at least 1".into());
         }
-        if !(0.0..=130.0).contains(&l.elbow_min_deg)
-            || !(0.0..=130.0).contains(&l.elbow_max_deg)
+        // The joint moves 0..130 deg; a sensor reads a little past either end.
+        if !(-10.0..=140.0).contains(&l.elbow_min_deg)
+            || !(-10.0..=140.0).contains(&l.elbow_max_deg)
             || l.elbow_min_deg >= l.elbow_max_deg
         {
             return Some(format!(
-                "limits.elbow_min_deg/elbow_max_deg: need 0 <= min < max <= 130 deg, got {}..{}",
+                "limits.elbow_min_deg/elbow_max_deg: need -10 <= min < max <= 140 deg, got {}..{}",
                 l.elbow_min_deg, l.elbow_max_deg
             ));
         }
@@ -224,6 +227,13 @@ impl Profile {
         }
     }
 
+    /// The shipped demo patient (profiles/demo.toml, built in so the app and the tests always
+    /// have one).
+    pub fn demo() -> Self {
+        Self::from_toml(Path::new("profiles/demo.toml"), DEMO_TOML)
+            .expect("the shipped demo profile is valid (tested)")
+    }
+
     pub fn load(path: &Path) -> Result<Self, InputError> {
         Self::from_toml(path, &read_text(path)?)
     }
@@ -242,10 +252,8 @@ impl Profile {
 mod tests {
     use super::*;
 
-    const DEMO: &str = include_str!("../profiles/demo.toml");
-
     fn demo() -> Profile {
-        Profile::from_toml(Path::new("demo.toml"), DEMO).expect("the demo profile is valid")
+        Profile::demo()
     }
 
     fn refused(edit: impl FnOnce(&mut Profile), field: &str) {
@@ -306,7 +314,7 @@ mod tests {
 
     #[test]
     fn toml_errors_have_a_line() {
-        let bad = DEMO.replacen("frequency_hz", "frequency", 1);
+        let bad = DEMO_TOML.replacen("frequency_hz", "frequency", 1);
         let e = Profile::from_toml(Path::new("p.toml"), &bad).expect_err("unknown key");
         assert!(e.to_string().starts_with("p.toml:"), "{e}");
     }

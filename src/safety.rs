@@ -264,11 +264,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn demo() -> Profile {
-        Profile::from_toml(
-            std::path::Path::new("demo.toml"),
-            include_str!("../profiles/demo.toml"),
-        )
-        .expect("demo")
+        Profile::demo()
     }
 
     fn ok_sensor(angle_deg: f64) -> Option<SensorReading> {

@@ -2,8 +2,10 @@
 pub mod bench;
 pub mod curves;
 pub mod eval;
+pub mod hardware;
 pub mod patient_choice;
 pub mod probe;
+pub mod session;
 pub mod sim;
 pub mod train;
 pub mod tune;

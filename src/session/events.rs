@@ -51,8 +51,11 @@ pub struct StepSample {
     pub true_fatigue: Option<Vec<f64>>,
     /// The GRU's hidden state, for the learning controller.
     pub hidden: Option<Vec<f32>>,
-    /// Sensor sample to stimulator command, us.
+    /// From taking the newest sensor sample to the stimulator's acknowledgement of this step's
+    /// command, us.
     pub latency_us: u64,
+    /// Age of that sensor sample when it was taken, us (0..10 ms with a 100 Hz sensor).
+    pub sensor_age_us: u64,
     /// Deviation of this step's start from its scheduled time, us (0 in simulated time).
     pub jitter_us: u64,
 }
@@ -68,6 +71,18 @@ pub enum EndReason {
     Safety(String),
     /// The rig failed (link lost, device error).
     Fault(String),
+}
+
+/// Step latency and jitter over a session, us (p50 and p99 over its control steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    pub steps: usize,
+    pub latency_p50_us: u64,
+    pub latency_p99_us: u64,
+    pub jitter_p50_us: u64,
+    pub jitter_p99_us: u64,
+    pub sensor_age_p50_us: u64,
+    pub sensor_age_p99_us: u64,
 }
 
 /// A learner round between two episodes (online fine-tuning).
@@ -117,5 +132,6 @@ pub enum SessionEvent {
     Ended {
         time_s: f64,
         reason: EndReason,
+        timing: Timing,
     },
 }

@@ -2,5 +2,10 @@
 //!
 //! `rig` is what the loop drives (a limb behind the safety gate's pulses), `events` what it
 //! publishes (to the recorder, the GUI and the learner), `runner` the loop and its clock.
+pub mod clock;
+pub mod controller;
 pub mod events;
 pub mod rig;
+pub mod runner;
+pub mod simulated;
+pub mod timing;

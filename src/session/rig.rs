@@ -46,6 +46,10 @@ pub trait Rig: Send {
     /// model by `period_s`; hardware sends an update and returns once it is acknowledged.
     fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault>;
 
+    /// Lets one period pass with no stimulation (rests, pauses). A simulated rig advances its
+    /// model; on hardware time passes by itself.
+    fn idle(&mut self, _period_s: f64) {}
+
     /// Stops all stimulation (the ScienceMode Stop command). Must be safe to call at any time,
     /// repeatedly, and after a fault.
     fn stop(&mut self) -> Result<(), RigFault>;

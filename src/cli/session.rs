@@ -1,0 +1,197 @@
+//! `stimloop session`: a therapy session on the stimulator (real or emulated) or on the built-in
+//! simulated patient, recorded to MCAP.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use stimloop::profile::Profile;
+use stimloop::session::clock::Pace;
+use stimloop::session::events::{EndReason, SessionEvent};
+use stimloop::session::runner::{
+    ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+};
+use stimloop::task::builtin::TaskName;
+
+use super::eval::ControllerKind;
+use super::patient_choice::PatientChoice;
+
+#[derive(clap::Args, Debug)]
+pub struct SessionArgs {
+    /// Patient profile (TOML, see profiles/demo.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    pub profile: PathBuf,
+    /// Stimulator serial port (RehaStim 1, or the path `stimloop emulate` prints).
+    #[arg(
+        long,
+        value_name = "PORT",
+        requires = "sensor",
+        conflicts_with = "simulate"
+    )]
+    pub stimulator: Option<PathBuf>,
+    /// Elbow sensor serial port (the StimLoop IMU, or the emulator's).
+    #[arg(long, value_name = "PORT", requires = "stimulator")]
+    pub sensor: Option<PathBuf>,
+    /// Run on the built-in simulated patient instead of hardware.
+    #[arg(long, required_unless_present = "stimulator")]
+    pub simulate: bool,
+    #[command(flatten)]
+    pub patient: PatientChoice,
+    /// Which controller.
+    #[arg(long, value_enum, default_value = "pid")]
+    pub controller: ControllerKind,
+    /// Policy directory (from `stimloop train`), for --controller rl.
+    #[arg(long, value_name = "DIR", required_if_eq("controller", "rl"))]
+    pub policy: Option<PathBuf>,
+    /// Built-in task (default: random targets).
+    #[arg(long, value_enum, conflicts_with = "trajectory")]
+    pub task: Option<TaskName>,
+    /// Target trajectory CSV `t,target_deg`, repeated if shorter than an episode.
+    #[arg(long, value_name = "FILE.csv")]
+    pub trajectory: Option<PathBuf>,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: usize,
+    /// Length of each episode, s.
+    #[arg(long, default_value_t = 180.0)]
+    pub episode_s: f64,
+    /// Rest between episodes, s (stimulation off; the learning controller fine-tunes).
+    #[arg(long, default_value_t = 60.0)]
+    pub rest_s: f64,
+    /// Keep the learning controller's weights fixed.
+    #[arg(long)]
+    pub no_fine_tune: bool,
+    /// Run a simulated session in wall-clock time (hardware sessions always are).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Record the session to this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Print the outcome as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: &SessionArgs) -> Result<()> {
+    let profile = Profile::load(&args.profile)?;
+    let controller = match args.controller {
+        ControllerKind::Pid => ControllerChoice::Pid,
+        ControllerKind::Rl => ControllerChoice::Rl {
+            policy: args
+                .policy
+                .clone()
+                .context("--controller rl needs --policy DIR")?,
+        },
+    };
+    let task = match (&args.trajectory, args.task) {
+        (Some(path), _) => TaskChoice::Trajectory(path.clone()),
+        (None, task) => TaskChoice::Builtin(task.unwrap_or(TaskName::Random)),
+    };
+    if !(args.episode_s > 0.0 && args.rest_s >= 0.0 && args.episodes > 0) {
+        bail!("--episodes, --episode-s must be > 0 and --rest-s >= 0");
+    }
+    let hardware = args.stimulator.is_some();
+    let mut config = SessionConfig::new(profile, controller, task);
+    config.episodes = args.episodes;
+    config.episode_s = args.episode_s;
+    config.rest_s = args.rest_s;
+    config.fine_tune = !args.no_fine_tune;
+    config.pace = if hardware || args.realtime {
+        Pace::RealTime
+    } else {
+        Pace::AsFastAsPossible
+    };
+    config.record = args.record.clone();
+    config.seed = args.patient.seed;
+    let rig = match (&args.stimulator, &args.sensor) {
+        (Some(stimulator), Some(sensor)) => RigChoice::Other(super::hardware::open_rig(
+            &config.profile,
+            stimulator,
+            sensor,
+        )?),
+        _ => {
+            let mut rng = args.patient.rng();
+            RigChoice::Simulated {
+                patient: args.patient.params(&mut rng)?,
+            }
+        }
+    };
+    let session = SessionHandle::spawn(config, rig, || {})?;
+    super::hardware::stop_on_signals(session.emergency_stop())?;
+    for event in session.events() {
+        if !args.json {
+            print_event(&event);
+        }
+    }
+    let outcome = session.join()?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "reason": outcome.reason,
+                "episodes": outcome.episodes,
+                "timing": outcome.timing,
+            }))?
+        );
+    }
+    match outcome.reason {
+        EndReason::Completed | EndReason::StoppedByUser => Ok(()),
+        EndReason::Safety(why) => bail!("stimulation stopped: {why}"),
+        EndReason::Fault(why) => bail!("session failed: {why}"),
+    }
+}
+
+fn print_event(event: &SessionEvent) {
+    match event {
+        SessionEvent::Started(info) => println!(
+            "session: patient {}, {} controller, {} x {:.0} s episodes, task {}{}",
+            info.profile.id,
+            info.controller,
+            info.episodes,
+            info.episode_s,
+            info.task,
+            if info.simulated {
+                ", simulated patient"
+            } else {
+                ""
+            }
+        ),
+        SessionEvent::EpisodeEnded {
+            episode, metrics, ..
+        } => println!(
+            "episode {}: RMSE {:.2} deg (first half {:.2}, second half {:.2}), {} overshoots, mean stimulation {:.3}",
+            episode + 1,
+            metrics.rmse_deg,
+            metrics.rmse_first_half_deg,
+            metrics.rmse_second_half_deg,
+            metrics.overshoot_count,
+            metrics.mean_stimulation
+        ),
+        SessionEvent::RestStarted { seconds, .. } => println!("rest: {seconds:.0} s"),
+        SessionEvent::Learner { update, .. } => println!(
+            "fine-tuned after episode {}: GRU loss {:.4}, critic loss {:.4}, alpha {:.4}, {:.1} s",
+            update.after_episode + 1,
+            update.model_loss,
+            update.critic_loss,
+            update.alpha,
+            update.learning_s
+        ),
+        SessionEvent::Safety { time_s, event } => println!("safety at {time_s:.1} s: {event:?}"),
+        SessionEvent::Paused { time_s } => println!("paused at {time_s:.1} s"),
+        SessionEvent::Resumed { time_s } => println!("resumed at {time_s:.1} s"),
+        SessionEvent::Ended {
+            time_s,
+            reason,
+            timing,
+        } => println!(
+            "ended at {time_s:.1} s: {reason:?}\nstep latency p50 {} us, p99 {} us; jitter p50 {} us, p99 {} us; sensor age p50 {} us, p99 {} us ({} steps)",
+            timing.latency_p50_us,
+            timing.latency_p99_us,
+            timing.jitter_p50_us,
+            timing.jitter_p99_us,
+            timing.sensor_age_p50_us,
+            timing.sensor_age_p99_us,
+            timing.steps
+        ),
+        SessionEvent::EpisodeStarted { .. } | SessionEvent::Step(_) => {}
+    }
+}

@@ -1,0 +1,127 @@
+//! The session's clock: absolute 100 ms deadlines in real time (no drift: each deadline is
+//! `start + k * period`, never `last + period`), or no waiting at all in simulated time.
+//! Waiting wakes early for a command from the clinician and for the emergency stop.
+
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError};
+
+use crate::safety::EmergencyStop;
+
+/// How fast a session runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// Wall-clock control periods (real patients, live demos).
+    RealTime,
+    /// As fast as the computer goes (simulation only).
+    AsFastAsPossible,
+}
+
+/// What ended a wait.
+#[derive(Debug)]
+pub enum Wake<C> {
+    /// The next step is due; it started this late, us.
+    Tick {
+        jitter_us: u64,
+    },
+    Command(C),
+    EmergencyStop,
+}
+
+/// How often a wait checks the emergency-stop flag (pressed from a signal handler, which
+/// cannot send a message).
+const ESTOP_POLL: Duration = Duration::from_millis(5);
+
+pub struct Ticker {
+    pace: Pace,
+    period: Duration,
+    start: Instant,
+    ticks: u32,
+}
+
+impl Ticker {
+    pub fn new(pace: Pace, period_s: f64) -> Self {
+        Self {
+            pace,
+            period: Duration::from_secs_f64(period_s),
+            start: Instant::now(),
+            ticks: 0,
+        }
+    }
+
+    /// Waits for the next deadline, a command or the emergency stop. The first tick is due at
+    /// once.
+    pub fn wait<C>(&mut self, commands: &Receiver<C>, estop: &EmergencyStop) -> Wake<C> {
+        let deadline = self.start + self.period * self.ticks;
+        loop {
+            if estop.is_pressed() {
+                return Wake::EmergencyStop;
+            }
+            let now = Instant::now();
+            if self.pace == Pace::AsFastAsPossible || now >= deadline {
+                if let Ok(c) = commands.try_recv() {
+                    return Wake::Command(c);
+                }
+                self.ticks += 1;
+                let jitter_us = match self.pace {
+                    Pace::RealTime => now.duration_since(deadline).as_micros() as u64,
+                    Pace::AsFastAsPossible => 0,
+                };
+                return Wake::Tick { jitter_us };
+            }
+            match commands.recv_timeout((deadline - now).min(ESTOP_POLL)) {
+                Ok(c) => return Wake::Command(c),
+                Err(RecvTimeoutError::Timeout) => {}
+                // No one can send commands any more: keep the clock alone.
+                Err(RecvTimeoutError::Disconnected) => {
+                    std::thread::sleep((deadline - now).min(ESTOP_POLL));
+                }
+            }
+        }
+    }
+
+    /// Re-anchors the deadlines at now (after a pause, so the loop does not rush to catch up).
+    pub fn restart(&mut self) {
+        self.start = Instant::now();
+        self.ticks = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn real_time_ticks_keep_to_absolute_deadlines() {
+        let (_tx, rx) = crossbeam_channel::unbounded::<()>();
+        let estop =
+            crate::safety::SafetyGate::new(crate::profile::Profile::demo()).emergency_stop();
+        let mut ticker = Ticker::new(Pace::RealTime, 0.02);
+        let t0 = Instant::now();
+        for _ in 0..11 {
+            assert!(matches!(ticker.wait(&rx, &estop), Wake::Tick { .. }));
+            // Work that takes a varying part of the period must not accumulate as drift.
+            std::thread::sleep(Duration::from_millis(7));
+        }
+        let elapsed = t0.elapsed().as_secs_f64();
+        assert!(
+            (0.207..0.230).contains(&elapsed),
+            "10 periods took {elapsed} s"
+        );
+    }
+
+    #[test]
+    fn a_command_or_the_emergency_stop_ends_the_wait_early() {
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let estop =
+            crate::safety::SafetyGate::new(crate::profile::Profile::demo()).emergency_stop();
+        let mut ticker = Ticker::new(Pace::RealTime, 10.0);
+        assert!(matches!(ticker.wait(&rx, &estop), Wake::Tick { .. }));
+        tx.send(7).unwrap();
+        let t0 = Instant::now();
+        assert!(matches!(ticker.wait(&rx, &estop), Wake::Command(7)));
+        estop.press();
+        assert!(matches!(ticker.wait(&rx, &estop), Wake::EmergencyStop));
+        assert!(t0.elapsed() < Duration::from_millis(100));
+    }
+}

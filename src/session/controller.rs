@@ -1,0 +1,116 @@
+//! The controller a session runs: PID, or the learning controller with its trainer (for
+//! fine-tuning between episodes) and its fatigue probe (for the live fatigue estimate).
+
+use std::path::Path;
+
+use crate::control::Controller;
+use crate::control::pid::{Pid, PidGains};
+use crate::control::rl::agent::{Agent, AgentController, PolicyError};
+use crate::control::rl::fatigue_probe::FatigueProbe;
+use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
+use crate::limb::Observation;
+use crate::model::arm::Plant;
+use crate::task::episode::EpisodeLog;
+
+/// File of a policy folder holding its fatigue probe (written by `stimloop fatigue-probe`).
+pub const PROBE_FILE: &str = "fatigue_probe.json";
+
+pub enum SessionController {
+    Pid(Pid),
+    Rl {
+        trainer: Box<Trainer>,
+        probe: Option<FatigueProbe>,
+    },
+}
+
+impl SessionController {
+    pub fn pid(plant: Plant, channels: usize) -> Self {
+        Self::Pid(Pid::new(PidGains::tuned(plant), channels))
+    }
+
+    /// Loads a policy for `plant`; its fatigue probe too, where the folder has one.
+    pub fn rl(policy: &Path, plant: Plant, seed: u64) -> Result<Self, TrainError> {
+        let agent = Agent::load(policy, Some(plant))?;
+        let path = policy.join(PROBE_FILE);
+        let probe = match std::fs::read_to_string(&path) {
+            Ok(text) => Some(
+                serde_json::from_str(&text).map_err(|e| PolicyError::Manifest {
+                    path,
+                    message: e.to_string(),
+                })?,
+            ),
+            Err(_) => None,
+        };
+        Ok(Self::Rl {
+            trainer: Box::new(Trainer::from_agent(agent, seed)?),
+            probe,
+        })
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Pid(_) => "pid",
+            Self::Rl { .. } => "rl",
+        }
+    }
+
+    /// A controller for one episode (borrowing the policy's current weights).
+    pub fn episode(&mut self) -> EpisodeController<'_> {
+        match self {
+            Self::Pid(pid) => {
+                pid.reset();
+                EpisodeController::Pid(pid)
+            }
+            Self::Rl { trainer, probe } => EpisodeController::Rl {
+                controller: trainer.agent().controller(false),
+                probe: probe.as_ref(),
+            },
+        }
+    }
+
+    /// Fine-tunes on an episode just recorded; None for PID, which does not learn.
+    pub fn learner(&mut self) -> Option<&mut Trainer> {
+        match self {
+            Self::Pid(_) => None,
+            Self::Rl { trainer, .. } => Some(trainer),
+        }
+    }
+}
+
+/// Runs one round of fine-tuning (on the learner thread).
+pub fn fine_tune(trainer: &mut Trainer, log: &EpisodeLog) -> Result<LearnReport, TrainError> {
+    trainer.learn_from(log)
+}
+
+pub enum EpisodeController<'a> {
+    Pid(&'a mut Pid),
+    Rl {
+        controller: AgentController<'a>,
+        probe: Option<&'a FatigueProbe>,
+    },
+}
+
+impl EpisodeController<'_> {
+    pub fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+        match self {
+            Self::Pid(pid) => pid.act(observation, target_rad),
+            Self::Rl { controller, .. } => controller.act(observation, target_rad),
+        }
+    }
+
+    /// The GRU's hidden state after the last step (learning controller only).
+    pub fn hidden(&self) -> Option<Vec<f32>> {
+        match self {
+            Self::Pid(_) => None,
+            Self::Rl { controller, .. } => Some(controller.hidden()),
+        }
+    }
+
+    /// Estimated fatigue per channel, 0..1, where the policy has a probe.
+    pub fn estimated_fatigue(&self) -> Option<Vec<f64>> {
+        match self {
+            Self::Pid(_) => None,
+            Self::Rl { controller, probe } => probe.map(|p| p.estimate(&controller.hidden())),
+        }
+    }
+}

@@ -1,0 +1,660 @@
+//! The session loop: one implementation for the simulated patient and the real rig.
+//!
+//! Each 100 ms step: take the newest elbow sample, ask the controller, pass its output through
+//! the safety gate, apply the gate's pulses to the rig, publish what happened. Episodes alternate
+//! with rests; during a rest stimulation is off and the learner fine-tunes the controller on the
+//! episode just recorded, on its own thread, while the loop keeps watching the clock and the
+//! clinician's commands. Every way out of the loop (end, stop, e-stop, fault, panic) stops the
+//! rig: the rig sits in a guard whose drop sends Stop.
+
+use std::path::PathBuf;
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use crossbeam_channel::{Receiver, Sender};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::limb::{CONTROL_PERIOD_S, Observation};
+use crate::model::arm::{MuscleGroup, Plant};
+use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::profile::{LEVELS, Profile};
+use crate::safety::{EmergencyStop, SafetyGate, SensorReading, StopReason};
+use crate::task::builtin::TaskName;
+use crate::task::episode::{EpisodeLog, StepRecord};
+use crate::task::metrics::Metrics;
+use crate::task::trajectory::Trajectory;
+
+use super::clock::{Pace, Ticker, Wake};
+use super::controller::{SessionController, fine_tune};
+use super::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing};
+use super::rig::{Rig, RigFault};
+use super::simulated::SimulatedRig;
+use super::timing::TimingStats;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerChoice {
+    Pid,
+    Rl { policy: PathBuf },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskChoice {
+    Builtin(TaskName),
+    Trajectory(PathBuf),
+}
+
+impl TaskChoice {
+    fn label(&self) -> String {
+        match self {
+            TaskChoice::Builtin(t) => t.name().to_string(),
+            TaskChoice::Trajectory(p) => p.display().to_string(),
+        }
+    }
+}
+
+/// Everything a session needs to know before it starts.
+#[derive(Debug, Clone)]
+pub struct SessionConfig {
+    pub profile: Profile,
+    pub controller: ControllerChoice,
+    pub task: TaskChoice,
+    pub episodes: usize,
+    /// Length of each episode, s (the task's targets repeat if it is shorter).
+    pub episode_s: f64,
+    /// Rest between episodes, s (stimulation off; fine-tuning runs).
+    pub rest_s: f64,
+    /// Fine-tune the learning controller during rests.
+    pub fine_tune: bool,
+    pub pace: Pace,
+    pub record: Option<PathBuf>,
+    /// Seeds the random task's targets and the learner.
+    pub seed: u64,
+}
+
+impl SessionConfig {
+    /// A simulated or real session of `episodes` 3-minute episodes with 1-minute rests.
+    pub fn new(profile: Profile, controller: ControllerChoice, task: TaskChoice) -> Self {
+        Self {
+            profile,
+            controller,
+            task,
+            episodes: 1,
+            episode_s: 180.0,
+            rest_s: 60.0,
+            fine_tune: true,
+            pace: Pace::RealTime,
+            record: None,
+            seed: 0,
+        }
+    }
+}
+
+/// Which patient the session drives.
+pub enum RigChoice {
+    /// The built-in simulated patient, starting at rest.
+    Simulated { patient: PatientParams },
+    /// Any other rig: the RehaStim 1 + IMU (real or emulated).
+    Other(Box<dyn Rig>),
+}
+
+/// What the clinician can ask of a running session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionCommand {
+    Pause,
+    Resume,
+    Stop,
+    /// Wakes the loop at once after the emergency stop was pressed.
+    Wake,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("profile {0}")]
+    Profile(String),
+    #[error(transparent)]
+    Input(#[from] crate::input::InputError),
+    #[error("controller: {0}")]
+    Controller(String),
+    #[error("the session thread failed: {0}")]
+    Thread(String),
+}
+
+/// How a session went.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionOutcome {
+    pub reason: EndReason,
+    pub episodes: Vec<Metrics>,
+    pub timing: Timing,
+}
+
+/// A session running on its own thread.
+pub struct SessionHandle {
+    events: Receiver<SessionEvent>,
+    commands: Sender<SessionCommand>,
+    estop: EmergencyStop,
+    thread: Option<JoinHandle<Result<SessionOutcome, SessionError>>>,
+}
+
+impl SessionHandle {
+    /// Checks the configuration and starts the session thread; `wake` is called after every
+    /// event (the GUI's `request_repaint`).
+    pub fn spawn(
+        config: SessionConfig,
+        rig: RigChoice,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<Self, SessionError> {
+        if let Some(problem) = config.profile.problem() {
+            return Err(SessionError::Profile(problem));
+        }
+        let trajectory = match &config.task {
+            TaskChoice::Builtin(_) => None,
+            TaskChoice::Trajectory(path) => Some(Trajectory::load_csv(path)?),
+        };
+        let plant = config.profile.plant;
+        let rig: Box<dyn Rig> =
+            match rig {
+                RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
+                    SimulatedPatient::new(plant, patient, rest_angle(plant), true),
+                )),
+                RigChoice::Other(rig) => rig,
+            };
+        if rig.channels() != crate::model::patient::plant_channels(plant) {
+            return Err(SessionError::Profile(format!(
+                "channels: the rig drives {:?}, the profile's plant needs {:?}",
+                rig.channels(),
+                crate::model::patient::plant_channels(plant)
+            )));
+        }
+        let gate = SafetyGate::new(config.profile.clone());
+        let estop = gate.emergency_stop();
+        let (event_tx, events) = crossbeam_channel::unbounded();
+        let (commands, command_rx) = crossbeam_channel::unbounded();
+        let publisher = Publisher::new(event_tx, Box::new(wake));
+        let thread = std::thread::Builder::new()
+            .name("session".into())
+            .spawn(move || {
+                let session = Session {
+                    config,
+                    trajectory,
+                    gate,
+                    rig: StopOnDrop(rig),
+                    commands: command_rx,
+                    out: publisher,
+                    clock_start: Instant::now(),
+                    simulated_s: 0.0,
+                };
+                session.run()
+            })
+            .map_err(|e| SessionError::Thread(e.to_string()))?;
+        Ok(Self {
+            events,
+            commands,
+            estop,
+            thread: Some(thread),
+        })
+    }
+
+    pub fn events(&self) -> &Receiver<SessionEvent> {
+        &self.events
+    }
+
+    /// The emergency stop, to press from any thread.
+    pub fn emergency_stop(&self) -> EmergencyStop {
+        self.estop.clone()
+    }
+
+    /// Presses the emergency stop and wakes the loop at once.
+    pub fn press_emergency_stop(&self) {
+        self.estop.press();
+        let _ = self.commands.send(SessionCommand::Wake);
+    }
+
+    pub fn pause(&self) {
+        let _ = self.commands.send(SessionCommand::Pause);
+    }
+
+    pub fn resume(&self) {
+        let _ = self.commands.send(SessionCommand::Resume);
+    }
+
+    pub fn stop(&self) {
+        let _ = self.commands.send(SessionCommand::Stop);
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
+    }
+
+    /// Waits for the end of the session.
+    pub fn join(mut self) -> Result<SessionOutcome, SessionError> {
+        self.wait()
+    }
+
+    fn wait(&mut self) -> Result<SessionOutcome, SessionError> {
+        let thread = self
+            .thread
+            .take()
+            .ok_or_else(|| SessionError::Thread("already joined".into()))?;
+        thread.join().map_err(|_| {
+            SessionError::Thread("the session thread panicked (the rig was stopped)".into())
+        })?
+    }
+}
+
+impl Drop for SessionHandle {
+    /// A handle dropped (window closed, caller gone) stops its session.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            self.stop();
+            let _ = self.wait();
+        }
+    }
+}
+
+/// Sends events to every subscriber and wakes the GUI.
+struct Publisher {
+    sinks: Vec<Sender<SessionEvent>>,
+    wake: Box<dyn Fn() + Send>,
+}
+
+impl Publisher {
+    fn new(sink: Sender<SessionEvent>, wake: Box<dyn Fn() + Send>) -> Self {
+        Self {
+            sinks: vec![sink],
+            wake,
+        }
+    }
+
+    fn send(&self, event: SessionEvent) {
+        for sink in &self.sinks {
+            // A subscriber that went away (GUI closed) must not stop the session.
+            let _ = sink.send(event.clone());
+        }
+        (self.wake)();
+    }
+}
+
+/// Holds the rig; dropping it (on any way out, unwinding included) stops stimulation.
+struct StopOnDrop(Box<dyn Rig>);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        if let Err(e) = self.0.stop() {
+            tracing::error!("stopping the stimulator on the way out failed: {e}");
+        }
+    }
+}
+
+struct Session {
+    config: SessionConfig,
+    trajectory: Option<Trajectory>,
+    gate: SafetyGate,
+    rig: StopOnDrop,
+    commands: Receiver<SessionCommand>,
+    out: Publisher,
+    clock_start: Instant,
+    simulated_s: f64,
+}
+
+/// How an episode or a rest ended, when not by running its course.
+enum Interrupt {
+    End(EndReason),
+}
+
+impl Session {
+    /// Session time: the wall clock in real time, the periods simulated otherwise.
+    fn now_s(&self) -> f64 {
+        match self.config.pace {
+            Pace::RealTime => self.clock_start.elapsed().as_secs_f64(),
+            Pace::AsFastAsPossible => self.simulated_s,
+        }
+    }
+
+    fn run(mut self) -> Result<SessionOutcome, SessionError> {
+        let plant = self.config.profile.plant;
+        let channels = self.rig.0.channels().to_vec();
+        let mut controller = match &self.config.controller {
+            ControllerChoice::Pid => Ok(SessionController::pid(plant, channels.len())),
+            ControllerChoice::Rl { policy } => {
+                SessionController::rl(policy, plant, self.config.seed)
+                    .map_err(|e| SessionError::Controller(e.to_string()))
+            }
+        };
+        self.out
+            .send(SessionEvent::Started(Box::new(self.info(plant, &channels))));
+        let mut ticker = Ticker::new(self.config.pace, CONTROL_PERIOD_S);
+        let mut timing = TimingStats::default();
+        let mut episodes = Vec::new();
+        let reason = match controller.as_mut() {
+            Err(e) => EndReason::Fault(e.to_string()),
+            Ok(controller) => self
+                .run_episodes(controller, &mut ticker, &mut timing, &mut episodes)
+                .unwrap_or_else(|Interrupt::End(reason)| reason),
+        };
+        // Stop before anything else, then tell everyone.
+        if self.gate.stop_reason().is_none() {
+            self.publish_stop(StopReason::SessionEnded);
+        }
+        let stopped = self.rig.0.stop();
+        let reason = match (reason, stopped) {
+            (EndReason::Completed | EndReason::StoppedByUser, Err(e)) => {
+                EndReason::Fault(format!("sending Stop at the end: {e}"))
+            }
+            (reason, _) => reason,
+        };
+        let timing = timing.summary();
+        self.out.send(SessionEvent::Ended {
+            time_s: self.now_s(),
+            reason: reason.clone(),
+            timing,
+        });
+        controller?;
+        Ok(SessionOutcome {
+            reason,
+            episodes,
+            timing,
+        })
+    }
+
+    fn info(&self, plant: Plant, channels: &[MuscleGroup]) -> SessionInfo {
+        let c = &self.config;
+        SessionInfo {
+            profile: c.profile.clone(),
+            plant,
+            channels: channels.to_vec(),
+            controller: match c.controller {
+                ControllerChoice::Pid => "pid".into(),
+                ControllerChoice::Rl { .. } => "rl".into(),
+            },
+            policy: match &c.controller {
+                ControllerChoice::Pid => None,
+                ControllerChoice::Rl { policy } => Some(policy.clone()),
+            },
+            simulated: self.rig.0.true_fatigue().is_some(),
+            task: c.task.label(),
+            episodes: c.episodes,
+            episode_s: c.episode_s,
+            rest_s: c.rest_s,
+            software_version: env!("CARGO_PKG_VERSION").into(),
+            started_unix_ns: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64),
+        }
+    }
+
+    fn publish_stop(&mut self, reason: StopReason) {
+        let decision = self.gate.stop(reason);
+        let time_s = self.now_s();
+        for event in decision.events {
+            self.out.send(SessionEvent::Safety { time_s, event });
+        }
+    }
+
+    fn trajectory(&self, episode: usize) -> Trajectory {
+        match (&self.trajectory, &self.config.task) {
+            (Some(t), _) => t.clone(),
+            (None, TaskChoice::Builtin(task)) => {
+                let mut rng =
+                    ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_add(episode as u64));
+                task.trajectory(self.config.profile.plant, &mut rng)
+            }
+            // Loaded in `spawn`.
+            (None, TaskChoice::Trajectory(_)) => Trajectory::from_degrees(&[(0.0, 0.0)]),
+        }
+    }
+
+    fn run_episodes(
+        &mut self,
+        controller: &mut SessionController,
+        ticker: &mut Ticker,
+        timing: &mut TimingStats,
+        episodes: &mut Vec<Metrics>,
+    ) -> Result<EndReason, Interrupt> {
+        for episode in 0..self.config.episodes {
+            if let Err(e) = self.rig.0.start() {
+                return Err(self.fault(e));
+            }
+            ticker.restart();
+            let log = self.run_episode(episode, controller, ticker, timing)?;
+            let metrics = log.metrics();
+            episodes.push(metrics);
+            self.out.send(SessionEvent::EpisodeEnded {
+                time_s: self.now_s(),
+                episode,
+                metrics,
+            });
+            if episode + 1 < self.config.episodes {
+                if let Err(e) = self.rig.0.stop() {
+                    return Err(self.fault(e));
+                }
+                self.rest(episode, &log, controller, ticker)?;
+            }
+        }
+        Ok(EndReason::Completed)
+    }
+
+    fn fault(&mut self, fault: RigFault) -> Interrupt {
+        let why = fault.to_string();
+        self.publish_stop(StopReason::Stimulator(why.clone()));
+        Interrupt::End(EndReason::Fault(why))
+    }
+
+    /// Handles a wake that is not a tick; returns the end it causes, if any.
+    fn command(&mut self, wake: Wake<SessionCommand>, paused: &mut bool) -> Option<EndReason> {
+        match wake {
+            Wake::Tick { .. } | Wake::Command(SessionCommand::Wake) => None,
+            Wake::EmergencyStop => {
+                self.publish_stop(StopReason::EmergencyStop);
+                Some(EndReason::Safety(StopReason::EmergencyStop.to_string()))
+            }
+            Wake::Command(SessionCommand::Stop) => Some(EndReason::StoppedByUser),
+            Wake::Command(SessionCommand::Pause) => {
+                if !*paused {
+                    *paused = true;
+                    self.out.send(SessionEvent::Paused {
+                        time_s: self.now_s(),
+                    });
+                }
+                None
+            }
+            Wake::Command(SessionCommand::Resume) => {
+                if *paused {
+                    *paused = false;
+                    self.out.send(SessionEvent::Resumed {
+                        time_s: self.now_s(),
+                    });
+                }
+                None
+            }
+        }
+    }
+
+    fn run_episode(
+        &mut self,
+        episode: usize,
+        controller: &mut SessionController,
+        ticker: &mut Ticker,
+        timing: &mut TimingStats,
+    ) -> Result<EpisodeLog, Interrupt> {
+        let trajectory = self.trajectory(episode);
+        let steps = (self.config.episode_s / CONTROL_PERIOD_S).round() as usize;
+        let channels = self.rig.0.channels().to_vec();
+        let mut control = controller.episode();
+        let first = self.rig.0.sample();
+        let mut log = EpisodeLog {
+            channels: channels.clone(),
+            initial_angle_rad: first.map_or(0.0, |s| s.angle_deg.to_radians()),
+            initial_velocity_rad_s: first.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
+            records: Vec::with_capacity(steps),
+        };
+        self.out.send(SessionEvent::EpisodeStarted {
+            time_s: self.now_s(),
+            episode,
+        });
+        let mut paused = false;
+        let mut k = 0;
+        while k < steps {
+            let wake = ticker.wait(&self.commands, &self.gate.emergency_stop());
+            let jitter_us = match wake {
+                Wake::Tick { jitter_us } => jitter_us,
+                other => {
+                    let was_paused = paused;
+                    if let Some(end) = self.command(other, &mut paused) {
+                        return Err(Interrupt::End(end));
+                    }
+                    if paused && !was_paused {
+                        self.rig.0.stop().map_err(|e| self.fault(e))?;
+                    } else if was_paused && !paused {
+                        self.rig.0.start().map_err(|e| self.fault(e))?;
+                        ticker.restart();
+                    }
+                    continue;
+                }
+            };
+            self.simulated_s += CONTROL_PERIOD_S;
+            if paused {
+                self.rig.0.idle(CONTROL_PERIOD_S);
+                continue;
+            }
+            let taken = Instant::now();
+            let sample = self.rig.0.sample();
+            let t = k as f64 * CONTROL_PERIOD_S;
+            let target = trajectory.target_at(t % trajectory.duration().max(CONTROL_PERIOD_S));
+            let observation = Observation {
+                time_s: t,
+                angle_rad: sample.map_or(0.0, |s| s.angle_deg.to_radians()),
+                velocity_rad_s: sample.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
+            };
+            let action = control.act(&observation, target);
+            let sensor_age_us = sample.map_or(u64::MAX, |s| {
+                taken.saturating_duration_since(s.received).as_micros() as u64
+            });
+            let reading = sample.map(|s| SensorReading {
+                angle_deg: s.angle_deg,
+                age_ms: sensor_age_us / 1000,
+            });
+            let decision = self.gate.step(&action, reading, CONTROL_PERIOD_S);
+            let time_s = self.now_s();
+            for event in decision.events.iter().cloned() {
+                self.out.send(SessionEvent::Safety { time_s, event });
+            }
+            if decision.stopped {
+                let why = self
+                    .gate
+                    .stop_reason()
+                    .map_or_else(|| "stopped".to_string(), ToString::to_string);
+                return Err(Interrupt::End(EndReason::Safety(why)));
+            }
+            if let Err(e) = self.rig.0.apply(&decision.intensities, CONTROL_PERIOD_S) {
+                return Err(self.fault(e));
+            }
+            let latency_us = taken.elapsed().as_micros() as u64;
+            timing.add(latency_us, jitter_us, sensor_age_us);
+            let applied: Vec<f64> = decision
+                .levels
+                .iter()
+                .map(|&l| f64::from(l) / LEVELS as f64)
+                .collect();
+            let after = self.rig.0.sample();
+            let true_fatigue = self.rig.0.true_fatigue();
+            // The simulated rig's sample after `apply` is the end of this period; the next
+            // step's sample is the same on hardware (the newest one).
+            if let Some(a) = after {
+                log.records.push(StepRecord {
+                    time_s: t + CONTROL_PERIOD_S,
+                    target_rad: target,
+                    angle_rad: a.angle_deg.to_radians(),
+                    velocity_rad_s: a.velocity_deg_s.to_radians(),
+                    stimulation: applied,
+                    capacity: true_fatigue
+                        .as_ref()
+                        .map(|f| f.iter().map(|f| 1.0 - f).collect()),
+                });
+            }
+            self.out.send(SessionEvent::Step(StepSample {
+                time_s,
+                episode,
+                angle_deg: observation.angle_rad.to_degrees(),
+                velocity_deg_s: observation.velocity_rad_s.to_degrees(),
+                target_deg: target.to_degrees(),
+                action,
+                levels: decision.levels,
+                intensities: decision.intensities,
+                estimated_fatigue: control.estimated_fatigue(),
+                true_fatigue,
+                hidden: control.hidden(),
+                latency_us,
+                sensor_age_us,
+                jitter_us,
+            }));
+            k += 1;
+        }
+        Ok(log)
+    }
+
+    /// A rest: stimulation off for `rest_s`, the learner fine-tuning meanwhile.
+    fn rest(
+        &mut self,
+        episode: usize,
+        log: &EpisodeLog,
+        controller: &mut SessionController,
+        ticker: &mut Ticker,
+    ) -> Result<(), Interrupt> {
+        self.out.send(SessionEvent::RestStarted {
+            time_s: self.now_s(),
+            seconds: self.config.rest_s,
+        });
+        ticker.restart();
+        let steps = (self.config.rest_s / CONTROL_PERIOD_S).round() as usize;
+        let learner = if self.config.fine_tune {
+            controller.learner()
+        } else {
+            None
+        };
+        std::thread::scope(|scope| {
+            let learning = learner.map(|trainer| {
+                std::thread::Builder::new()
+                    .name("learner".into())
+                    .spawn_scoped(scope, move || {
+                        crate::control::rl::trainer::use_one_torch_thread();
+                        fine_tune(trainer, log)
+                    })
+            });
+            let mut paused = false;
+            let mut interrupted = None;
+            let mut k = 0;
+            while k < steps && interrupted.is_none() {
+                match ticker.wait(&self.commands, &self.gate.emergency_stop()) {
+                    Wake::Tick { .. } => {
+                        self.simulated_s += CONTROL_PERIOD_S;
+                        self.rig.0.idle(CONTROL_PERIOD_S);
+                        k += 1;
+                    }
+                    other => interrupted = self.command(other, &mut paused).map(Interrupt::End),
+                }
+            }
+            // The learner finishes its round even when the session ends (it cannot be cut short).
+            match learning {
+                Some(Ok(handle)) => match handle.join() {
+                    Ok(Ok(report)) => self.out.send(SessionEvent::Learner {
+                        time_s: self.now_s(),
+                        update: LearnerUpdate {
+                            after_episode: episode,
+                            model_loss: report.model_loss,
+                            critic_loss: report.sac.critic_loss,
+                            alpha: report.sac.alpha,
+                            transitions: report.transitions,
+                            learning_s: report.learning_s,
+                        },
+                    }),
+                    Ok(Err(e)) => tracing::warn!("fine-tuning failed, weights kept: {e}"),
+                    Err(_) => tracing::warn!("the learner panicked, weights kept"),
+                },
+                Some(Err(e)) => tracing::warn!("no learner thread: {e}"),
+                None => {}
+            }
+            interrupted.map_or(Ok(()), Err)
+        })
+    }
+}

@@ -1,0 +1,371 @@
+//! The session loop on the simulated patient: episodes and rests, the safety gate between the
+//! controller and the rig, fine-tuning between episodes, and Stop on every way out. (The same loop
+//! against the emulated RehaStim and IMU is tested in tests/hardware_session.rs.)
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use stimloop::model::arm::{MuscleGroup, Plant};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::profile::{Intensity, Profile};
+use stimloop::safety::{SafetyEvent, StopReason};
+use stimloop::session::clock::Pace;
+use stimloop::session::events::{EndReason, SessionEvent, StepSample};
+use stimloop::session::rig::{ElbowSample, Rig, RigFault};
+use stimloop::session::runner::{
+    ControllerChoice, RigChoice, SessionConfig, SessionError, SessionHandle, TaskChoice,
+};
+use stimloop::session::simulated::SimulatedRig;
+use stimloop::task::builtin::TaskName;
+
+fn config(episodes: usize, episode_s: f64, rest_s: f64) -> SessionConfig {
+    let mut c = SessionConfig::new(
+        Profile::demo(),
+        ControllerChoice::Pid,
+        TaskChoice::Builtin(TaskName::Random),
+    );
+    c.episodes = episodes;
+    c.episode_s = episode_s;
+    c.rest_s = rest_s;
+    c.pace = Pace::AsFastAsPossible;
+    c
+}
+
+fn steps(events: &[SessionEvent]) -> Vec<&StepSample> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect()
+}
+
+fn ended(events: &[SessionEvent]) -> &EndReason {
+    match events.last() {
+        Some(SessionEvent::Ended { reason, .. }) => reason,
+        other => panic!("the last event is not Ended: {other:?}"),
+    }
+}
+
+/// What a rig was asked to do, and faults to inject into a real simulated rig.
+#[derive(Default)]
+struct Script {
+    calls: Vec<String>,
+    fail_apply_at: Option<usize>,
+    panic_apply_at: Option<usize>,
+    silent_after: Option<usize>,
+}
+
+struct Watched {
+    inner: SimulatedRig,
+    script: Arc<Mutex<Script>>,
+    applied: usize,
+}
+
+fn watched(script: Script) -> (Box<dyn Rig>, Arc<Mutex<Script>>) {
+    let script = Arc::new(Mutex::new(script));
+    let patient = SimulatedPatient::new(
+        Plant::VerticalArm,
+        PatientParams::typical(),
+        rest_angle(Plant::VerticalArm),
+        true,
+    );
+    let rig = Watched {
+        inner: SimulatedRig::new(patient),
+        script: script.clone(),
+        applied: 0,
+    };
+    (Box::new(rig), script)
+}
+
+impl Rig for Watched {
+    fn channels(&self) -> &[MuscleGroup] {
+        self.inner.channels()
+    }
+    fn start(&mut self) -> Result<(), RigFault> {
+        self.script.lock().unwrap().calls.push("start".into());
+        self.inner.start()
+    }
+    fn sample(&mut self) -> Option<ElbowSample> {
+        let silent_after = self.script.lock().unwrap().silent_after;
+        let mut s = self.inner.sample()?;
+        if let Some(n) = silent_after.filter(|n| self.applied >= *n) {
+            // The sensor went silent: its newest sample ages one control period per step.
+            let stale_steps = (self.applied - n + 1) as u32;
+            s.received -= Duration::from_millis(100) * stale_steps;
+        }
+        Some(s)
+    }
+    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault> {
+        let (fail, panic) = {
+            let mut s = self.script.lock().unwrap();
+            s.calls.push("apply".into());
+            (s.fail_apply_at, s.panic_apply_at)
+        };
+        if fail == Some(self.applied) {
+            return Err(RigFault::Stimulator(
+                "no acknowledgement within 50 ms".into(),
+            ));
+        }
+        if panic == Some(self.applied) {
+            panic!("injected panic in the rig");
+        }
+        self.applied += 1;
+        self.inner.apply(pulses, period_s)
+    }
+    fn idle(&mut self, period_s: f64) {
+        self.inner.idle(period_s);
+    }
+    fn stop(&mut self) -> Result<(), RigFault> {
+        self.script.lock().unwrap().calls.push("stop".into());
+        self.inner.stop()
+    }
+    fn true_fatigue(&self) -> Option<Vec<f64>> {
+        self.inner.true_fatigue()
+    }
+}
+
+fn run(
+    config: SessionConfig,
+    rig: RigChoice,
+) -> (Vec<SessionEvent>, Result<EndReason, SessionError>) {
+    let session = SessionHandle::spawn(config, rig, || {}).unwrap();
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    let outcome = session.join().map(|o| o.reason);
+    (events, outcome)
+}
+
+#[test]
+fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
+    let (events, outcome) = run(
+        config(2, 20.0, 5.0),
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    assert!(matches!(events[0], SessionEvent::Started(_)));
+    let kinds: Vec<&str> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::EpisodeStarted { .. } => Some("episode"),
+            SessionEvent::EpisodeEnded { .. } => Some("end"),
+            SessionEvent::RestStarted { .. } => Some("rest"),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(kinds, ["episode", "end", "rest", "episode", "end"]);
+    let steps = steps(&events);
+    assert_eq!(steps.len(), 400);
+    // The second episode starts after 20 s of episode and 5 s of rest, in session time.
+    assert!(
+        (steps[200].time_s - 25.1).abs() < 1e-6,
+        "{}",
+        steps[200].time_s
+    );
+    let profile = Profile::demo();
+    let mut previous = 0u8;
+    for s in &steps {
+        let level = s.levels[0];
+        assert!(level <= profile.limits.max_level);
+        assert!(level <= previous + profile.limits.max_rise_per_step || s.time_s == 25.1);
+        let sent = s.intensities[0];
+        assert_eq!(sent, profile.intensity(0, f64::from(level) / 20.0));
+        assert!(s.true_fatigue.is_some() && s.estimated_fatigue.is_none());
+        previous = level;
+    }
+    let max_angle = steps.iter().map(|s| s.angle_deg).fold(0.0, f64::max);
+    assert!(max_angle > 40.0, "the arm hardly moved: {max_angle}");
+    let metrics: Vec<f64> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::EpisodeEnded { metrics, .. } => Some(metrics.rmse_deg),
+            _ => None,
+        })
+        .collect();
+    assert!(metrics.iter().all(|r| *r < 25.0), "{metrics:?}");
+}
+
+#[test]
+fn the_emergency_stop_ends_stimulation_at_once_from_another_thread() {
+    let (rig, script) = watched(Script::default());
+    let mut c = config(1, 60.0, 0.0);
+    c.pace = Pace::RealTime;
+    let session = SessionHandle::spawn(c, RigChoice::Other(rig), || {}).unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    let pressed = Instant::now();
+    let estop = session.emergency_stop();
+    std::thread::spawn(move || estop.press()).join().unwrap();
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    assert!(pressed.elapsed() < Duration::from_millis(200));
+    assert_eq!(
+        *ended(&events),
+        EndReason::Safety(StopReason::EmergencyStop.to_string())
+    );
+    assert!(events.iter().any(|e| matches!(
+        e,
+        SessionEvent::Safety {
+            event: SafetyEvent::Stopped(StopReason::EmergencyStop),
+            ..
+        }
+    )));
+    let calls = script.lock().unwrap().calls.clone();
+    assert_eq!(calls.last().map(String::as_str), Some("stop"));
+    let applies = calls.iter().filter(|c| *c == "apply").count();
+    assert!((8..=12).contains(&applies), "{applies} steps in ~1 s");
+    session.join().unwrap();
+}
+
+#[test]
+fn a_stimulator_fault_stops_and_is_reported() {
+    let (rig, script) = watched(Script {
+        fail_apply_at: Some(30),
+        ..Script::default()
+    });
+    let (events, outcome) = run(config(1, 20.0, 0.0), RigChoice::Other(rig));
+    let reason = outcome.unwrap();
+    assert!(matches!(&reason, EndReason::Fault(why) if why.contains("no acknowledgement")));
+    assert_eq!(steps(&events).len(), 30);
+    assert!(events.iter().any(|e| matches!(
+        e,
+        SessionEvent::Safety {
+            event: SafetyEvent::Stopped(StopReason::Stimulator(_)),
+            ..
+        }
+    )));
+    assert_eq!(script.lock().unwrap().calls.last().unwrap(), "stop");
+}
+
+#[test]
+fn a_silent_sensor_stops_within_the_watchdog_time() {
+    let (rig, script) = watched(Script {
+        silent_after: Some(20),
+        ..Script::default()
+    });
+    let (events, outcome) = run(config(1, 20.0, 0.0), RigChoice::Other(rig));
+    let reason = outcome.unwrap();
+    assert!(matches!(&reason, EndReason::Safety(why) if why.contains("no fresh sensor sample")));
+    // Ages 100, 200, 300 ms pass; 400 ms trips the 300 ms watchdog before a 24th pulse.
+    assert_eq!(steps(&events).len(), 23);
+    assert_eq!(script.lock().unwrap().calls.last().unwrap(), "stop");
+}
+
+#[test]
+fn a_panic_on_the_session_thread_still_stops_the_rig() {
+    let (rig, script) = watched(Script {
+        panic_apply_at: Some(10),
+        ..Script::default()
+    });
+    let (_events, outcome) = run(config(1, 20.0, 0.0), RigChoice::Other(rig));
+    assert!(matches!(outcome, Err(SessionError::Thread(_))));
+    assert_eq!(script.lock().unwrap().calls.last().unwrap(), "stop");
+}
+
+#[test]
+fn pause_turns_stimulation_off_and_resume_goes_on() {
+    let (rig, script) = watched(Script::default());
+    let mut c = config(1, 1.0, 0.0);
+    c.pace = Pace::RealTime;
+    let session = SessionHandle::spawn(c, RigChoice::Other(rig), || {}).unwrap();
+    std::thread::sleep(Duration::from_millis(350));
+    session.pause();
+    std::thread::sleep(Duration::from_millis(400));
+    let calls_while_paused = script.lock().unwrap().calls.clone();
+    session.resume();
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    assert_eq!(*ended(&events), EndReason::Completed);
+    assert_eq!(steps(&events).len(), 10);
+    // Paused: Stop was sent and nothing applied after it.
+    let last_stop = calls_while_paused
+        .iter()
+        .rposition(|c| c == "stop")
+        .unwrap();
+    assert!(calls_while_paused[last_stop..].iter().all(|c| c == "stop"));
+    let calls = script.lock().unwrap().calls.clone();
+    assert_eq!(calls[last_stop + 1], "start", "{calls:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, SessionEvent::Paused { .. }))
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, SessionEvent::Resumed { .. }))
+    );
+    session.join().unwrap();
+}
+
+#[test]
+fn the_learning_controller_fine_tunes_between_episodes() {
+    let policy = std::path::PathBuf::from("assets/pretrained/vertical-arm");
+    let session_with = |fine_tune: bool| {
+        let mut c = config(2, 10.0, 2.0);
+        c.controller = ControllerChoice::Rl {
+            policy: policy.clone(),
+        };
+        c.task = TaskChoice::Builtin(TaskName::Periodic);
+        c.fine_tune = fine_tune;
+        run(
+            c,
+            RigChoice::Simulated {
+                patient: PatientParams::typical(),
+            },
+        )
+    };
+    let (tuned, outcome) = session_with(true);
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    let (fixed, _) = session_with(false);
+    let learner: Vec<_> = tuned
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Learner { update, .. } => Some(update.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(learner.len(), 1);
+    assert_eq!(learner[0].after_episode, 0);
+    assert!(learner[0].transitions > 0 && learner[0].model_loss.is_finite());
+    // The learner event comes between the rest and the second episode.
+    let at = |pred: &dyn Fn(&SessionEvent) -> bool| tuned.iter().position(pred).unwrap();
+    let learned = at(&|e| matches!(e, SessionEvent::Learner { .. }));
+    let second = at(&|e| matches!(e, SessionEvent::EpisodeStarted { episode: 1, .. }));
+    assert!(learned < second);
+    // Same patient, same targets: the first episodes match, the second ones differ.
+    let (a, b) = (steps(&tuned), steps(&fixed));
+    assert_eq!(
+        a[..100].iter().map(|s| &s.action).collect::<Vec<_>>(),
+        b[..100].iter().map(|s| &s.action).collect::<Vec<_>>()
+    );
+    assert_ne!(
+        a[100..].iter().map(|s| &s.action).collect::<Vec<_>>(),
+        b[100..].iter().map(|s| &s.action).collect::<Vec<_>>()
+    );
+    // The policy's fatigue probe gives a live estimate, and the hidden state is published.
+    assert!(
+        a.iter()
+            .all(|s| s.estimated_fatigue.as_ref().is_some_and(|f| f.len() == 1))
+    );
+    assert!(
+        a.iter()
+            .all(|s| s.hidden.as_ref().is_some_and(|h| h.len() == 20))
+    );
+}
+
+#[test]
+fn a_profile_that_does_not_fit_the_rig_is_refused() {
+    let mut c = config(1, 10.0, 0.0);
+    c.profile.limits.max_level = 0;
+    let err = SessionHandle::spawn(
+        c,
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+        || {},
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("max_level"), "{err}");
+}
