@@ -6,6 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::ControllerKind;
 use crate::hw::sciencemode::{Current, PulseWidth};
 use crate::input::{InputError, read_text};
 use crate::model::arm::{MuscleGroup, Plant};
@@ -100,6 +101,61 @@ pub struct Profile {
     pub frequency_hz: f64,
     pub channels: Vec<ChannelProfile>,
     pub limits: SafetyLimits,
+    #[serde(default)]
+    pub controller: ControllerSettings,
+}
+
+/// How this patient's sessions run (the defaults of `stimloop session` and the app).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSettings {
+    /// `pid` or `rl`.
+    pub kind: ControllerKind,
+    /// Policy folder for `rl` (relative paths are from the working directory).
+    pub policy: Option<std::path::PathBuf>,
+    /// Episodes per session, their length and the rest between them, s.
+    pub episodes: usize,
+    pub episode_s: f64,
+    pub rest_s: f64,
+    /// Fine-tune the learning controller during rests.
+    pub fine_tune: bool,
+}
+
+impl ControllerSettings {
+    fn problem(&self) -> Option<String> {
+        if self.kind == ControllerKind::Rl && self.policy.is_none() {
+            return Some("controller.policy: the rl controller needs a policy folder".into());
+        }
+        if self.episodes == 0 {
+            return Some("controller.episodes: must be at least 1".into());
+        }
+        if !(self.episode_s >= 1.0 && self.episode_s.is_finite()) {
+            return Some(format!(
+                "controller.episode_s: must be at least 1 s, got {}",
+                self.episode_s
+            ));
+        }
+        if !(self.rest_s >= 0.0 && self.rest_s.is_finite()) {
+            return Some(format!(
+                "controller.rest_s: must be >= 0 s, got {}",
+                self.rest_s
+            ));
+        }
+        None
+    }
+}
+
+impl Default for ControllerSettings {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::Pid,
+            policy: None,
+            episodes: 3,
+            episode_s: 180.0,
+            rest_s: 60.0,
+            fine_tune: true,
+        }
+    }
 }
 
 impl Profile {
@@ -208,7 +264,7 @@ impl Profile {
                 }
             }
         }
-        None
+        self.controller.problem()
     }
 
     pub fn from_toml(path: &Path, text: &str) -> Result<Self, InputError> {

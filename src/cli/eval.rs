@@ -15,23 +15,7 @@ use stimloop::task::trajectory::Trajectory;
 
 use super::patient_choice::PatientChoice;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    /// The PID baseline with the tuned gains for the plant.
-    Pid,
-    /// The GRU + SAC policy given by --policy.
-    Rl,
-}
-
-impl ControllerKind {
-    fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Pid => "pid",
-            ControllerKind::Rl => "rl",
-        }
-    }
-}
+pub use stimloop::control::ControllerKind;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {

@@ -36,11 +36,11 @@ pub struct SessionArgs {
     pub simulate: bool,
     #[command(flatten)]
     pub patient: PatientChoice,
-    /// Which controller.
-    #[arg(long, value_enum, default_value = "pid")]
-    pub controller: ControllerKind,
-    /// Policy directory (from `stimloop train`), for --controller rl.
-    #[arg(long, value_name = "DIR", required_if_eq("controller", "rl"))]
+    /// Which controller (default: the profile's `controller.kind`).
+    #[arg(long, value_enum)]
+    pub controller: Option<ControllerKind>,
+    /// Policy directory (from `stimloop train`), for rl (default: the profile's).
+    #[arg(long, value_name = "DIR")]
     pub policy: Option<PathBuf>,
     /// Built-in task (default: random targets).
     #[arg(long, value_enum, conflicts_with = "trajectory")]
@@ -48,15 +48,16 @@ pub struct SessionArgs {
     /// Target trajectory CSV `t,target_deg`, repeated if shorter than an episode.
     #[arg(long, value_name = "FILE.csv")]
     pub trajectory: Option<PathBuf>,
-    /// Number of episodes.
-    #[arg(long, default_value_t = 1)]
-    pub episodes: usize,
-    /// Length of each episode, s.
-    #[arg(long, default_value_t = 180.0)]
-    pub episode_s: f64,
-    /// Rest between episodes, s (stimulation off; the learning controller fine-tunes).
-    #[arg(long, default_value_t = 60.0)]
-    pub rest_s: f64,
+    /// Number of episodes (default: the profile's).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Length of each episode, s (default: the profile's).
+    #[arg(long)]
+    pub episode_s: Option<f64>,
+    /// Rest between episodes, s; stimulation is off and the learning controller fine-tunes
+    /// (default: the profile's).
+    #[arg(long)]
+    pub rest_s: Option<f64>,
     /// Keep the learning controller's weights fixed.
     #[arg(long)]
     pub no_fine_tune: bool,
@@ -73,28 +74,31 @@ pub struct SessionArgs {
 
 pub fn run(args: &SessionArgs) -> Result<()> {
     let profile = Profile::load(&args.profile)?;
-    let controller = match args.controller {
+    let defaults = profile.controller.clone();
+    let controller = match args.controller.unwrap_or(defaults.kind) {
         ControllerKind::Pid => ControllerChoice::Pid,
         ControllerKind::Rl => ControllerChoice::Rl {
-            policy: args
-                .policy
-                .clone()
-                .context("--controller rl needs --policy DIR")?,
+            policy: args.policy.clone().or(defaults.policy).context(
+                "the rl controller needs --policy DIR (or controller.policy in the profile)",
+            )?,
         },
     };
+    let episodes = args.episodes.unwrap_or(defaults.episodes);
+    let episode_s = args.episode_s.unwrap_or(defaults.episode_s);
+    let rest_s = args.rest_s.unwrap_or(defaults.rest_s);
     let task = match (&args.trajectory, args.task) {
         (Some(path), _) => TaskChoice::Trajectory(path.clone()),
         (None, task) => TaskChoice::Builtin(task.unwrap_or(TaskName::Random)),
     };
-    if !(args.episode_s > 0.0 && args.rest_s >= 0.0 && args.episodes > 0) {
+    if !(episode_s > 0.0 && rest_s >= 0.0 && episodes > 0) {
         bail!("--episodes, --episode-s must be > 0 and --rest-s >= 0");
     }
     let hardware = args.stimulator.is_some();
     let mut config = SessionConfig::new(profile, controller, task);
-    config.episodes = args.episodes;
-    config.episode_s = args.episode_s;
-    config.rest_s = args.rest_s;
-    config.fine_tune = !args.no_fine_tune;
+    config.episodes = episodes;
+    config.episode_s = episode_s;
+    config.rest_s = rest_s;
+    config.fine_tune = defaults.fine_tune && !args.no_fine_tune;
     config.pace = if hardware || args.realtime {
         Pace::RealTime
     } else {
