@@ -28,6 +28,8 @@ enum Command {
     FatigueProbe(cli::probe::ProbeArgs),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
+    /// Emulated RehaStim 1 and elbow sensor on pseudo-terminals, driving a simulated patient.
+    Emulate(cli::emulate::EmulateArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -58,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Curves(a) => cli::curves::run(&a),
         Command::FatigueProbe(a) => cli::probe::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
+        Command::Emulate(a) => cli::emulate::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
     match result {

@@ -1,6 +1,7 @@
 //! Subcommands of the `stimloop` binary.
 pub mod bench;
 pub mod curves;
+pub mod emulate;
 pub mod eval;
 pub mod patient_choice;
 pub mod probe;
