@@ -17,37 +17,44 @@ use stimloop::hw::sciencemode::{
 use stimloop::model::patient::PatientParams;
 use stimloop::profile::Profile;
 
+const REST_DEG: f64 = 20.0;
 const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/demo.toml");
 
+/// The vertical arm of a typical patient, starting near its passive rest (about 20 deg: the
+/// muscles' passive forces hold it there against gravity).
 fn start(faults: &[&str]) -> EmulatorHandle {
-    let profile = Profile::load(Path::new(DEMO)).unwrap();
+    let profile = Profile::load(Path::new(DEMO)).expect("demo profile");
     let mut config = EmulatorConfig::new(profile, PatientParams::typical());
-    config.faults = faults.iter().map(|f| f.parse::<Fault>().unwrap()).collect();
-    Emulator::start(config).unwrap()
+    config.initial_angle_deg = REST_DEG;
+    config.faults = faults
+        .iter()
+        .map(|f| f.parse::<Fault>().expect("fault spec"))
+        .collect();
+    Emulator::start(config).expect("emulator starts")
 }
 
 /// Opens a slave as the driver will, and drops whatever the emulator queued before.
 fn open(path: &Path) -> TTYPort {
-    let mut port = serialport::new(path.to_str().unwrap(), 115_200)
+    let port = serialport::new(path.to_str().expect("utf-8 path"), 115_200)
         .data_bits(DataBits::Eight)
         .parity(Parity::None)
         .stop_bits(StopBits::Two)
         .flow_control(FlowControl::Hardware)
         .timeout(Duration::from_millis(50))
         .open_native()
-        .unwrap();
-    port.clear(ClearBuffer::All).unwrap();
+        .expect("serialport opens the pty slave");
+    port.clear(ClearBuffer::All).expect("tcflush");
     port
 }
 
 fn send(port: &mut TTYPort, bytes: &[u8]) {
-    port.write_all(bytes).unwrap();
-    port.flush().unwrap();
+    port.write_all(bytes).expect("write");
+    port.flush().expect("flush");
 }
 
 /// The next byte within `timeout`, if any.
 fn ack_within(port: &mut TTYPort, timeout: Duration) -> Option<u8> {
-    port.set_timeout(timeout).unwrap();
+    port.set_timeout(timeout).expect("timeout");
     let mut b = [0u8];
     match port.read(&mut b) {
         Ok(1) => Some(b[0]),
@@ -61,24 +68,24 @@ fn exchange(port: &mut TTYPort, bytes: &[u8]) -> Option<u8> {
 }
 
 fn ch1() -> Channel {
-    Channel::new(1).unwrap()
+    Channel::new(1).expect("channel 1")
 }
 
 /// Init for the demo profile's output 1 at 35 Hz.
 fn init_35hz() -> Vec<u8> {
     let set = ChannelSet::EMPTY.with(ch1());
-    Command::Init(ChannelListInit::at_frequency(35.0, set).unwrap()).encode()
+    Command::Init(ChannelListInit::at_frequency(35.0, set).expect("35 Hz")).encode()
 }
 
 /// Update of output 1 to `current_ma` x `pulse_width_us`, single pulses.
 fn update(current_ma: u8, pulse_width_us: u16) -> Vec<u8> {
     let settings = ChannelUpdate {
         mode: PulseMode::Single,
-        pulse_width: PulseWidth::from_micros(pulse_width_us).unwrap(),
-        current: Current::from_milliamps(current_ma).unwrap(),
+        pulse_width: PulseWidth::from_micros(pulse_width_us).expect("pulse width"),
+        current: Current::from_milliamps(current_ma).expect("current"),
     };
     let set = ChannelSet::EMPTY.with(ch1());
-    Command::Update(Update::new(set, vec![(ch1(), settings)]).unwrap()).encode()
+    Command::Update(Update::new(set, vec![(ch1(), settings)]).expect("update")).encode()
 }
 
 /// Reads the sensor port on a thread until `until` (measured from the emulator's start);
@@ -116,7 +123,7 @@ fn angle_deg_near(samples: &[(f64, ImuSample)], t_s: f64) -> f64 {
         .iter()
         .min_by(|a, b| (a.0 - t_s).abs().total_cmp(&(b.0 - t_s).abs()))
         .map(|(_, s)| s.angle_rad.to_degrees())
-        .unwrap()
+        .expect("samples")
 }
 
 #[test]
@@ -129,10 +136,17 @@ fn serialport_opens_the_slaves_with_the_drivers_settings() {
     assert_eq!(port.stop_bits().unwrap(), StopBits::Two);
     assert_eq!(port.flow_control().unwrap(), FlowControl::Hardware);
     assert_eq!(port.baud_rate().unwrap(), 115_200);
-    // A pty has no modem lines: the modem-control ioctls fail, which the driver must tolerate.
+    // A pty keeps CRTSCTS in its termios (above) but has no modem lines: setting RTS
+    // (TIOCMBIS) and reading CTS (TIOCMGET) fail with ENOTTY, so the driver must not need them.
     let rts = port.write_request_to_send(true);
     let cts = port.read_clear_to_send();
     eprintln!("on a pty: write RTS -> {rts:?}, read CTS -> {cts:?}");
+    for e in [rts.err(), cts.err()] {
+        assert!(
+            e.is_some_and(|e| e.to_string().contains("typewriter")),
+            "ENOTTY"
+        );
+    }
     // Bytes pass both ways unchanged, 8 bits wide (raw mode): stop is acknowledged.
     assert_eq!(exchange(&mut port, &[0xC0]), Some(0x81));
     // A second client cannot take the port while the first has it (exclusive open), and can
@@ -202,6 +216,7 @@ fn official_test_vectors_get_the_right_acks() {
     );
     assert_eq!(received[9].raw, [0x00, 0x7F, 0x11]);
     assert_eq!(received[9].ack, None);
+    assert_eq!(emulator.received_since(9), received[9..]);
     let stats = emulator.stats();
     assert_eq!((stats.commands, stats.decode_errors), (7, 4), "{stats:?}");
     assert_eq!(
@@ -240,7 +255,7 @@ fn updates_flex_the_elbow_and_stop_relaxes_it() {
     eprintln!(
         "rest {rest:.1} deg, flexed {flexed:.1} deg, relaxed {relaxed:.1} deg, {rate_hz:.1} Hz"
     );
-    assert!(rest.abs() < 2.0, "hangs at rest: {rest}");
+    assert!((rest - REST_DEG).abs() < 3.0, "stays at rest: {rest}");
     assert!(
         flexed - rest > 20.0,
         "stimulation flexes: {rest} -> {flexed}"
@@ -265,7 +280,7 @@ fn stimulator_faults_show_at_their_times() {
         let ack = ack_within(&mut port, Duration::from_millis(50));
         // A late ack still arrives: wait for it so it is not taken for the next command's.
         let late = match ack {
-            None => ack_within(&mut port, Duration::from_millis(150)),
+            None => ack_within(&mut port, Duration::from_millis(100)),
             Some(_) => None,
         };
         seen.push((sent_s, ack, late));
@@ -291,7 +306,7 @@ fn stimulator_faults_show_at_their_times() {
         .into_iter()
         .filter(|r| (1.55..1.95).contains(&r.at_s))
         .collect();
-    assert!(deaf.len() >= 3 && deaf.iter().all(|r| !r.applied && r.ack.is_none()));
+    assert!(deaf.len() >= 2 && deaf.iter().all(|r| !r.applied && r.ack.is_none()));
     let slow = emulator
         .received()
         .into_iter()

@@ -80,10 +80,11 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
         config.initial_angle_deg = deg;
     }
     config.faults = args.faults.clone();
+    let handler = on_signal as extern "C" fn(libc::c_int) as *const () as libc::sighandler_t;
     // SAFETY: installing a handler that only stores to an atomic.
     unsafe {
-        libc::signal(libc::SIGINT, on_signal as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as libc::sighandler_t);
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
     }
     let emulator = Emulator::start(config)?;
     let mut out = std::io::stdout().lock();

@@ -213,6 +213,15 @@ impl EmulatorHandle {
     pub fn received(&self) -> Vec<ReceivedCommand> {
         self.common.lock().received.clone()
     }
+    /// The frames from index `start` on (for long runs that poll the log as it grows).
+    pub fn received_since(&self, start: usize) -> Vec<ReceivedCommand> {
+        let shared = self.common.lock();
+        shared
+            .received
+            .get(start..)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default()
+    }
     pub fn stats(&self) -> EmulatorStats {
         self.common.lock().stats
     }
