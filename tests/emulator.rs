@@ -360,6 +360,18 @@ fn sensor_faults_show_at_their_times() {
     assert!(emulator.stats().sensor_garbage_bytes >= 600);
 }
 
+/// A failing test must not leave `stimloop emulate` running.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
 #[test]
 fn cli_prints_two_paths_that_work_and_a_summary() {
     let dir = tempfile::tempdir().unwrap();
@@ -380,6 +392,7 @@ fn cli_prints_two_paths_that_work_and_a_summary() {
         .spawn()
         .unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut child = KillOnDrop(child);
     let mut line = |prefix: &str| {
         let mut l = String::new();
         stdout.read_line(&mut l).unwrap();
@@ -409,10 +422,10 @@ fn cli_prints_two_paths_that_work_and_a_summary() {
     };
     assert!(samples.len() >= 5);
     // SAFETY: signalling the child this test started, by its id.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(unsafe { libc::kill(child.0.id() as i32, libc::SIGTERM) }, 0);
     let mut rest = String::new();
     stdout.read_to_string(&mut rest).unwrap();
-    assert!(child.wait().unwrap().success());
+    assert!(child.0.wait().unwrap().success());
     assert!(
         rest.contains("received 1 commands (init 0, update 0, stop 1"),
         "{rest}"
