@@ -1,0 +1,200 @@
+//! The hardware rig: a RehaStim 1 and the elbow sensor behind the session's [`Rig`] trait.
+//!
+//! Built from the patient's profile: its channels (muscle group, stimulator output, level
+//! table) and stimulation frequency. `start` sends Channel List Mode Init for the profile's
+//! outputs at the profile's frequency; `apply` sends one Update per control step, acknowledged
+//! before it returns (channels without a pulse get 0 mA / 0 us); `stop` sends Stop. Dropping the
+//! rig drops the driver, which sends Stop.
+//!
+//! Defence in depth: the safety gate decides every pulse, and the rig still refuses (with a
+//! Stop) any pulse that is not one of the channel's first `max_level` table levels within the
+//! profile's current and pulse-width limits.
+
+use crate::hw::rehastim::{RehaStim, StimPort};
+use crate::hw::sciencemode::{
+    Channel, ChannelListInit, ChannelSet, ChannelUpdate, Current, PulseMode, PulseWidth,
+    RangeError, TimingError, Update,
+};
+use crate::hw::sensor_port::SensorPort;
+use crate::model::arm::MuscleGroup;
+use crate::profile::{Intensity, Profile};
+use crate::session::rig::{ElbowSample, Rig, RigFault};
+
+/// Why a profile cannot drive the stimulator.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigConfigError {
+    #[error("profile channel {index}: {source}")]
+    Channel { index: usize, source: RangeError },
+    #[error("frequency: {0}")]
+    Frequency(RangeError),
+    #[error("channel list timing: {0}")]
+    Timing(TimingError),
+}
+
+pub struct HardwareRig<P: StimPort> {
+    groups: Vec<MuscleGroup>,
+    /// Stimulator output of each profile channel, in profile order.
+    outputs: Vec<Channel>,
+    /// Intensities each channel may receive: its table up to the profile's maximum level.
+    allowed: Vec<Vec<Intensity>>,
+    init: ChannelListInit,
+    stim: RehaStim<P>,
+    sensor: SensorPort,
+}
+
+impl<P: StimPort> HardwareRig<P> {
+    /// Checks that the profile's outputs and frequency make a valid Channel List Mode Init
+    /// (single pulses); sends nothing.
+    pub fn new(
+        profile: &Profile,
+        stim: RehaStim<P>,
+        sensor: SensorPort,
+    ) -> Result<Self, RigConfigError> {
+        let outputs = profile
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(index, c)| {
+                Channel::new(c.stimulator_channel)
+                    .map_err(|source| RigConfigError::Channel { index, source })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let active: ChannelSet = outputs.iter().copied().collect();
+        let init = ChannelListInit::at_frequency(profile.frequency_hz, active)
+            .map_err(RigConfigError::Frequency)?;
+        init.check_timing(PulseMode::Single)
+            .map_err(RigConfigError::Timing)?;
+        let max_level = usize::from(profile.limits.max_level);
+        let (max_ma, max_us) = (
+            profile.limits.max_current_ma,
+            profile.limits.max_pulse_width_us,
+        );
+        let allowed = profile
+            .channels
+            .iter()
+            .map(|c| {
+                c.levels
+                    .iter()
+                    .take(max_level)
+                    .filter(|l| l.current_ma <= max_ma && l.pulse_width_us <= max_us)
+                    .copied()
+                    .collect()
+            })
+            .collect();
+        Ok(Self {
+            groups: profile.channels.iter().map(|c| c.group).collect(),
+            outputs,
+            allowed,
+            init,
+            stim,
+            sensor,
+        })
+    }
+
+    /// The Init `start` sends (its period is the profile's frequency rounded to 0.5 ms steps).
+    pub fn init_command(&self) -> &ChannelListInit {
+        &self.init
+    }
+
+    pub fn sensor(&self) -> &SensorPort {
+        &self.sensor
+    }
+
+    /// Sends Stop and returns `fault` (the Stop's own failure, if any, is in the driver's
+    /// errors; here the first fault is what matters).
+    fn stop_with(&mut self, fault: RigFault) -> RigFault {
+        let _ = self.stim.stop();
+        fault
+    }
+
+    fn update_for(&self, pulses: &[Option<Intensity>]) -> Result<Update, RigFault> {
+        let mut entries = Vec::with_capacity(pulses.len());
+        let channels = self.outputs.iter().zip(&self.allowed);
+        for (i, (pulse, (&output, allowed))) in pulses.iter().zip(channels).enumerate() {
+            let (pulse_width, current) = match pulse {
+                None => (PulseWidth::ZERO, Current::ZERO),
+                Some(p) if !allowed.contains(p) => {
+                    return Err(RigFault::Stimulator(format!(
+                        "channel {}: {} mA / {} us is not an allowed level of the profile",
+                        i + 1,
+                        p.current_ma,
+                        p.pulse_width_us
+                    )));
+                }
+                Some(p) => {
+                    let range = |e: RangeError| RigFault::Stimulator(e.to_string());
+                    (
+                        PulseWidth::from_micros(p.pulse_width_us).map_err(range)?,
+                        Current::from_milliamps(p.current_ma).map_err(range)?,
+                    )
+                }
+            };
+            let mode = PulseMode::Single;
+            let update = ChannelUpdate {
+                mode,
+                pulse_width,
+                current,
+            };
+            entries.push((output, update));
+        }
+        // The wire carries no channel numbers: blocks go in increasing output order.
+        entries.sort_by_key(|&(ch, _)| ch);
+        Update::new(self.init.channels(), entries).map_err(|e| RigFault::Stimulator(e.to_string()))
+    }
+}
+
+impl<P: StimPort> Rig for HardwareRig<P> {
+    fn channels(&self) -> &[MuscleGroup] {
+        &self.groups
+    }
+
+    fn start(&mut self) -> Result<(), RigFault> {
+        let init = self.init;
+        self.stim
+            .init(&init)
+            .map_err(|e| RigFault::Stimulator(e.to_string()))
+    }
+
+    fn sample(&mut self) -> Option<ElbowSample> {
+        let (s, received) = self.sensor.snapshot().newest?;
+        Some(ElbowSample {
+            angle_deg: s.angle_rad.to_degrees(),
+            velocity_deg_s: s.velocity_rad_s.to_degrees(),
+            received,
+            degraded: s.flags.degraded(),
+        })
+    }
+
+    /// Sends the Update and returns once it is acknowledged; the session's clock paces the
+    /// steps, so `period_s` is not used here.
+    fn apply(&mut self, pulses: &[Option<Intensity>], _period_s: f64) -> Result<(), RigFault> {
+        if pulses.len() != self.outputs.len() {
+            let (expected, got) = (self.outputs.len(), pulses.len());
+            return Err(self.stop_with(RigFault::ChannelCount { expected, got }));
+        }
+        if let Some(why) = self.sensor.ended() {
+            return Err(self.stop_with(RigFault::Sensor(why)));
+        }
+        if self.stim.active().is_none() {
+            let fault = RigFault::Stimulator("update before start (no Init in force)".into());
+            return Err(self.stop_with(fault));
+        }
+        let update = match self.update_for(pulses) {
+            Ok(update) => update,
+            Err(fault) => return Err(self.stop_with(fault)),
+        };
+        // The driver has already sent Stop when this fails.
+        self.stim
+            .update(&update)
+            .map_err(|e| RigFault::Stimulator(e.to_string()))
+    }
+
+    fn stop(&mut self) -> Result<(), RigFault> {
+        self.stim
+            .stop()
+            .map_err(|e| RigFault::Stimulator(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests;
