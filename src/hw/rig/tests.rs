@@ -70,7 +70,9 @@ fn level(p: &Profile, channel: usize, level: usize) -> Option<Intensity> {
 fn start_apply_stop_put_the_profile_on_the_wire() {
     let p = demo();
     let Bench {
-        mut rig, device, ..
+        mut rig,
+        device,
+        sensor: _sensor,
     } = bench(&p, vec![]);
     assert_eq!(rig.channels(), &[MuscleGroup::Biceps]);
     assert!((rig.init_command().frequency_hz() - 35.09).abs() < 0.01);
@@ -97,7 +99,9 @@ fn start_apply_stop_put_the_profile_on_the_wire() {
 fn updates_follow_output_order_with_idle_channels_at_zero() {
     let p = two_channels();
     let Bench {
-        mut rig, device, ..
+        mut rig,
+        device,
+        sensor: _sensor,
     } = bench(&p, vec![]);
     rig.start().unwrap();
     // Biceps (profile channel 0, output 3) at level 5; triceps (output 1) off.
@@ -123,7 +127,9 @@ fn updates_follow_output_order_with_idle_channels_at_zero() {
 fn pulses_outside_the_profile_never_reach_the_wire() {
     let p = demo();
     let Bench {
-        mut rig, device, ..
+        mut rig,
+        device,
+        sensor: _sensor,
     } = bench(&p, vec![]);
     rig.start().unwrap();
     let not_a_level = Some(Intensity {
@@ -178,7 +184,9 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
 fn apply_before_start_is_refused_with_a_stop() {
     let p = demo();
     let Bench {
-        mut rig, device, ..
+        mut rig,
+        device,
+        sensor: _sensor,
     } = bench(&p, vec![]);
     let err = rig.apply(&[level(&p, 0, 1)], 0.1).unwrap_err();
     assert!(err.to_string().contains("before start"), "{err}");
@@ -190,7 +198,9 @@ fn apply_before_start_is_refused_with_a_stop() {
 fn a_nak_becomes_a_stimulator_fault() {
     let p = demo();
     let Bench {
-        mut rig, device, ..
+        mut rig,
+        device,
+        sensor: _sensor,
     } = bench(&p, vec![Reply::Ack, Reply::Nak]);
     rig.start().unwrap();
     let err = rig.apply(&[level(&p, 0, 2)], 0.1).unwrap_err();
@@ -266,7 +276,11 @@ fn a_closed_sensor_port_stops_stimulation() {
 #[test]
 fn a_panicking_thread_holding_the_rig_sends_stop() {
     let p = demo();
-    let Bench { rig, device, .. } = bench(&p, vec![]);
+    let Bench {
+        rig,
+        device,
+        sensor: _sensor,
+    } = bench(&p, vec![]);
     let intensity = level(&p, 0, 4);
     let thread = std::thread::spawn(move || {
         let mut rig = rig;

@@ -5,7 +5,7 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::process::{Child, Command as Process, Stdio};
-use std::sync::mpsc;
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use serialport::SerialPort;
@@ -105,6 +105,11 @@ fn child() {
 }
 
 fn run_loop(mut gate: SafetyGate, mut rig: HardwareRig<Box<dyn SerialPort>>) {
+    // The gate refuses to stimulate before the sensor has spoken.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while rig.sample().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let mut announced = false;
     loop {
         let reading = rig.sample().map(|s| SensorReading {
@@ -130,6 +135,7 @@ fn run_loop(mut gate: SafetyGate, mut rig: HardwareRig<Box<dyn SerialPort>>) {
 struct Run {
     child: Child,
     lines: mpsc::Receiver<String>,
+    stderr: Arc<Mutex<String>>,
 }
 
 fn spawn_child(mode: &str, port: &str) -> Run {
@@ -139,7 +145,7 @@ fn spawn_child(mode: &str, port: &str) -> Run {
         .env(MODE, mode)
         .env(PORT, port)
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let (tx, lines) = mpsc::channel();
@@ -151,7 +157,18 @@ fn spawn_child(mode: &str, port: &str) -> Run {
             }
         }
     });
-    Run { child, lines }
+    let stderr = Arc::new(Mutex::new(String::new()));
+    let (mut pipe, sink) = (child.stderr.take().unwrap(), stderr.clone());
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = pipe.read_to_string(&mut text);
+        sink.lock().unwrap().push_str(&text);
+    });
+    Run {
+        child,
+        lines,
+        stderr,
+    }
 }
 
 impl Run {
@@ -160,9 +177,19 @@ impl Run {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.lines.recv_timeout(left) {
-                Ok(line) if line.starts_with(prefix) => return line,
+                // libtest may print "test ... " on the same line first.
+                Ok(line) if line.contains(prefix) => {
+                    return line[line.find(prefix).unwrap_or(0)..].to_owned();
+                }
                 Ok(_) => {}
-                Err(e) => panic!("child never printed {prefix:?}: {e}"),
+                Err(e) => {
+                    let _ = self.child_kill();
+                    std::thread::sleep(Duration::from_millis(100));
+                    panic!(
+                        "child never printed {prefix:?}: {e}; its stderr:\n{}",
+                        self.stderr.lock().unwrap()
+                    )
+                }
             }
         }
     }
@@ -179,6 +206,11 @@ impl Run {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
+    }
+
+    fn child_kill(&self) -> i32 {
+        // SAFETY: signalling our own child, which has not been waited for yet.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGKILL) }
     }
 
     fn sigterm(&self) {
