@@ -170,12 +170,15 @@ pub struct RehaStim<P: StimPort> {
 
 impl RehaStim<Box<dyn SerialPort>> {
     /// Opens the device's serial port at 115200 baud 8N2 with RTS/CTS and registers it for the
-    /// last-resort Stop of [`crate::hw::shutdown`].
+    /// last-resort Stop of [`crate::hw::shutdown`], installing that module's panic hook and
+    /// signal watcher with [`shutdown::DEFAULT_GRACE`] unless they are already installed (call
+    /// [`shutdown::install`] first to choose another grace).
     pub fn open(path: &str, timeouts: Timeouts) -> Result<Self, StimulatorError> {
-        let open_error = |e: serialport::Error| StimulatorError::Open {
+        let open_error = |reason: String| StimulatorError::Open {
             path: path.to_owned(),
-            reason: e.to_string(),
+            reason,
         };
+        shutdown::install(shutdown::DEFAULT_GRACE).map_err(|e| open_error(e.to_string()))?;
         let tty = serialport::new(path, BAUD)
             .data_bits(DataBits::Eight)
             .parity(Parity::None)
@@ -183,7 +186,7 @@ impl RehaStim<Box<dyn SerialPort>> {
             .flow_control(FlowControl::Hardware)
             .timeout(timeouts.ack)
             .open_native()
-            .map_err(open_error)?;
+            .map_err(|e| open_error(e.to_string()))?;
         let registration = shutdown::register_port(tty.as_raw_fd());
         let port: Box<dyn SerialPort> = Box::new(tty);
         let mut stim = Self::new(port, timeouts);

@@ -29,7 +29,7 @@
 
 use std::os::fd::RawFd;
 use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
-use std::sync::{Mutex, MutexGuard, Once, PoisonError, TryLockError};
+use std::sync::{Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::time::Duration;
 
 use signal_hook::consts::{SIGINT, SIGTERM};
@@ -47,9 +47,9 @@ static PORTS: Mutex<Vec<(u64, RawFd)>> = Mutex::new(Vec::new());
 static ESTOPS: Mutex<Vec<(u64, EmergencyStop)>> = Mutex::new(Vec::new());
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 static SIGNALLED: AtomicI32 = AtomicI32::new(0);
-static INSTALL: Once = Once::new();
+static INSTALL: OnceLock<Result<(), ShutdownError>> = OnceLock::new();
 
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ShutdownError {
     #[error("cannot watch SIGINT/SIGTERM: {0}")]
     Signals(String),
@@ -106,12 +106,12 @@ pub fn termination_signal() -> Option<i32> {
 }
 
 /// Installs the panic hook, the `atexit` handler and the signal thread, once per process (later
-/// calls do nothing and return Ok). `grace`: how long the loop has to stop by itself after the
-/// first signal (see [`DEFAULT_GRACE`]).
+/// calls do nothing and return Ok; `RehaStim::open` calls it). `grace`: how long the program has
+/// to stop by itself after the first signal (see [`DEFAULT_GRACE`]). Only programs that open a
+/// stimulator need it: the others keep the default Ctrl-C behaviour.
 pub fn install(grace: Duration) -> Result<(), ShutdownError> {
-    let mut result = Ok(());
-    INSTALL.call_once(|| result = install_once(grace));
-    result
+    // A failed install is remembered and reported to every caller.
+    INSTALL.get_or_init(|| install_once(grace)).clone()
 }
 
 fn install_once(grace: Duration) -> Result<(), ShutdownError> {
