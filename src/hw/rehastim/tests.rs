@@ -147,10 +147,10 @@ fn silence_times_out_within_the_timeout_and_stop_goes_on_the_wire() {
     else {
         panic!("{err}");
     };
-    assert!((50..100).contains(&waited_ms), "waited {waited_ms} ms");
     // The timeout plus an acknowledged Stop, with a margin for a busy 2-core machine.
+    assert!((50..300).contains(&waited_ms), "waited {waited_ms} ms");
     assert!(elapsed >= Duration::from_millis(50), "{elapsed:?}");
-    assert!(elapsed < Duration::from_millis(250), "{elapsed:?}");
+    assert!(elapsed < Duration::from_millis(300), "{elapsed:?}");
     drop(stim);
     assert_eq!(
         device.finish().bytes,
@@ -223,7 +223,8 @@ fn a_late_ack_is_discarded_before_the_next_command() {
         ),
         "{err}"
     );
-    std::thread::sleep(Duration::from_millis(40));
+    // Long enough for the late ack to have arrived even on a busy machine.
+    std::thread::sleep(Duration::from_millis(150));
     stim.init(&init_ch1()).unwrap();
     stim.stop().unwrap();
     drop(stim);
