@@ -3,7 +3,6 @@ pub mod bench;
 pub mod curves;
 pub mod emulate;
 pub mod eval;
-pub mod hardware;
 pub mod patient_choice;
 pub mod probe;
 pub mod session;

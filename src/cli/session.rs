@@ -4,9 +4,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use stimloop::hw::shutdown;
 use stimloop::profile::Profile;
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent};
+use stimloop::session::hardware::open_rig;
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -107,11 +109,9 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     config.record = args.record.clone();
     config.seed = args.patient.seed;
     let rig = match (&args.stimulator, &args.sensor) {
-        (Some(stimulator), Some(sensor)) => RigChoice::Other(super::hardware::open_rig(
-            &config.profile,
-            stimulator,
-            sensor,
-        )?),
+        (Some(stimulator), Some(sensor)) => {
+            RigChoice::Other(open_rig(&config.profile, stimulator, sensor)?)
+        }
         _ => {
             let mut rng = args.patient.rng();
             RigChoice::Simulated {
@@ -119,8 +119,9 @@ pub fn run(args: &SessionArgs) -> Result<()> {
             }
         }
     };
+    // Ctrl-C / SIGTERM press the session's emergency stop: it stops, records its end and exits.
+    shutdown::install(shutdown::DEFAULT_GRACE)?;
     let session = SessionHandle::spawn(config, rig, || {})?;
-    super::hardware::stop_on_signals(session.emergency_stop())?;
     for event in session.events() {
         if !args.json {
             print_event(&event);

@@ -5,6 +5,7 @@
 pub mod clock;
 pub mod controller;
 pub mod events;
+pub mod hardware;
 pub mod rig;
 pub mod runner;
 pub mod simulated;

@@ -134,6 +134,8 @@ pub struct SessionHandle {
     commands: Sender<SessionCommand>,
     estop: EmergencyStop,
     thread: Option<JoinHandle<Result<SessionOutcome, SessionError>>>,
+    /// Ctrl-C, SIGTERM and panics press this session's emergency stop while it runs.
+    _signals: crate::hw::shutdown::EstopRegistration,
 }
 
 impl SessionHandle {
@@ -190,6 +192,7 @@ impl SessionHandle {
         Ok(Self {
             events,
             commands,
+            _signals: crate::hw::shutdown::register_emergency_stop(estop.clone()),
             estop,
             thread: Some(thread),
         })
