@@ -76,6 +76,14 @@ pub struct SafetyLimits {
     /// Stimulation stops when no fresh sensor sample arrived for this long, ms.
     #[serde(default = "default_sensor_timeout")]
     pub sensor_timeout_ms: u32,
+    /// Stimulation stops when a channel stays at `max_level` this long, s: the muscle is not
+    /// doing what it is asked (electrode off, skin resistance too high, muscle exhausted).
+    #[serde(default = "default_max_saturated")]
+    pub max_saturated_s: f64,
+}
+
+fn default_max_saturated() -> f64 {
+    5.0
 }
 
 fn default_sensor_timeout() -> u32 {
@@ -214,6 +222,12 @@ impl Profile {
             return Some(format!(
                 "limits.max_continuous_stimulation_s: must be within (0, 600] s, got {}",
                 l.max_continuous_stimulation_s
+            ));
+        }
+        if !(l.max_saturated_s >= 0.5 && l.max_saturated_s <= 60.0) {
+            return Some(format!(
+                "limits.max_saturated_s: must be within 0.5..60 s, got {}",
+                l.max_saturated_s
             ));
         }
         if !(50..=1000).contains(&l.sensor_timeout_ms) {

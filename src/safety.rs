@@ -27,6 +27,11 @@ pub enum StopReason {
         channel: usize,
         seconds: f64,
     },
+    /// A channel stayed at the profile's maximum level: the muscle does not respond.
+    Saturated {
+        channel: usize,
+        seconds: f64,
+    },
     /// The stimulator or its link failed (NAK, timeout, write error): the reason as reported.
     Stimulator(String),
     /// The controller produced something unusable (wrong channel count, not a number).
@@ -54,6 +59,11 @@ impl std::fmt::Display for StopReason {
                     channel + 1
                 )
             }
+            StopReason::Saturated { channel, seconds } => write!(
+                f,
+                "channel {} at its maximum level for {seconds:.1} s: check the electrodes (off, dry) and the muscle (exhausted)",
+                channel + 1
+            ),
             StopReason::Stimulator(why) => write!(f, "stimulator: {why}"),
             StopReason::BadOutput(why) => write!(f, "controller output: {why}"),
             StopReason::SessionEnded => write!(f, "session ended"),
@@ -110,6 +120,7 @@ pub struct SafetyGate {
     profile: Profile,
     levels: Vec<u8>,
     continuous_s: Vec<f64>,
+    saturated_s: Vec<f64>,
     stopped: Option<StopReason>,
     emergency: EmergencyStop,
 }
@@ -121,6 +132,7 @@ impl SafetyGate {
             profile,
             levels: vec![0; channels],
             continuous_s: vec![0.0; channels],
+            saturated_s: vec![0.0; channels],
             stopped: None,
             emergency: EmergencyStop(Arc::new(AtomicBool::new(false))),
         }
@@ -145,6 +157,7 @@ impl SafetyGate {
         self.emergency.0.store(false, Ordering::SeqCst);
         self.levels.iter_mut().for_each(|l| *l = 0);
         self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
+        self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
     }
 
     /// Records a stop from outside the gate (stimulator fault, session end).
@@ -236,6 +249,22 @@ impl SafetyGate {
                 let seconds = self.continuous_s[c];
                 self.latch(
                     StopReason::ContinuousStimulation {
+                        channel: c,
+                        seconds,
+                    },
+                    &mut events,
+                );
+                return self.off(events);
+            }
+            self.saturated_s[c] = if level >= limits.max_level {
+                self.saturated_s[c] + dt_s
+            } else {
+                0.0
+            };
+            if self.saturated_s[c] > limits.max_saturated_s + 1e-9 {
+                let seconds = self.saturated_s[c];
+                self.latch(
+                    StopReason::Saturated {
                         channel: c,
                         seconds,
                     },
@@ -358,7 +387,7 @@ mod tests {
     #[test]
     fn continuous_stimulation_is_cut_off() {
         let mut gate = SafetyGate::new(demo());
-        let steps = (180.0 / 0.1) as usize;
+        let steps = (demo().limits.max_continuous_stimulation_s / 0.1).round() as usize;
         for _ in 0..steps {
             assert!(!gate.step(&[0.2], ok_sensor(40.0), 0.1).stopped);
         }
@@ -371,6 +400,30 @@ mod tests {
                 ..
             })]
         ));
+    }
+
+    #[test]
+    fn a_channel_held_at_its_maximum_level_stops_as_unresponsive() {
+        let mut gate = SafetyGate::new(demo());
+        // Level 18 from the 6th step on; 5 s (50 steps) at it are allowed, the 51st is not.
+        for k in 0..55 {
+            let d = gate.step(&[1.0], ok_sensor(40.0), 0.1);
+            assert!(!d.stopped, "step {k}");
+        }
+        let d = gate.step(&[1.0], ok_sensor(40.0), 0.1);
+        assert!(d.stopped && d.levels == vec![0]);
+        assert!(matches!(
+            d.events.last(),
+            Some(SafetyEvent::Stopped(StopReason::Saturated {
+                channel: 0,
+                ..
+            }))
+        ));
+        // One level below the maximum is never stopped for this.
+        let mut gate = SafetyGate::new(demo());
+        for _ in 0..200 {
+            assert!(!gate.step(&[0.85], ok_sensor(40.0), 0.1).stopped);
+        }
     }
 
     proptest! {

@@ -32,6 +32,9 @@ use super::rig::{Rig, RigFault};
 use super::simulated::SimulatedRig;
 use super::timing::TimingStats;
 
+/// How long a session waits for the sensor's first sample before it gives up.
+const SENSOR_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControllerChoice {
     Pid,
@@ -415,6 +418,9 @@ impl Session {
         episodes: &mut Vec<Metrics>,
     ) -> Result<EndReason, Interrupt> {
         for episode in 0..self.config.episodes {
+            if let Err(e) = self.await_sensor() {
+                return Err(self.fault(e));
+            }
             if let Err(e) = self.rig.0.start() {
                 return Err(self.fault(e));
             }
@@ -435,6 +441,32 @@ impl Session {
             }
         }
         Ok(EndReason::Completed)
+    }
+
+    /// Waits for a fresh elbow sample before stimulating (a sensor just opened has sent
+    /// nothing yet).
+    fn await_sensor(&mut self) -> Result<(), RigFault> {
+        let timeout = std::time::Duration::from_millis(u64::from(
+            self.config.profile.limits.sensor_timeout_ms,
+        ));
+        let deadline = Instant::now() + SENSOR_WAIT;
+        loop {
+            let fresh = self
+                .rig
+                .0
+                .sample()
+                .is_some_and(|s| s.received.elapsed() <= timeout);
+            if fresh {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                return Err(RigFault::Sensor(format!(
+                    "no sample within {} ms of the start",
+                    SENSOR_WAIT.as_millis()
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
     }
 
     fn fault(&mut self, fault: RigFault) -> Interrupt {

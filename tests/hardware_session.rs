@@ -1,0 +1,199 @@
+//! The whole hardware path end to end: the session loop drives the RehaStim 1 driver and reads
+//! the IMU over real pseudo-terminals, against the emulator (a simulated patient behind them).
+//! Every injected fault must end in a Stop on the wire, with its reason in the session's events.
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+
+use std::collections::HashSet;
+
+use stimloop::hw::emulator::{Emulator, EmulatorConfig, EmulatorHandle, Fault, ReceivedCommand};
+use stimloop::hw::sciencemode::Command;
+use stimloop::model::patient::PatientParams;
+use stimloop::profile::Profile;
+use stimloop::session::clock::Pace;
+use stimloop::session::events::{EndReason, SessionEvent};
+use stimloop::session::hardware::open_rig;
+use stimloop::session::runner::{
+    ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+};
+use stimloop::task::builtin::TaskName;
+
+struct Run {
+    events: Vec<SessionEvent>,
+    received: Vec<ReceivedCommand>,
+    reason: EndReason,
+}
+
+fn emulator(faults: &[&str]) -> EmulatorHandle {
+    let mut config = EmulatorConfig::new(Profile::demo(), PatientParams::typical());
+    config.initial_angle_deg = 20.0;
+    config.faults = faults.iter().map(|f| f.parse::<Fault>().unwrap()).collect();
+    Emulator::start(config).unwrap()
+}
+
+fn session(faults: &[&str], episode_s: f64, task: TaskName) -> Run {
+    let emulator = emulator(faults);
+    let profile = Profile::demo();
+    let rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
+    let mut config = SessionConfig::new(profile, ControllerChoice::Pid, TaskChoice::Builtin(task));
+    config.episodes = 1;
+    config.episode_s = episode_s;
+    config.pace = Pace::RealTime;
+    let session = SessionHandle::spawn(config, RigChoice::Other(rig), || {}).unwrap();
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    let reason = session.join().unwrap().reason;
+    // Let a last unanswered frame reach the emulator's log.
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let received = emulator.received();
+    Run {
+        events,
+        received,
+        reason,
+    }
+}
+
+fn commands(run: &Run) -> Vec<&Command> {
+    run.received
+        .iter()
+        .filter_map(|r| r.decoded.as_ref().ok())
+        .collect()
+}
+
+/// Every pulse the emulator received is off or one of the profile's levels up to max_level.
+fn assert_in_profile(run: &Run) {
+    let profile = Profile::demo();
+    let allowed: HashSet<(u8, u16)> = profile.channels[0].levels
+        [..usize::from(profile.limits.max_level)]
+        .iter()
+        .map(|l| (l.current_ma, l.pulse_width_us))
+        .chain([(0, 0)])
+        .collect();
+    for c in commands(run) {
+        if let Command::Update(u) = c {
+            for (_, p) in u.entries() {
+                let pulse = (p.current.milliamps(), p.pulse_width.micros());
+                assert!(allowed.contains(&pulse), "{pulse:?} is not in the profile");
+            }
+        }
+        assert!(!matches!(c, Command::SinglePulse { .. }));
+    }
+}
+
+/// Stimulation ended with a Stop on the wire, after the last update.
+fn assert_stopped_on_the_wire(run: &Run) {
+    let cmds = commands(run);
+    let last_update = cmds.iter().rposition(|c| matches!(c, Command::Update(_)));
+    let last_stop = cmds.iter().rposition(|c| matches!(c, Command::Stop));
+    assert!(
+        last_stop.is_some() && last_stop > last_update,
+        "no Stop after the last update: {cmds:?}"
+    );
+}
+
+#[test]
+fn an_emulated_session_runs_in_real_time_and_ends_with_stop() {
+    let run = session(&[], 4.0, TaskName::Periodic);
+    assert_eq!(run.reason, EndReason::Completed);
+    let cmds = commands(&run);
+    assert!(matches!(cmds[0], Command::Init(_)), "{:?}", cmds[0]);
+    let updates = cmds
+        .iter()
+        .filter(|c| matches!(c, Command::Update(_)))
+        .count();
+    assert_eq!(updates, 40);
+    assert_in_profile(&run);
+    assert_stopped_on_the_wire(&run);
+    // Every frame was acknowledged OK: the ack carries the command's Ident (bits 6..5 of its
+    // first byte) in bits 7..6 and 1 in bit 0.
+    assert!(
+        run.received
+            .iter()
+            .all(|r| r.ack == Some((r.raw[0] >> 5 & 3) << 6 | 1))
+    );
+    let angles: Vec<f64> = run
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s.angle_deg),
+            _ => None,
+        })
+        .collect();
+    let rise = angles.iter().fold(f64::MIN, |a, b| a.max(*b)) - angles[0];
+    assert!(rise > 15.0, "the elbow rose {rise} deg");
+    let Some(SessionEvent::Ended { timing, .. }) = run.events.last() else {
+        panic!("no end")
+    };
+    println!("emulated session timing: {timing:?}");
+    assert_eq!(timing.steps, 40);
+    // Loose bounds for a loaded 2-core CI machine; the figures are reported from release runs.
+    assert!(timing.latency_p99_us < 20_000 && timing.jitter_p99_us < 20_000);
+    assert!(
+        timing.sensor_age_p99_us < 15_000,
+        "a 100 Hz sensor: {timing:?}"
+    );
+}
+
+fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &str) {
+    let run = session(faults, episode_s, task);
+    let why = match &run.reason {
+        EndReason::Fault(why) | EndReason::Safety(why) => why.clone(),
+        other => panic!("{faults:?}: ended {other:?}"),
+    };
+    assert!(why.contains(expect), "{faults:?}: {why}");
+    // The reason is in the event stream the recorder writes.
+    assert!(
+        run.events.iter().any(|e| matches!(
+            e,
+            SessionEvent::Safety { event: stimloop::safety::SafetyEvent::Stopped(r), .. }
+                if r.to_string().contains(expect)
+        )),
+        "{faults:?}: no safety event with {expect}"
+    );
+    assert_in_profile(&run);
+    assert_stopped_on_the_wire(&run);
+}
+
+#[test]
+fn a_nak_stops_stimulation() {
+    assert_fault_stops(&["nak@1"], 4.0, TaskName::Periodic, "NAK");
+}
+
+#[test]
+fn a_stimulator_that_stops_answering_stops_stimulation() {
+    assert_fault_stops(&["no-answer@1"], 4.0, TaskName::Periodic, "no ack");
+}
+
+#[test]
+fn a_slow_answer_stops_stimulation() {
+    assert_fault_stops(&["slow-answer=80@1"], 4.0, TaskName::Periodic, "no ack");
+}
+
+#[test]
+fn a_silent_sensor_stops_stimulation() {
+    assert_fault_stops(
+        &["sensor-silent@1"],
+        4.0,
+        TaskName::Periodic,
+        "no fresh sensor sample",
+    );
+}
+
+#[test]
+fn a_garbled_sensor_stops_stimulation() {
+    assert_fault_stops(
+        &["sensor-garbage@1"],
+        4.0,
+        TaskName::Periodic,
+        "no fresh sensor sample",
+    );
+}
+
+#[test]
+fn an_electrode_off_stops_stimulation() {
+    assert_fault_stops(
+        &["electrode-off@0.5"],
+        12.0,
+        TaskName::Periodic,
+        "maximum level",
+    );
+}
