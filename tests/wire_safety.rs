@@ -1,0 +1,243 @@
+//! The safety property on the wire: for a million random controller outputs (out of range, not
+//! numbers, wrong channel counts), sensor faults (stale, missing, elbow out of range),
+//! emergency stops and stimulator faults (NAK, no answer), no pulse outside the profile reaches
+//! the stimulator. Checked on what the emulated RehaStim decodes from the driver's bytes and
+//! applies: every output is off or one of the channel's table levels up to max_level, and no
+//! output rises by more than max_rise_per_step levels from one update to the next.
+//!
+//! The bytes go from the real driver (src/hw/rehastim.rs) through the real rig (src/hw/rig.rs)
+//! into the emulator's device logic (src/hw/emulator) in memory: a pseudo-terminal would make a
+//! million steps take hours; tests/hardware_session.rs covers the same path over ptys.
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+
+use std::collections::VecDeque;
+use std::io::{self, Read, Write};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use stimloop::hw::emulator::{Fault, FaultKind, Stimulator};
+use stimloop::hw::rehastim::{RehaStim, StimPort, Timeouts};
+use stimloop::hw::rig::HardwareRig;
+use stimloop::hw::sciencemode::{Channel, Command};
+use stimloop::hw::sensor_port::SensorPort;
+use stimloop::profile::Profile;
+use stimloop::safety::{SafetyGate, SensorReading, StopReason};
+use stimloop::session::rig::Rig;
+
+/// The emulated device's side of the wire, and what it saw.
+struct Device {
+    stimulator: Stimulator,
+    acks: VecDeque<u8>,
+    fault: Option<FaultKind>,
+    /// Level in force per output (0 = off), from the table.
+    levels: Vec<u8>,
+    updates_applied: usize,
+    stops_applied: usize,
+}
+
+#[derive(Clone)]
+struct Wire(Arc<Mutex<Device>>);
+
+impl Write for Wire {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let mut d = self.0.lock().unwrap();
+        let faults: Vec<Fault> = d
+            .fault
+            .map(|kind| Fault {
+                kind,
+                at_s: 0.0,
+                duration_s: None,
+            })
+            .into_iter()
+            .collect();
+        d.stimulator.push(buf);
+        while let Some(outcome) = d.stimulator.next(0.0, &faults) {
+            if outcome.applied {
+                check_applied(&mut d, &outcome.decoded.unwrap());
+            }
+            if let Some(ack) = outcome.ack {
+                d.acks.push_back(ack);
+            }
+        }
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Read for Wire {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        match self.0.lock().unwrap().acks.pop_front() {
+            Some(b) if !buf.is_empty() => {
+                buf[0] = b;
+                Ok(1)
+            }
+            _ => Err(io::Error::from(io::ErrorKind::TimedOut)),
+        }
+    }
+}
+
+impl StimPort for Wire {
+    fn set_timeout(&mut self, _timeout: Duration) -> io::Result<()> {
+        Ok(())
+    }
+    fn discard_input(&mut self) -> io::Result<()> {
+        self.0.lock().unwrap().acks.clear();
+        Ok(())
+    }
+}
+
+fn profile() -> Profile {
+    Profile::demo()
+}
+
+/// The device state after an applied command must be within the profile.
+fn check_applied(d: &mut Device, cmd: &Command) {
+    let p = profile();
+    match cmd {
+        Command::Init(_) | Command::Stop => {
+            d.levels.iter_mut().for_each(|l| *l = 0);
+            d.stops_applied += usize::from(matches!(cmd, Command::Stop));
+        }
+        Command::Update(_) => d.updates_applied += 1,
+        Command::SinglePulse { .. } => panic!("a single pulse reached the device"),
+    }
+    for (c, channel) in p.channels.iter().enumerate() {
+        let output = Channel::new(channel.stimulator_channel).unwrap();
+        let level = match d.stimulator.output(output) {
+            None => 0,
+            Some(u) if u.current.milliamps() == 0 && u.pulse_width.micros() == 0 => 0,
+            Some(u) => {
+                let pulse = (u.current.milliamps(), u.pulse_width.micros());
+                let found = channel
+                    .levels
+                    .iter()
+                    .position(|l| (l.current_ma, l.pulse_width_us) == pulse)
+                    .unwrap_or_else(|| panic!("{pulse:?} is not in the profile's table"));
+                let level = found as u8 + 1;
+                assert!(level <= p.limits.max_level, "level {level} above max_level");
+                assert!(
+                    u.current.milliamps() <= p.limits.max_current_ma
+                        && u.pulse_width.micros() <= p.limits.max_pulse_width_us
+                );
+                level
+            }
+        };
+        assert!(
+            level <= d.levels[c] + p.limits.max_rise_per_step,
+            "output rose from level {} to {level}",
+            d.levels[c]
+        );
+        d.levels[c] = level;
+    }
+}
+
+fn random_outputs(rng: &mut impl Rng, channels: usize) -> Vec<f64> {
+    let n = if rng.random_bool(0.01) {
+        rng.random_range(0..4)
+    } else {
+        channels
+    };
+    (0..n)
+        .map(|_| match rng.random_range(0..100) {
+            0 => f64::NAN,
+            1 => f64::INFINITY,
+            2 => -f64::INFINITY,
+            3..=20 => rng.random_range(-2.0..3.0),
+            _ => rng.random_range(0.0..1.0),
+        })
+        .collect()
+}
+
+fn random_sensor(rng: &mut impl Rng) -> Option<SensorReading> {
+    match rng.random_range(0..100) {
+        0..=1 => None,
+        2..=4 => Some(SensorReading {
+            angle_deg: 40.0,
+            age_ms: rng.random_range(301..5000),
+        }),
+        5..=7 => Some(SensorReading {
+            angle_deg: rng.random_range(-90.0..250.0),
+            age_ms: 5,
+        }),
+        _ => Some(SensorReading {
+            angle_deg: rng.random_range(0.0..120.0),
+            age_ms: rng.random_range(0..300),
+        }),
+    }
+}
+
+#[test]
+fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
+    let mut rng = ChaCha8Rng::seed_from_u64(20261213);
+    let device = Arc::new(Mutex::new(Device {
+        stimulator: Stimulator::new(),
+        acks: VecDeque::new(),
+        fault: None,
+        levels: vec![0; profile().channels.len()],
+        updates_applied: 0,
+        stops_applied: 0,
+    }));
+    // A sensor port that never sends: the gate gets its readings from the test.
+    let (sensor_reader, _sensor_writer) = std::io::pipe().unwrap();
+    let timeouts = Timeouts {
+        ack: Duration::from_micros(200),
+        write: Duration::from_millis(10),
+    };
+    let stim = RehaStim::new(Wire(device.clone()), timeouts);
+    let mut rig =
+        HardwareRig::new(&profile(), stim, SensorPort::spawn(sensor_reader).unwrap()).unwrap();
+    let mut gate = SafetyGate::new(profile());
+    let channels = profile().channels.len();
+    let (mut stops, mut faults_seen) = (0usize, 0usize);
+    let mut fault_left = 0u32;
+    let mut started = rig.start().is_ok();
+    for _ in 0..1_000_000 {
+        // Stimulator faults come and go in bursts.
+        if fault_left == 0 {
+            let kind = match rng.random_range(0..1000) {
+                0..=2 => Some(FaultKind::Nak),
+                3 => Some(FaultKind::NoAnswer),
+                _ => None,
+            };
+            fault_left = if kind.is_some() { rng.random_range(1..20) } else { 1 };
+            device.lock().unwrap().fault = kind;
+        }
+        fault_left -= 1;
+        if rng.random_bool(0.0005) {
+            gate.emergency_stop().press();
+        }
+        let outputs = random_outputs(&mut rng, channels);
+        let decision = gate.step(&outputs, random_sensor(&mut rng), 0.1);
+        let failed = if decision.stopped {
+            stops += 1;
+            true
+        } else if !started {
+            true
+        } else {
+            rig.apply(&decision.intensities, 0.1).is_err()
+        };
+        if failed {
+            faults_seen += usize::from(!decision.stopped);
+            if !decision.stopped {
+                gate.stop(StopReason::Stimulator("test".into()));
+            }
+            let _ = rig.stop();
+            // The clinician re-arms and the next episode starts.
+            gate.rearm();
+            started = rig.start().is_ok();
+        }
+    }
+    let d = device.lock().unwrap();
+    println!(
+        "1e6 steps: {} updates and {} stops applied by the device, {stops} gate stops, {faults_seen} stimulator faults",
+        d.updates_applied, d.stops_applied
+    );
+    // The run exercised both worlds: plenty of stimulation and plenty of stops.
+    assert!(d.updates_applied > 300_000, "{}", d.updates_applied);
+    assert!(stops > 10_000 && faults_seen > 100 && d.stops_applied > 10_000);
+}
