@@ -9,13 +9,17 @@ PYTHON        ?= python3
 CACHE_DIR     ?= $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/stimloop
 TORCH_VENV    := $(CACHE_DIR)/torch-$(TORCH_VERSION)
 TORCH_STAMP   := $(TORCH_VENV)/.installed
+# The reference MCAP reader tests/recording.rs runs (tests/reference/read_mcap.py), pinned with
+# its two dependencies; installed into the same venv.
+MCAP_PY_PINS  := mcap==1.6.0 lz4==4.4.5 zstandard==0.26.0
+MCAP_STAMP    := $(TORCH_VENV)/.mcap-1.6.0
 TOOLS_VENV    := $(CACHE_DIR)/tools-venv
 
 .PHONY: all setup run test lint bench reference-tools opensim-data clean-setup
 
 all: test
 
-setup: $(TORCH_STAMP)
+setup: $(TORCH_STAMP) $(MCAP_STAMP)
 	@ln -sfn "$$("$(TORCH_VENV)/bin/python" -c 'import importlib.util as u; print(u.find_spec("torch").submodule_search_locations[0])')" .libtorch
 
 # flock: two clones setting up at once share one install.
@@ -28,6 +32,15 @@ $(TORCH_STAMP):
 	    $(PYTHON) -m venv "$(TORCH_VENV)" && \
 	    "$(TORCH_VENV)/bin/pip" install --quiet --disable-pip-version-check "torch==$(TORCH_VERSION)" && \
 	    touch "$(TORCH_STAMP)"; \
+	  fi'
+
+# Once per venv (a stamp file; reinstalled only when the venv is newer).
+$(MCAP_STAMP): $(TORCH_STAMP)
+	@flock "$(CACHE_DIR)/torch.lock" sh -c '\
+	  if [ ! -f "$(MCAP_STAMP)" ] || [ "$(TORCH_STAMP)" -nt "$(MCAP_STAMP)" ]; then \
+	    echo "Installing the reference MCAP reader ($(MCAP_PY_PINS)) into $(TORCH_VENV)"; \
+	    "$(TORCH_VENV)/bin/pip" install --quiet --disable-pip-version-check $(MCAP_PY_PINS) && \
+	    touch "$(MCAP_STAMP)"; \
 	  fi'
 
 # Until the desktop app exists: the shipped policy against the PID on the paper's periodic task.

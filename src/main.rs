@@ -28,6 +28,8 @@ enum Command {
     FatigueProbe(cli::probe::ProbeArgs),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
+    /// A recorded session: summary, CSV of its steps, or recovery of a file cut off by a crash.
+    Review(cli::review::ReviewArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -58,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Curves(a) => cli::curves::run(&a),
         Command::FatigueProbe(a) => cli::probe::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
+        Command::Review(a) => cli::review::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
     match result {

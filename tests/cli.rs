@@ -48,6 +48,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "learner", "--help"],
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
+        vec!["review", "--help"],
     ] {
         let text = ok(&args);
         assert!(text.contains("Usage"), "{args:?}: {text}");

@@ -4,6 +4,7 @@ pub mod curves;
 pub mod eval;
 pub mod patient_choice;
 pub mod probe;
+pub mod review;
 pub mod sim;
 pub mod train;
 pub mod tune;

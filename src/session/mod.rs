@@ -2,5 +2,10 @@
 //!
 //! `rig` is what the loop drives (a limb behind the safety gate's pulses), `events` what it
 //! publishes (to the recorder, the GUI and the learner), `runner` the loop and its clock.
+//! `recorder` writes the events to an MCAP file (layout in `format`), `review` reads one back
+//! and recovers a file cut off by a crash.
 pub mod events;
+pub mod format;
+pub mod recorder;
+pub mod review;
 pub mod rig;

@@ -1,0 +1,345 @@
+//! `stimloop review`: a recorded session's summary, its steps as CSV, or the recovery of a file
+//! cut off by a crash.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use stimloop::safety::SafetyEvent;
+use stimloop::session::events::EndReason;
+use stimloop::session::review::{self, EpisodeReview, Recording};
+
+#[derive(clap::Args, Debug)]
+pub struct ReviewArgs {
+    /// The recording (MCAP).
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// Print the summary as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Write one row per control step as CSV.
+    #[arg(long, value_name = "OUT.csv", conflicts_with = "recover")]
+    pub csv: Option<PathBuf>,
+    /// Recover a file cut off by a crash: write a complete copy with every whole message.
+    #[arg(long)]
+    pub recover: bool,
+    /// With --recover: where to write (default FILE.recovered.mcap; never overwritten).
+    #[arg(long, value_name = "FIXED.mcap", requires = "recover")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: &ReviewArgs) -> Result<()> {
+    if args.recover {
+        return recover(args);
+    }
+    let recording = Recording::open(&args.file)?;
+    if let Some(csv) = &args.csv {
+        recording.write_csv(csv)?;
+    }
+    let summary = Summary::of(&recording);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", summary.text());
+    }
+    if let Some(csv) = &args.csv {
+        eprintln!("wrote {}", csv.display());
+    }
+    Ok(())
+}
+
+/// FILE.mcap -> FILE.recovered.mcap
+fn default_out(file: &Path) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording".into());
+    file.with_file_name(format!("{stem}.recovered.mcap"))
+}
+
+fn recover(args: &ReviewArgs) -> Result<()> {
+    let out = args.out.clone().unwrap_or_else(|| default_out(&args.file));
+    let same = match (args.file.canonicalize(), out.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same {
+        bail!(
+            "{}: the output would overwrite the input; choose another --out",
+            out.display()
+        );
+    }
+    let report = review::recover(&args.file, &out)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} messages kept{}, the last at {}; {} attachments, {} metadata records",
+        args.file.display(),
+        report.messages,
+        if report.from_cut_chunk > 0 {
+            format!(" ({} from the cut-off chunk)", report.from_cut_chunk)
+        } else {
+            String::new()
+        },
+        report
+            .last_log_time_ns
+            .map_or_else(|| "-".into(), |t| format!("{:.3} s", t as f64 * 1e-9)),
+        report.attachments,
+        report.metadata
+    );
+    if report.was_complete {
+        println!("the file was complete already");
+    } else {
+        println!(
+            "the file was cut off: {} bytes at its end were not a whole record",
+            report.bytes_dropped
+        );
+    }
+    if let Some(why) = &report.stopped_at {
+        println!("damaged data, reading stopped at {why}");
+    }
+    println!("wrote {}", out.display());
+    // Show that the result reads, when it is a StimLoop recording.
+    match Recording::open(&out) {
+        Ok(r) => println!(
+            "it holds {} events over {:.1} s",
+            r.events.len(),
+            r.duration_s()
+        ),
+        Err(review::ReviewError::NotStimloop { .. }) => {}
+        Err(e) => return Err(e).context("reading the recovered file back"),
+    }
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+struct Summary<'a> {
+    file: String,
+    patient_id: &'a str,
+    patient_name: &'a str,
+    plant: &'a str,
+    channels: Vec<&'static str>,
+    controller: &'a str,
+    policy: Option<String>,
+    simulated: bool,
+    task: &'a str,
+    software_version: &'a str,
+    started_utc: String,
+    duration_s: f64,
+    /// "completed", "stopped by user", "safety: ...", "fault: ...", or "not recorded".
+    end: String,
+    events: usize,
+    steps: usize,
+    episodes: Vec<EpisodeReview>,
+    safety_events: Vec<SafetyLine>,
+    attachments: Vec<String>,
+    recovered: Option<&'a review::RecoveredFrom>,
+    problems: &'a [String],
+}
+
+#[derive(Debug, Serialize)]
+struct SafetyLine {
+    time_s: f64,
+    kind: &'static str,
+    reason: String,
+}
+
+impl<'a> Summary<'a> {
+    fn of(r: &'a Recording) -> Self {
+        let info = &r.info;
+        Summary {
+            file: r.path.display().to_string(),
+            patient_id: &info.profile.id,
+            patient_name: &info.profile.name,
+            plant: info.plant.name(),
+            channels: info.channels.iter().map(|g| g.name()).collect(),
+            controller: &info.controller,
+            policy: info.policy.as_ref().map(|p| p.display().to_string()),
+            simulated: info.simulated,
+            task: &info.task,
+            software_version: &r.software_version,
+            started_utc: utc(info.started_unix_ns),
+            duration_s: r.duration_s(),
+            end: match r.end() {
+                None => "not recorded".into(),
+                Some((_, EndReason::Completed)) => "completed".into(),
+                Some((_, EndReason::StoppedByUser)) => "stopped by user".into(),
+                Some((_, EndReason::Safety(why))) => format!("safety: {why}"),
+                Some((_, EndReason::Fault(why))) => format!("fault: {why}"),
+            },
+            events: r.events.len(),
+            steps: r.steps().count(),
+            episodes: r.episodes(),
+            safety_events: r
+                .safety_events()
+                .into_iter()
+                .map(|(time_s, e)| match e {
+                    SafetyEvent::Limited {
+                        channel,
+                        requested,
+                        sent,
+                        why,
+                    } => SafetyLine {
+                        time_s,
+                        kind: "limited",
+                        reason: format!(
+                            "channel {}: level {requested} -> {sent}: {why}",
+                            channel + 1
+                        ),
+                    },
+                    SafetyEvent::Stopped(reason) => SafetyLine {
+                        time_s,
+                        kind: "stopped",
+                        reason: reason.to_string(),
+                    },
+                })
+                .collect(),
+            attachments: r
+                .attachments
+                .iter()
+                .map(|a| format!("{} ({} bytes)", a.name, a.data.len()))
+                .collect(),
+            recovered: r.recovered.as_ref(),
+            problems: &r.problems,
+        }
+    }
+
+    fn text(&self) -> String {
+        use std::fmt::Write;
+        let mut t = String::new();
+        let _ = writeln!(t, "{}", self.file);
+        if let Some(rec) = self.recovered {
+            let _ = writeln!(
+                t,
+                "  recovered from {} ({} messages)",
+                rec.source, rec.messages
+            );
+        }
+        let name = if self.patient_name.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", self.patient_name)
+        };
+        let _ = writeln!(
+            t,
+            "patient    {}{name}, {}, channels {}",
+            self.patient_id,
+            self.plant,
+            self.channels.join(", ")
+        );
+        let _ = writeln!(
+            t,
+            "controller {}{}, task {}, {}",
+            self.controller,
+            self.policy
+                .as_ref()
+                .map_or_else(String::new, |p| format!(" ({p})")),
+            self.task,
+            if self.simulated {
+                "simulated patient"
+            } else {
+                "stimulator"
+            }
+        );
+        let _ = writeln!(
+            t,
+            "started    {} (StimLoop {})",
+            self.started_utc, self.software_version
+        );
+        let _ = writeln!(
+            t,
+            "duration   {:.1} s, {} steps, ended: {}",
+            self.duration_s, self.steps, self.end
+        );
+        let _ = writeln!(t, "episodes   {}", self.episodes.len());
+        if !self.episodes.is_empty() {
+            let _ = writeln!(
+                t,
+                "  {:>3} {:>6} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9}",
+                "#", "steps", "RMSE", "1st half", "2nd half", "overshoots", "mean", "max"
+            );
+            for e in &self.episodes {
+                let m = &e.metrics;
+                let _ = writeln!(
+                    t,
+                    "  {:>3} {:>6} {:>9.2} {:>9.2} {:>9.2} {:>10} {:>9.2} {:>9.2}{}",
+                    e.episode + 1,
+                    e.steps,
+                    m.rmse_deg,
+                    m.rmse_first_half_deg,
+                    m.rmse_second_half_deg,
+                    m.overshoot_count,
+                    m.overshoot_mean_deg,
+                    m.overshoot_max_deg,
+                    if e.ended_s.is_none() {
+                        "  (not finished)"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            let _ = writeln!(
+                t,
+                "  (deg; errors of the angle reached at each period's end)"
+            );
+        }
+        let _ = writeln!(t, "safety     {} events", self.safety_events.len());
+        for s in &self.safety_events {
+            let _ = writeln!(t, "  {:>8.1} s  {:<8} {}", s.time_s, s.kind, s.reason);
+        }
+        if !self.attachments.is_empty() {
+            let _ = writeln!(t, "attached   {}", self.attachments.join(", "));
+        }
+        if !self.problems.is_empty() {
+            let _ = writeln!(t, "problems   {} messages not read:", self.problems.len());
+            for p in self.problems.iter().take(10) {
+                let _ = writeln!(t, "  {p}");
+            }
+        }
+        t
+    }
+}
+
+/// Unix ns as `YYYY-MM-DD hh:mm:ss UTC`.
+fn utc(unix_ns: u64) -> String {
+    let secs = unix_ns / 1_000_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Days to civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_dates() {
+        assert_eq!(utc(0), "1970-01-01 00:00:00 UTC");
+        // 2024-02-29 12:34:56 UTC
+        assert_eq!(utc(1_709_210_096_000_000_000), "2024-02-29 12:34:56 UTC");
+    }
+
+    #[test]
+    fn recovered_name_sits_beside_the_input() {
+        assert_eq!(
+            default_out(Path::new("/data/s1.mcap")),
+            PathBuf::from("/data/s1.recovered.mcap")
+        );
+    }
+}

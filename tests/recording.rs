@@ -1,0 +1,1007 @@
+//! Session recordings: a realistic event stream (simulated patient, PID, safety gate with the demo
+//! profile) recorded to MCAP, read back exactly, read by the reference Python reader, and
+//! recovered after the recording process is killed with SIGKILL.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+
+use stimloop::control::Controller;
+use stimloop::control::pid::{Pid, PidGains};
+use stimloop::limb::{CONTROL_PERIOD_S, Limb};
+use stimloop::model::arm::Plant;
+use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::profile::{LEVELS, Profile};
+use stimloop::safety::{SafetyEvent, SafetyGate, SensorReading, StopReason};
+use stimloop::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample};
+use stimloop::session::recorder::{Attachment, FLUSH_INTERVAL, Recorder, spawn_recorder};
+use stimloop::session::review::{self, Recording, ReviewError};
+use stimloop::task::builtin::TaskName;
+use stimloop::task::metrics::Metrics;
+use stimloop::task::trajectory::Trajectory;
+
+const PLANT: Plant = Plant::VerticalArm;
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn demo_profile() -> Profile {
+    Profile::load(&repo("profiles/demo.toml")).expect("demo profile")
+}
+
+fn session_info(episodes: usize, episode_s: f64, rest_s: f64) -> SessionInfo {
+    SessionInfo {
+        profile: demo_profile(),
+        plant: PLANT,
+        channels: plant_channels(PLANT).to_vec(),
+        controller: "pid".into(),
+        policy: None,
+        simulated: true,
+        task: "periodic".into(),
+        episodes,
+        episode_s,
+        rest_s,
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        started_unix_ns: 1_765_000_000_123_456_789,
+    }
+}
+
+/// The policy folder's files, as the recorder attaches them.
+fn policy_attachments() -> Vec<Attachment> {
+    Attachment::read_folder(&repo("assets/pretrained/vertical-arm")).expect("policy folder")
+}
+
+/// A simulated session: the patient driven by the PID through the safety gate, step by step as
+/// a session loop does, the events handed to `emit` as they happen. `pace` sleeps each step to
+/// its wall-clock time (real time). Returns the reference metrics per episode: the error of each
+/// period whose end the next step saw (the angle reached against the period's target), computed
+/// here from the patient's own state.
+struct Simulation {
+    patient: SimulatedPatient,
+    pid: Pid,
+    gate: SafetyGate,
+    trajectory: Trajectory,
+    time_s: f64,
+    step: u64,
+}
+
+impl Simulation {
+    fn new() -> Self {
+        let profile = demo_profile();
+        Self {
+            // Start bent at 40 deg, inside the profile's 5..120 deg range.
+            patient: SimulatedPatient::new(
+                PLANT,
+                PatientParams::typical(),
+                40f64.to_radians(),
+                true,
+            ),
+            pid: Pid::new(PidGains::tuned(PLANT), 1),
+            gate: SafetyGate::new(profile),
+            trajectory: TaskName::Periodic
+                .trajectory(PLANT, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)),
+            time_s: 0.0,
+            step: 0,
+        }
+    }
+
+    /// One control step of `episode` at `t_episode`; returns (step, safety events, the angle
+    /// reached at the end of the period, deg).
+    fn step(&mut self, episode: usize, t_episode: f64) -> (StepSample, Vec<SafetyEvent>, f64) {
+        let observation = self.patient.observe();
+        let angle_deg = observation.angle_rad.to_degrees();
+        let target = self.trajectory.target_at(t_episode);
+        let action = self.pid.act(&observation, target);
+        let decision = self.gate.step(
+            &action,
+            Some(SensorReading {
+                angle_deg,
+                age_ms: 0,
+            }),
+            CONTROL_PERIOD_S,
+        );
+        let stimulation: Vec<f64> = decision
+            .intensities
+            .iter()
+            .enumerate()
+            .map(|(c, i)| {
+                i.map_or(0.0, |i| {
+                    self.patient
+                        .stimulation_for_charge(c, f64::from(i.charge_nc()))
+                })
+            })
+            .collect();
+        let sample = StepSample {
+            time_s: self.time_s,
+            episode,
+            angle_deg,
+            velocity_deg_s: observation.velocity_rad_s.to_degrees(),
+            target_deg: target.to_degrees(),
+            action,
+            levels: decision.levels.clone(),
+            intensities: decision.intensities.clone(),
+            estimated_fatigue: None,
+            true_fatigue: self
+                .patient
+                .true_capacity()
+                .map(|c| c.iter().map(|c| 1.0 - c).collect()),
+            hidden: None,
+            latency_us: 180 + self.step % 7,
+            jitter_us: 0,
+        };
+        let after = self
+            .patient
+            .advance(&stimulation, CONTROL_PERIOD_S)
+            .expect("one channel");
+        self.time_s = ((self.step + 1) as f64 * CONTROL_PERIOD_S * 1e6).round() / 1e6;
+        self.step += 1;
+        (sample, decision.events, after.angle_rad.to_degrees())
+    }
+
+    /// Rest: the patient relaxes with no stimulation.
+    fn rest(&mut self, seconds: f64) {
+        let steps = (seconds / CONTROL_PERIOD_S).round() as u64;
+        for _ in 0..steps {
+            self.patient
+                .advance(&[0.0], CONTROL_PERIOD_S)
+                .expect("one channel");
+            self.step += 1;
+        }
+        self.time_s = (self.step as f64 * CONTROL_PERIOD_S * 1e6).round() / 1e6;
+    }
+}
+
+/// A whole session of `episodes` x `episode_s` with rests: every event, and the reference
+/// metrics of each episode over the periods the recording can see (all but the last).
+fn simulate_session(
+    episodes: usize,
+    episode_s: f64,
+    rest_s: f64,
+) -> (Vec<SessionEvent>, Vec<Metrics>) {
+    let info = session_info(episodes, episode_s, rest_s);
+    let mut sim = Simulation::new();
+    let mut events = vec![SessionEvent::Started(Box::new(info))];
+    let mut reference = Vec::new();
+    let steps = (episode_s / CONTROL_PERIOD_S).round() as usize;
+    for episode in 0..episodes {
+        sim.pid.reset();
+        events.push(SessionEvent::EpisodeStarted {
+            time_s: sim.time_s,
+            episode,
+        });
+        let (mut targets, mut reached, mut stimulation) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..steps {
+            let (sample, safety, angle_after) = sim.step(episode, k as f64 * CONTROL_PERIOD_S);
+            for event in safety {
+                events.push(SessionEvent::Safety {
+                    time_s: sample.time_s,
+                    event,
+                });
+            }
+            targets.push(sample.target_deg);
+            reached.push(angle_after);
+            stimulation.push(
+                sample
+                    .levels
+                    .iter()
+                    .map(|l| f64::from(*l) / LEVELS as f64)
+                    .collect::<Vec<f64>>(),
+            );
+            events.push(SessionEvent::Step(sample));
+        }
+        // What the session reports: every period of the episode.
+        let metrics = Metrics::compute(&targets, &reached, &stimulation);
+        // What the recording can recompute: the periods whose end a later step saw.
+        let n = steps - 1;
+        reference.push(Metrics::compute(&targets[..n], &reached[..n], &stimulation));
+        events.push(SessionEvent::EpisodeEnded {
+            time_s: sim.time_s,
+            episode,
+            metrics,
+        });
+        if episode + 1 < episodes {
+            events.push(SessionEvent::RestStarted {
+                time_s: sim.time_s,
+                seconds: rest_s,
+            });
+            sim.rest(rest_s);
+        }
+    }
+    let stop = sim.gate.stop(StopReason::SessionEnded);
+    for event in stop.events {
+        events.push(SessionEvent::Safety {
+            time_s: sim.time_s,
+            event,
+        });
+    }
+    events.push(SessionEvent::Ended {
+        time_s: sim.time_s,
+        reason: EndReason::Completed,
+    });
+    (events, reference)
+}
+
+fn record_all(path: &Path, events: &[SessionEvent], attachments: &[Attachment]) {
+    let SessionEvent::Started(info) = &events[0] else {
+        panic!("a session starts with Started");
+    };
+    let mut recorder = Recorder::create(path, info, attachments).expect("create");
+    for event in events {
+        recorder.record(event).expect("record");
+    }
+    recorder.finish().expect("finish");
+}
+
+#[test]
+fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("session.mcap");
+    let (events, reference) = simulate_session(2, 25.0, 5.0);
+    let attachments = policy_attachments();
+    assert!(attachments.iter().any(|a| a.name == "actor.safetensors"));
+    record_all(&path, &events, &attachments);
+
+    let r = Recording::open(&path).expect("open");
+    assert!(r.problems.is_empty(), "{:?}", r.problems);
+    assert_eq!(r.events.len(), events.len());
+    for (i, (a, b)) in r.events.iter().zip(&events).enumerate() {
+        assert_eq!(a, b, "event {i}");
+    }
+    let SessionEvent::Started(info) = &events[0] else {
+        unreachable!()
+    };
+    assert_eq!(&r.info, info.as_ref());
+    assert_eq!(r.software_version, env!("CARGO_PKG_VERSION"));
+    assert_eq!(r.format_version, 1);
+    let profile = Profile::from_toml(Path::new("recorded.toml"), &r.profile_toml)
+        .expect("the recorded profile is a valid profile");
+    assert_eq!(profile, demo_profile());
+    assert_eq!(r.attachments, attachments);
+    assert!(r.recovered.is_none());
+
+    // The stream is realistic: the gate limited the PID's rises and stopped at the end.
+    let safety = r.safety_events();
+    assert!(
+        safety
+            .iter()
+            .any(|(_, e)| matches!(e, SafetyEvent::Limited { why, .. } if why.contains("rise"))),
+        "{safety:?}"
+    );
+    assert!(matches!(
+        safety.last(),
+        Some((_, SafetyEvent::Stopped(StopReason::SessionEnded)))
+    ));
+
+    let episodes = r.episodes();
+    assert_eq!(episodes.len(), 2);
+    for (e, reference) in episodes.iter().zip(&reference) {
+        assert_eq!(e.steps, 250);
+        assert_eq!(&e.metrics, reference, "episode {}", e.episode);
+        let recorded = e.recorded.expect("episode ended");
+        assert!((recorded.rmse_deg - e.metrics.rmse_deg).abs() < 1.0);
+        assert!(
+            e.metrics.rmse_deg > 1.0 && e.metrics.rmse_deg < 30.0,
+            "{:?}",
+            e.metrics
+        );
+    }
+    assert_eq!(r.end().map(|(_, e)| e.clone()), Some(EndReason::Completed));
+    assert!((r.duration_s() - 55.0).abs() < 1e-9, "{}", r.duration_s());
+
+    let csv = dir.path().join("steps.csv");
+    r.write_csv(&csv).expect("csv");
+    let text = std::fs::read_to_string(&csv).expect("csv written");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg,action_biceps,\
+             level_biceps,current_ma_biceps,pulse_width_us_biceps,true_fatigue_biceps,\
+             latency_us,jitter_us"
+        )
+    );
+    assert_eq!(lines.count(), 500);
+}
+
+#[test]
+fn every_event_kind_round_trips() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("all.mcap");
+    let mut info = session_info(1, 1.0, 0.0);
+    info.controller = "rl".into();
+    info.policy = Some("assets/pretrained/vertical-arm".into());
+    let profile = info.profile.clone();
+    let step = |t: f64, action: f64| StepSample {
+        time_s: t,
+        episode: 0,
+        angle_deg: 33.25,
+        velocity_deg_s: -1.0 / 3.0,
+        target_deg: 70.0,
+        action: vec![action],
+        levels: vec![4],
+        intensities: vec![profile.intensity(0, 0.2)],
+        estimated_fatigue: Some(vec![0.125]),
+        true_fatigue: Some(vec![0.1 + 0.2]),
+        hidden: Some(vec![0.1, -2.5e-8, 3.0]),
+        latency_us: 1234,
+        jitter_us: 56,
+    };
+    let events = vec![
+        SessionEvent::Started(Box::new(info.clone())),
+        SessionEvent::EpisodeStarted {
+            time_s: 0.0,
+            episode: 0,
+        },
+        SessionEvent::Step(step(0.0, 0.2)),
+        SessionEvent::Paused { time_s: 0.1 },
+        SessionEvent::Resumed { time_s: 0.5 },
+        SessionEvent::Step(step(0.5, 0.2)),
+        SessionEvent::Step(StepSample {
+            estimated_fatigue: Some(vec![]),
+            true_fatigue: None,
+            hidden: None,
+            levels: vec![0],
+            intensities: vec![None],
+            ..step(0.6, 0.0)
+        }),
+        SessionEvent::Safety {
+            time_s: 0.7,
+            event: SafetyEvent::Stopped(StopReason::ContinuousStimulation {
+                channel: 0,
+                seconds: 180.1,
+            }),
+        },
+        SessionEvent::EpisodeEnded {
+            time_s: 1.0,
+            episode: 0,
+            metrics: Metrics::compute(&[70.0, 70.0], &[60.0, 72.5], &[vec![0.2], vec![0.0]]),
+        },
+        SessionEvent::Learner {
+            time_s: 1.0,
+            update: LearnerUpdate {
+                after_episode: 0,
+                model_loss: 0.0123,
+                critic_loss: 4.5,
+                alpha: 0.2,
+                transitions: 9000,
+                learning_s: 2.25,
+            },
+        },
+        SessionEvent::RestStarted {
+            time_s: 1.0,
+            seconds: 60.0,
+        },
+        SessionEvent::Ended {
+            time_s: 61.0,
+            reason: EndReason::Safety("emergency stop".into()),
+        },
+    ];
+    let mut recorder = Recorder::create(&path, &info, &[]).expect("create");
+    for e in &events {
+        recorder.record(e).expect("record");
+    }
+    let summary = recorder.finish().expect("finish");
+    assert_eq!(summary.events, events.len() as u64);
+    assert_eq!(summary.steps, 3);
+    let r = Recording::open(&path).expect("open");
+    assert!(r.problems.is_empty(), "{:?}", r.problems);
+    assert_eq!(r.events, events);
+
+    // A controller that outputs NaN is recorded (the gate stops on it) and reads back as NaN.
+    let nan = dir.path().join("nan.mcap");
+    let mut recorder = Recorder::create(&nan, &info, &[]).expect("create");
+    recorder
+        .record(&SessionEvent::Step(step(0.0, f64::NAN)))
+        .expect("record");
+    recorder.finish().expect("finish");
+    let r = Recording::open(&nan).expect("open");
+    assert!(r.problems.is_empty(), "{:?}", r.problems);
+    assert!(r.steps().next().is_some_and(|s| s.action[0].is_nan()));
+    // A recording is never overwritten.
+    assert!(Recorder::create(&nan, &info, &[]).is_err());
+}
+
+#[test]
+fn clear_errors_for_files_that_are_not_recordings() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = dir.path().join("notes.mcap");
+    std::fs::write(&text, "not a recording").expect("write");
+    let e = Recording::open(&text).expect_err("not MCAP");
+    assert!(matches!(e, ReviewError::NotMcap(_)), "{e}");
+    assert!(e.to_string().contains("not an MCAP file"), "{e}");
+
+    // Another program's MCAP: valid, but no /session channel.
+    let other = dir.path().join("other.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&other).expect("create"),
+        ))
+        .expect("writer");
+        let ch = w
+            .add_channel(0, "/camera", "json", &Default::default())
+            .expect("channel");
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 1,
+                log_time: 5,
+                publish_time: 5,
+            },
+            b"{}",
+        )
+        .expect("message");
+        w.finish().expect("finish");
+    }
+    let e = Recording::open(&other).expect_err("other program");
+    assert!(
+        e.to_string().contains("no /session channel") && e.to_string().contains("/camera"),
+        "{e}"
+    );
+
+    // A newer format version.
+    let newer = dir.path().join("newer.mcap");
+    let info = session_info(1, 1.0, 0.0);
+    Recorder::create(&newer, &info, &[])
+        .expect("create")
+        .finish()
+        .expect("finish");
+    let mut bytes = std::fs::read(&newer).expect("read");
+    let key = b"format_version";
+    let at = bytes
+        .windows(key.len())
+        .position(|w| w == key)
+        .expect("format_version in the file");
+    // The value follows: u32 length (1) and the digit "1".
+    assert_eq!(&bytes[at + key.len()..at + key.len() + 5], b"\x01\0\0\x001");
+    bytes[at + key.len() + 4] = b'7';
+    std::fs::write(&newer, &bytes).expect("write");
+    let e = Recording::open(&newer).expect_err("newer format");
+    assert!(
+        matches!(
+            e,
+            ReviewError::NewerFormat {
+                found: 7,
+                supported: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("newer StimLoop"), "{e}");
+
+    // A newer MCAP major version.
+    let mut bytes = std::fs::read(&other).expect("read");
+    bytes[5] = b'1';
+    std::fs::write(&other, &bytes).expect("write");
+    let e = Recording::open(&other).expect_err("newer MCAP");
+    assert!(
+        matches!(e, ReviewError::McapVersion { found: '1', .. }),
+        "{e}"
+    );
+}
+
+/// Cuts a recording at every kind of place and recovers each cut.
+#[test]
+fn recover_keeps_every_whole_message_wherever_the_file_is_cut() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("full.mcap");
+    let (events, _) = simulate_session(1, 20.0, 0.0);
+    record_all(&path, &events, &policy_attachments());
+    let complete = Recording::open(&path).expect("open");
+
+    // The complete file recovers to the same events.
+    let same = dir.path().join("same.mcap");
+    let report = review::recover(&path, &same).expect("recover");
+    assert!(report.was_complete);
+    let r = Recording::open(&same).expect("open recovered");
+    assert_eq!(r.events, complete.events);
+    assert!(r.recovered.is_some());
+    assert!(review::recover(&path, &same).is_err(), "never overwrites");
+
+    // Without attachments most of the file is messages; ~800 cuts from the magic to the end.
+    let bare = dir.path().join("bare.mcap");
+    record_all(&bare, &events, &[]);
+    let full = std::fs::read(&bare).expect("read");
+    let complete = Recording::open(&bare).expect("open");
+    let mut previous = 0u64;
+    for cut in (9..full.len()).step_by((full.len() / 800).max(1)) {
+        let damaged = dir.path().join(format!("cut{cut}.mcap"));
+        std::fs::write(&damaged, &full[..cut]).expect("write");
+        assert!(
+            matches!(Recording::open(&damaged), Err(ReviewError::Incomplete(_))),
+            "cut at {cut}"
+        );
+        let out = dir.path().join(format!("cut{cut}.recovered.mcap"));
+        let report = review::recover(&damaged, &out).expect("recover");
+        assert!(report.stopped_at.is_none(), "{report:?}");
+        assert!(report.messages >= previous, "more file, no fewer messages");
+        previous = report.messages;
+        match Recording::open(&out) {
+            Ok(r) => {
+                // Whole events are a prefix of what was recorded; at most one step is partial.
+                assert!(r.problems.len() <= 1, "{:?}", r.problems);
+                assert_eq!(
+                    &complete.events[..r.events.len()],
+                    &r.events[..],
+                    "cut {cut}"
+                );
+            }
+            // Cut inside the metadata at the start: nothing to say it is a recording.
+            Err(ReviewError::NotStimloop { .. }) if report.messages == 0 => {}
+            Err(e) => panic!("cut at {cut}: {e}"),
+        }
+        std::fs::remove_file(&damaged).ok();
+        std::fs::remove_file(&out).ok();
+    }
+    assert_eq!(
+        previous as usize,
+        count_messages(&complete.events),
+        "the last cut is in the summary"
+    );
+}
+
+/// Any MCAP file: the whole messages of a chunk that was cut off are kept too (uncompressed
+/// chunks; the recorder's chunks are small zstd frames, which decompress only whole).
+#[test]
+fn recover_reads_into_a_cut_uncompressed_chunk() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("one-chunk.mcap");
+    {
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(&path).expect("create"),
+            ))
+            .expect("writer");
+        let ch = w
+            .add_channel(0, "/counter", "json", &Default::default())
+            .expect("channel");
+        for k in 0..1000u64 {
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k as u32,
+                    log_time: k * 1_000_000,
+                    publish_time: k * 1_000_000,
+                },
+                format!("{{\"k\":{k}}}").as_bytes(),
+            )
+            .expect("message");
+        }
+        w.finish().expect("finish");
+    }
+    let full = std::fs::read(&path).expect("read");
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &full[..full.len() / 2]).expect("write");
+    let out = dir.path().join("cut.recovered.mcap");
+    let report = review::recover(&cut, &out).expect("recover");
+    assert!(report.from_cut_chunk > 300, "{report:?}");
+    assert_eq!(report.messages, report.from_cut_chunk);
+    let bytes = std::fs::read(&out).expect("read");
+    let messages: Vec<mcap::Message> = mcap::MessageStream::new(&bytes)
+        .expect("a complete MCAP")
+        .collect::<Result<_, _>>()
+        .expect("messages");
+    assert_eq!(messages.len() as u64, report.messages);
+    for (k, m) in messages.iter().enumerate() {
+        assert_eq!(m.sequence as usize, k);
+        assert_eq!(m.data.as_ref(), format!("{{\"k\":{k}}}").as_bytes());
+    }
+    assert_eq!(
+        report.last_log_time_ns,
+        Some((report.messages - 1) * 1_000_000)
+    );
+    // Not an MCAP file at all.
+    std::fs::write(&cut, b"hello").expect("write");
+    let e = review::recover(&cut, &dir.path().join("x.mcap")).expect_err("not MCAP");
+    assert!(matches!(e, ReviewError::NotMcap(_)), "{e}");
+}
+
+/// MCAP messages the recorder writes for these events.
+fn count_messages(events: &[SessionEvent]) -> usize {
+    events
+        .iter()
+        .map(|e| match e {
+            SessionEvent::Step(s) => {
+                4 + usize::from(s.estimated_fatigue.is_some())
+                    + usize::from(s.true_fatigue.is_some())
+            }
+            _ => 1,
+        })
+        .sum()
+}
+
+/// The reference reader (Python `mcap` from PyPI) reads what the recorder wrote.
+#[test]
+fn python_mcap_reads_the_recording() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("session.mcap");
+    let (events, _) = simulate_session(1, 20.0, 0.0);
+    let attachments = policy_attachments();
+    record_all(&path, &events, &attachments);
+    let out = python_read(&path);
+
+    let steps: Vec<&StepSample> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    let safety = events
+        .iter()
+        .filter(|e| matches!(e, SessionEvent::Safety { .. }))
+        .count();
+    let topics = &out["topics"];
+    for (topic, count) in [
+        ("/session", 2),
+        ("/elbow", steps.len()),
+        ("/target", steps.len()),
+        ("/stimulation", steps.len()),
+        ("/fatigue/true", steps.len()),
+        ("/controller", steps.len()),
+        ("/safety", safety),
+        ("/episode", 2),
+    ] {
+        assert_eq!(topics[topic]["count"], count, "{topic}: {out}");
+        assert_eq!(topics[topic]["message_encoding"], "json");
+        assert_eq!(topics[topic]["schema_encoding"], "jsonschema");
+    }
+    assert_eq!(topics["/fatigue/true"]["schema"], "stimloop.Fatigue");
+    assert!(
+        topics.get("/fatigue/estimated").is_none(),
+        "PID has no estimate"
+    );
+    assert_eq!(out["missing_required"], 0);
+    let angles: Vec<f64> = serde_json::from_value(out["elbow_angle_deg"].clone()).expect("angles");
+    let expected: Vec<f64> = steps.iter().map(|s| s.angle_deg).collect();
+    assert_eq!(angles, expected);
+    let levels: Vec<Vec<u8>> = serde_json::from_value(out["levels"].clone()).expect("levels");
+    assert_eq!(
+        levels,
+        steps.iter().map(|s| s.levels.clone()).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        out["session_kinds"],
+        serde_json::json!(["started", "ended"])
+    );
+    assert!(
+        out["safety_texts"][0]
+            .as_str()
+            .is_some_and(|t| t.contains("max_rise_per_step")),
+        "{}",
+        out["safety_texts"]
+    );
+    assert_eq!(out["last_log_time"], 20_000_000_000u64);
+    assert_eq!(out["format_version"], "1");
+    assert_eq!(
+        out["metadata"]["stimloop.recording"],
+        serde_json::json!(["format_version", "session_info", "software_version"])
+    );
+    let toml = out["profile_toml"].as_str().expect("profile toml");
+    assert_eq!(
+        Profile::from_toml(Path::new("p.toml"), toml).expect("valid"),
+        demo_profile()
+    );
+    for a in &attachments {
+        assert_eq!(
+            out["attachments"][&a.name],
+            serde_json::json!([a.data.len(), fnv1a64(&a.data)]),
+            "{}",
+            a.name
+        );
+    }
+}
+
+fn fnv1a64(data: &[u8]) -> u64 {
+    data.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The venv `make setup` installs torch and the pinned `mcap` into (see the Makefile).
+fn setup_python() -> PathBuf {
+    let cache = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache")))
+        .expect("HOME or XDG_CACHE_HOME");
+    cache.join("stimloop/torch-2.13.0/bin/python")
+}
+
+fn python_read(path: &Path) -> serde_json::Value {
+    let python = setup_python();
+    let out = Command::new(&python)
+        .arg(repo("tests/reference/read_mcap.py"))
+        .arg(path)
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e} (run `make setup`)", python.display()));
+    assert!(
+        out.status.success(),
+        "read_mcap.py failed (run `make setup` to install the pinned mcap): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
+}
+
+// ---- Killed while recording ---------------------------------------------------------------------
+
+const CHILD_ENV: &str = "STIMLOOP_TEST_RECORD_FOREVER";
+
+/// Not a test by itself: with `STIMLOOP_TEST_RECORD_FOREVER=FILE` set, records a real-time
+/// simulated session into FILE until killed, printing `sent <session time>` after each step
+/// handed to the recorder thread. Without it, returns at once.
+#[test]
+fn record_forever_child() {
+    let Some(path) = std::env::var_os(CHILD_ENV) else {
+        return;
+    };
+    let info = session_info(1, 1e6, 0.0);
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let recorder = spawn_recorder(PathBuf::from(path), info.clone(), policy_attachments(), rx);
+    let mut sim = Simulation::new();
+    tx.send(SessionEvent::Started(Box::new(info)))
+        .expect("send");
+    tx.send(SessionEvent::EpisodeStarted {
+        time_s: 0.0,
+        episode: 0,
+    })
+    .expect("send");
+    let start = Instant::now();
+    for k in 0u64.. {
+        let due = start + Duration::from_secs_f64(k as f64 * CONTROL_PERIOD_S);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        let (sample, safety, _) = sim.step(0, k as f64 * CONTROL_PERIOD_S);
+        let time_s = sample.time_s;
+        for event in safety {
+            tx.send(SessionEvent::Safety { time_s, event })
+                .expect("send");
+        }
+        tx.send(SessionEvent::Step(sample)).expect("recorder alive");
+        println!("sent {time_s}");
+    }
+    drop(recorder);
+}
+
+/// While no event arrives (a pause), what was sent still reaches the disk within the interval.
+#[test]
+fn an_idle_recorder_flushes_on_time() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("idle.mcap");
+    let info = session_info(1, 10.0, 0.0);
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let recorder = spawn_recorder(path.clone(), info.clone(), Vec::new(), rx);
+    let mut sim = Simulation::new();
+    tx.send(SessionEvent::Started(Box::new(info)))
+        .expect("send");
+    for k in 0..2 {
+        let (sample, _, _) = sim.step(0, k as f64 * CONTROL_PERIOD_S);
+        tx.send(SessionEvent::Step(sample)).expect("send");
+    }
+    tx.send(SessionEvent::Paused { time_s: 0.2 }).expect("send");
+    std::thread::sleep(FLUSH_INTERVAL + Duration::from_millis(300));
+    // A copy of the file as it is on disk now, while the recorder still runs.
+    let copy = dir.path().join("copy.mcap");
+    std::fs::copy(&path, &copy).expect("copy");
+    let out = dir.path().join("copy.recovered.mcap");
+    review::recover(&copy, &out).expect("recover");
+    let r = Recording::open(&out).expect("open");
+    assert_eq!(r.steps().count(), 2);
+    assert_eq!(r.events.last(), Some(&SessionEvent::Paused { time_s: 0.2 }));
+    drop(tx);
+    let summary = recorder.join().expect("thread").expect("recorded");
+    assert_eq!((summary.events, summary.steps), (4, 2));
+    assert!(
+        Recording::open(&path).is_ok(),
+        "finished when the channel closed"
+    );
+}
+
+#[test]
+fn a_recording_killed_with_sigkill_is_recovered_losing_under_a_second() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("killed.mcap");
+    let mut child = Command::new(std::env::current_exe().expect("test binary"))
+        .args([
+            "--exact",
+            "record_forever_child",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env(CHILD_ENV, &path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("child starts");
+    let last_sent = Arc::new(Mutex::new(None::<f64>));
+    let reader = {
+        let stdout = child.stdout.take().expect("stdout");
+        let last_sent = last_sent.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(t) = line.strip_prefix("sent ").and_then(|t| t.parse().ok()) {
+                    *last_sent.lock().expect("lock") = Some(t);
+                }
+            }
+        })
+    };
+    // Wait for the first step, then let it record ~2.5 s.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while last_sent.lock().expect("lock").is_none() {
+        assert!(Instant::now() < deadline, "the child never recorded");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(2500));
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reaped");
+    reader.join().expect("reader");
+    let last_sent = last_sent.lock().expect("lock").expect("some step was sent");
+    assert!(last_sent >= 2.0, "{last_sent}");
+
+    let e = Recording::open(&path).expect_err("cut off");
+    assert!(e.to_string().contains("--recover"), "{e}");
+    let out = dir.path().join("killed.recovered.mcap");
+    let report = review::recover(&path, &out).expect("recover");
+    assert!(
+        !report.was_complete && report.stopped_at.is_none(),
+        "{report:?}"
+    );
+    let last_kept = report.last_log_time_ns.expect("messages kept") as f64 * 1e-9;
+    println!(
+        "killed after sending {last_sent:.1} s; recovered {} messages up to {last_kept:.1} s \
+         (flush interval {FLUSH_INTERVAL:?}, {} bytes dropped)",
+        report.messages, report.bytes_dropped
+    );
+    assert!(
+        last_sent - last_kept <= 1.0 + 1e-9,
+        "lost {:.2} s (sent {last_sent}, kept {last_kept})",
+        last_sent - last_kept
+    );
+    let r = Recording::open(&out).expect("the recovered file opens with the normal reader");
+    assert!(r.problems.len() <= 1, "{:?}", r.problems);
+    assert!(matches!(r.events[0], SessionEvent::Started(_)));
+    let last_step = r.steps().last().expect("steps").time_s;
+    assert!(last_sent - last_step <= 1.0 + 1e-9, "{last_step}");
+    assert_eq!(r.attachments, policy_attachments());
+    assert!(r.recovered.is_some());
+    // And the reference reader reads it too.
+    let py = python_read(&out);
+    assert_eq!(py["topics"]["/elbow"]["count"], r.steps().count());
+}
+
+/// `stimloop review` on a recording, a cut-off one and its recovery.
+#[test]
+fn review_command_summarises_exports_and_recovers() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("s.mcap");
+    let (events, _) = simulate_session(2, 10.0, 2.0);
+    record_all(&path, &events, &policy_attachments());
+    let stimloop = |args: &[&std::ffi::OsStr]| {
+        Command::new(env!("CARGO_BIN_EXE_stimloop"))
+            .arg("review")
+            .args(args)
+            .output()
+            .expect("stimloop runs")
+    };
+    let csv = dir.path().join("s.csv");
+    let out = stimloop(&[path.as_os_str(), "--csv".as_ref(), csv.as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    for expected in [
+        "patient    demo (Demo patient), vertical-arm, channels biceps",
+        "controller pid, task periodic, simulated patient",
+        "ended: completed",
+        "episodes   2",
+        "rise per step above max_rise_per_step",
+        "session ended",
+        "actor.safetensors",
+    ] {
+        assert!(text.contains(expected), "{expected:?} in\n{text}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(&csv).expect("csv").lines().count(),
+        201
+    );
+    let out = stimloop(&[path.as_os_str(), "--json".as_ref()]);
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
+    let r = Recording::open(&path).expect("open");
+    let episodes = r.episodes();
+    assert_eq!(json["patient_id"], "demo");
+    assert_eq!(json["duration_s"], 22.0);
+    assert_eq!(
+        json["episodes"][1]["metrics"]["rmse_deg"],
+        episodes[1].metrics.rmse_deg
+    );
+    assert_eq!(
+        json["safety_events"].as_array().map(Vec::len),
+        Some(r.safety_events().len())
+    );
+
+    // Cut off: review refuses and points at --recover; --recover writes FILE.recovered.mcap.
+    let bytes = std::fs::read(&path).expect("read");
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 9 / 10]).expect("write");
+    let out = stimloop(&[cut.as_os_str()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--recover"));
+    let out = stimloop(&["--recover".as_ref(), cut.as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let fixed = dir.path().join("cut.recovered.mcap");
+    assert!(Recording::open(&fixed).is_ok());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("messages kept"));
+    // Never over the input, nor over an earlier recovery.
+    let out = stimloop(&["--recover".as_ref(), cut.as_os_str()]);
+    assert!(!out.status.success());
+    let out = stimloop(&[
+        "--recover".as_ref(),
+        cut.as_os_str(),
+        "--out".as_ref(),
+        cut.as_os_str(),
+    ]);
+    assert!(!out.status.success());
+    assert_eq!(
+        std::fs::read(&cut).expect("input").len(),
+        bytes.len() * 9 / 10
+    );
+}
+
+/// Figures for the report: file size per minute of session and recording cost per step.
+#[test]
+fn size_per_minute_and_cost_per_step() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("minute.mcap");
+    let (events, _) = simulate_session(1, 60.0, 0.0);
+    let SessionEvent::Started(info) = &events[0] else {
+        unreachable!()
+    };
+    let mut recorder = Recorder::create(&path, info, &[]).expect("create");
+    // Per step: writing alone, and the steps whose record() also flushed and synced.
+    let (mut plain, mut flushing) = (Vec::new(), Vec::new());
+    let mut flushes = 0;
+    for event in &events {
+        let start = Instant::now();
+        recorder.record(event).expect("record");
+        let spent = start.elapsed().as_secs_f64() * 1e6;
+        if matches!(event, SessionEvent::Step(_)) {
+            if recorder.flushes() > flushes {
+                flushing.push(spent);
+            } else {
+                plain.push(spent);
+            }
+        }
+        flushes = recorder.flushes();
+    }
+    let summary = recorder.finish().expect("finish");
+    let bytes = summary.bytes;
+    let steps = plain.len() + flushing.len();
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let total: f64 = plain.iter().chain(&flushing).sum();
+    println!(
+        "one minute of session (PID, simulated, {steps} steps, {} events): {:.0} kB in {} chunks; \
+         per step {:.1} us median without a flush, {:.0} us median with a flush + sync \
+         ({} such steps, every {FLUSH_INTERVAL:?}), {:.1} us mean",
+        summary.events,
+        bytes as f64 / 1e3,
+        summary.flushes,
+        median(&mut plain),
+        median(&mut flushing),
+        flushing.len(),
+        total / steps as f64
+    );
+    assert!(bytes < 2_000_000, "{bytes} bytes per minute");
+}

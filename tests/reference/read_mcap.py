@@ -1,0 +1,92 @@
+"""Reads a StimLoop recording with the reference MCAP reader (Python `mcap` from PyPI) and prints
+what tests/recording.rs compares with what it wrote, as one JSON object:
+
+  library, profile        the MCAP header
+  topics                  {topic: {"count", "schema", "schema_encoding", "message_encoding"}}
+  missing_required        messages lacking a field their JSON Schema requires (should be 0)
+  metadata                {name: sorted keys}, and profile_toml / format_version from them
+  attachments             {name: [size, FNV-1a 64 of the bytes]}
+  elbow_angle_deg         every /elbow angle, in log-time order
+  levels                  every /stimulation level list, in log-time order
+  session_kinds           the /session messages' kinds
+  safety_texts            the /safety messages' texts
+  first_log_time, last_log_time (ns)
+
+Usage: python read_mcap.py FILE.mcap
+"""
+
+import json
+import sys
+
+from mcap.reader import make_reader
+
+
+def fnv1a64(data):
+    h = 0xCBF29CE484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def main(path):
+    out = {
+        "topics": {},
+        "missing_required": 0,
+        "metadata": {},
+        "attachments": {},
+        "elbow_angle_deg": [],
+        "levels": [],
+        "session_kinds": [],
+        "safety_texts": [],
+        "first_log_time": None,
+        "last_log_time": None,
+    }
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        out["library"] = header.library
+        out["profile"] = header.profile
+        required = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            topic = out["topics"].setdefault(
+                channel.topic,
+                {
+                    "count": 0,
+                    "schema": schema.name,
+                    "schema_encoding": schema.encoding,
+                    "message_encoding": channel.message_encoding,
+                },
+            )
+            topic["count"] += 1
+            if schema.id not in required:
+                required[schema.id] = json.loads(schema.data).get("required", [])
+            body = json.loads(message.data)
+            if any(key not in body for key in required[schema.id]):
+                out["missing_required"] += 1
+            if out["first_log_time"] is None:
+                out["first_log_time"] = message.log_time
+            out["last_log_time"] = message.log_time
+            if channel.topic == "/elbow":
+                out["elbow_angle_deg"].append(body["angle_deg"])
+            elif channel.topic == "/stimulation":
+                out["levels"].append(body["levels"])
+            elif channel.topic == "/session":
+                out["session_kinds"].append(body["kind"])
+            elif channel.topic == "/safety":
+                out["safety_texts"].append(body["text"])
+        for record in reader.iter_metadata():
+            out["metadata"][record.name] = sorted(record.metadata)
+            if record.name == "stimloop.profile":
+                out["profile_toml"] = record.metadata["toml"]
+            if record.name == "stimloop.recording":
+                out["format_version"] = record.metadata["format_version"]
+        for attachment in reader.iter_attachments():
+            out["attachments"][attachment.name] = [
+                len(attachment.data),
+                fnv1a64(attachment.data),
+            ]
+    json.dump(out, sys.stdout)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
