@@ -32,6 +32,8 @@ enum Command {
     TunePid(cli::tune::TuneArgs),
     /// Emulated RehaStim 1 and elbow sensor on pseudo-terminals, driving a simulated patient.
     Emulate(cli::emulate::EmulateArgs),
+    /// A recorded session: summary, CSV of its steps, or recovery of a file cut off by a crash.
+    Review(cli::review::ReviewArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -64,6 +66,7 @@ fn main() -> std::process::ExitCode {
         Command::TunePid(a) => cli::tune::run(&a),
         Command::Session(a) => cli::session::run(&a),
         Command::Emulate(a) => cli::emulate::run(&a),
+        Command::Review(a) => cli::review::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
     match result {

@@ -49,6 +49,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
         vec!["emulate", "--help"],
+        vec!["review", "--help"],
     ] {
         let text = ok(&args);
         assert!(text.contains("Usage"), "{args:?}: {text}");

@@ -13,6 +13,7 @@ use stimloop::profile::Profile;
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent};
 use stimloop::session::hardware::open_rig;
+use stimloop::session::review::Recording;
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -32,6 +33,8 @@ fn emulator(faults: &[&str]) -> EmulatorHandle {
 }
 
 fn session(faults: &[&str], episode_s: f64, task: TaskName) -> Run {
+    let dir = tempfile::tempdir().unwrap();
+    let recording = dir.path().join("session.mcap");
     let emulator = emulator(faults);
     let profile = Profile::demo();
     let rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
@@ -39,9 +42,15 @@ fn session(faults: &[&str], episode_s: f64, task: TaskName) -> Run {
     config.episodes = 1;
     config.episode_s = episode_s;
     config.pace = Pace::RealTime;
+    config.record = Some(recording.clone());
     let session = SessionHandle::spawn(config, RigChoice::Other(rig), || {}).unwrap();
     let events: Vec<SessionEvent> = session.events().iter().collect();
-    let reason = session.join().unwrap().reason;
+    let outcome = session.join().unwrap();
+    let reason = outcome.reason;
+    assert!(outcome.recorded.unwrap().is_ok());
+    // The recording holds exactly the events the session published, the reason included.
+    let recorded = Recording::open(&recording).unwrap();
+    assert_eq!(recorded.events, events);
     // Let a last unanswered frame reach the emulator's log.
     std::thread::sleep(std::time::Duration::from_millis(100));
     let received = emulator.received();
@@ -140,7 +149,7 @@ fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &
         other => panic!("{faults:?}: ended {other:?}"),
     };
     assert!(why.contains(expect), "{faults:?}: {why}");
-    // The reason is in the event stream the recorder writes.
+    // The reason is in the events, which the recording holds (checked in `session`).
     assert!(
         run.events.iter().any(|e| matches!(
             e,

@@ -5,6 +5,7 @@ pub mod emulate;
 pub mod eval;
 pub mod patient_choice;
 pub mod probe;
+pub mod review;
 pub mod session;
 pub mod sim;
 pub mod train;

@@ -128,6 +128,16 @@ pub fn run(args: &SessionArgs) -> Result<()> {
         }
     }
     let outcome = session.join()?;
+    match &outcome.recorded {
+        Some(Ok(summary)) => eprintln!(
+            "recorded {} ({} steps, {} messages)",
+            summary.path.display(),
+            summary.steps,
+            summary.messages
+        ),
+        Some(Err(why)) => eprintln!("recording failed: {why}"),
+        None => {}
+    }
     if args.json {
         println!(
             "{}",

@@ -28,6 +28,7 @@ use crate::task::trajectory::Trajectory;
 use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
 use super::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing};
+use super::recorder::{Attachment, RecordError, RecordSummary, Recorder};
 use super::rig::{Rig, RigFault};
 use super::simulated::SimulatedRig;
 use super::timing::TimingStats;
@@ -119,6 +120,8 @@ pub enum SessionError {
     Input(#[from] crate::input::InputError),
     #[error("controller: {0}")]
     Controller(String),
+    #[error("recording: {0}")]
+    Recording(String),
     #[error("the session thread failed: {0}")]
     Thread(String),
 }
@@ -129,6 +132,8 @@ pub struct SessionOutcome {
     pub reason: EndReason,
     pub episodes: Vec<Metrics>,
     pub timing: Timing,
+    /// The recording's summary, or why it failed; None when not recording.
+    pub recorded: Option<Result<RecordSummary, String>>,
 }
 
 /// A session running on its own thread.
@@ -327,8 +332,20 @@ impl Session {
                     .map_err(|e| SessionError::Controller(e.to_string()))
             }
         };
-        self.out
-            .send(SessionEvent::Started(Box::new(self.info(plant, &channels))));
+        let info = self.info(plant, &channels);
+        let recorder = match self.start_recorder(&info) {
+            Ok(recorder) => recorder,
+            Err(why) => {
+                // Nothing was stimulated: a session that cannot be recorded does not start.
+                self.out.send(SessionEvent::Ended {
+                    time_s: 0.0,
+                    reason: EndReason::Fault(why.clone()),
+                    timing: Timing::default(),
+                });
+                return Err(SessionError::Recording(why));
+            }
+        };
+        self.out.send(SessionEvent::Started(Box::new(info)));
         let mut ticker = Ticker::new(self.config.pace, CONTROL_PERIOD_S);
         let mut timing = TimingStats::default();
         let mut episodes = Vec::new();
@@ -355,11 +372,19 @@ impl Session {
             reason: reason.clone(),
             timing,
         });
+        // Closing the recorder's channel ends its file.
+        self.out.sinks.truncate(1);
+        let recorded = recorder.map(|r| {
+            r.join()
+                .map_err(|_| "the recorder thread panicked".to_string())
+                .and_then(|r| r.map_err(|e| e.to_string()))
+        });
         controller?;
         Ok(SessionOutcome {
             reason,
             episodes,
             timing,
+            recorded,
         })
     }
 
@@ -387,6 +412,26 @@ impl Session {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64),
         }
+    }
+
+    /// Starts recording to the configured file, with the policy's files as attachments.
+    fn start_recorder(
+        &mut self,
+        info: &SessionInfo,
+    ) -> Result<Option<JoinHandle<Result<RecordSummary, RecordError>>>, String> {
+        let Some(path) = self.config.record.clone() else {
+            return Ok(None);
+        };
+        let attachments = match &self.config.controller {
+            ControllerChoice::Pid => Vec::new(),
+            ControllerChoice::Rl { policy } => {
+                Attachment::read_folder(policy).map_err(|e| e.to_string())?
+            }
+        };
+        let recorder = Recorder::create(&path, info, &attachments).map_err(|e| e.to_string())?;
+        let (tx, rx) = crossbeam_channel::unbounded();
+        self.out.sinks.push(tx);
+        Ok(Some(recorder.spawn(rx)))
     }
 
     fn publish_stop(&mut self, reason: StopReason) {
