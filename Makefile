@@ -30,11 +30,9 @@ $(TORCH_STAMP):
 	    touch "$(TORCH_STAMP)"; \
 	  fi'
 
-# Until the desktop app exists: the shipped policy against the PID on the paper's periodic task.
+# The clinician's desktop app (profiles/, recordings/ and the shipped policy in this checkout).
 run: setup
-	cargo run --release -- eval --plant vertical-arm --controller rl \
-	  --policy assets/pretrained/vertical-arm --compare pid --task periodic \
-	  --plot target/demo/periodic-rl-vs-pid.png --json target/demo/periodic-rl-vs-pid.json
+	cargo run --release -- gui --profiles profiles
 
 test: setup
 	cargo test --all-targets

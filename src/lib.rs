@@ -13,3 +13,4 @@ pub mod report;
 pub mod safety;
 pub mod session;
 pub mod task;
+pub mod ui;

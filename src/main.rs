@@ -10,12 +10,15 @@ struct Args {
     /// More log output (repeat for more).
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     verbose: u8,
+    /// Without a subcommand the desktop app opens.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// The clinician's desktop app (the default).
+    Gui(cli::gui::GuiArgs),
     /// Open-loop simulation of the arm under given muscle excitations.
     Sim(cli::sim::SimArgs),
     /// Closed-loop evaluation of a controller on a simulated patient.
@@ -51,7 +54,8 @@ fn main() -> std::process::ExitCode {
         .with_max_level(level)
         .with_writer(std::io::stderr)
         .init();
-    let result = match args.command {
+    let result = match args.command.unwrap_or(Command::Gui(Default::default())) {
+        Command::Gui(a) => cli::gui::run(&a),
         Command::Sim(a) => cli::sim::run(&a),
         Command::Eval(a) => cli::eval::run(&a),
         Command::Train(a) => cli::train::run(&a),

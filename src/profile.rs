@@ -83,6 +83,18 @@ fn default_frequency() -> f64 {
     35.0
 }
 
+/// Why a profile was not saved.
+#[derive(Debug, thiserror::Error)]
+pub enum SaveError {
+    #[error("not saved: {0}")]
+    Invalid(String),
+    #[error("{}: cannot write: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Profile {
@@ -228,6 +240,33 @@ impl Profile {
         Self::from_toml(path, &read_text(path)?)
     }
 
+    /// The profile as TOML, in the layout `from_toml` reads.
+    pub fn to_toml(&self) -> String {
+        // Plain data with string keys: serialisation cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Writes the profile atomically: a valid profile only, to a temporary file in the same
+    /// folder, then renamed over `path`, so a crash mid-save never leaves a half-written profile.
+    pub fn save(&self, path: &Path) -> Result<(), SaveError> {
+        if let Some(problem) = self.problem() {
+            return Err(SaveError::Invalid(problem));
+        }
+        let io = |source| SaveError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        let temp = path.with_file_name(format!(".{}.tmp", name.unwrap_or_default()));
+        {
+            use std::io::Write;
+            let mut file = std::fs::File::create(&temp).map_err(io)?;
+            file.write_all(self.to_toml().as_bytes()).map_err(io)?;
+            file.sync_all().map_err(io)?;
+        }
+        std::fs::rename(&temp, path).map_err(io)
+    }
+
     /// The intensity for a controller output u in 0..1 on a channel: level round(20 u), capped at
     /// the profile's maximum level; None for level 0 (off).
     pub fn intensity(&self, channel: usize, u: f64) -> Option<Intensity> {
@@ -302,6 +341,21 @@ mod tests {
         refused(|p| p.plant = Plant::HorizontalArm, "channels");
         // A limit below the table's own values is a contradiction too.
         refused(|p| p.limits.max_current_ma = 20, "channels[0].levels");
+    }
+
+    #[test]
+    fn saved_profiles_read_back_equal_and_invalid_ones_are_not_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("demo.toml");
+        let mut p = demo();
+        p.notes = "edited \"quoted\"\nsecond line".into();
+        p.save(&path).unwrap();
+        assert_eq!(Profile::load(&path).unwrap(), p);
+        p.limits.max_level = 0;
+        assert!(matches!(p.save(&path), Err(SaveError::Invalid(_))));
+        assert_ne!(Profile::load(&path).unwrap(), p, "the valid file is kept");
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1, "no temporary file left behind");
     }
 
     #[test]

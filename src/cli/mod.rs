@@ -2,6 +2,7 @@
 pub mod bench;
 pub mod curves;
 pub mod eval;
+pub mod gui;
 pub mod patient_choice;
 pub mod probe;
 pub mod sim;

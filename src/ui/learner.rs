@@ -1,0 +1,107 @@
+//! Pre-training a controller in simulation on its own thread (tch tensors stay on it): one
+//! message per episode, cancel between episodes, the policy saved at the end. No egui.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+
+use crate::control::rl::config::RlConfig;
+use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
+use crate::model::arm::Plant;
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainJob {
+    pub plant: Plant,
+    pub config: RlConfig,
+    pub episodes: usize,
+    pub seed: u64,
+    /// Where the policy is saved when training completes.
+    pub out_dir: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrainMsg {
+    Episode {
+        episode: usize,
+        mean_abs_error_deg: f64,
+        learning_s: f64,
+    },
+    Saved(PathBuf),
+    Cancelled,
+    Failed(String),
+}
+
+pub struct Training {
+    pub rx: Receiver<TrainMsg>,
+    cancel: Arc<AtomicBool>,
+    pub job: TrainJob,
+}
+
+impl Training {
+    pub fn spawn(job: TrainJob, wake: impl Fn() + Send + 'static) -> Self {
+        let (tx, rx) = channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let stop = cancel.clone();
+        let work = job.clone();
+        std::thread::Builder::new()
+            .name("learner".into())
+            .spawn(move || {
+                let end = match train(&work, &tx, &stop, &wake) {
+                    Ok(Some(dir)) => TrainMsg::Saved(dir),
+                    Ok(None) => TrainMsg::Cancelled,
+                    Err(e) => TrainMsg::Failed(e),
+                };
+                let _ = tx.send(end);
+                wake();
+            })
+            .ok();
+        Self { rx, cancel, job }
+    }
+
+    /// Stops after the episode under way (an episode is not cut short).
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for Training {
+    fn drop(&mut self) {
+        self.cancel();
+    }
+}
+
+fn train(
+    job: &TrainJob,
+    tx: &Sender<TrainMsg>,
+    stop: &AtomicBool,
+    wake: &dyn Fn(),
+) -> Result<Option<PathBuf>, String> {
+    use_one_torch_thread();
+    let mut trainer =
+        Trainer::new(job.plant, job.config.clone(), job.seed).map_err(|e| e.to_string())?;
+    for _ in 0..job.episodes {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+        let report = trainer.run_episode().map_err(|e| e.to_string())?;
+        let msg = TrainMsg::Episode {
+            episode: report.episode,
+            mean_abs_error_deg: report.mean_abs_error_deg,
+            learning_s: report.learn.learning_s,
+        };
+        if tx.send(msg).is_err() {
+            return Ok(None);
+        }
+        wake();
+    }
+    if stop.load(Ordering::SeqCst) {
+        return Ok(None);
+    }
+    trainer
+        .into_agent()
+        .save(&job.out_dir)
+        .map_err(|e| e.to_string())?;
+    Ok(Some(job.out_dir.clone()))
+}

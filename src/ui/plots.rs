@@ -1,0 +1,166 @@
+//! The session plots, shared by Run (a sliding time window that follows the session) and Review
+//! (zoom and pan, x axes and cursors linked across the plots). Each series is decimated to the
+//! plot's width, so a 30-minute session draws as fast as a 30-second one.
+
+use eframe::egui::{self, Color32, Id, Ui};
+use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints, VLine};
+
+use super::session_view::{Series, SessionView};
+
+/// Which part of the session the plots show.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeWindow {
+    /// The last `seconds` of the session, following it.
+    Live { seconds: f64 },
+    /// All of it, zoomable; plots with the same `link` share x axis and cursor.
+    Review,
+}
+
+const CHANNEL_COLOURS: [Color32; 2] = [
+    Color32::from_rgb(220, 60, 60),
+    Color32::from_rgb(40, 160, 80),
+];
+const ANGLE: Color32 = Color32::from_rgb(40, 110, 220);
+const TARGET: Color32 = Color32::from_rgb(150, 150, 150);
+
+/// Points kept per series and frame, about two per horizontal pixel.
+fn max_points(ui: &Ui) -> usize {
+    (ui.available_width() * 2.0) as usize
+}
+
+fn colour(channel: usize) -> Color32 {
+    CHANNEL_COLOURS[channel % CHANNEL_COLOURS.len()]
+}
+
+/// Angle with target, stimulation levels and fatigue, stacked; `id` keeps each view's zoom apart.
+pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWindow, height: f32) {
+    // Review plots share one group across recordings, so compared sessions zoom together.
+    let link = match window {
+        TimeWindow::Live { .. } => Id::unique(("plots", id)),
+        TimeWindow::Review => Id::unique("review-plots"),
+    };
+    let channels: Vec<String> = view.channels().iter().map(|g| format!("{g:?}")).collect();
+    let n = max_points(ui);
+    let stops: Vec<f64> = view
+        .safety
+        .iter()
+        .filter(|s| s.stop)
+        .map(|s| s.time_s)
+        .collect();
+    let plot = |name: &str, y_label: &str| {
+        let mut p = Plot::new((id, name))
+            .height(height)
+            .legend(Legend::default())
+            .y_axis_label(y_label.to_owned())
+            .link_cursor(link, [true, false]);
+        match window {
+            TimeWindow::Live { .. } => {
+                p = p
+                    .allow_drag(false)
+                    .allow_zoom(false)
+                    .allow_scroll(false)
+                    .allow_boxed_zoom(false)
+                    .auto_bounds([false, true]);
+            }
+            TimeWindow::Review => p = p.link_axis(link, [true, false]),
+        }
+        p
+    };
+    let range = |plot: &egui_plot::PlotUi<'_>| match window {
+        TimeWindow::Live { seconds } => {
+            let to = view.now_s.max(seconds);
+            (to - seconds, to)
+        }
+        TimeWindow::Review if plot.auto_bounds().x => (f64::NEG_INFINITY, f64::INFINITY),
+        TimeWindow::Review => {
+            let b = plot.plot_bounds();
+            (b.min()[0], b.max()[0])
+        }
+    };
+    let live_x = |plot: &mut egui_plot::PlotUi<'_>| {
+        if let TimeWindow::Live { seconds } = window {
+            let to = view.now_s.max(seconds);
+            plot.set_plot_bounds_x(to - seconds..=to);
+        }
+    };
+    let line = |s: &Series, (from, to): (f64, f64), name: &str| {
+        Line::new(name.to_owned(), PlotPoints::new(s.window(from, to, n)))
+    };
+
+    plot("angle", "elbow, deg")
+        .include_y(0.0)
+        .include_y(120.0)
+        .show(ui, |p| {
+            live_x(p);
+            let r = range(p);
+            p.line(
+                line(&view.target_deg, r, "target")
+                    .color(TARGET)
+                    .style(LineStyle::dashed_loose()),
+            );
+            p.line(
+                line(&view.angle_deg, r, "elbow angle")
+                    .color(ANGLE)
+                    .width(2.0),
+            );
+            for &t in &stops {
+                p.vline(VLine::new("safety stop", t).color(Color32::RED));
+            }
+        });
+    plot("levels", "level")
+        .include_y(0.0)
+        .include_y(20.0)
+        .show(ui, |p| {
+            live_x(p);
+            let r = range(p);
+            for (c, s) in view.levels.iter().enumerate() {
+                let name = format!(
+                    "level ch{} {}",
+                    c + 1,
+                    channels.get(c).map_or("", String::as_str)
+                );
+                p.line(line(s, r, &name).color(colour(c)));
+            }
+        });
+    let any_fatigue = view
+        .estimated_fatigue
+        .iter()
+        .chain(&view.true_fatigue)
+        .any(|s| !s.is_empty());
+    if any_fatigue {
+        plot("fatigue", "fatigue, 0..1")
+            .include_y(0.0)
+            .include_y(1.0)
+            .show(ui, |p| {
+                live_x(p);
+                let r = range(p);
+                for (c, s) in view.estimated_fatigue.iter().enumerate() {
+                    p.line(line(s, r, &format!("estimated ch{}", c + 1)).color(colour(c)));
+                }
+                for (c, s) in view.true_fatigue.iter().enumerate() {
+                    p.line(
+                        line(s, r, &format!("true ch{}", c + 1))
+                            .color(colour(c).gamma_multiply(0.6))
+                            .style(LineStyle::dashed_dense()),
+                    );
+                }
+            });
+    }
+}
+
+/// The window lengths the Run page offers, s.
+pub const LIVE_WINDOWS_S: [f64; 4] = [30.0, 60.0, 180.0, 600.0];
+
+/// A small combo for the live window length.
+pub fn window_picker(ui: &mut Ui, seconds: &mut f64) {
+    super::widgets::labelled(ui, "Time window", |ui| {
+        egui::ComboBox::from_id_salt("live-window")
+            .selected_text(format!("{seconds:.0} s"))
+            .show_ui(ui, |ui| {
+                for w in LIVE_WINDOWS_S {
+                    ui.selectable_value(seconds, w, format!("{w:.0} s"));
+                }
+            })
+            .response
+    });
+}

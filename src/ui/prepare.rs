@@ -1,0 +1,292 @@
+//! Prepare: choose the controller. PID is always available; a saved policy (shipped or trained
+//! here) is loaded and checked on a background thread; or a new one is pre-trained in simulation
+//! for this patient's arm, with progress, a learning curve and cancel.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, channel};
+
+use eframe::egui::{self, Ui};
+use egui_plot::{Line, Plot, PlotPoints};
+
+use super::app::{Command, Page, Shared};
+use super::learner::{TrainJob, TrainMsg, Training};
+use super::widgets::{number_field, warn_text};
+use crate::control::rl::agent::{Agent, Manifest};
+use crate::control::rl::config::RlConfig;
+use crate::model::arm::Plant;
+
+/// The controller sessions will use.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerPick {
+    Pid,
+    Policy(PathBuf),
+}
+
+impl std::fmt::Display for ControllerPick {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ControllerPick::Pid => write!(f, "PID"),
+            ControllerPick::Policy(p) => write!(f, "policy {}", p.display()),
+        }
+    }
+}
+
+/// A policy folder found on disk.
+#[derive(Debug, Clone)]
+pub struct PolicyEntry {
+    pub dir: PathBuf,
+    pub plant: Plant,
+    pub episodes: usize,
+}
+
+pub enum Action {
+    UsePid,
+    Load(PathBuf),
+    StartTraining,
+    CancelTraining,
+    Refresh,
+    Continue,
+}
+
+pub struct PreparePage {
+    pub policies: Vec<PolicyEntry>,
+    loading: Option<(PathBuf, Receiver<Result<(), String>>)>,
+    pub training: Option<Training>,
+    /// Mean absolute tracking error per training episode, deg.
+    pub curve: Vec<f64>,
+    pub episodes: usize,
+    /// Learning settings of a pre-training (tests shorten them).
+    pub config: RlConfig,
+    pub message: Option<String>,
+}
+
+impl PreparePage {
+    pub fn new(shared: &Shared) -> Self {
+        let mut page = Self {
+            policies: Vec::new(),
+            loading: None,
+            training: None,
+            curve: Vec::new(),
+            episodes: 30,
+            config: RlConfig::default(),
+            message: None,
+        };
+        page.refresh(shared);
+        page
+    }
+
+    /// Policy folders (with a readable manifest) in the shipped and the trained folders.
+    fn refresh(&mut self, shared: &Shared) {
+        let mut found = Vec::new();
+        for root in [&shared.paths.shipped_policies, &shared.paths.policies] {
+            let Ok(dirs) = std::fs::read_dir(root) else {
+                continue;
+            };
+            for dir in dirs.filter_map(|d| d.ok().map(|d| d.path())) {
+                if let Some(m) = read_manifest(&dir) {
+                    found.push(PolicyEntry {
+                        dir,
+                        plant: m.plant,
+                        episodes: m.training.episodes,
+                    });
+                }
+            }
+        }
+        found.sort_by(|a, b| a.dir.cmp(&b.dir));
+        self.policies = found;
+    }
+
+    pub fn busy(&self) -> bool {
+        self.training.is_some() || self.loading.is_some()
+    }
+
+    pub fn poll(&mut self, shared: &mut Shared) {
+        if let Some((dir, rx)) = &self.loading
+            && let Ok(result) = rx.try_recv()
+        {
+            match result {
+                Ok(()) => {
+                    shared.controller = ControllerPick::Policy(dir.clone());
+                    self.message = Some(format!("loaded {}", dir.display()));
+                }
+                Err(e) => self.message = Some(format!("cannot use {}: {e}", dir.display())),
+            }
+            self.loading = None;
+        }
+        let Some(training) = &self.training else {
+            return;
+        };
+        let mut finished = false;
+        for m in training.rx.try_iter() {
+            match m {
+                TrainMsg::Episode {
+                    mean_abs_error_deg, ..
+                } => self.curve.push(mean_abs_error_deg),
+                TrainMsg::Saved(dir) => {
+                    self.message = Some(format!("trained and saved {}", dir.display()));
+                    shared.controller = ControllerPick::Policy(dir);
+                    finished = true;
+                }
+                TrainMsg::Cancelled => {
+                    self.message = Some("training cancelled; nothing saved".into());
+                    finished = true;
+                }
+                TrainMsg::Failed(e) => {
+                    self.message = Some(format!("training failed: {e}"));
+                    finished = true;
+                }
+            }
+        }
+        if finished {
+            self.training = None;
+            self.refresh(shared);
+        }
+    }
+
+    pub fn apply(&mut self, action: Action, shared: &mut Shared) {
+        match action {
+            Action::UsePid => shared.controller = ControllerPick::Pid,
+            Action::Refresh => self.refresh(shared),
+            Action::Load(dir) => {
+                let Some(profile) = &shared.profile else {
+                    return;
+                };
+                let (tx, rx) = channel();
+                let (plant, ctx, path) = (profile.plant, shared.ctx.clone(), dir.clone());
+                // Loading builds the networks (tch): off the UI thread.
+                std::thread::spawn(move || {
+                    let r = Agent::load(&path, Some(plant))
+                        .map(drop)
+                        .map_err(|e| e.to_string());
+                    let _ = tx.send(r);
+                    ctx.request_repaint();
+                });
+                self.loading = Some((dir, rx));
+            }
+            Action::StartTraining => {
+                let Some(profile) = &shared.profile else {
+                    return;
+                };
+                if self.training.is_some() {
+                    return;
+                }
+                let stamp = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs());
+                let job = TrainJob {
+                    plant: profile.plant,
+                    config: self.config.clone(),
+                    episodes: self.episodes,
+                    seed: stamp,
+                    out_dir: shared
+                        .paths
+                        .policies
+                        .join(format!("{}-{stamp}", profile.id)),
+                };
+                self.curve.clear();
+                self.message = None;
+                let ctx = shared.ctx.clone();
+                self.training = Some(Training::spawn(job, move || ctx.request_repaint()));
+            }
+            Action::CancelTraining => {
+                if let Some(t) = &self.training {
+                    t.cancel();
+                }
+            }
+            Action::Continue => shared.page = Page::Run,
+        }
+    }
+
+    pub fn ui(&mut self, ui: &mut Ui, shared: &Shared, out: &mut Vec<Command>) {
+        let act = |out: &mut Vec<Command>, a| out.push(Command::Prepare(a));
+        ui.heading("Prepare the controller");
+        let Some(profile) = &shared.profile else {
+            warn_text(ui, "Choose a patient first (Patients page).");
+            return;
+        };
+        ui.label(format!("In use: {}", shared.controller));
+        if let Some(m) = &self.message {
+            ui.label(m.as_str());
+        }
+        ui.separator();
+        if ui
+            .radio(
+                shared.controller == ControllerPick::Pid,
+                "PID (always available)",
+            )
+            .clicked()
+        {
+            act(out, Action::UsePid);
+        }
+        ui.label("Saved policies:");
+        for p in &self.policies {
+            let fits = p.plant == profile.plant;
+            let chosen = shared.controller == ControllerPick::Policy(p.dir.clone());
+            let text = format!("{} ({}, {} episodes)", p.dir.display(), p.plant, p.episodes);
+            let button = ui.add_enabled(fits && !self.busy(), egui::RadioButton::new(chosen, text));
+            if button.clicked() {
+                act(out, Action::Load(p.dir.clone()));
+            }
+        }
+        if self.loading.is_some() {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label("loading policy…");
+            });
+        }
+        if ui.button("Refresh policies").clicked() {
+            act(out, Action::Refresh);
+        }
+        ui.separator();
+        ui.label(format!(
+            "Pre-train a new policy in simulation for the {}:",
+            profile.plant
+        ));
+        match &self.training {
+            None => {
+                number_field(ui, "Training episodes", &mut self.episodes, 1..=500, "");
+                if ui
+                    .add_enabled(!self.busy(), egui::Button::new("Start pre-training"))
+                    .clicked()
+                {
+                    act(out, Action::StartTraining);
+                }
+            }
+            Some(t) => {
+                let done = self.curve.len() as f32 / t.job.episodes.max(1) as f32;
+                ui.add(egui::ProgressBar::new(done).text(format!(
+                    "episode {} of {}",
+                    self.curve.len(),
+                    t.job.episodes
+                )));
+                if ui.button("Cancel training").clicked() {
+                    act(out, Action::CancelTraining);
+                }
+            }
+        }
+        if !self.curve.is_empty() {
+            let points: Vec<[f64; 2]> = self
+                .curve
+                .iter()
+                .enumerate()
+                .map(|(i, e)| [i as f64 + 1.0, *e])
+                .collect();
+            Plot::new("learning-curve")
+                .height(200.0)
+                .x_axis_label("episode")
+                .y_axis_label("mean |error|, deg")
+                .show(ui, |plot| {
+                    plot.line(Line::new("learning curve", PlotPoints::new(points)));
+                });
+        }
+        ui.separator();
+        if ui.button("Continue to Run ▶").clicked() {
+            act(out, Action::Continue);
+        }
+    }
+}
+
+fn read_manifest(dir: &Path) -> Option<Manifest> {
+    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}

@@ -1,0 +1,377 @@
+//! The one view model of a session, for the Run and Review pages alike: it folds the
+//! `SessionEvent` stream (live from the session's channel or replayed from a recording) into
+//! plottable series, the phase (episode, rest, paused, ended), safety events and metrics.
+//! Plain data, no egui: plots ask it for a decimated window of a series.
+
+use crate::model::arm::MuscleGroup;
+use crate::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo};
+use crate::task::metrics::Metrics;
+
+/// Where the session is.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Phase {
+    /// Nothing received yet.
+    #[default]
+    Waiting,
+    Episode {
+        episode: usize,
+        started_s: f64,
+    },
+    Rest {
+        until_s: f64,
+    },
+    Paused,
+    Ended(EndReason),
+}
+
+/// One episode as it ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSummary {
+    pub episode: usize,
+    pub ended_s: f64,
+    pub metrics: Metrics,
+}
+
+/// One safety intervention, with its reason in words.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyNote {
+    pub time_s: f64,
+    pub text: String,
+    /// A stop (stimulation off until re-armed), as opposed to a level limited.
+    pub stop: bool,
+}
+
+/// A time series sampled at the session's steps (time ascending).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Series {
+    pub time_s: Vec<f64>,
+    pub value: Vec<f64>,
+}
+
+impl Series {
+    fn push(&mut self, time_s: f64, value: f64) {
+        self.time_s.push(time_s);
+        self.value.push(value);
+    }
+
+    pub fn len(&self) -> usize {
+        self.time_s.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.time_s.is_empty()
+    }
+
+    pub fn last(&self) -> Option<f64> {
+        self.value.last().copied()
+    }
+
+    /// The points within `from_s..=to_s`, at most about `max_points` of them: when there are more,
+    /// each bucket of consecutive samples keeps its minimum and maximum (in time order), so peaks
+    /// survive decimation. One point either side of the window is kept so lines reach the edges.
+    pub fn window(&self, from_s: f64, to_s: f64, max_points: usize) -> Vec<[f64; 2]> {
+        let start = self
+            .time_s
+            .partition_point(|&t| t < from_s)
+            .saturating_sub(1);
+        let end = (self.time_s.partition_point(|&t| t <= to_s) + 1).min(self.len());
+        if start >= end {
+            return Vec::new();
+        }
+        let (times, values) = (&self.time_s[start..end], &self.value[start..end]);
+        let max_points = max_points.max(4);
+        if times.len() <= max_points {
+            return times.iter().zip(values).map(|(&t, &v)| [t, v]).collect();
+        }
+        let bucket = times.len().div_ceil(max_points / 2);
+        let mut out = Vec::with_capacity(max_points + 2);
+        for (ts, vs) in times.chunks(bucket).zip(values.chunks(bucket)) {
+            let (mut lo, mut hi) = (0, 0);
+            for (i, v) in vs.iter().enumerate() {
+                if *v < vs[lo] {
+                    lo = i;
+                }
+                if *v > vs[hi] {
+                    hi = i;
+                }
+            }
+            let (a, b) = (lo.min(hi), lo.max(hi));
+            out.push([ts[a], vs[a]]);
+            if b != a {
+                out.push([ts[b], vs[b]]);
+            }
+        }
+        // The line still reaches both ends of the range.
+        let (first, last) = (
+            [times[0], values[0]],
+            [times[times.len() - 1], values[values.len() - 1]],
+        );
+        if out.first() != Some(&first) {
+            out.insert(0, first);
+        }
+        if out.last() != Some(&last) {
+            out.push(last);
+        }
+        out
+    }
+}
+
+/// Everything the pages show about one session.
+#[derive(Debug, Clone, Default)]
+pub struct SessionView {
+    pub info: Option<SessionInfo>,
+    pub phase: Phase,
+    /// Session time of the newest event, s.
+    pub now_s: f64,
+    pub angle_deg: Series,
+    pub target_deg: Series,
+    /// Level sent per channel (0..20).
+    pub levels: Vec<Series>,
+    pub estimated_fatigue: Vec<Series>,
+    pub true_fatigue: Vec<Series>,
+    pub episodes: Vec<EpisodeSummary>,
+    pub safety: Vec<SafetyNote>,
+    pub learner: Vec<(f64, LearnerUpdate)>,
+    /// Controller output per step, for session-wide metrics.
+    actions: Vec<Vec<f64>>,
+    pub steps: usize,
+    before_pause: Option<Phase>,
+}
+
+impl SessionView {
+    pub fn from_events<'a>(events: impl IntoIterator<Item = &'a SessionEvent>) -> Self {
+        let mut view = Self::default();
+        events.into_iter().for_each(|e| view.apply(e));
+        view
+    }
+
+    pub fn channels(&self) -> &[MuscleGroup] {
+        self.info.as_ref().map_or(&[], |i| i.channels.as_slice())
+    }
+
+    /// True while the last step sent a pulse on some channel.
+    pub fn stimulating(&self) -> bool {
+        !matches!(self.phase, Phase::Ended(_) | Phase::Paused)
+            && self
+                .levels
+                .iter()
+                .any(|s| s.last().is_some_and(|l| l > 0.0))
+    }
+
+    pub fn ended(&self) -> Option<&EndReason> {
+        match &self.phase {
+            Phase::Ended(reason) => Some(reason),
+            _ => None,
+        }
+    }
+
+    /// Seconds left in the current episode or rest, if known.
+    pub fn countdown_s(&self) -> Option<f64> {
+        match self.phase {
+            Phase::Episode { started_s, .. } => {
+                let length = self.info.as_ref()?.episode_s;
+                Some((started_s + length - self.now_s).max(0.0))
+            }
+            Phase::Rest { until_s } => Some((until_s - self.now_s).max(0.0)),
+            _ => None,
+        }
+    }
+
+    /// Tracking metrics over every step so far (RMSE, overshoots, halves).
+    pub fn metrics(&self) -> Metrics {
+        Metrics::compute(&self.target_deg.value, &self.angle_deg.value, &self.actions)
+    }
+
+    pub fn apply(&mut self, event: &SessionEvent) {
+        match event {
+            SessionEvent::Started(info) => {
+                let n = info.channels.len();
+                self.levels = vec![Series::default(); n];
+                self.estimated_fatigue = vec![Series::default(); n];
+                self.true_fatigue = vec![Series::default(); n];
+                self.info = Some((**info).clone());
+            }
+            SessionEvent::EpisodeStarted { time_s, episode } => {
+                self.now_s = *time_s;
+                self.phase = Phase::Episode {
+                    episode: *episode,
+                    started_s: *time_s,
+                };
+            }
+            SessionEvent::Step(s) => {
+                let t = s.time_s;
+                self.now_s = t;
+                self.steps += 1;
+                self.angle_deg.push(t, s.angle_deg);
+                self.target_deg.push(t, s.target_deg);
+                self.actions.push(s.action.clone());
+                push_each(&mut self.levels, t, s.levels.iter().map(|&l| f64::from(l)));
+                if let Some(f) = &s.estimated_fatigue {
+                    push_each(&mut self.estimated_fatigue, t, f.iter().copied());
+                }
+                if let Some(f) = &s.true_fatigue {
+                    push_each(&mut self.true_fatigue, t, f.iter().copied());
+                }
+            }
+            SessionEvent::Safety { time_s, event } => {
+                use crate::safety::SafetyEvent;
+                let (text, stop) = match event {
+                    SafetyEvent::Limited {
+                        channel,
+                        requested,
+                        sent,
+                        why,
+                    } => (
+                        format!(
+                            "channel {}: level {requested} asked, {sent} sent ({why})",
+                            channel + 1
+                        ),
+                        false,
+                    ),
+                    SafetyEvent::Stopped(reason) => {
+                        (format!("stimulation stopped: {reason}"), true)
+                    }
+                };
+                self.safety.push(SafetyNote {
+                    time_s: *time_s,
+                    text,
+                    stop,
+                });
+            }
+            SessionEvent::EpisodeEnded {
+                time_s,
+                episode,
+                metrics,
+            } => {
+                self.now_s = *time_s;
+                self.episodes.push(EpisodeSummary {
+                    episode: *episode,
+                    ended_s: *time_s,
+                    metrics: *metrics,
+                });
+            }
+            SessionEvent::RestStarted { time_s, seconds } => {
+                self.now_s = *time_s;
+                self.phase = Phase::Rest {
+                    until_s: time_s + seconds,
+                };
+            }
+            SessionEvent::Learner { time_s, update } => {
+                self.learner.push((*time_s, update.clone()))
+            }
+            SessionEvent::Paused { time_s } => {
+                self.now_s = *time_s;
+                let before = std::mem::replace(&mut self.phase, Phase::Paused);
+                if before != Phase::Paused {
+                    self.before_pause = Some(before);
+                }
+            }
+            SessionEvent::Resumed { time_s } => {
+                self.now_s = *time_s;
+                if let Some(before) = self.before_pause.take() {
+                    self.phase = before;
+                }
+            }
+            SessionEvent::Ended { time_s, reason } => {
+                self.now_s = *time_s;
+                self.phase = Phase::Ended(reason.clone());
+            }
+        }
+    }
+}
+
+fn push_each(series: &mut [Series], time_s: f64, values: impl Iterator<Item = f64>) {
+    for (s, v) in series.iter_mut().zip(values) {
+        s.push(time_s, v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::safety::{SafetyEvent, StopReason};
+
+    fn demo() -> crate::profile::Profile {
+        crate::profile::Profile::load(std::path::Path::new("profiles/demo.toml")).unwrap()
+    }
+
+    #[test]
+    fn window_keeps_peaks_edges_and_bounds_the_point_count() {
+        let mut s = Series::default();
+        for i in 0..18_000 {
+            let v = if i == 12_345 { 100.0 } else { (i % 7) as f64 };
+            s.push(i as f64 * 0.1, v);
+        }
+        let all = s.window(f64::NEG_INFINITY, f64::INFINITY, 2_000);
+        assert!(all.len() <= 2_004 && all.len() >= 1_000, "{}", all.len());
+        assert!(
+            all.iter().any(|p| p == &[1234.5, 100.0]),
+            "the spike survives"
+        );
+        assert!(all.windows(2).all(|w| w[0][0] <= w[1][0]), "time order");
+        assert_eq!(all.first().unwrap()[0], 0.0);
+        assert_eq!(all.last().unwrap()[0], 1799.9);
+        // A short window is returned whole, with one point beyond each edge.
+        let part = s.window(10.0, 12.0, 2_000);
+        assert_eq!(part.len(), 21 + 2);
+        assert!(part[0][0] < 10.0 && part.last().unwrap()[0] > 12.0);
+        assert!(s.window(5_000.0, 6_000.0, 100).len() <= 1);
+    }
+
+    #[test]
+    fn folds_a_simulated_pid_session() {
+        let events = crate::ui::synthetic::pid_session(&demo(), 600, 300);
+        let view = SessionView::from_events(&events);
+        assert_eq!(view.steps, 600);
+        assert_eq!(view.angle_deg.len(), 600);
+        assert_eq!(view.levels.len(), 1);
+        assert_eq!(view.episodes.len(), 2);
+        assert_eq!(view.ended(), Some(&EndReason::Completed));
+        assert!((view.now_s - 60.0).abs() < 1e-9);
+        // The PID lifts the forearm towards the targets: the angle moves and the level is used.
+        let (lo, hi) = view
+            .angle_deg
+            .value
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!(hi - lo > 30.0, "angle range {lo}..{hi}: {:?}", view.safety);
+        assert!(view.levels[0].value.iter().any(|&l| l > 0.0));
+        assert!(!view.true_fatigue[0].is_empty());
+        let mean_rmse = view
+            .episodes
+            .iter()
+            .map(|e| e.metrics.rmse_deg)
+            .sum::<f64>()
+            / 2.0;
+        let whole = view.metrics().rmse_deg;
+        assert!(
+            whole > 0.0 && (whole - mean_rmse).abs() < mean_rmse,
+            "{whole} vs {mean_rmse}"
+        );
+    }
+
+    #[test]
+    fn pause_resume_restores_the_phase_and_stops_are_noted() {
+        let mut events = crate::ui::synthetic::pid_session(&demo(), 50, 300);
+        events.pop(); // not ended yet
+        let mut view = SessionView::from_events(&events);
+        let before = view.phase.clone();
+        assert!(matches!(before, Phase::Episode { episode: 0, .. }));
+        assert_eq!(view.countdown_s().map(|s| s.round()), Some(25.0));
+        view.apply(&SessionEvent::Paused { time_s: 5.0 });
+        assert_eq!(view.phase, Phase::Paused);
+        assert!(!view.stimulating());
+        view.apply(&SessionEvent::Paused { time_s: 5.1 });
+        view.apply(&SessionEvent::Resumed { time_s: 6.0 });
+        assert_eq!(view.phase, before);
+        view.apply(&SessionEvent::Safety {
+            time_s: 6.0,
+            event: SafetyEvent::Stopped(StopReason::EmergencyStop),
+        });
+        assert_eq!(
+            view.safety.last().unwrap().text,
+            "stimulation stopped: emergency stop"
+        );
+        assert!(view.safety.last().unwrap().stop);
+    }
+}

@@ -1,0 +1,122 @@
+//! The desktop app driven through its accessibility tree (egui_kittest), as a clinician would:
+//! by the labels of its controls. Real profiles on disk, the real session runner against the
+//! simulated patient, the real recording read back on the Review page.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use eframe::egui;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use stimloop::profile::Profile;
+use stimloop::ui::app::Page;
+use stimloop::ui::widgets::EMERGENCY_STOP;
+use stimloop::ui::{AppPaths, StimLoopApp};
+
+/// A profiles folder holding the demo profile, with recordings and policies beside it.
+fn workspace() -> (tempfile::TempDir, AppPaths) {
+    let dir = tempfile::tempdir().unwrap();
+    let profiles = dir.path().join("profiles");
+    std::fs::create_dir_all(&profiles).unwrap();
+    std::fs::copy("profiles/demo.toml", profiles.join("demo.toml")).unwrap();
+    let mut paths = AppPaths::beside(profiles);
+    paths.shipped_policies = PathBuf::from("assets/pretrained");
+    (dir, paths)
+}
+
+fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
+    Harness::builder()
+        .with_size([1280.0, 900.0])
+        .build_eframe(move |cc| StimLoopApp::new(cc, paths))
+}
+
+/// Steps the app (its background threads run meanwhile) until `done` holds.
+fn wait_until(h: &mut Harness<'_, StimLoopApp>, what: &str, done: impl Fn(&StimLoopApp) -> bool) {
+    let start = Instant::now();
+    while !done(h.state()) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "timed out waiting: {what}"
+        );
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    h.run_ok();
+}
+
+fn set_number(h: &mut Harness<'_, StimLoopApp>, label: &str, value: f64) {
+    h.get_by_label(label).set_value_accesskit(value);
+    h.run();
+}
+
+fn read_profile(path: &Path) -> Profile {
+    Profile::load(path).unwrap()
+}
+
+#[test]
+fn create_and_edit_a_profile_with_a_validation_error() {
+    let (_dir, paths) = workspace();
+    let profiles = paths.profiles.clone();
+    let mut h = app(paths);
+    h.get_by_label("New patient").click();
+    h.run();
+    let id = h.get_by_label("Pseudonymous id");
+    id.focus();
+    id.key_combination_modifiers(egui::Modifiers::COMMAND, &[egui::Key::A]);
+    id.type_text("p-0042");
+    h.run();
+    set_number(&mut h, "Max level", 9.0);
+    // Elbow min above max: refused, with the reason beside the field, Save disabled.
+    set_number(&mut h, "Elbow min", 125.0);
+    h.get_by_label_contains("⚠ limits.elbow_min_deg/elbow_max_deg");
+    assert!(h.get_by_label("Save").is_disabled());
+    assert!(!profiles.join("p-0042.toml").exists());
+    set_number(&mut h, "Elbow min", 10.0);
+    assert!(
+        h.query_by_label_contains("⚠ limits.elbow_min_deg")
+            .is_none()
+    );
+    h.get_by_label("Save").click();
+    h.run();
+    let saved = read_profile(&profiles.join("p-0042.toml"));
+    assert_eq!(saved.limits.max_level, 9);
+    assert_eq!(saved.limits.elbow_min_deg, 10.0);
+    assert!(!h.state().patients.dirty());
+
+    // Edit again, try to leave: the unsaved-changes question; discard keeps the file as saved.
+    set_number(&mut h, "Max level", 11.0);
+    assert!(h.state().patients.dirty());
+    h.get_by_label("Connect").click();
+    h.run();
+    h.get_by_label("Unsaved changes");
+    assert_eq!(h.state().shared.page, Page::Patients);
+    h.get_by_label("Discard changes").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Connect);
+    assert_eq!(
+        read_profile(&profiles.join("p-0042.toml")).limits.max_level,
+        9
+    );
+
+    // Search, duplicate, archive.
+    h.get_by_label("Patients").click();
+    h.run();
+    h.get_by_label("Duplicate").click();
+    h.run();
+    assert_eq!(
+        read_profile(&profiles.join("p-0042-copy.toml"))
+            .limits
+            .max_level,
+        9
+    );
+    h.get_by_label("Archive").click();
+    h.run();
+    assert!(!profiles.join("p-0042-copy.toml").exists());
+    assert!(profiles.join("archive/p-0042-copy.toml").exists());
+    let search = h.get_by_label("Search");
+    search.focus();
+    search.type_text("0042");
+    h.run();
+    assert!(h.query_by_label("demo — Demo patient").is_none());
+    h.get_by_label("p-0042");
+}

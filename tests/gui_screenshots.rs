@@ -1,0 +1,119 @@
+//! The real app binary in a real window under Xvfb (Mesa's software OpenGL), driven through a
+//! simulated session and its review by `stimloop gui --screenshots DIR`. The screenshots go to
+//! target/screenshots/ and docs/screenshots/ (the README shows them) and must show a drawn app:
+//! many distinct colours, no blank or single-colour frame.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Kills the X server when the test ends, however it ends.
+struct Xvfb(Child);
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn xvfb_path() -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|p| p.join("Xvfb"))
+            .find(|p| p.is_file())
+    })
+}
+
+/// Starts Xvfb on a free display number; returns it with its number.
+fn start_xvfb(xvfb: &Path) -> (Xvfb, u32) {
+    for display in 90..120 {
+        if Path::new(&format!("/tmp/.X11-unix/X{display}")).exists()
+            || Path::new(&format!("/tmp/.X{display}-lock")).exists()
+        {
+            continue;
+        }
+        let child = Command::new(xvfb)
+            .args([
+                format!(":{display}").as_str(),
+                "-screen",
+                "0",
+                "1280x860x24",
+                "-nolisten",
+                "tcp",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("Xvfb starts");
+        let server = Xvfb(child);
+        let socket = format!("/tmp/.X11-unix/X{display}");
+        let start = Instant::now();
+        while !Path::new(&socket).exists() {
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "Xvfb :{display} did not come up"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        return (server, display);
+    }
+    panic!("no free X display number in 90..120");
+}
+
+fn distinct_colours(path: &Path) -> usize {
+    let image = image::open(path).unwrap().to_rgba8();
+    let (w, h) = image.dimensions();
+    assert!(w >= 800 && h >= 500, "{}: {w}x{h}", path.display());
+    image.pixels().map(|p| p.0).collect::<HashSet<_>>().len()
+}
+
+#[test]
+fn run_and_review_screenshots_in_a_real_window() {
+    let Some(xvfb) = xvfb_path() else {
+        eprintln!("SKIPPED: Xvfb is not installed (CI installs it: see .ci/run)");
+        return;
+    };
+    let (_server, display) = start_xvfb(&xvfb);
+    let work = tempfile::tempdir().unwrap();
+    let shots = work.path().join("shots");
+    std::fs::create_dir_all(&shots).unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_stimloop"))
+        .args(["gui", "--profiles", "profiles", "--screenshots"])
+        .arg(&shots)
+        .arg("--recordings")
+        .arg(work.path().join("recordings"))
+        .env("DISPLAY", format!(":{display}"))
+        .env_remove("WAYLAND_DISPLAY")
+        .env("LIBGL_ALWAYS_SOFTWARE", "1")
+        .output()
+        .expect("the app starts");
+    let failed = std::fs::read_to_string(shots.join("failed.txt")).unwrap_or_default();
+    assert!(
+        output.status.success() && failed.is_empty(),
+        "app: {}\n{failed}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let frames = std::fs::read_to_string(shots.join("frames.txt")).unwrap();
+    eprintln!("frame times in the real window (UI pass):\n{frames}");
+    for dir in ["target/screenshots", "docs/screenshots"] {
+        std::fs::create_dir_all(dir).unwrap();
+    }
+    for name in ["run.png", "review.png"] {
+        let shot = shots.join(name);
+        let colours = distinct_colours(&shot);
+        assert!(colours > 200, "{name}: only {colours} distinct colours");
+        for dir in ["target/screenshots", "docs/screenshots"] {
+            std::fs::copy(&shot, Path::new(dir).join(name)).unwrap();
+        }
+    }
+    // A recording was written and reviewed.
+    let recorded: Vec<_> = std::fs::read_dir(work.path().join("recordings"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(recorded.len(), 1);
+}
