@@ -5,12 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use eframe::egui;
 use egui_kittest::Harness;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT, Queryable};
 use stimloop::profile::Profile;
 use stimloop::ui::app::Page;
-use stimloop::ui::widgets::EMERGENCY_STOP;
 use stimloop::ui::{AppPaths, StimLoopApp};
 
 /// A profiles folder holding the demo profile, with recordings and policies beside it.
@@ -60,16 +58,14 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     let mut h = app(paths);
     h.get_by_label("New patient").click();
     h.run();
-    let id = h.get_by_label("Pseudonymous id");
-    id.focus();
-    id.key_combination_modifiers(egui::Modifiers::COMMAND, &[egui::Key::A]);
-    id.type_text("p-0042");
+    h.get_by_label("Pseudonymous id")
+        .set_text_value_accesskit("p-0042");
     h.run();
     set_number(&mut h, "Max level", 9.0);
     // Elbow min above max: refused, with the reason beside the field, Save disabled.
     set_number(&mut h, "Elbow min", 125.0);
     h.get_by_label_contains("⚠ limits.elbow_min_deg/elbow_max_deg");
-    assert!(h.get_by_label("Save").is_disabled());
+    assert!(h.get_by_label("Save").accesskit_node().is_disabled());
     assert!(!profiles.join("p-0042.toml").exists());
     set_number(&mut h, "Elbow min", 10.0);
     assert!(
@@ -88,9 +84,9 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     assert!(h.state().patients.dirty());
     h.get_by_label("Connect").click();
     h.run();
-    h.get_by_label("Unsaved changes");
+    h.get_by_label("Save changes to this profile?");
     assert_eq!(h.state().shared.page, Page::Patients);
-    h.get_by_label("Discard changes").click();
+    h.get_by_label("Discard and continue").click();
     h.run();
     assert_eq!(h.state().shared.page, Page::Connect);
     assert_eq!(
@@ -113,9 +109,7 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     h.run();
     assert!(!profiles.join("p-0042-copy.toml").exists());
     assert!(profiles.join("archive/p-0042-copy.toml").exists());
-    let search = h.get_by_label("Search");
-    search.focus();
-    search.type_text("0042");
+    h.get_by_label("Search").set_text_value_accesskit("0042");
     h.run();
     assert!(h.query_by_label("demo — Demo patient").is_none());
     h.get_by_label("p-0042");

@@ -115,6 +115,7 @@ impl StimLoopApp {
     }
 
     pub fn with_settings(ctx: egui::Context, paths: AppPaths, settings: Settings) -> Self {
+        add_fallback_font(&ctx);
         let mut shared = Shared {
             paths,
             settings,
@@ -259,6 +260,22 @@ impl StimLoopApp {
             script.frame_time(started.elapsed().as_secs_f64() * 1e3);
         }
     }
+}
+
+/// DejaVu Sans (shipped for the PNG figures) after egui's fonts: it has the symbols the pages
+/// use (▶ ⚠ ✔ ✘ ●), which egui's default fonts lack.
+fn add_fallback_font(ctx: &egui::Context) {
+    let mut fonts = egui::FontDefinitions::default();
+    fonts.font_data.insert(
+        "dejavu".into(),
+        std::sync::Arc::new(egui::FontData::from_static(include_bytes!(
+            "../../assets/fonts/DejaVuSans.ttf"
+        ))),
+    );
+    for family in [egui::FontFamily::Proportional, egui::FontFamily::Monospace] {
+        fonts.families.entry(family).or_default().push("dejavu".into());
+    }
+    ctx.set_fonts(fonts);
 }
 
 impl eframe::App for StimLoopApp {

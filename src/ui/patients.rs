@@ -367,13 +367,13 @@ impl PatientsPage {
             return;
         }
         egui::Modal::new(egui::Id::unique("unsaved")).show(ui.ctx(), |ui| {
-            ui.heading("Unsaved changes");
+            ui.heading("Save changes to this profile?");
             ui.label("This profile has changes that are not saved.");
             ui.horizontal(|ui| {
                 for (label, answer) in [
-                    ("Save changes", Resolution::Save),
-                    ("Discard changes", Resolution::Discard),
-                    ("Cancel", Resolution::Cancel),
+                    ("Save and continue", Resolution::Save),
+                    ("Discard and continue", Resolution::Discard),
+                    ("Stay here", Resolution::Cancel),
                 ] {
                     if ui.button(label).clicked() {
                         out.push(Command::Patients(Action::Resolve(answer)));
