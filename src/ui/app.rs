@@ -273,7 +273,11 @@ fn add_fallback_font(ctx: &egui::Context) {
         ))),
     );
     for family in [egui::FontFamily::Proportional, egui::FontFamily::Monospace] {
-        fonts.families.entry(family).or_default().push("dejavu".into());
+        fonts
+            .families
+            .entry(family)
+            .or_default()
+            .push("dejavu".into());
     }
     ctx.set_fonts(fonts);
 }

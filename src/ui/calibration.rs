@@ -94,8 +94,21 @@ mod tests {
     #[test]
     fn respacing_keeps_the_marked_ends_and_a_valid_table() {
         let mut p = demo();
-        let (lo, hi) = (p.channels[0].levels[3], p.channels[0].levels[16]);
-        respace(&mut p, 0, 4, 17).unwrap();
+        // Make room at both ends of the demo table (12..50 mA at 200 us), then mark its ends.
+        let (lo, hi) = (p.channels[0].levels[0], p.channels[0].levels[19]);
+        respace(&mut p, 0, 1, 20).unwrap();
+        assert_eq!(
+            p.channels[0].levels,
+            demo().channels[0].levels,
+            "the same ends: the same table"
+        );
+        p.channels[0].levels[19].pulse_width_us = 300;
+        p.limits.max_pulse_width_us = 300;
+        let hi = crate::profile::Intensity {
+            pulse_width_us: 300,
+            ..hi
+        };
+        respace(&mut p, 0, 1, 20).unwrap();
         let t = &p.channels[0].levels;
         assert_eq!((t[0], t[19]), (lo, hi));
         assert_eq!(

@@ -519,8 +519,8 @@ fn edit_profile(ui: &mut Ui, p: &mut Profile, problem: Option<&str>) {
         "",
     );
     field_error(ui, problem, "limits.max_rise_per_step");
-    number_field(ui, "Elbow min", &mut l.elbow_min_deg, 0.0..=130.0, " deg");
-    number_field(ui, "Elbow max", &mut l.elbow_max_deg, 0.0..=130.0, " deg");
+    number_field(ui, "Elbow min", &mut l.elbow_min_deg, -10.0..=140.0, " deg");
+    number_field(ui, "Elbow max", &mut l.elbow_max_deg, -10.0..=140.0, " deg");
     field_error(ui, problem, "limits.elbow_min_deg");
     number_field(
         ui,

@@ -167,7 +167,8 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             max_current_ma: 50,
             max_pulse_width_us: 300,
             max_rise_per_step: 2,
-            elbow_min_deg: 5.0,
+            // The forearm hangs at 0 deg at rest: the range must include it.
+            elbow_min_deg: -5.0,
             elbow_max_deg: 120.0,
             max_continuous_stimulation_s: 180.0,
             sensor_timeout_ms: 300,

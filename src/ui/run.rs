@@ -1,26 +1,363 @@
-//! Run: placeholder until the session runner lands.
+//! Run: start, pause and stop a session; the emergency stop (button and space bar, drawn by the
+//! shell on every page while a session runs); live plots over a sliding window; episode and rest
+//! countdown, fine-tuning status, and every safety event with its reason. The session runs on its
+//! own thread (`SessionHandle`); this page only reads its events and sends it commands.
 
-use eframe::egui::Ui;
+use std::path::PathBuf;
 
-use super::app::{Command, Shared};
-use super::review::ReviewPage;
+use eframe::egui::{self, RichText, Ui};
 
-pub enum Action {}
+use super::app::{Command, Page, Shared};
+use super::connect::Connection;
+use super::plots::{TimeWindow, session_plots, window_picker};
+use super::prepare::ControllerPick;
+use super::review::{self, ReviewPage};
+use super::session_view::{Phase, SessionView};
+use super::widgets::{labelled, number_field, warn_text};
+use crate::model::patient::PatientParams;
+use crate::safety::EmergencyStop;
+use crate::session::clock::Pace;
+use crate::session::events::EndReason;
+use crate::session::runner::{
+    ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+};
+use crate::task::builtin::TaskName;
+
+pub enum Action {
+    Start,
+    Pause,
+    Resume,
+    Stop,
+    /// Open the finished session's recording on the Review page.
+    Review,
+}
+
+/// How the next session runs (the clinician's choices on this page).
+#[derive(Debug, Clone)]
+pub struct RunSettings {
+    pub task: TaskName,
+    pub episodes: usize,
+    pub episode_s: f64,
+    pub rest_s: f64,
+    pub fine_tune: bool,
+    pub record: bool,
+    /// Simulated patient only: run as fast as the computer can (demos, tests).
+    pub fast: bool,
+    pub window_s: f64,
+    pub seed: u64,
+}
+
+impl Default for RunSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskName::Periodic,
+            episodes: 2,
+            episode_s: 60.0,
+            rest_s: 20.0,
+            fine_tune: false,
+            record: true,
+            fast: false,
+            window_s: 60.0,
+            seed: 1,
+        }
+    }
+}
+
+/// The session under way (or just ended) and what it published.
+pub struct Live {
+    pub handle: SessionHandle,
+    estop: EmergencyStop,
+    pub view: SessionView,
+    pub recording: Option<PathBuf>,
+    pub emergency_pressed: bool,
+}
 
 #[derive(Default)]
-pub struct RunPage {}
+pub struct RunPage {
+    pub settings: RunSettings,
+    pub live: Option<Live>,
+    pub message: Option<String>,
+}
 
 impl RunPage {
+    /// A session is running (the emergency stop is shown and armed).
     pub fn session_live(&self) -> bool {
-        false
+        self.live
+            .as_ref()
+            .is_some_and(|l| l.view.ended().is_none() && !l.handle.is_finished())
     }
-    pub fn emergency_stop(&mut self) {}
-    pub fn poll(&mut self, _shared: &mut Shared) {}
-    pub fn apply(&mut self, action: Action, _shared: &mut Shared, _review: &mut ReviewPage) {
-        match action {}
+
+    /// Presses the emergency stop now, not after the UI pass: the session thread sees it on its
+    /// next step and sends Stop.
+    pub fn emergency_stop(&mut self) {
+        if let Some(live) = &mut self.live {
+            live.estop.press();
+            live.handle.press_emergency_stop();
+            live.emergency_pressed = true;
+        }
     }
-    pub fn ui(&mut self, ui: &mut Ui, _shared: &Shared, _out: &mut Vec<Command>) {
-        ui.label("Run");
+
+    pub fn poll(&mut self, _shared: &mut Shared) {
+        if let Some(live) = &mut self.live {
+            for event in live.handle.events().try_iter() {
+                live.view.apply(&event);
+            }
+        }
     }
-    pub fn shutdown(&mut self) {}
+
+    fn start(&mut self, shared: &mut Shared) -> Result<(), String> {
+        let profile = shared.profile.clone().ok_or("choose a patient first")?;
+        let connection = shared
+            .connection
+            .clone()
+            .ok_or("connect first (Connect page)")?;
+        let s = &self.settings;
+        let rig = match connection {
+            Connection::Simulated => RigChoice::Simulated {
+                patient: PatientParams::typical(),
+            },
+            Connection::Hardware { stimulator, .. } => {
+                return Err(format!(
+                    "{stimulator}: the RehaStim driver is not in this build yet; use the simulated patient"
+                ));
+            }
+        };
+        let controller = match &shared.controller {
+            ControllerPick::Pid => ControllerChoice::Pid,
+            ControllerPick::Policy(dir) => ControllerChoice::Rl {
+                policy: dir.clone(),
+            },
+        };
+        let simulated = matches!(rig, RigChoice::Simulated { .. });
+        let recording = s.record.then(|| {
+            let stamp = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            shared
+                .paths
+                .recordings
+                .join(format!("{}-{stamp}.mcap", profile.id))
+        });
+        if let Some(dir) = recording.as_ref().and_then(|r| r.parent()) {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+        let config = SessionConfig {
+            profile,
+            fine_tune: s.fine_tune && matches!(controller, ControllerChoice::Rl { .. }),
+            controller,
+            task: TaskChoice::Builtin(s.task),
+            episodes: s.episodes,
+            episode_s: s.episode_s,
+            rest_s: s.rest_s,
+            pace: if s.fast && simulated {
+                Pace::AsFastAsPossible
+            } else {
+                Pace::RealTime
+            },
+            record: recording.clone(),
+            seed: s.seed,
+        };
+        let ctx = shared.ctx.clone();
+        let handle = SessionHandle::spawn(config, rig, move || ctx.request_repaint())
+            .map_err(|e| e.to_string())?;
+        if let Some(r) = &recording {
+            shared.settings.remember_recording(r.clone());
+        }
+        self.live = Some(Live {
+            estop: handle.emergency_stop(),
+            handle,
+            view: SessionView::default(),
+            recording,
+            emergency_pressed: false,
+        });
+        Ok(())
+    }
+
+    pub fn apply(&mut self, action: Action, shared: &mut Shared, review: &mut ReviewPage) {
+        match action {
+            Action::Start => {
+                if self.session_live() {
+                    return;
+                }
+                self.message = self.start(shared).err();
+            }
+            Action::Pause => self.live.iter().for_each(|l| l.handle.pause()),
+            Action::Resume => self.live.iter().for_each(|l| l.handle.resume()),
+            Action::Stop => self.live.iter().for_each(|l| l.handle.stop()),
+            Action::Review => {
+                if let Some(path) = self.live.as_ref().and_then(|l| l.recording.clone()) {
+                    review.apply(review::Action::Open(review::Slot::A, path), shared);
+                    shared.page = Page::Review;
+                }
+            }
+        }
+    }
+
+    /// Ends a running session (window closed): a normal stop, then the session sends Stop.
+    pub fn shutdown(&mut self) {
+        if let Some(live) = &self.live {
+            live.handle.stop();
+        }
+    }
+
+    pub fn ui(&mut self, ui: &mut Ui, shared: &Shared, out: &mut Vec<Command>) {
+        let act = |out: &mut Vec<Command>, a| out.push(Command::Run(a));
+        ui.heading("Run a session");
+        let live = self.session_live();
+        if !live {
+            self.settings_ui(ui, shared);
+            let ready = shared.profile.is_some() && shared.connection.is_some();
+            if !ready {
+                warn_text(ui, "Choose a patient and pass the connection check first.");
+            }
+            if ui
+                .add_enabled(
+                    ready,
+                    egui::Button::new(RichText::new("▶ Start session").strong()),
+                )
+                .clicked()
+            {
+                act(out, Action::Start);
+            }
+        }
+        if let Some(m) = &self.message {
+            warn_text(ui, m.as_str());
+        }
+        let Some(session) = &self.live else { return };
+        let view = &session.view;
+        ui.horizontal(|ui| {
+            if live {
+                if matches!(view.phase, Phase::Paused) {
+                    if ui.button("Resume").clicked() {
+                        act(out, Action::Resume);
+                    }
+                } else if ui.button("Pause").clicked() {
+                    act(out, Action::Pause);
+                }
+                if ui.button("Stop session").clicked() {
+                    act(out, Action::Stop);
+                }
+            } else if session.recording.is_some() && ui.button("Open recording in Review").clicked()
+            {
+                act(out, Action::Review);
+            }
+            ui.separator();
+            status_line(ui, view, session.emergency_pressed);
+        });
+        if let Some((_, u)) = view.learner.last() {
+            ui.label(format!(
+                "Fine-tuned after episode {}: state-model loss {:.3}, critic loss {:.3}, {} transitions, {:.1} s",
+                u.after_episode + 1,
+                u.model_loss,
+                u.critic_loss,
+                u.transitions,
+                u.learning_s
+            ));
+        }
+        safety_list(ui, view);
+        window_picker(ui, &mut self.settings.window_s);
+        let height = ((ui.available_height() - 30.0) / 3.0).clamp(100.0, 260.0);
+        session_plots(
+            ui,
+            view,
+            "run",
+            TimeWindow::Live {
+                seconds: self.settings.window_s,
+            },
+            height,
+        );
+    }
+
+    fn settings_ui(&mut self, ui: &mut Ui, shared: &Shared) {
+        let s = &mut self.settings;
+        labelled(ui, "Task", |ui| {
+            egui::ComboBox::from_id_salt("task")
+                .selected_text(s.task.name())
+                .show_ui(ui, |ui| {
+                    for t in [
+                        TaskName::Periodic,
+                        TaskName::Ramps,
+                        TaskName::Random,
+                        TaskName::Horizontal6Min,
+                    ] {
+                        ui.selectable_value(&mut s.task, t, t.name());
+                    }
+                })
+                .response
+        });
+        number_field(ui, "Episodes", &mut s.episodes, 1..=50, "");
+        number_field(ui, "Episode length", &mut s.episode_s, 10.0..=600.0, " s");
+        number_field(
+            ui,
+            "Rest between episodes",
+            &mut s.rest_s,
+            0.0..=600.0,
+            " s",
+        );
+        let rl = matches!(shared.controller, ControllerPick::Policy(_));
+        ui.add_enabled(
+            rl,
+            egui::Checkbox::new(&mut s.fine_tune, "Fine-tune the policy between episodes"),
+        );
+        ui.checkbox(&mut s.record, "Record the session (MCAP)");
+        let simulated = matches!(shared.connection, Some(Connection::Simulated));
+        ui.add_enabled(
+            simulated,
+            egui::Checkbox::new(&mut s.fast, "Simulated patient: run faster than real time"),
+        );
+    }
+}
+
+fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
+    let countdown = view
+        .countdown_s()
+        .map_or(String::new(), |s| format!(", {s:.0} s left"));
+    let episodes = view.info.as_ref().map_or(0, |i| i.episodes);
+    let text = match &view.phase {
+        Phase::Waiting => "starting…".to_owned(),
+        Phase::Episode { episode, .. } => {
+            format!("episode {} of {episodes}{countdown}", episode + 1)
+        }
+        Phase::Rest { .. } => format!("rest{countdown}"),
+        Phase::Paused => "paused (stimulation off)".to_owned(),
+        Phase::Ended(EndReason::Completed) => "ended: every episode ran".to_owned(),
+        Phase::Ended(EndReason::StoppedByUser) => "ended: stopped by the clinician".to_owned(),
+        Phase::Ended(EndReason::Safety(why)) => format!("ended by the safety gate: {why}"),
+        Phase::Ended(EndReason::Fault(why)) => format!("ended by a fault: {why}"),
+    };
+    ui.label(RichText::new(text).strong());
+    let (stim, colour) = if view.stimulating() {
+        ("● stimulating", egui::Color32::from_rgb(220, 120, 0))
+    } else {
+        ("○ stimulation off", ui.visuals().text_color())
+    };
+    ui.colored_label(colour, stim);
+    if emergency {
+        ui.colored_label(ui.visuals().error_fg_color, "emergency stop pressed");
+    }
+    if let Some(a) = view.angle_deg.last() {
+        ui.label(format!("elbow {a:.1} deg"));
+    }
+}
+
+fn safety_list(ui: &mut Ui, view: &SessionView) {
+    if view.safety.is_empty() {
+        return;
+    }
+    egui::CollapsingHeader::new(format!("Safety events ({})", view.safety.len()))
+        .default_open(true)
+        .show(ui, |ui| {
+            egui::ScrollArea::vertical()
+                .max_height(90.0)
+                .show(ui, |ui| {
+                    for note in view.safety.iter().rev() {
+                        let text = format!("{:7.1} s  {}", note.time_s, note.text);
+                        if note.stop {
+                            ui.colored_label(ui.visuals().error_fg_color, text);
+                        } else {
+                            warn_text(ui, text);
+                        }
+                    }
+                });
+        });
 }

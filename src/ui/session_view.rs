@@ -4,7 +4,7 @@
 //! Plain data, no egui: plots ask it for a decimated window of a series.
 
 use crate::model::arm::MuscleGroup;
-use crate::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo};
+use crate::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, Timing};
 use crate::task::metrics::Metrics;
 
 /// Where the session is.
@@ -135,6 +135,8 @@ pub struct SessionView {
     /// Controller output per step, for session-wide metrics.
     actions: Vec<Vec<f64>>,
     pub steps: usize,
+    /// Step latency and jitter, once the session ended.
+    pub timing: Option<Timing>,
     before_pause: Option<Phase>,
 }
 
@@ -272,8 +274,13 @@ impl SessionView {
                     self.phase = before;
                 }
             }
-            SessionEvent::Ended { time_s, reason } => {
+            SessionEvent::Ended {
+                time_s,
+                reason,
+                timing,
+            } => {
                 self.now_s = *time_s;
+                self.timing = Some(*timing);
                 self.phase = Phase::Ended(reason.clone());
             }
         }

@@ -8,7 +8,7 @@ use crate::limb::{CONTROL_PERIOD_S, Limb};
 use crate::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{SafetyGate, SensorReading};
-use crate::session::events::{EndReason, SessionEvent, SessionInfo, StepSample};
+use crate::session::events::{EndReason, SessionEvent, SessionInfo, StepSample, Timing};
 use crate::task::metrics::Metrics;
 
 /// `steps` control steps of the PID on the typical simulated patient, following a target that
@@ -87,6 +87,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
             true_fatigue: Some(true_fatigue),
             hidden: None,
             latency_us: 0,
+            sensor_age_us: 0,
             jitter_us: 0,
         }));
         if (step + 1) % episode_steps.max(1) == 0 || step + 1 == steps {
@@ -101,6 +102,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
     events.push(SessionEvent::Ended {
         time_s: steps as f64 * CONTROL_PERIOD_S,
         reason: EndReason::Completed,
+        timing: Timing::default(),
     });
     events
 }
