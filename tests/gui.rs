@@ -8,7 +8,9 @@ use std::time::{Duration, Instant};
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use stimloop::profile::Profile;
+use stimloop::session::events::EndReason;
 use stimloop::ui::app::Page;
+use stimloop::ui::widgets::EMERGENCY_STOP;
 use stimloop::ui::{AppPaths, StimLoopApp};
 
 /// A profiles folder holding the demo profile, with recordings and policies beside it.
@@ -113,4 +115,71 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     h.run();
     assert!(h.query_by_label("demo — Demo patient").is_none());
     h.get_by_label("p-0042");
+}
+
+#[test]
+fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
+    let (dir, paths) = workspace();
+    let recordings = paths.recordings.clone();
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Connect);
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label_contains("Stimulator: ✔ simulated stimulator ready");
+    h.get_by_label_contains("Sensor: ✔ elbow");
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Prepare);
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    set_number(&mut h, "Episode length", 30.0);
+    h.get_by_label("▶ Start session").click();
+    h.run();
+    assert!(h.state().run.session_live(), "{:?}", h.state().run.message);
+    // The periodic task asks for 70 deg first: the PID lifts the forearm.
+    wait_until(&mut h, "the elbow to rise by 10 deg", |a| {
+        let view = &a.run.live.as_ref().unwrap().view;
+        let first = view.angle_deg.value.first().copied().unwrap_or(0.0);
+        view.angle_deg.last().is_some_and(|now| now - first > 10.0)
+    });
+    assert!(h.state().run.live.as_ref().unwrap().view.stimulating());
+    h.get_by_label(EMERGENCY_STOP).click();
+    h.run();
+    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    assert!(!view.stimulating());
+    assert_eq!(
+        view.ended(),
+        Some(&EndReason::Safety("emergency stop".into()))
+    );
+    let stop = view
+        .safety
+        .iter()
+        .find(|n| n.stop && n.text.contains("emergency stop"))
+        .unwrap_or_else(|| panic!("{:?}", view.safety));
+    let levels = &view.levels[0];
+    let after: Vec<_> = (0..levels.len())
+        .filter(|&i| levels.time_s[i] > stop.time_s && levels.value[i] > 0.0)
+        .collect();
+    assert!(after.is_empty(), "pulses after the stop at steps {after:?}");
+    h.get_by_label_contains("stimulation stopped: emergency stop");
+    h.get_by_label("○ stimulation off");
+    h.get_by_label("ended by the safety gate: emergency stop");
+    assert!(
+        h.query_by_label(EMERGENCY_STOP).is_none(),
+        "no session left to stop"
+    );
+    let recording = h.state().run.live.as_ref().unwrap().recording.clone();
+    assert!(
+        recording.is_some_and(|r| r.starts_with(&recordings)),
+        "recording on by default"
+    );
+    drop(dir);
 }
