@@ -183,3 +183,39 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     );
     drop(dir);
 }
+
+/// Frame time with a 30-minute session (18,000 steps) plotted: the Run page's sliding window and
+/// the Review page's whole-session view, UI pass plus tessellation (what the GPU then draws is a
+/// few thousand vertices). Printed for the README; asserted with room for a loaded CI machine.
+#[test]
+fn plots_of_a_30_minute_session_draw_within_a_frame() {
+    use stimloop::ui::plots::{TimeWindow, session_plots};
+    use stimloop::ui::session_view::SessionView;
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let events = stimloop::ui::synthetic::pid_session(&profile, 18_000, 1_800);
+    let view = SessionView::from_events(&events);
+    assert_eq!(view.steps, 18_000);
+    for (name, window) in [
+        ("live, 60 s window", TimeWindow::Live { seconds: 60.0 }),
+        ("live, 10 min window", TimeWindow::Live { seconds: 600.0 }),
+        ("review, whole session", TimeWindow::Review),
+    ] {
+        let mut h = Harness::builder()
+            .with_size([1280.0, 860.0])
+            .build_ui_state(
+                move |ui, view: &mut SessionView| session_plots(ui, view, "bench", window, 240.0),
+                view.clone(),
+            );
+        h.run_steps(5);
+        let frames = 60;
+        let start = Instant::now();
+        for _ in 0..frames {
+            h.step();
+            let out = h.output();
+            let _ = h.ctx.tessellate(out.shapes.clone(), out.pixels_per_point);
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames);
+        eprintln!("{name}: {ms:.2} ms per frame (18,000 steps)");
+        assert!(ms < 50.0, "{name}: {ms:.1} ms per frame");
+    }
+}

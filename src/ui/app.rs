@@ -79,6 +79,8 @@ pub struct Shared {
     pub connection: Option<connect::Connection>,
     pub controller: prepare::ControllerPick,
     pub page: Page,
+    /// A patient was chosen: the pages take its session defaults.
+    pub defaults_changed: bool,
     /// Wakes the UI from other threads.
     pub ctx: egui::Context,
 }
@@ -123,6 +125,7 @@ impl StimLoopApp {
             connection: None,
             controller: prepare::ControllerPick::Pid,
             page: Page::Patients,
+            defaults_changed: false,
             ctx,
         };
         let patients = PatientsPage::new(&mut shared);
@@ -249,6 +252,17 @@ impl StimLoopApp {
         });
         self.patients.modal(ui, &mut self.commands);
         self.apply_all();
+        if std::mem::take(&mut self.shared.defaults_changed)
+            && let Some(p) = &self.shared.profile
+        {
+            self.run.take_defaults(&p.controller);
+            self.shared.controller = match (&p.controller.kind, &p.controller.policy) {
+                (crate::control::ControllerKind::Rl, Some(policy)) => {
+                    prepare::ControllerPick::Policy(policy.clone())
+                }
+                _ => prepare::ControllerPick::Pid,
+            };
+        }
         // Close requests with unsaved edits wait for an answer.
         if ui.ctx().input(|i| i.viewport().close_requested()) && self.patients.dirty() {
             ui.ctx()

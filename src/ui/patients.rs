@@ -9,6 +9,7 @@ use super::app::{Command, Page, Shared};
 use super::calibration;
 use super::profile_store::{Entry, ProfileStore, template};
 use super::widgets::{field_error, labelled, number_field, text_field, warn_text};
+use crate::control::ControllerKind;
 use crate::model::arm::Plant;
 use crate::profile::Profile;
 
@@ -272,6 +273,7 @@ impl PatientsPage {
                 }
                 shared.profile = e.saved.clone();
                 shared.settings.last_profile = Some(e.draft.id.clone());
+                shared.defaults_changed = true;
                 shared.page = Page::Connect;
             }
             Action::Resolve(answer) => self.resolve(answer, shared),
@@ -496,6 +498,33 @@ fn edit_profile(ui: &mut Ui, p: &mut Profile, problem: Option<&str>) {
         " Hz",
     );
     field_error(ui, problem, "frequency_hz");
+
+    ui.heading("Session defaults");
+    let c = &mut p.controller;
+    ui.horizontal(|ui| {
+        ui.label("Controller:");
+        ui.radio_value(&mut c.kind, ControllerKind::Pid, "PID");
+        ui.radio_value(&mut c.kind, ControllerKind::Rl, "Learning policy");
+    });
+    let mut policy = c
+        .policy
+        .as_ref()
+        .map_or(String::new(), |p| p.display().to_string());
+    if text_field(ui, "Policy folder", &mut policy).changed() {
+        c.policy = (!policy.trim().is_empty()).then(|| PathBuf::from(policy.trim()));
+    }
+    field_error(ui, problem, "controller.policy");
+    number_field(ui, "Episodes per session", &mut c.episodes, 1..=50, "");
+    field_error(ui, problem, "controller.episodes");
+    number_field(ui, "Episode length", &mut c.episode_s, 1.0..=3600.0, " s");
+    number_field(
+        ui,
+        "Rest between episodes",
+        &mut c.rest_s,
+        0.0..=3600.0,
+        " s",
+    );
+    ui.checkbox(&mut c.fine_tune, "Fine-tune the policy between episodes");
 
     ui.heading("Safety limits");
     let l = &mut p.limits;

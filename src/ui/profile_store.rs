@@ -173,6 +173,7 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             max_continuous_stimulation_s: 180.0,
             sensor_timeout_ms: 300,
         },
+        controller: Default::default(),
     }
 }
 

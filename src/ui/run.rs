@@ -193,6 +193,15 @@ impl RunPage {
         }
     }
 
+    /// A new patient's session defaults (episodes, lengths, fine-tuning).
+    pub fn take_defaults(&mut self, c: &crate::profile::ControllerSettings) {
+        let s = &mut self.settings;
+        s.episodes = c.episodes;
+        s.episode_s = c.episode_s;
+        s.rest_s = c.rest_s;
+        s.fine_tune = c.fine_tune;
+    }
+
     /// Ends a running session (window closed): a normal stop, then the session sends Stop.
     pub fn shutdown(&mut self) {
         if let Some(live) = &self.live {
