@@ -33,6 +33,8 @@ enum Command {
     Session(Box<cli::session::SessionArgs>),
     /// Grid search of PID gains on random-target episodes.
     TunePid(cli::tune::TuneArgs),
+    /// Emulated RehaStim 1 and elbow sensor on pseudo-terminals, driving a simulated patient.
+    Emulate(cli::emulate::EmulateArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -65,6 +67,7 @@ fn main() -> std::process::ExitCode {
         Command::FatigueProbe(a) => cli::probe::run(&a),
         Command::TunePid(a) => cli::tune::run(&a),
         Command::Session(a) => cli::session::run(&a),
+        Command::Emulate(a) => cli::emulate::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
     match result {

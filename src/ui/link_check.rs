@@ -1,15 +1,14 @@
 //! The connection check, on its own thread: the stimulator is sent a Stop (the one command that
-//! cannot stimulate) and must acknowledge it; the sensor's packets are parsed and streamed until
-//! the check is closed. The simulated patient answers the same way without hardware. No egui.
+//! cannot stimulate) through the RehaStim driver and must acknowledge it; the sensor's samples
+//! are streamed until the check is closed. The simulated patient answers the same way without hardware. No egui.
 
-use std::io::{Read, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::{Duration, Instant};
 
-use crate::hw::imu::ImuParser;
-use crate::hw::sciencemode::{Ack, Command};
+use crate::hw::rehastim::{RehaStim, Timeouts};
+use crate::hw::sensor_port::SensorPort;
 use crate::limb::{CONTROL_PERIOD_S, Limb};
 use crate::model::arm::Plant;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
@@ -99,65 +98,44 @@ fn run(target: Target, tx: &Sender<CheckMsg>, stop: &AtomicBool, wake: &dyn Fn()
     }
 }
 
-/// Sends Stop and waits for its acknowledgement (ScienceMode: 115200 8N2, RTS/CTS).
+/// Sends Stop through the RehaStim driver and waits for its acknowledgement.
 fn check_stimulator(port: &str) -> Result<String, String> {
-    let mut link = serialport::new(port, 115_200)
-        .stop_bits(serialport::StopBits::Two)
-        .flow_control(serialport::FlowControl::Hardware)
-        .timeout(Duration::from_millis(500))
-        .open()
-        .map_err(|e| format!("{port}: {e}"))?;
-    let stop = Command::Stop;
-    link.write_all(&stop.encode())
-        .map_err(|e| format!("{port}: write: {e}"))?;
-    let mut byte = [0u8; 1];
-    link.read_exact(&mut byte)
-        .map_err(|e| format!("{port}: no acknowledgement: {e}"))?;
-    let ack = Ack::parse(byte[0]);
-    if ack == Ack::expected_for(&stop) {
-        Ok(format!("{port}: Stop acknowledged (0x{:02X})", byte[0]))
-    } else {
-        Err(format!(
-            "{port}: unexpected answer 0x{:02X} ({ack:?})",
-            byte[0]
-        ))
-    }
+    let mut stim = RehaStim::open(port, Timeouts::default()).map_err(|e| e.to_string())?;
+    stim.stop().map_err(|e| e.to_string())?;
+    Ok(format!("{port}: Stop acknowledged"))
 }
 
-/// Streams parsed sensor samples (115200 8N1) until stopped.
+/// Streams the sensor's newest samples (10 per second) until stopped.
 fn stream_sensor(
     port: &str,
     stop: &AtomicBool,
     send: &dyn Fn(CheckMsg) -> bool,
 ) -> Result<(), String> {
-    let mut link = serialport::new(port, 115_200)
-        .timeout(Duration::from_millis(200))
-        .open()
-        .map_err(|e| format!("{port}: {e}"))?;
-    let mut parser = ImuParser::new();
-    let mut buf = [0u8; 256];
+    let sensor = SensorPort::open(port).map_err(|e| e.to_string())?;
     let started = Instant::now();
-    let mut last = Instant::now();
+    let mut last_seen: Option<Instant> = None;
     while !stop.load(Ordering::SeqCst) && started.elapsed().as_secs() < SENSOR_STREAM_S {
-        match link.read(&mut buf) {
-            Ok(n) => {
-                for s in parser.push(&buf[..n]) {
-                    last = Instant::now();
-                    let m = CheckMsg::Sensor {
-                        angle_deg: s.angle_rad.to_degrees(),
-                        velocity_deg_s: s.velocity_rad_s.to_degrees(),
-                    };
-                    if !send(m) {
-                        return Ok(());
-                    }
+        if let Some(why) = sensor.ended() {
+            return Err(format!("{port}: {why}"));
+        }
+        match sensor.snapshot().newest {
+            Some((s, at)) if last_seen != Some(at) => {
+                last_seen = Some(at);
+                let m = CheckMsg::Sensor {
+                    angle_deg: s.angle_rad.to_degrees(),
+                    velocity_deg_s: s.velocity_rad_s.to_degrees(),
+                };
+                if !send(m) {
+                    return Ok(());
                 }
             }
-            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
-            Err(e) => return Err(format!("{port}: {e}")),
+            _ => {}
         }
-        if last.elapsed() > Duration::from_secs(2) {
+        let silent_since = last_seen.unwrap_or(started);
+        if silent_since.elapsed() > Duration::from_secs(2) {
             return Err(format!("{port}: no sensor packet for 2 s"));
         }
+        std::thread::sleep(Duration::from_secs_f64(CONTROL_PERIOD_S));
     }
     Ok(())
 }
