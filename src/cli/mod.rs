@@ -4,7 +4,6 @@ pub mod curves;
 pub mod emulate;
 pub mod eval;
 pub mod gui;
-pub mod hardware;
 pub mod patient_choice;
 pub mod probe;
 pub mod session;
