@@ -2,6 +2,8 @@
 //! by the labels of its controls. Real profiles on disk, the real session runner against the
 //! simulated patient, the real recording read back on the Review page.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 

@@ -3,6 +3,8 @@
 //! target/screenshots/ and docs/screenshots/ (the README shows them) and must show a drawn app:
 //! many distinct colours, no blank or single-colour frame.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

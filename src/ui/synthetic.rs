@@ -45,7 +45,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
             events.push(SessionEvent::EpisodeStarted { time_s, episode });
             pid.reset();
         }
-        let target_deg: f64 = if (time_s / 10.0) as usize % 2 == 0 {
+        let target_deg: f64 = if ((time_s / 10.0) as usize).is_multiple_of(2) {
             30.0
         } else {
             80.0
