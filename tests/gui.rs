@@ -183,7 +183,36 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
         recording.is_some_and(|r| r.starts_with(&recordings)),
         "recording on by default"
     );
+
+    // Review the session: its metrics and plots, and its steps exported as CSV.
+    let steps = h.state().run.live.as_ref().unwrap().view.steps;
+    h.get_by_label("Review this session").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Review);
+    h.get_by_label("whole session");
+    assert_eq!(h.state().review.a.as_ref().unwrap().view.steps, steps);
+    h.get_by_label("Export CSV").click();
+    h.run();
+    let csv = recording_path(&h).with_extension("csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        steps + 1,
+        "a header and one row per step"
+    );
+    assert!(text.starts_with("time_s,angle_deg,target_deg,level_ch1,true_fatigue_ch1\n"));
     drop(dir);
+}
+
+fn recording_path(h: &Harness<'_, StimLoopApp>) -> PathBuf {
+    h.state()
+        .run
+        .live
+        .as_ref()
+        .unwrap()
+        .recording
+        .clone()
+        .unwrap()
 }
 
 /// Frame time with a 30-minute session (18,000 steps) plotted: the Run page's sliding window and

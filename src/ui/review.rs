@@ -1,12 +1,22 @@
-//! Review: placeholder until the recording reader lands.
+//! Review: a finished session (the one just run, or a recording opened from a path, the recent
+//! list or the recordings folder), the same plots as Run with zoom and linked axes, the metrics,
+//! a second session side by side, and export to CSV and a PNG report. Recordings are read on a
+//! background thread; until the MCAP reader (`session::review`) is merged, `read_recording`
+//! says so and the session just run is reviewed from memory.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, channel};
 
-use eframe::egui::Ui;
+use eframe::egui::{self, Ui};
 
 use super::app::{Command, Shared};
+use super::plots::{TimeWindow, session_plots};
 use super::session_view::SessionView;
+use super::widgets::{labelled, warn_text};
+use crate::task::episode::{EpisodeLog, StepRecord};
+use crate::task::metrics::Metrics;
 
+/// The two places a recording can be opened in (B is the comparison).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Slot {
     A,
@@ -15,37 +25,373 @@ pub enum Slot {
 
 pub enum Action {
     Open(Slot, PathBuf),
+    /// A session already in memory (the one just run), with its recording's path if any.
+    Show(Slot, Option<PathBuf>, Box<SessionView>),
+    Close(Slot),
+    ExportCsv(Slot),
+    ExportPng(Slot),
+    RefreshFolder,
 }
 
+/// One session under review.
 pub struct Opened {
-    pub path: PathBuf,
+    /// Its recording, if it has one (exports are written beside it).
+    pub path: Option<PathBuf>,
+    pub name: String,
     pub view: SessionView,
 }
 
+/// The events of a recording, read back.
+fn read_recording(path: &Path) -> Result<SessionView, String> {
+    // The MCAP reader comes with the recorder: `Recording::open(path)?.events` folded here.
+    Err(format!(
+        "{}: reading recordings needs the MCAP reader (session::review), not merged yet",
+        path.display()
+    ))
+}
+
+type Loaded = Result<Opened, String>;
+
 pub struct ReviewPage {
     pub a: Option<Opened>,
+    pub b: Option<Opened>,
+    loading: Vec<(Slot, Receiver<Loaded>)>,
+    pub path_text: String,
+    pub folder: Vec<PathBuf>,
     pub message: Option<String>,
 }
 
 impl ReviewPage {
-    pub fn new(_shared: &Shared) -> Self {
-        Self {
+    pub fn new(shared: &Shared) -> Self {
+        let mut page = Self {
             a: None,
+            b: None,
+            loading: Vec::new(),
+            path_text: String::new(),
+            folder: Vec::new(),
             message: None,
+        };
+        page.refresh(shared);
+        page
+    }
+
+    fn refresh(&mut self, shared: &Shared) {
+        let mut found: Vec<PathBuf> = std::fs::read_dir(&shared.paths.recordings)
+            .map(|d| {
+                d.filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                    .collect()
+            })
+            .unwrap_or_default();
+        found.sort();
+        found.reverse();
+        self.folder = found;
+    }
+
+    pub fn loading(&self) -> bool {
+        !self.loading.is_empty()
+    }
+
+    pub fn slot(&self, slot: Slot) -> Option<&Opened> {
+        match slot {
+            Slot::A => self.a.as_ref(),
+            Slot::B => self.b.as_ref(),
         }
     }
-    pub fn poll(&mut self, _shared: &mut Shared) {}
-    pub fn apply(&mut self, action: Action, _shared: &mut Shared) {
-        match action {
-            Action::Open(_, path) => {
-                self.message = Some(format!(
-                    "{}: the recording reader is not in yet",
-                    path.display()
-                ))
+
+    pub fn poll(&mut self, shared: &mut Shared) {
+        let mut done = Vec::new();
+        self.loading.retain(|(slot, rx)| match rx.try_recv() {
+            Ok(r) => {
+                done.push((*slot, r));
+                false
+            }
+            Err(std::sync::mpsc::TryRecvError::Empty) => true,
+            Err(_) => false,
+        });
+        for (slot, result) in done {
+            match result {
+                Ok(opened) => {
+                    if let Some(p) = &opened.path {
+                        shared.settings.remember_recording(p.clone());
+                    }
+                    self.message = None;
+                    match slot {
+                        Slot::A => self.a = Some(opened),
+                        Slot::B => self.b = Some(opened),
+                    }
+                }
+                Err(e) => self.message = Some(e),
             }
         }
     }
-    pub fn ui(&mut self, ui: &mut Ui, _shared: &Shared, _out: &mut Vec<Command>) {
-        ui.label("Review");
+
+    pub fn apply(&mut self, action: Action, shared: &mut Shared) {
+        match action {
+            Action::Open(slot, path) => {
+                let (tx, rx) = channel();
+                let ctx = shared.ctx.clone();
+                std::thread::spawn(move || {
+                    let r = read_recording(&path).map(|view| Opened {
+                        name: file_name(&path),
+                        view,
+                        path: Some(path.clone()),
+                    });
+                    let _ = tx.send(r);
+                    ctx.request_repaint();
+                });
+                self.loading.push((slot, rx));
+            }
+            Action::Show(slot, path, view) => {
+                let name = path
+                    .as_deref()
+                    .map_or("session just run".to_owned(), file_name);
+                if let Some(p) = &path {
+                    shared.settings.remember_recording(p.clone());
+                }
+                let opened = Opened {
+                    path,
+                    name,
+                    view: *view,
+                };
+                match slot {
+                    Slot::A => self.a = Some(opened),
+                    Slot::B => self.b = Some(opened),
+                }
+            }
+            Action::Close(Slot::A) => self.a = self.b.take(),
+            Action::Close(Slot::B) => self.b = None,
+            Action::ExportCsv(slot) => {
+                let Some(o) = self.slot(slot) else { return };
+                let to = export_path(o, &shared.paths.recordings, "csv");
+                self.message = Some(match write_csv(&o.view, &to) {
+                    Ok(()) => format!("wrote {}", to.display()),
+                    Err(e) => format!("cannot write {}: {e}", to.display()),
+                });
+            }
+            Action::ExportPng(slot) => {
+                let Some(o) = self.slot(slot) else { return };
+                let to = export_path(o, &shared.paths.recordings, "png");
+                let log = episode_log(&o.view);
+                let title = o.name.clone();
+                self.message = Some(
+                    match crate::report::plot_runs(&to, &title, &[("session", &log)]) {
+                        Ok(()) => format!("wrote {}", to.display()),
+                        Err(e) => e.to_string(),
+                    },
+                );
+            }
+            Action::RefreshFolder => self.refresh(shared),
+        }
+    }
+
+    pub fn ui(&mut self, ui: &mut Ui, shared: &Shared, out: &mut Vec<Command>) {
+        let act = |out: &mut Vec<Command>, a| out.push(Command::Review(a));
+        ui.heading("Review recordings");
+        ui.horizontal(|ui| {
+            labelled(ui, "Recording path", |ui| {
+                ui.text_edit_singleline(&mut self.path_text)
+            });
+            let path = PathBuf::from(self.path_text.trim());
+            if ui.button("Open").clicked() {
+                act(out, Action::Open(Slot::A, path.clone()));
+            }
+            if ui
+                .add_enabled(self.a.is_some(), egui::Button::new("Open to compare"))
+                .clicked()
+            {
+                act(out, Action::Open(Slot::B, path));
+            }
+            if self.loading() {
+                ui.spinner();
+            }
+        });
+        if let Some(m) = &self.message {
+            warn_text(ui, m.as_str());
+        }
+        egui::CollapsingHeader::new("Recent and recorded sessions")
+            .default_open(self.a.is_none())
+            .show(ui, |ui| {
+                if ui.button("Refresh recordings").clicked() {
+                    act(out, Action::RefreshFolder);
+                }
+                let recent = shared.settings.recent_recordings.iter();
+                let mut seen = std::collections::HashSet::new();
+                for path in recent
+                    .chain(&self.folder)
+                    .filter(|p| seen.insert(p.to_path_buf()))
+                {
+                    ui.horizontal(|ui| {
+                        ui.label(path.display().to_string());
+                        if ui.button(format!("Open {}", file_name(path))).clicked() {
+                            act(out, Action::Open(Slot::A, path.clone()));
+                        }
+                        if self.a.is_some()
+                            && ui.button(format!("Compare {}", file_name(path))).clicked()
+                        {
+                            act(out, Action::Open(Slot::B, path.clone()));
+                        }
+                    });
+                }
+            });
+        let Some(a) = &self.a else {
+            ui.label("Open a recording to review it.");
+            return;
+        };
+        let height = if self.b.is_some() { 150.0 } else { 200.0 };
+        egui::ScrollArea::vertical().show(ui, |ui| match &self.b {
+            None => recording_ui(ui, a, Slot::A, height, out),
+            Some(b) => {
+                ui.columns(2, |cols| {
+                    recording_ui(&mut cols[0], a, Slot::A, height, out);
+                    recording_ui(&mut cols[1], b, Slot::B, height, out);
+                });
+            }
+        });
+    }
+}
+
+/// Beside the recording, or in the recordings folder for a session without one.
+fn export_path(o: &Opened, recordings: &Path, extension: &str) -> PathBuf {
+    match &o.path {
+        Some(p) => p.with_extension(extension),
+        None => recordings.join(format!("session.{extension}")),
+    }
+}
+
+/// The steps as CSV: time, episode, angle, target, then level and true fatigue per channel.
+fn write_csv(view: &SessionView, path: &Path) -> std::io::Result<()> {
+    use std::io::Write;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let n = view.levels.len();
+    let mut header = "time_s,angle_deg,target_deg".to_owned();
+    for c in 1..=n {
+        header.push_str(&format!(",level_ch{c},true_fatigue_ch{c}"));
+    }
+    writeln!(out, "{header}")?;
+    for i in 0..view.angle_deg.len() {
+        let mut row = format!(
+            "{},{},{}",
+            view.angle_deg.time_s[i], view.angle_deg.value[i], view.target_deg.value[i]
+        );
+        for c in 0..n {
+            let level = view.levels[c].value.get(i).copied().unwrap_or(0.0);
+            let fatigue = view.true_fatigue[c]
+                .value
+                .get(i)
+                .map_or(String::new(), f64::to_string);
+            row.push_str(&format!(",{level},{fatigue}"));
+        }
+        writeln!(out, "{row}")?;
+    }
+    out.flush()
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().into_owned())
+}
+
+fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<Command>) {
+    let act = |out: &mut Vec<Command>, a| out.push(Command::Review(a));
+    ui.horizontal(|ui| {
+        ui.strong(o.name.as_str());
+        let tag = if slot == Slot::A { "" } else { " (compared)" };
+        if ui.button(format!("Export CSV{tag}")).clicked() {
+            act(out, Action::ExportCsv(slot));
+        }
+        if ui.button(format!("Export PNG report{tag}")).clicked() {
+            act(out, Action::ExportPng(slot));
+        }
+        if ui.button(format!("Close{tag}")).clicked() {
+            act(out, Action::Close(slot));
+        }
+    });
+    if let Some(info) = &o.view.info {
+        ui.label(format!(
+            "patient {} · {} · {} · task {} · {} episodes{}",
+            info.profile.id,
+            info.plant,
+            info.controller,
+            info.task,
+            info.episodes,
+            if info.simulated { " · simulated" } else { "" }
+        ));
+    }
+    metrics_table(ui, &o.view, slot);
+    // Plots of both slots share one link group: zoom one, the others follow.
+    session_plots(
+        ui,
+        &o.view,
+        &format!("review-{slot:?}"),
+        TimeWindow::Review,
+        height,
+    );
+}
+
+fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
+    let rows: Vec<(String, Metrics)> = view
+        .episodes
+        .iter()
+        .map(|e| (format!("episode {}", e.episode + 1), e.metrics))
+        .chain(std::iter::once((
+            "whole session".to_owned(),
+            view.metrics(),
+        )))
+        .collect();
+    egui::Grid::new(("metrics", slot as u8))
+        .striped(true)
+        .show(ui, |ui| {
+            for h in [
+                "",
+                "RMSE",
+                "1st half",
+                "2nd half",
+                "overshoots",
+                "mean",
+                "max",
+            ] {
+                ui.strong(h);
+            }
+            ui.end_row();
+            for (name, m) in rows {
+                ui.label(name);
+                ui.label(format!("{:.2} deg", m.rmse_deg));
+                ui.label(format!("{:.2}", m.rmse_first_half_deg));
+                ui.label(format!("{:.2}", m.rmse_second_half_deg));
+                ui.label(format!("{}", m.overshoot_count));
+                ui.label(format!("{:.1}", m.overshoot_mean_deg));
+                ui.label(format!("{:.1}", m.overshoot_max_deg));
+                ui.end_row();
+            }
+        });
+}
+
+/// The recording as an episode log, for the PNG report (levels as 0..1 stimulation).
+fn episode_log(view: &SessionView) -> EpisodeLog {
+    let levels = crate::profile::LEVELS as f64;
+    let records = (0..view.angle_deg.len())
+        .map(|i| StepRecord {
+            time_s: view.angle_deg.time_s[i],
+            target_rad: view.target_deg.value[i].to_radians(),
+            angle_rad: view.angle_deg.value[i].to_radians(),
+            velocity_rad_s: 0.0,
+            stimulation: view
+                .levels
+                .iter()
+                .map(|s| s.value.get(i).map_or(0.0, |l| l / levels))
+                .collect(),
+            capacity: (!view.true_fatigue.iter().any(|s| s.len() <= i))
+                .then(|| view.true_fatigue.iter().map(|s| 1.0 - s.value[i]).collect()),
+        })
+        .collect();
+    EpisodeLog {
+        channels: view.channels().to_vec(),
+        initial_angle_rad: view.angle_deg.value.first().map_or(0.0, |a| a.to_radians()),
+        initial_velocity_rad_s: 0.0,
+        records,
     }
 }

@@ -188,8 +188,10 @@ impl RunPage {
             Action::Resume => self.live.iter().for_each(|l| l.handle.resume()),
             Action::Stop => self.live.iter().for_each(|l| l.handle.stop()),
             Action::Review => {
-                if let Some(path) = self.live.as_ref().and_then(|l| l.recording.clone()) {
-                    review.apply(review::Action::Open(review::Slot::A, path), shared);
+                if let Some(live) = &self.live {
+                    let view = Box::new(live.view.clone());
+                    let show = review::Action::Show(review::Slot::A, live.recording.clone(), view);
+                    review.apply(show, shared);
                     shared.page = Page::Review;
                 }
             }
@@ -249,8 +251,7 @@ impl RunPage {
                 if ui.button("Stop session").clicked() {
                     act(out, Action::Stop);
                 }
-            } else if session.recording.is_some() && ui.button("Open recording in Review").clicked()
-            {
+            } else if ui.button("Review this session").clicked() {
                 act(out, Action::Review);
             }
             ui.separator();

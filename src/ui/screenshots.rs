@@ -193,9 +193,6 @@ impl Script {
             }
             Stage::OpenReview => Stage::WaitReview,
             Stage::WaitReview => {
-                if let Some(m) = &app.review.message {
-                    return self.fail(ctx, m);
-                }
                 if app.review.a.is_none() {
                     return;
                 }
