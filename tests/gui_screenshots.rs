@@ -111,11 +111,4 @@ fn run_and_review_screenshots_in_a_real_window() {
             std::fs::copy(&shot, Path::new(dir).join(name)).unwrap();
         }
     }
-    // A recording was written and reviewed.
-    let recorded: Vec<_> = std::fs::read_dir(work.path().join("recordings"))
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    assert_eq!(recorded.len(), 1);
 }

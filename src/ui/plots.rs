@@ -52,6 +52,8 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
             .height(height)
             .legend(Legend::default())
             .y_axis_label(y_label.to_owned())
+            // One width for every plot's axis, so their time axes line up.
+            .y_axis_min_width(36.0)
             .link_cursor(link, [true, false]);
         match window {
             TimeWindow::Live { .. } => {
