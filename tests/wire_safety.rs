@@ -204,7 +204,11 @@ fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
                 3 => Some(FaultKind::NoAnswer),
                 _ => None,
             };
-            fault_left = if kind.is_some() { rng.random_range(1..20) } else { 1 };
+            fault_left = if kind.is_some() {
+                rng.random_range(1..20)
+            } else {
+                1
+            };
             device.lock().unwrap().fault = kind;
         }
         fault_left -= 1;

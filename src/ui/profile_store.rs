@@ -172,6 +172,7 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             elbow_max_deg: 120.0,
             max_continuous_stimulation_s: 180.0,
             sensor_timeout_ms: 300,
+            max_saturated_s: 5.0,
         },
         controller: Default::default(),
     }
