@@ -3,6 +3,7 @@ pub mod bench;
 pub mod curves;
 pub mod emulate;
 pub mod eval;
+pub mod gui;
 pub mod patient_choice;
 pub mod probe;
 pub mod review;

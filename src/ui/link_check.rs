@@ -1,0 +1,141 @@
+//! The connection check, on its own thread: the stimulator is sent a Stop (the one command that
+//! cannot stimulate) through the RehaStim driver and must acknowledge it; the sensor's samples
+//! are streamed until the check is closed. The simulated patient answers the same way without hardware. No egui.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::time::{Duration, Instant};
+
+use crate::hw::rehastim::{RehaStim, Timeouts};
+use crate::hw::sensor_port::SensorPort;
+use crate::limb::{CONTROL_PERIOD_S, Limb};
+use crate::model::arm::Plant;
+use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+
+/// What to check.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Target {
+    Simulated { plant: Plant },
+    Hardware { stimulator: String, sensor: String },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum CheckMsg {
+    /// The stimulator acknowledged (text: what answered) or did not (why).
+    Stimulator(Result<String, String>),
+    /// A live sensor sample.
+    Sensor {
+        angle_deg: f64,
+        velocity_deg_s: f64,
+    },
+    SensorFailed(String),
+}
+
+pub struct LinkCheck {
+    pub rx: Receiver<CheckMsg>,
+    cancel: Arc<AtomicBool>,
+}
+
+impl LinkCheck {
+    pub fn spawn(target: Target, wake: impl Fn() + Send + Clone + 'static) -> Self {
+        let (tx, rx) = channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let stop = cancel.clone();
+        std::thread::Builder::new()
+            .name("link-check".into())
+            .spawn(move || run(target, &tx, &stop, &wake))
+            .ok();
+        Self { rx, cancel }
+    }
+
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for LinkCheck {
+    fn drop(&mut self) {
+        self.cancel();
+    }
+}
+
+/// How long the sensor check streams at most, s (it is live only while the page shows it).
+const SENSOR_STREAM_S: u64 = 600;
+
+fn run(target: Target, tx: &Sender<CheckMsg>, stop: &AtomicBool, wake: &dyn Fn()) {
+    let send = |m: CheckMsg| {
+        let ok = tx.send(m).is_ok();
+        wake();
+        ok
+    };
+    match target {
+        Target::Simulated { plant } => {
+            send(CheckMsg::Stimulator(Ok(
+                "simulated stimulator ready (nothing sent)".into(),
+            )));
+            let mut patient =
+                SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+            let off = vec![0.0; patient.channels().len()];
+            while !stop.load(Ordering::SeqCst) {
+                let Ok(o) = patient.step(&off) else { break };
+                let sample = CheckMsg::Sensor {
+                    angle_deg: o.angle_rad.to_degrees(),
+                    velocity_deg_s: o.velocity_rad_s.to_degrees(),
+                };
+                if !send(sample) {
+                    return;
+                }
+                std::thread::sleep(Duration::from_secs_f64(CONTROL_PERIOD_S));
+            }
+        }
+        Target::Hardware { stimulator, sensor } => {
+            send(CheckMsg::Stimulator(check_stimulator(&stimulator)));
+            if let Err(e) = stream_sensor(&sensor, stop, &|m| send(m)) {
+                send(CheckMsg::SensorFailed(e));
+            }
+        }
+    }
+}
+
+/// Sends Stop through the RehaStim driver and waits for its acknowledgement.
+fn check_stimulator(port: &str) -> Result<String, String> {
+    let mut stim = RehaStim::open(port, Timeouts::default()).map_err(|e| e.to_string())?;
+    stim.stop().map_err(|e| e.to_string())?;
+    Ok(format!("{port}: Stop acknowledged"))
+}
+
+/// Streams the sensor's newest samples (10 per second) until stopped.
+fn stream_sensor(
+    port: &str,
+    stop: &AtomicBool,
+    send: &dyn Fn(CheckMsg) -> bool,
+) -> Result<(), String> {
+    let sensor = SensorPort::open(port).map_err(|e| e.to_string())?;
+    let started = Instant::now();
+    let mut last_seen: Option<Instant> = None;
+    while !stop.load(Ordering::SeqCst) && started.elapsed().as_secs() < SENSOR_STREAM_S {
+        if let Some(why) = sensor.ended() {
+            return Err(format!("{port}: {why}"));
+        }
+        match sensor.snapshot().newest {
+            Some((s, at)) if last_seen != Some(at) => {
+                last_seen = Some(at);
+                let m = CheckMsg::Sensor {
+                    angle_deg: s.angle_rad.to_degrees(),
+                    velocity_deg_s: s.velocity_rad_s.to_degrees(),
+                };
+                if !send(m) {
+                    return Ok(());
+                }
+            }
+            _ => {}
+        }
+        let silent_since = last_seen.unwrap_or(started);
+        if silent_since.elapsed() > Duration::from_secs(2) {
+            return Err(format!("{port}: no sensor packet for 2 s"));
+        }
+        std::thread::sleep(Duration::from_secs_f64(CONTROL_PERIOD_S));
+    }
+    Ok(())
+}

@@ -1,0 +1,252 @@
+//! The desktop app driven through its accessibility tree (egui_kittest), as a clinician would:
+//! by the labels of its controls. Real profiles on disk, the real session runner against the
+//! simulated patient, the real recording read back on the Review page.
+
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use egui_kittest::Harness;
+use egui_kittest::kittest::{NodeT, Queryable};
+use stimloop::profile::Profile;
+use stimloop::session::events::EndReason;
+use stimloop::ui::app::Page;
+use stimloop::ui::widgets::EMERGENCY_STOP;
+use stimloop::ui::{AppPaths, StimLoopApp};
+
+/// A profiles folder holding the demo profile, with recordings and policies beside it.
+fn workspace() -> (tempfile::TempDir, AppPaths) {
+    let dir = tempfile::tempdir().unwrap();
+    let profiles = dir.path().join("profiles");
+    std::fs::create_dir_all(&profiles).unwrap();
+    std::fs::copy("profiles/demo.toml", profiles.join("demo.toml")).unwrap();
+    let mut paths = AppPaths::beside(profiles);
+    paths.shipped_policies = PathBuf::from("assets/pretrained");
+    (dir, paths)
+}
+
+fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
+    Harness::builder()
+        .with_size([1280.0, 900.0])
+        .build_eframe(move |cc| StimLoopApp::new(cc, paths))
+}
+
+/// Steps the app (its background threads run meanwhile) until `done` holds.
+fn wait_until(h: &mut Harness<'_, StimLoopApp>, what: &str, done: impl Fn(&StimLoopApp) -> bool) {
+    let start = Instant::now();
+    while !done(h.state()) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "timed out waiting: {what}"
+        );
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    h.run_ok();
+}
+
+fn set_number(h: &mut Harness<'_, StimLoopApp>, label: &str, value: f64) {
+    h.get_by_label(label).set_value_accesskit(value);
+    h.run();
+}
+
+fn read_profile(path: &Path) -> Profile {
+    Profile::load(path).unwrap()
+}
+
+#[test]
+fn create_and_edit_a_profile_with_a_validation_error() {
+    let (_dir, paths) = workspace();
+    let profiles = paths.profiles.clone();
+    let mut h = app(paths);
+    h.get_by_label("New patient").click();
+    h.run();
+    h.get_by_label("Pseudonymous id")
+        .set_text_value_accesskit("p-0042");
+    h.run();
+    set_number(&mut h, "Max level", 9.0);
+    // Elbow min above max: refused, with the reason beside the field, Save disabled.
+    set_number(&mut h, "Elbow min", 125.0);
+    h.get_by_label_contains("⚠ limits.elbow_min_deg/elbow_max_deg");
+    assert!(h.get_by_label("Save").accesskit_node().is_disabled());
+    assert!(!profiles.join("p-0042.toml").exists());
+    set_number(&mut h, "Elbow min", 10.0);
+    assert!(
+        h.query_by_label_contains("⚠ limits.elbow_min_deg")
+            .is_none()
+    );
+    h.get_by_label("Save").click();
+    h.run();
+    let saved = read_profile(&profiles.join("p-0042.toml"));
+    assert_eq!(saved.limits.max_level, 9);
+    assert_eq!(saved.limits.elbow_min_deg, 10.0);
+    assert!(!h.state().patients.dirty());
+
+    // Edit again, try to leave: the unsaved-changes question; discard keeps the file as saved.
+    set_number(&mut h, "Max level", 11.0);
+    assert!(h.state().patients.dirty());
+    h.get_by_label("Connect").click();
+    h.run();
+    h.get_by_label("Save changes to this profile?");
+    assert_eq!(h.state().shared.page, Page::Patients);
+    h.get_by_label("Discard and continue").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Connect);
+    assert_eq!(
+        read_profile(&profiles.join("p-0042.toml")).limits.max_level,
+        9
+    );
+
+    // Search, duplicate, archive.
+    h.get_by_label("Patients").click();
+    h.run();
+    h.get_by_label("Duplicate").click();
+    h.run();
+    assert_eq!(
+        read_profile(&profiles.join("p-0042-copy.toml"))
+            .limits
+            .max_level,
+        9
+    );
+    h.get_by_label("Archive").click();
+    h.run();
+    assert!(!profiles.join("p-0042-copy.toml").exists());
+    assert!(profiles.join("archive/p-0042-copy.toml").exists());
+    h.get_by_label("Search").set_text_value_accesskit("0042");
+    h.run();
+    assert!(h.query_by_label("demo — Demo patient").is_none());
+    h.get_by_label("p-0042");
+}
+
+#[test]
+fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
+    let (dir, paths) = workspace();
+    let recordings = paths.recordings.clone();
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Connect);
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label_contains("Stimulator: ✔ simulated stimulator ready");
+    h.get_by_label_contains("Sensor: ✔ elbow");
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Prepare);
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    set_number(&mut h, "Episode length", 30.0);
+    h.get_by_label("▶ Start session").click();
+    h.run();
+    assert!(h.state().run.session_live(), "{:?}", h.state().run.message);
+    // The periodic task asks for 70 deg first: the PID lifts the forearm.
+    wait_until(&mut h, "the elbow to rise by 10 deg", |a| {
+        let view = &a.run.live.as_ref().unwrap().view;
+        let first = view.angle_deg.value.first().copied().unwrap_or(0.0);
+        view.angle_deg.last().is_some_and(|now| now - first > 10.0)
+    });
+    assert!(h.state().run.live.as_ref().unwrap().view.stimulating());
+    h.get_by_label(EMERGENCY_STOP).click();
+    h.run();
+    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    assert!(!view.stimulating());
+    assert_eq!(
+        view.ended(),
+        Some(&EndReason::Safety("emergency stop".into()))
+    );
+    let stop = view
+        .safety
+        .iter()
+        .find(|n| n.stop && n.text.contains("emergency stop"))
+        .unwrap_or_else(|| panic!("{:?}", view.safety));
+    let levels = &view.levels[0];
+    let after: Vec<_> = (0..levels.len())
+        .filter(|&i| levels.time_s[i] > stop.time_s && levels.value[i] > 0.0)
+        .collect();
+    assert!(after.is_empty(), "pulses after the stop at steps {after:?}");
+    h.get_by_label_contains("stimulation stopped: emergency stop");
+    h.get_by_label("○ stimulation off");
+    h.get_by_label("ended by the safety gate: emergency stop");
+    assert!(
+        h.query_by_label(EMERGENCY_STOP).is_none(),
+        "no session left to stop"
+    );
+    let recording = h.state().run.live.as_ref().unwrap().recording.clone();
+    assert!(
+        recording.is_some_and(|r| r.starts_with(&recordings)),
+        "recording on by default"
+    );
+
+    // Review the session: its metrics and plots, and its steps exported as CSV.
+    let steps = h.state().run.live.as_ref().unwrap().view.steps;
+    h.get_by_label("Review this session").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Review);
+    h.get_by_label("whole session");
+    assert_eq!(h.state().review.a.as_ref().unwrap().view.steps, steps);
+    h.get_by_label("Export CSV").click();
+    h.run();
+    let csv = recording_path(&h).with_extension("csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        steps + 1,
+        "a header and one row per step"
+    );
+    assert!(text.starts_with("time_s,angle_deg,target_deg,level_ch1,true_fatigue_ch1\n"));
+    drop(dir);
+}
+
+fn recording_path(h: &Harness<'_, StimLoopApp>) -> PathBuf {
+    h.state()
+        .run
+        .live
+        .as_ref()
+        .unwrap()
+        .recording
+        .clone()
+        .unwrap()
+}
+
+/// Frame time with a 30-minute session (18,000 steps) plotted: the Run page's sliding window and
+/// the Review page's whole-session view, UI pass plus tessellation (what the GPU then draws is a
+/// few thousand vertices). Printed for the README; asserted with room for a loaded CI machine.
+#[test]
+fn plots_of_a_30_minute_session_draw_within_a_frame() {
+    use stimloop::ui::plots::{TimeWindow, session_plots};
+    use stimloop::ui::session_view::SessionView;
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let events = stimloop::ui::synthetic::pid_session(&profile, 18_000, 1_800);
+    let view = SessionView::from_events(&events);
+    assert_eq!(view.steps, 18_000);
+    for (name, window) in [
+        ("live, 60 s window", TimeWindow::Live { seconds: 60.0 }),
+        ("live, 10 min window", TimeWindow::Live { seconds: 600.0 }),
+        ("review, whole session", TimeWindow::Review),
+    ] {
+        let mut h = Harness::builder()
+            .with_size([1280.0, 860.0])
+            .build_ui_state(
+                move |ui, view: &mut SessionView| session_plots(ui, view, "bench", window, 240.0),
+                view.clone(),
+            );
+        h.run_steps(5);
+        let frames = 60;
+        let start = Instant::now();
+        for _ in 0..frames {
+            h.step();
+            let out = h.output();
+            let _ = h.ctx.tessellate(out.shapes.clone(), out.pixels_per_point);
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames);
+        eprintln!("{name}: {ms:.2} ms per frame (18,000 steps)");
+        assert!(ms < 50.0, "{name}: {ms:.1} ms per frame");
+    }
+}
