@@ -201,6 +201,30 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
         "a header and one row per step"
     );
     assert!(text.starts_with("time_s,angle_deg,target_deg,level_ch1,true_fatigue_ch1\n"));
+
+    // The same session opened from its MCAP file: the recording holds what was shown live.
+    let live = h
+        .state()
+        .review
+        .a
+        .as_ref()
+        .unwrap()
+        .view
+        .angle_deg
+        .value
+        .clone();
+    h.state_mut().review.a = None;
+    h.state_mut().review.path_text = recording_path(&h).display().to_string();
+    h.get_by_label("Open").click();
+    h.step();
+    wait_until(&mut h, "the recording to load", |a| a.review.a.is_some());
+    let opened = h.state().review.a.as_ref().unwrap();
+    assert_eq!(opened.view.steps, steps);
+    assert_eq!(opened.view.angle_deg.value, live);
+    assert_eq!(
+        opened.view.ended(),
+        Some(&EndReason::Safety("emergency stop".into()))
+    );
     drop(dir);
 }
 

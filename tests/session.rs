@@ -12,6 +12,7 @@ use stimloop::profile::{Intensity, Profile};
 use stimloop::safety::{SafetyEvent, StopReason};
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent, StepSample};
+use stimloop::session::review::Recording;
 use stimloop::session::rig::{ElbowSample, Rig, RigFault};
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionError, SessionHandle, TaskChoice,
@@ -139,13 +140,20 @@ fn run(
 
 #[test]
 fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = config(2, 20.0, 5.0);
+    c.record = Some(dir.path().join("simulated.mcap"));
     let (events, outcome) = run(
-        config(2, 20.0, 5.0),
+        c,
         RigChoice::Simulated {
             patient: PatientParams::typical(),
         },
     );
     assert_eq!(outcome.unwrap(), EndReason::Completed);
+    // The recording reads back as exactly the events published.
+    let recorded = Recording::open(&dir.path().join("simulated.mcap")).unwrap();
+    assert_eq!(recorded.events, events);
+    assert!(recorded.info.simulated);
     assert!(matches!(events[0], SessionEvent::Started(_)));
     let kinds: Vec<&str> = events
         .iter()
