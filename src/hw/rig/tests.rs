@@ -114,11 +114,11 @@ fn updates_follow_output_order_with_idle_channels_at_zero() {
     assert_eq!(init.channels().bits(), 0b101);
     // Two channels on module A: t2 >= 3 ms, so G = 3.
     assert_eq!((init.main_time_m(), init.group_time_g()), (55, 3));
-    // Level 5 = 20 mA / 220 us; C = (0 + 0 + 0) + (0 + 220 + 20) = 240 % 32 = 16.
+    // Level 5 = 20 mA / 200 us; C = (0 + 0 + 0) + (0 + 200 + 20) = 220 % 32 = 28.
     assert_eq!(
         log.frames[1].bytes,
-        [0xB0, 0x00, 0x00, 0x00, 0x01, 0x5C, 0x14],
-        "output 1 (triceps, off) first, then output 3 (biceps, 220 us = 0x01 0x5C, 20 mA)"
+        [0xBC, 0x00, 0x00, 0x00, 0x01, 0x48, 0x14],
+        "output 1 (triceps, off) first, then output 3 (biceps, 200 us = 0x01 0x48, 20 mA)"
     );
     assert_eq!(log.frames[2].bytes, [STOP], "Drop stops");
 }
@@ -134,7 +134,7 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
     rig.start().unwrap();
     let not_a_level = Some(Intensity {
         current_ma: 30,
-        pulse_width_us: 200,
+        pulse_width_us: 210,
     });
     let err = rig.apply(&[not_a_level], 0.1).unwrap_err();
     assert!(err.to_string().contains("not an allowed level"), "{err}");
