@@ -153,7 +153,8 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     });
     assert!(h.state().run.live.as_ref().unwrap().view.stimulating());
     h.get_by_label(EMERGENCY_STOP).click();
-    h.run();
+    // Events may still be arriving: step, as `wait_until` does, rather than run to a settle.
+    h.step();
     wait_until(&mut h, "the session to end", |a| !a.run.session_live());
     let view = &h.state().run.live.as_ref().unwrap().view;
     assert!(!view.stimulating());
