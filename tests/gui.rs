@@ -275,3 +275,212 @@ fn plots_of_a_30_minute_session_draw_within_a_frame() {
         assert!(ms < 50.0, "{name}: {ms:.1} ms per frame");
     }
 }
+
+/// The emulated RehaStim 1 and elbow sensor (real pseudo-terminals), the demo patient behind
+/// them.
+fn emulator() -> stimloop::hw::emulator::EmulatorHandle {
+    use stimloop::hw::emulator::{Emulator, EmulatorConfig};
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let mut config =
+        EmulatorConfig::new(profile, stimloop::model::patient::PatientParams::typical());
+    config.initial_angle_deg = 20.0;
+    Emulator::start(config).unwrap()
+}
+
+/// What the emulated stimulator received, decoded.
+fn wire(
+    emulator: &stimloop::hw::emulator::EmulatorHandle,
+) -> Vec<stimloop::hw::sciencemode::Command> {
+    emulator
+        .received()
+        .into_iter()
+        .filter_map(|r| r.decoded.ok())
+        .collect()
+}
+
+/// Every pulse on the wire is one of channel 1's levels up to the profile's max level, and a
+/// Stop follows the last update.
+fn assert_safe_and_stopped(commands: &[stimloop::hw::sciencemode::Command]) {
+    use stimloop::hw::sciencemode::Command;
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let allowed = &profile.channels[0].levels[..usize::from(profile.limits.max_level)];
+    for c in commands {
+        if let Command::Update(u) = c {
+            for (_, p) in u.entries() {
+                let pulse = (p.current.milliamps(), p.pulse_width.micros());
+                assert!(
+                    pulse == (0, 0)
+                        || allowed
+                            .iter()
+                            .any(|l| (l.current_ma, l.pulse_width_us) == pulse),
+                    "{pulse:?} is not in the profile"
+                );
+            }
+        }
+    }
+    let last_update = commands
+        .iter()
+        .rposition(|c| matches!(c, Command::Update(_)));
+    let last_stop = commands.iter().rposition(|c| matches!(c, Command::Stop));
+    assert!(
+        last_update.is_some() && last_stop > last_update,
+        "no Stop after the last update: {commands:?}"
+    );
+}
+
+#[test]
+fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
+    use stimloop::hw::sciencemode::Command;
+    let (_dir, paths) = workspace();
+    let emulator = emulator();
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    h.get_by_label("RehaStim 1 stimulator and elbow sensor")
+        .click();
+    h.run();
+    h.get_by_label("Stimulator port path")
+        .set_text_value_accesskit(&emulator.stimulator_path().display().to_string());
+    h.get_by_label("Sensor port path")
+        .set_text_value_accesskit(&emulator.sensor_path().display().to_string());
+    h.run();
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label_contains("Stop acknowledged");
+    h.get_by_label_contains("Sensor: ✔ elbow");
+    assert_eq!(
+        wire(&emulator),
+        [Command::Stop],
+        "the check stimulates nothing"
+    );
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+
+    // Guided calibration on the stimulator: one burst at level 4, the emergency stop armed
+    // while it runs, then Stop on the wire.
+    h.get_by_label("Patients").click();
+    h.run();
+    h.get_by_label("Calibrate channel 1").click();
+    h.run();
+    h.get_by_label_contains("Bursts go to the stimulator");
+    set_number(&mut h, "Channel 1 level to try", 4.0);
+    h.get_by_label("Stimulate level 4 for 1 s").click();
+    h.step();
+    wait_until(&mut h, "the burst to start", |a| a.patients.burst_running());
+    h.get_by_label(EMERGENCY_STOP);
+    wait_until(&mut h, "the burst to end", |a| !a.patients.burst_running());
+    h.get_by_label_contains("level 4: elbow rose");
+    let burst = wire(&emulator);
+    assert!(
+        matches!(burst[1], Command::Init(_)),
+        "after the check's Stop: {burst:?}"
+    );
+    assert_eq!(
+        burst
+            .iter()
+            .filter(|c| matches!(c, Command::Update(_)))
+            .count(),
+        10,
+        "one second of 100 ms updates"
+    );
+    assert_safe_and_stopped(&burst);
+
+    // A session on the stimulator: the PID lifts the forearm; the emergency stop ends it.
+    h.get_by_label("Run").click();
+    h.run();
+    set_number(&mut h, "Episode length", 30.0);
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    assert!(h.state().run.session_live(), "{:?}", h.state().run.message);
+    wait_until(&mut h, "the elbow to rise by 10 deg", |a| {
+        let view = &a.run.live.as_ref().unwrap().view;
+        let first = view.angle_deg.value.first().copied().unwrap_or(0.0);
+        view.angle_deg.last().is_some_and(|now| now - first > 10.0)
+    });
+    let sent = wire(&emulator).len();
+    h.get_by_label(EMERGENCY_STOP).click();
+    h.step();
+    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    std::thread::sleep(Duration::from_millis(100));
+    let all = wire(&emulator);
+    assert!(all.len() > sent);
+    assert_safe_and_stopped(&all);
+    assert_eq!(all.last(), Some(&Command::Stop));
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    assert_eq!(
+        view.ended(),
+        Some(&EndReason::Safety("emergency stop".into()))
+    );
+    assert!(
+        view.true_fatigue.iter().all(|s| s.is_empty()),
+        "no true fatigue from hardware"
+    );
+    assert!(!view.info.as_ref().unwrap().simulated);
+}
+
+#[test]
+fn a_policy_pretrained_in_the_app_runs_a_session() {
+    let (_dir, paths) = workspace();
+    let policies = paths.policies.clone();
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Prepare);
+    // CI-sized learning; the clicks are the clinician's.
+    let config = &mut h.state_mut().prepare.config;
+    config.gradient_steps = 40;
+    config.model_steps = 3;
+    set_number(&mut h, "Training episodes", 2.0);
+    h.get_by_label("Start pre-training").click();
+    h.step();
+    h.step();
+    h.get_by_label("Cancel training");
+    let start = Instant::now();
+    while h.state().prepare.training.is_some() {
+        assert!(start.elapsed() < Duration::from_secs(240), "training");
+        h.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    h.run();
+    assert_eq!(h.state().prepare.curve.len(), 2, "one point per episode");
+    let stimloop::ui::prepare::ControllerPick::Policy(dir) = h.state().shared.controller.clone()
+    else {
+        panic!("{:?}", h.state().prepare.message)
+    };
+    assert!(dir.starts_with(&policies), "{}", dir.display());
+    assert!(dir.join("manifest.json").exists());
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    set_number(&mut h, "Episode length", 10.0);
+    set_number(&mut h, "Episodes", 1.0);
+    h.get_by_label("Simulated patient: run faster than real time")
+        .click();
+    h.run();
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    // Two tiny episodes teach little: the gate may end the session (elbow out of range); the
+    // point is that the session ran the new policy, which stimulated.
+    assert!(view.ended().is_some());
+    assert!(view.steps > 0 && view.levels[0].value.iter().any(|&l| l > 0.0));
+    assert_eq!(
+        view.info.as_ref().unwrap().policy.as_ref(),
+        Some(&dir),
+        "the session ran the new policy"
+    );
+}

@@ -10,6 +10,8 @@ use stimloop::hw::emulator::{Emulator, EmulatorConfig, EmulatorHandle, Fault, Re
 use stimloop::hw::sciencemode::Command;
 use stimloop::model::patient::PatientParams;
 use stimloop::profile::Profile;
+use stimloop::safety::SafetyGate;
+use stimloop::session::calibration;
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent};
 use stimloop::session::hardware::open_rig;
@@ -205,4 +207,103 @@ fn an_electrode_off_stops_stimulation() {
         TaskName::Periodic,
         "maximum level",
     );
+}
+
+/// The calibration burst's pulses on the wire: the updates' levels on channel 1, in order.
+fn burst_levels(run: &Run) -> Vec<usize> {
+    let table = &Profile::demo().channels[0].levels;
+    commands(run)
+        .into_iter()
+        .filter_map(|c| match c {
+            Command::Update(u) => u.entries().first().map(|(_, p)| {
+                let pulse = (p.current.milliamps(), p.pulse_width.micros());
+                table
+                    .iter()
+                    .position(|l| (l.current_ma, l.pulse_width_us) == pulse)
+                    .map_or(0, |i| i + 1)
+            }),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_calibration_burst_ramps_to_its_level_for_one_second_and_ends_with_stop() {
+    let emulator = emulator(&[]);
+    let profile = Profile::demo();
+    let mut rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
+    let mut gate = SafetyGate::new(profile.clone());
+    let burst = calibration::burst(rig.as_mut(), &mut gate, 0, 6, Pace::RealTime).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let run = Run {
+        events: Vec::new(),
+        received: emulator.received(),
+        reason: EndReason::Completed,
+    };
+    assert_eq!(burst.stopped, None);
+    assert!(matches!(commands(&run)[0], Command::Init(_)));
+    // The gate's ramp (3 levels per step in the demo profile), then level 6 to the end of the
+    // second: ten 100 ms updates.
+    assert_eq!(burst_levels(&run), [3, 6, 6, 6, 6, 6, 6, 6, 6, 6]);
+    assert_in_profile(&run);
+    assert_stopped_on_the_wire(&run);
+    println!("{burst:?}");
+    assert!(burst.rise_deg() > 3.0, "{burst:?}");
+    // Above the profile's max level: refused, nothing more on the wire.
+    let sent = emulator.received().len();
+    let mut gate = SafetyGate::new(profile.clone());
+    let refused = calibration::burst(rig.as_mut(), &mut gate, 0, 19, Pace::RealTime);
+    assert!(
+        refused
+            .unwrap_err()
+            .to_string()
+            .contains("above the profile's max level 18")
+    );
+    assert_eq!(emulator.received().len(), sent);
+}
+
+#[test]
+fn the_emergency_stop_cuts_a_calibration_burst_short() {
+    let emulator = emulator(&[]);
+    let burst = calibration::BurstHandle::spawn(
+        Profile::demo(),
+        RigChoice::Hardware {
+            stimulator: emulator.stimulator_path().into(),
+            sensor: emulator.sensor_path().into(),
+        },
+        0,
+        9,
+        || {},
+    );
+    // Wait for the first pulses, then press.
+    let start = std::time::Instant::now();
+    while !emulator
+        .received()
+        .iter()
+        .any(|r| matches!(r.decoded, Ok(Command::Update(_))))
+    {
+        assert!(start.elapsed().as_secs() < 5, "no update on the wire");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(250));
+    burst.emergency_stop();
+    let result = burst
+        .result
+        .recv_timeout(std::time::Duration::from_secs(2))
+        .unwrap()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let run = Run {
+        events: Vec::new(),
+        received: emulator.received(),
+        reason: EndReason::Completed,
+    };
+    assert_eq!(
+        result.stopped,
+        Some(stimloop::safety::StopReason::EmergencyStop)
+    );
+    let levels = burst_levels(&run);
+    assert!((2..10).contains(&levels.len()), "{levels:?}");
+    assert_stopped_on_the_wire(&run);
+    assert_in_profile(&run);
 }

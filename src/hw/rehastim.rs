@@ -179,14 +179,16 @@ impl RehaStim<Box<dyn SerialPort>> {
             reason,
         };
         shutdown::install(shutdown::DEFAULT_GRACE).map_err(|e| open_error(e.to_string()))?;
-        let tty = serialport::new(path, BAUD)
-            .data_bits(DataBits::Eight)
-            .parity(Parity::None)
-            .stop_bits(StopBits::Two)
-            .flow_control(FlowControl::Hardware)
-            .timeout(timeouts.ack)
-            .open_native()
-            .map_err(|e| open_error(e.to_string()))?;
+        let tty = super::open_serial(|| {
+            serialport::new(path, BAUD)
+                .data_bits(DataBits::Eight)
+                .parity(Parity::None)
+                .stop_bits(StopBits::Two)
+                .flow_control(FlowControl::Hardware)
+                .timeout(timeouts.ack)
+                .open_native()
+        })
+        .map_err(|e| open_error(e.to_string()))?;
         let registration = shutdown::register_port(tty.as_raw_fd());
         let port: Box<dyn SerialPort> = Box::new(tty);
         let mut stim = Self::new(port, timeouts);

@@ -62,9 +62,7 @@ pub struct SensorPort {
 impl SensorPort {
     /// Opens the sensor's serial port (115200 8N1) and starts reading it.
     pub fn open(path: &str) -> Result<Self, SensorError> {
-        let port = serialport::new(path, BAUD)
-            .timeout(POLL)
-            .open()
+        let port = super::open_serial(|| serialport::new(path, BAUD).timeout(POLL).open())
             .map_err(|e| SensorError::Open {
                 path: path.to_owned(),
                 reason: e.to_string(),

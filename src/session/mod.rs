@@ -4,6 +4,7 @@
 //! publishes (to the recorder, the GUI and the learner), `runner` the loop and its clock.
 //! `recorder` writes the events to an MCAP file (layout in `format`), `review` reads one back
 //! and recovers a file cut off by a crash.
+pub mod calibration;
 pub mod clock;
 pub mod controller;
 pub mod events;

@@ -4,7 +4,7 @@
 //! hardware rig (RehaStim 1 + IMU, real or emulated behind pseudo-terminals). The session loop
 //! never knows which it drives. Only the safety gate's decisions reach `apply`.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::model::arm::MuscleGroup;
 use crate::profile::Intensity;
@@ -57,5 +57,38 @@ pub trait Rig: Send {
     /// Fatigue per channel (1 - force capacity) where it is known: in simulation.
     fn true_fatigue(&self) -> Option<Vec<f64>> {
         None
+    }
+}
+
+/// Holds a rig; dropping it (on any way out, unwinding included) stops stimulation.
+pub struct StopOnDrop(pub Box<dyn Rig>);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        if let Err(e) = self.0.stop() {
+            tracing::error!("stopping the stimulator on the way out failed: {e}");
+        }
+    }
+}
+
+/// Waits up to `wait` for a sample no older than `fresh` (a sensor just opened has sent nothing
+/// yet); nothing may be stimulated before one arrives.
+pub fn await_fresh_sample(
+    rig: &mut dyn Rig,
+    fresh: Duration,
+    wait: Duration,
+) -> Result<ElbowSample, RigFault> {
+    let deadline = Instant::now() + wait;
+    loop {
+        if let Some(s) = rig.sample().filter(|s| s.received.elapsed() <= fresh) {
+            return Ok(s);
+        }
+        if Instant::now() >= deadline {
+            return Err(RigFault::Sensor(format!(
+                "no sample within {} ms of the start",
+                wait.as_millis()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }

@@ -29,7 +29,7 @@ use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
 use super::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing};
 use super::recorder::{Attachment, RecordError, RecordSummary, Recorder};
-use super::rig::{Rig, RigFault};
+use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
 use super::simulated::SimulatedRig;
 use super::timing::TimingStats;
 
@@ -98,8 +98,40 @@ impl SessionConfig {
 pub enum RigChoice {
     /// The built-in simulated patient, starting at rest.
     Simulated { patient: PatientParams },
-    /// Any other rig: the RehaStim 1 + IMU (real or emulated).
+    /// The RehaStim 1 and the elbow sensor on these ports (real or emulated), opened on the
+    /// session thread: whoever starts the session (the GUI) never waits on a port.
+    Hardware {
+        stimulator: PathBuf,
+        sensor: PathBuf,
+    },
+    /// Any other rig, already open.
     Other(Box<dyn Rig>),
+}
+
+impl RigChoice {
+    /// Opens the rig and checks that it drives the profile's plant.
+    pub fn open(self, profile: &Profile) -> Result<Box<dyn Rig>, String> {
+        let plant = profile.plant;
+        let rig: Box<dyn Rig> =
+            match self {
+                RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
+                    SimulatedPatient::new(plant, patient, rest_angle(plant), true),
+                )),
+                RigChoice::Hardware { stimulator, sensor } => {
+                    super::hardware::open_rig(profile, &stimulator, &sensor)
+                        .map_err(|e| e.to_string())?
+                }
+                RigChoice::Other(rig) => rig,
+            };
+        let needed = crate::model::patient::plant_channels(plant);
+        if rig.channels() != needed {
+            return Err(format!(
+                "channels: the rig drives {:?}, the profile's plant needs {needed:?}",
+                rig.channels()
+            ));
+        }
+        Ok(rig)
+    }
 }
 
 /// What the clinician can ask of a running session.
@@ -122,6 +154,8 @@ pub enum SessionError {
     Controller(String),
     #[error("recording: {0}")]
     Recording(String),
+    #[error("rig: {0}")]
+    Rig(String),
     #[error("the session thread failed: {0}")]
     Thread(String),
 }
@@ -161,21 +195,11 @@ impl SessionHandle {
             TaskChoice::Builtin(_) => None,
             TaskChoice::Trajectory(path) => Some(Trajectory::load_csv(path)?),
         };
-        let plant = config.profile.plant;
-        let rig: Box<dyn Rig> =
-            match rig {
-                RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
-                    SimulatedPatient::new(plant, patient, rest_angle(plant), true),
-                )),
-                RigChoice::Other(rig) => rig,
-            };
-        if rig.channels() != crate::model::patient::plant_channels(plant) {
-            return Err(SessionError::Profile(format!(
-                "channels: the rig drives {:?}, the profile's plant needs {:?}",
-                rig.channels(),
-                crate::model::patient::plant_channels(plant)
-            )));
-        }
+        // Rigs already at hand are checked here; ports are opened on the session thread.
+        let rig = match rig {
+            RigChoice::Hardware { .. } => Err(rig),
+            other => Ok(other.open(&config.profile).map_err(SessionError::Profile)?),
+        };
         let gate = SafetyGate::new(config.profile.clone());
         let estop = gate.emergency_stop();
         let (event_tx, events) = crossbeam_channel::unbounded();
@@ -184,6 +208,18 @@ impl SessionHandle {
         let thread = std::thread::Builder::new()
             .name("session".into())
             .spawn(move || {
+                let rig = match rig.or_else(|ports| ports.open(&config.profile)) {
+                    Ok(rig) => rig,
+                    Err(why) => {
+                        // Nothing was stimulated: the session ends before it starts.
+                        publisher.send(SessionEvent::Ended {
+                            time_s: 0.0,
+                            reason: EndReason::Fault(why.clone()),
+                            timing: Timing::default(),
+                        });
+                        return Err(SessionError::Rig(why));
+                    }
+                };
                 let session = Session {
                     config,
                     trajectory,
@@ -283,17 +319,6 @@ impl Publisher {
             let _ = sink.send(event.clone());
         }
         (self.wake)();
-    }
-}
-
-/// Holds the rig; dropping it (on any way out, unwinding included) stops stimulation.
-struct StopOnDrop(Box<dyn Rig>);
-
-impl Drop for StopOnDrop {
-    fn drop(&mut self) {
-        if let Err(e) = self.0.stop() {
-            tracing::error!("stopping the stimulator on the way out failed: {e}");
-        }
     }
 }
 
@@ -488,30 +513,12 @@ impl Session {
         Ok(EndReason::Completed)
     }
 
-    /// Waits for a fresh elbow sample before stimulating (a sensor just opened has sent
-    /// nothing yet).
+    /// Waits for a fresh elbow sample before stimulating.
     fn await_sensor(&mut self) -> Result<(), RigFault> {
-        let timeout = std::time::Duration::from_millis(u64::from(
+        let fresh = std::time::Duration::from_millis(u64::from(
             self.config.profile.limits.sensor_timeout_ms,
         ));
-        let deadline = Instant::now() + SENSOR_WAIT;
-        loop {
-            let fresh = self
-                .rig
-                .0
-                .sample()
-                .is_some_and(|s| s.received.elapsed() <= timeout);
-            if fresh {
-                return Ok(());
-            }
-            if Instant::now() >= deadline {
-                return Err(RigFault::Sensor(format!(
-                    "no sample within {} ms of the start",
-                    SENSOR_WAIT.as_millis()
-                )));
-            }
-            std::thread::sleep(std::time::Duration::from_millis(5));
-        }
+        await_fresh_sample(self.rig.0.as_mut(), fresh, SENSOR_WAIT).map(|_| ())
     }
 
     fn fault(&mut self, fault: RigFault) -> Interrupt {

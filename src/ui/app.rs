@@ -158,6 +158,10 @@ impl StimLoopApp {
                 }
                 self.shared.page = page;
             }
+            Command::Patients(patients::Action::Burst { .. }) if self.run.session_live() => {
+                // The session owns the stimulator until it ends.
+                self.patients.message = Some("a session is running: stop it to calibrate".into());
+            }
             Command::Patients(a) => self.patients.apply(a, &mut self.shared),
             Command::Connect(a) => self.connect.apply(a, &mut self.shared),
             Command::Prepare(a) => self.prepare.apply(a, &mut self.shared),
@@ -212,6 +216,17 @@ impl StimLoopApp {
         });
     }
 
+    /// A session or a calibration burst may be stimulating: the emergency stop is armed.
+    pub fn stimulating(&self) -> bool {
+        self.run.session_live() || self.patients.burst_running()
+    }
+
+    /// Presses every emergency stop there is, now rather than after the UI pass.
+    pub fn emergency_stop(&mut self) {
+        self.run.emergency_stop();
+        self.patients.emergency_stop();
+    }
+
     /// Draws one frame: the shell, then the current page.
     pub fn draw(&mut self, ui: &mut egui::Ui) {
         let started = std::time::Instant::now();
@@ -220,22 +235,22 @@ impl StimLoopApp {
             self.script = Some(script);
         }
         self.poll();
-        // The emergency stop comes first: space presses it from any page while a session runs,
-        // before any widget can take the key.
-        if self.run.session_live() {
+        // The emergency stop comes first: space presses it from any page while anything
+        // stimulates, before any widget can take the key.
+        if self.stimulating() {
             let space = ui
                 .ctx()
                 .input_mut(|i| i.consume_key(Modifiers::NONE, Key::Space));
             if space {
-                self.run.emergency_stop();
+                self.emergency_stop();
             }
         }
         egui::Panel::top("tabs").show(ui, |ui| {
             self.tabs(ui);
-            if self.run.session_live() {
+            if self.stimulating() {
                 ui.vertical_centered(|ui| {
                     if widgets::emergency_stop_button(ui).clicked() {
-                        self.run.emergency_stop();
+                        self.emergency_stop();
                     }
                 });
             }

@@ -5,7 +5,6 @@
 //! `request_repaint`. User actions become `app::Command`s applied after the UI pass. Nothing
 //! outside `ui/` imports egui.
 pub mod app;
-pub mod calibration;
 pub mod connect;
 pub mod learner;
 pub mod link_check;

@@ -6,12 +6,14 @@ use std::path::PathBuf;
 use eframe::egui::{self, RichText, Ui};
 
 use super::app::{Command, Page, Shared};
-use super::calibration;
+use super::connect::Connection;
 use super::profile_store::{Entry, ProfileStore, template};
 use super::widgets::{field_error, labelled, number_field, text_field, warn_text};
 use crate::control::ControllerKind;
 use crate::model::arm::Plant;
 use crate::profile::Profile;
+use crate::session::calibration::{self, Burst, BurstHandle};
+use crate::session::runner::RigChoice;
 
 pub enum Action {
     Refresh,
@@ -25,7 +27,8 @@ pub enum Action {
     Use,
     /// Answer to the unsaved-changes question.
     Resolve(Resolution),
-    /// Guided calibration: try one level on the simulated patient.
+    /// Guided calibration: try one level for a second on the connected stimulator (or the
+    /// simulated patient).
     Burst {
         channel: usize,
         level: u8,
@@ -50,8 +53,8 @@ pub struct ChannelCalibration {
     pub level: u8,
     pub first: Option<u8>,
     pub max: Option<u8>,
-    /// (level, elbow rise in deg) of each burst tried.
-    pub tried: Vec<(u8, f64)>,
+    /// Each burst tried: its level and what it did.
+    pub tried: Vec<(u8, Result<Burst, String>)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,7 +95,8 @@ pub struct PatientsPage {
     page_after: Option<Page>,
     pub message: Option<String>,
     pub calibration: Vec<ChannelCalibration>,
-    bursts: Option<std::sync::mpsc::Receiver<(usize, u8, f64)>>,
+    /// The burst under way: (channel, level, its thread).
+    burst: Option<(usize, u8, BurstHandle)>,
 }
 
 impl PatientsPage {
@@ -106,7 +110,7 @@ impl PatientsPage {
             page_after: None,
             message: None,
             calibration: Vec::new(),
-            bursts: None,
+            burst: None,
         };
         page.refresh();
         // Reopen the last patient (or the only one).
@@ -279,22 +283,22 @@ impl PatientsPage {
             Action::Resolve(answer) => self.resolve(answer, shared),
             Action::Burst { channel, level } => {
                 let Some(e) = &self.editor else { return };
-                let Some(&intensity) = e
-                    .draft
-                    .channels
-                    .get(channel)
-                    .and_then(|c| c.levels.get(usize::from(level) - 1))
-                else {
+                if self.burst.is_some() {
                     return;
-                };
-                let (profile, ctx) = (e.draft.clone(), shared.ctx.clone());
-                let (tx, rx) = std::sync::mpsc::channel();
-                std::thread::spawn(move || {
-                    let rise = calibration::simulated_burst(&profile, channel, intensity);
-                    let _ = tx.send((channel, level, rise));
-                    ctx.request_repaint();
-                });
-                self.bursts = Some(rx);
+                }
+                if let Some(problem) = e.draft.problem() {
+                    self.message = Some(format!("fix the profile before calibrating: {problem}"));
+                    return;
+                }
+                let ctx = shared.ctx.clone();
+                let handle = BurstHandle::spawn(
+                    e.draft.clone(),
+                    calibration_rig(shared),
+                    channel,
+                    level,
+                    move || ctx.request_repaint(),
+                );
+                self.burst = Some((channel, level, handle));
             }
             Action::MarkFirst { channel, level } => {
                 self.calibration_of(channel).first = Some(level)
@@ -333,12 +337,27 @@ impl PatientsPage {
         &mut self.calibration[channel]
     }
 
+    /// A calibration burst is under way (the emergency stop is shown and armed).
+    pub fn burst_running(&self) -> bool {
+        self.burst.is_some()
+    }
+
+    /// Stops the burst under way now.
+    pub fn emergency_stop(&self) {
+        if let Some((_, _, handle)) = &self.burst {
+            handle.emergency_stop();
+        }
+    }
+
     /// Burst results from the calibration thread.
     pub fn poll(&mut self) {
-        let Some(rx) = &self.bursts else { return };
-        if let Ok((channel, level, rise)) = rx.try_recv() {
-            self.bursts = None;
-            self.calibration_of(channel).tried.push((level, rise));
+        let Some((channel, level, handle)) = &self.burst else {
+            return;
+        };
+        if let Ok(result) = handle.result.try_recv() {
+            let (channel, level) = (*channel, *level);
+            self.burst = None;
+            self.calibration_of(channel).tried.push((level, result));
         }
     }
 
@@ -385,7 +404,7 @@ impl PatientsPage {
         });
     }
 
-    pub fn ui(&mut self, ui: &mut Ui, _shared: &Shared, out: &mut Vec<Command>) {
+    pub fn ui(&mut self, ui: &mut Ui, shared: &Shared, out: &mut Vec<Command>) {
         let act = |out: &mut Vec<Command>, a| out.push(Command::Patients(a));
         egui::Panel::left("patient-list")
             .resizable(true)
@@ -428,7 +447,10 @@ impl PatientsPage {
             let problem = editor.draft.problem();
             ui.horizontal(|ui| {
                 let can_save = editor.dirty() && problem.is_none();
-                if ui.add_enabled(can_save, egui::Button::new("Save")).clicked() {
+                if ui
+                    .add_enabled(can_save, egui::Button::new("Save"))
+                    .clicked()
+                {
                     act(out, Action::Save);
                 }
                 if ui
@@ -448,7 +470,10 @@ impl PatientsPage {
                 }
                 let ready = !editor.dirty() && editor.saved.is_some();
                 if ui
-                    .add_enabled(ready, egui::Button::new(RichText::new("Use this patient ▶").strong()))
+                    .add_enabled(
+                        ready,
+                        egui::Button::new(RichText::new("Use this patient ▶").strong()),
+                    )
                     .clicked()
                 {
                     act(out, Action::Use);
@@ -462,27 +487,53 @@ impl PatientsPage {
                 }
             }
             ui.separator();
-            let channels = editor.draft.channels.len();
-            egui::ScrollArea::vertical().show(ui, |ui| {
-                edit_profile(ui, &mut editor.draft, problem.as_deref());
-                ui.heading("Guided calibration");
-                ui.label(
-                    "Try single levels, one second each, from level 1 up; mark the first level with a \
-                     visible contraction and the highest level the patient tolerates. Bursts go to \
-                     the simulated patient (the stimulator path needs the hardware driver).",
-                );
-                for c in 0..channels {
-                    if self.calibration.len() <= c {
-                        self.calibration.resize(c + 1, ChannelCalibration { level: 1, ..Default::default() });
-                    }
-                    calibration_ui(ui, c, &mut self.calibration[c], self.bursts.is_some(), out);
+            let target = match &shared.connection {
+                Some(c @ Connection::Hardware { .. }) => format!("Bursts go to the {c}."),
+                _ => "Bursts go to the simulated patient (connect a stimulator on the Connect \
+                      page to calibrate on it)."
+                    .to_owned(),
+            };
+            let running = self.burst.as_ref().map(|(c, l, _)| (*c, *l));
+            let calibration = &mut self.calibration;
+            // Each channel's calibration sits above the table it re-spaces.
+            let mut calibrate = |ui: &mut Ui, c: usize| {
+                if calibration.len() <= c {
+                    calibration.resize(
+                        c + 1,
+                        ChannelCalibration {
+                            level: 1,
+                            ..Default::default()
+                        },
+                    );
                 }
+                calibration_ui(ui, c, &mut calibration[c], &target, running, out);
+            };
+            egui::ScrollArea::vertical().show(ui, |ui| {
+                edit_profile(ui, &mut editor.draft, problem.as_deref(), &mut calibrate);
             });
         });
     }
 }
 
-fn edit_profile(ui: &mut Ui, p: &mut Profile, problem: Option<&str>) {
+/// Where calibration bursts go: the accepted hardware connection, else the simulated patient.
+fn calibration_rig(shared: &Shared) -> RigChoice {
+    match &shared.connection {
+        Some(Connection::Hardware { stimulator, sensor }) => RigChoice::Hardware {
+            stimulator: stimulator.into(),
+            sensor: sensor.into(),
+        },
+        _ => RigChoice::Simulated {
+            patient: crate::model::patient::PatientParams::typical(),
+        },
+    }
+}
+
+fn edit_profile(
+    ui: &mut Ui,
+    p: &mut Profile,
+    problem: Option<&str>,
+    calibrate: &mut dyn FnMut(&mut Ui, usize),
+) {
     ui.heading("Patient");
     text_field(ui, "Pseudonymous id", &mut p.id);
     field_error(ui, problem, "id");
@@ -586,6 +637,7 @@ fn edit_profile(ui: &mut Ui, p: &mut Profile, problem: Option<&str>) {
                     &format!("Channel {} electrode placement", c + 1),
                     &mut channel.electrodes,
                 );
+                calibrate(ui, c);
                 ui.label("Intensity table (level 0 is off):");
                 field_error(ui, problem, &format!("{at}.levels"));
                 egui::Grid::new(format!("levels-{c}"))
@@ -630,11 +682,19 @@ fn calibration_ui(
     ui: &mut Ui,
     c: usize,
     cal: &mut ChannelCalibration,
-    busy: bool,
+    target: &str,
+    running: Option<(usize, u8)>,
     out: &mut Vec<Command>,
 ) {
     let act = |out: &mut Vec<Command>, a| out.push(Command::Patients(a));
     egui::CollapsingHeader::new(format!("Calibrate channel {}", c + 1)).show(ui, |ui| {
+        ui.label(
+            "Try single levels, one second each, from level 1 up; mark the first level with a \
+             visible contraction and the highest level the patient tolerates, then apply. Each \
+             burst goes through the safety gate with this profile's limits; the emergency stop \
+             (or space) ends it at once.",
+        );
+        ui.label(target);
         number_field(
             ui,
             &format!("Channel {} level to try", c + 1),
@@ -646,7 +706,7 @@ fn calibration_ui(
         ui.horizontal(|ui| {
             if ui
                 .add_enabled(
-                    !busy,
+                    running.is_none(),
                     egui::Button::new(format!("Stimulate level {level} for 1 s")),
                 )
                 .clicked()
@@ -669,8 +729,27 @@ fn calibration_ui(
                 act(out, Action::MarkMax { channel: c, level });
             }
         });
-        for (l, rise) in &cal.tried {
-            ui.label(format!("level {l}: elbow rose {rise:.1} deg"));
+        if let Some((channel, l)) = running
+            && channel == c
+        {
+            ui.label(format!("● stimulating level {l}…"));
+        }
+        for (l, result) in &cal.tried {
+            match result {
+                Ok(b) => match &b.stopped {
+                    None => {
+                        ui.label(format!("level {l}: elbow rose {:.1} deg", b.rise_deg()));
+                    }
+                    Some(why) => warn_text(
+                        ui,
+                        format!(
+                            "level {l}: stopped ({why}), elbow rose {:.1} deg",
+                            b.rise_deg()
+                        ),
+                    ),
+                },
+                Err(e) => warn_text(ui, format!("level {l}: not stimulated: {e}")),
+            }
         }
         let mark = |m: Option<u8>| m.map_or("not marked".to_owned(), |l| format!("level {l}"));
         ui.label(format!(

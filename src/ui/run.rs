@@ -14,15 +14,10 @@ use super::prepare::ControllerPick;
 use super::review::{self, ReviewPage};
 use super::session_view::{Phase, SessionView};
 use super::widgets::{labelled, number_field, warn_text};
-use crate::hw::rehastim::{RehaStim, Timeouts};
-use crate::hw::rig::HardwareRig;
-use crate::hw::sensor_port::SensorPort;
 use crate::model::patient::PatientParams;
-use crate::profile::Profile;
 use crate::safety::EmergencyStop;
 use crate::session::clock::Pace;
 use crate::session::events::EndReason;
-use crate::session::rig::Rig;
 use crate::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -121,9 +116,11 @@ impl RunPage {
             Connection::Simulated => RigChoice::Simulated {
                 patient: PatientParams::typical(),
             },
-            Connection::Hardware { stimulator, sensor } => {
-                RigChoice::Other(open_hardware(&profile, &stimulator, &sensor)?)
-            }
+            // Opened on the session thread: the UI never waits on a port.
+            Connection::Hardware { stimulator, sensor } => RigChoice::Hardware {
+                stimulator: stimulator.into(),
+                sensor: sensor.into(),
+            },
         };
         let controller = match &shared.controller {
             ControllerPick::Pid => ControllerChoice::Pid,
@@ -319,18 +316,6 @@ impl RunPage {
             egui::Checkbox::new(&mut s.fast, "Simulated patient: run faster than real time"),
         );
     }
-}
-
-/// The RehaStim 1 and the elbow sensor on their ports, as the session's rig.
-fn open_hardware(
-    profile: &Profile,
-    stimulator: &str,
-    sensor: &str,
-) -> Result<Box<dyn Rig>, String> {
-    let stim = RehaStim::open(stimulator, Timeouts::default()).map_err(|e| e.to_string())?;
-    let sensor = SensorPort::open(sensor).map_err(|e| e.to_string())?;
-    let rig = HardwareRig::new(profile, stim, sensor).map_err(|e| e.to_string())?;
-    Ok(Box::new(rig))
 }
 
 fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {

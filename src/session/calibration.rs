@@ -1,0 +1,335 @@
+//! Guided calibration of a channel's intensity table: single levels are tried one at a time as
+//! a one-second burst through the safety gate, on the same rigs sessions drive (the simulated
+//! patient, or the RehaStim 1 and the elbow sensor, real or emulated), while the elbow is
+//! watched. The clinician marks the first level with a visible contraction and the highest level
+//! the patient tolerates, and the table is re-spaced between the two.
+
+use std::time::Duration;
+
+use crossbeam_channel::Receiver;
+
+use crate::limb::CONTROL_PERIOD_S;
+use crate::profile::{Intensity, LEVELS, Profile};
+use crate::safety::{EmergencyStop, SafetyGate, SensorReading, StopReason};
+
+use super::clock::{Pace, Ticker, Wake};
+use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
+use super::runner::RigChoice;
+
+/// Length of one test burst, s.
+pub const BURST_S: f64 = 1.0;
+/// How long the elbow is watched after the burst for its highest point, s.
+const SETTLE_S: f64 = 0.5;
+/// How long a burst waits for the sensor's first sample.
+const SENSOR_WAIT: Duration = Duration::from_secs(2);
+
+/// What one burst did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Burst {
+    pub channel: usize,
+    pub level: u8,
+    /// The elbow before the burst, deg.
+    pub start_deg: f64,
+    /// Its highest reading during the burst and shortly after, deg.
+    pub peak_deg: f64,
+    /// Set when the gate cut the burst short (emergency stop, elbow out of range, silent
+    /// sensor); stimulation was stopped at once.
+    pub stopped: Option<StopReason>,
+}
+
+impl Burst {
+    pub fn rise_deg(&self) -> f64 {
+        self.peak_deg - self.start_deg
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BurstError {
+    #[error("profile: {0}")]
+    Profile(String),
+    #[error("level {level} is above the profile's max level {max}: raise the limit to try it")]
+    AboveMaxLevel { level: u8, max: u8 },
+    #[error("channel {channel} has no level {level}")]
+    NoSuchLevel { channel: usize, level: u8 },
+    #[error(transparent)]
+    Rig(#[from] RigFault),
+}
+
+/// One burst of `level` (1-based) on `channel` through `gate` (fresh, for this burst only), as
+/// the gate lets it rise; every other channel stays off. Ends with Stop on every way out.
+pub fn burst(
+    rig: &mut dyn Rig,
+    gate: &mut SafetyGate,
+    channel: usize,
+    level: u8,
+    pace: Pace,
+) -> Result<Burst, BurstError> {
+    let profile = gate.profile().clone();
+    if let Some(problem) = profile.problem() {
+        return Err(BurstError::Profile(problem));
+    }
+    let channels = profile.channels.len();
+    if channel >= channels || level == 0 || usize::from(level) > LEVELS {
+        return Err(BurstError::NoSuchLevel {
+            channel: channel + 1,
+            level,
+        });
+    }
+    if level > profile.limits.max_level {
+        return Err(BurstError::AboveMaxLevel {
+            level,
+            max: profile.limits.max_level,
+        });
+    }
+    let result = stimulate(rig, gate, channel, level, pace);
+    let stopped = rig.stop();
+    let burst = result?;
+    stopped?;
+    Ok(burst)
+}
+
+fn stimulate(
+    rig: &mut dyn Rig,
+    gate: &mut SafetyGate,
+    channel: usize,
+    level: u8,
+    pace: Pace,
+) -> Result<Burst, BurstError> {
+    let fresh = Duration::from_millis(u64::from(gate.profile().limits.sensor_timeout_ms));
+    let first = await_fresh_sample(rig, fresh, SENSOR_WAIT)?;
+    rig.start()?;
+    let mut outputs = vec![0.0; gate.profile().channels.len()];
+    outputs[channel] = f64::from(level) / LEVELS as f64;
+    let mut burst = Burst {
+        channel,
+        level,
+        start_deg: first.angle_deg,
+        peak_deg: first.angle_deg,
+        stopped: None,
+    };
+    let estop = gate.emergency_stop();
+    let no_commands = crossbeam_channel::never::<()>();
+    let mut ticker = Ticker::new(pace, CONTROL_PERIOD_S);
+    let steps = (BURST_S / CONTROL_PERIOD_S).round() as usize;
+    let settle = (SETTLE_S / CONTROL_PERIOD_S).round() as usize;
+    for k in 0..steps + settle {
+        if let Wake::EmergencyStop = ticker.wait(&no_commands, &estop) {
+            let _ = gate.stop(StopReason::EmergencyStop);
+        }
+        let sample = rig.sample();
+        if let Some(s) = sample {
+            burst.peak_deg = burst.peak_deg.max(s.angle_deg);
+        }
+        if k >= steps {
+            // Stimulation is off (Stop was sent after the last pulse): only watch.
+            if let Some(reason) = gate.stop_reason() {
+                burst.stopped = Some(reason.clone());
+                break;
+            }
+            rig.idle(CONTROL_PERIOD_S);
+            continue;
+        }
+        let reading = sample.map(|s| SensorReading {
+            angle_deg: s.angle_deg,
+            age_ms: s.received.elapsed().as_millis() as u64,
+        });
+        let decision = gate.step(&outputs, reading, CONTROL_PERIOD_S);
+        if decision.stopped {
+            rig.stop()?;
+            burst.stopped = gate.stop_reason().cloned();
+            break;
+        }
+        rig.apply(&decision.intensities, CONTROL_PERIOD_S)?;
+        if k + 1 == steps {
+            rig.stop()?;
+        }
+    }
+    Ok(burst)
+}
+
+/// A burst running on its own thread, which opens the rig (ports included) and closes it after.
+pub struct BurstHandle {
+    pub result: Receiver<Result<Burst, String>>,
+    estop: EmergencyStop,
+}
+
+impl BurstHandle {
+    /// Starts one burst in real time; `wake` is called when its result is ready.
+    pub fn spawn(
+        profile: Profile,
+        rig: RigChoice,
+        channel: usize,
+        level: u8,
+        wake: impl Fn() + Send + 'static,
+    ) -> Self {
+        let mut gate = SafetyGate::new(profile.clone());
+        let estop = gate.emergency_stop();
+        let registration = crate::hw::shutdown::register_emergency_stop(estop.clone());
+        let (tx, result) = crossbeam_channel::bounded(1);
+        let thread = std::thread::Builder::new()
+            .name("calibration".into())
+            .spawn(move || {
+                let _signals = registration;
+                let outcome = rig.open(&profile).and_then(|rig| {
+                    let mut rig = StopOnDrop(rig);
+                    burst(rig.0.as_mut(), &mut gate, channel, level, Pace::RealTime)
+                        .map_err(|e| e.to_string())
+                });
+                let _ = tx.send(outcome);
+                wake();
+            });
+        if let Err(e) = thread {
+            let (tx, rx) = crossbeam_channel::bounded(1);
+            let _ = tx.send(Err(format!("no calibration thread: {e}")));
+            return Self { result: rx, estop };
+        }
+        Self { result, estop }
+    }
+
+    /// Stops the burst now (the thread sends Stop on its next period at the latest).
+    pub fn emergency_stop(&self) {
+        self.estop.press();
+    }
+}
+
+impl Drop for BurstHandle {
+    fn drop(&mut self) {
+        self.estop.press();
+    }
+}
+
+/// The intensity of `level` (1-based) on `channel`, if the table has it.
+pub fn level_intensity(profile: &Profile, channel: usize, level: u8) -> Option<Intensity> {
+    let index = usize::from(level).checked_sub(1)?;
+    profile.channels.get(channel)?.levels.get(index).copied()
+}
+
+/// Re-spaces `channel`'s table: new level 1 is the old level `first` (first visible contraction),
+/// new level 20 the old level `max` (highest tolerated), the levels between interpolated in
+/// current (even mA) and pulse width. Levels are 1-based. Refused (table unchanged) when the
+/// result would not be a valid, strictly increasing table.
+pub fn respace(profile: &mut Profile, channel: usize, first: u8, max: u8) -> Result<(), String> {
+    if first == 0 || max as usize > LEVELS || first >= max {
+        return Err(format!(
+            "the first contraction (level {first}) must be below the maximum tolerated (level {max})"
+        ));
+    }
+    let table = &profile
+        .channels
+        .get(channel)
+        .ok_or_else(|| format!("no channel {}", channel + 1))?
+        .levels;
+    let (lo, hi) = (table[usize::from(first) - 1], table[usize::from(max) - 1]);
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let levels: Vec<Intensity> = (0..LEVELS)
+        .map(|i| {
+            let t = i as f64 / (LEVELS - 1) as f64;
+            let current = lerp(f64::from(lo.current_ma), f64::from(hi.current_ma), t);
+            Intensity {
+                current_ma: ((current / 2.0).round() * 2.0) as u8,
+                pulse_width_us: lerp(
+                    f64::from(lo.pulse_width_us),
+                    f64::from(hi.pulse_width_us),
+                    t,
+                )
+                .round() as u16,
+            }
+        })
+        .collect();
+    let mut candidate = profile.clone();
+    candidate.channels[channel].levels = levels;
+    candidate.limits.max_level = LEVELS as u8;
+    if let Some(problem) = candidate.problem() {
+        return Err(format!(
+            "levels {first} and {max} are too close to spread over 20 levels ({problem})"
+        ));
+    }
+    *profile = candidate;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+    use crate::session::simulated::SimulatedRig;
+
+    fn demo() -> Profile {
+        Profile::demo()
+    }
+
+    fn simulated_burst(profile: &Profile, level: u8) -> Result<Burst, BurstError> {
+        let plant = profile.plant;
+        let patient =
+            SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), false);
+        let mut rig = SimulatedRig::new(patient);
+        let mut gate = SafetyGate::new(profile.clone());
+        burst(&mut rig, &mut gate, 0, level, Pace::AsFastAsPossible)
+    }
+
+    #[test]
+    fn stronger_bursts_lift_the_forearm_more_and_the_gate_stops_one_that_lifts_it_too_far() {
+        let mut p = demo();
+        p.limits.max_level = 20;
+        let weak = simulated_burst(&p, 1).unwrap();
+        let stronger = simulated_burst(&p, 4).unwrap();
+        assert_eq!((&weak.stopped, &stronger.stopped), (&None, &None));
+        assert!(
+            stronger.rise_deg() > weak.rise_deg() + 1.0,
+            "level 4: {stronger:?}, level 1: {weak:?}"
+        );
+        let strongest = simulated_burst(&p, 18).unwrap();
+        assert!(
+            matches!(strongest.stopped, Some(StopReason::AngleOutOfRange { .. })),
+            "{strongest:?}"
+        );
+    }
+
+    #[test]
+    fn a_level_above_the_profile_limit_is_refused_before_anything_is_sent() {
+        let mut p = demo();
+        p.limits.max_level = 10;
+        assert_eq!(
+            simulated_burst(&p, 11),
+            Err(BurstError::AboveMaxLevel { level: 11, max: 10 })
+        );
+        assert!(matches!(
+            simulated_burst(&p, 0),
+            Err(BurstError::NoSuchLevel { .. })
+        ));
+    }
+
+    #[test]
+    fn respacing_keeps_the_marked_ends_and_a_valid_table() {
+        let mut p = demo();
+        // Make room at both ends of the demo table (12..50 mA at 200 us), then mark its ends.
+        let (lo, hi) = (p.channels[0].levels[0], p.channels[0].levels[19]);
+        respace(&mut p, 0, 1, 20).unwrap();
+        assert_eq!(
+            p.channels[0].levels,
+            demo().channels[0].levels,
+            "the same ends: the same table"
+        );
+        p.channels[0].levels[19].pulse_width_us = 300;
+        p.limits.max_pulse_width_us = 300;
+        let hi = crate::profile::Intensity {
+            pulse_width_us: 300,
+            ..hi
+        };
+        respace(&mut p, 0, 1, 20).unwrap();
+        let t = &p.channels[0].levels;
+        assert_eq!((t[0], t[19]), (lo, hi));
+        assert_eq!(
+            p.limits.max_level, 20,
+            "the top of the table is now the tolerated maximum"
+        );
+        assert_eq!(p.problem(), None);
+        let before = p.clone();
+        assert!(respace(&mut p, 0, 6, 6).is_err());
+        assert!(
+            respace(&mut p, 0, 9, 10).is_err(),
+            "too close to spread over 20 levels"
+        );
+        assert_eq!(p, before, "a refused re-spacing changes nothing");
+    }
+}
