@@ -307,3 +307,27 @@ fn the_emergency_stop_cuts_a_calibration_burst_short() {
     assert_stopped_on_the_wire(&run);
     assert_in_profile(&run);
 }
+
+#[test]
+fn a_port_that_cannot_be_opened_ends_the_session_before_anything_is_sent() {
+    let config = SessionConfig::new(
+        Profile::demo(),
+        ControllerChoice::Pid,
+        TaskChoice::Builtin(TaskName::Periodic),
+    );
+    let rig = RigChoice::Hardware {
+        stimulator: "/dev/no-such-stimulator".into(),
+        sensor: "/dev/no-such-sensor".into(),
+    };
+    // The ports are opened on the session thread: spawning returns at once.
+    let session = SessionHandle::spawn(config, rig, || {}).unwrap();
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    assert!(session.join().is_err());
+    let [SessionEvent::Ended { reason, .. }] = events.as_slice() else {
+        panic!("{events:?}")
+    };
+    assert!(
+        matches!(reason, EndReason::Fault(why) if why.contains("stimulator /dev/no-such-stimulator")),
+        "{reason:?}"
+    );
+}
