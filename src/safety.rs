@@ -10,7 +10,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::profile::{Intensity, Profile};
+use crate::profile::{Intensity, Profile, SafetyLimits};
 
 /// Why stimulation stopped.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -113,6 +113,31 @@ impl EmergencyStop {
 
     pub fn is_pressed(&self) -> bool {
         self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// The level (0..20) a controller output (0..1) asks for.
+fn requested_level(u: f64) -> u8 {
+    (u.clamp(0.0, 1.0) * crate::profile::LEVELS as f64).round() as u8
+}
+
+/// The level the gate lets through for output `u` after `previous` on the same channel: rounded
+/// to the table, capped at `max_level`, its rise limited to `max_rise_per_step`; with why it
+/// was lowered, if it was. Training simulates delivery with this too (what a session sends).
+pub fn deliverable_level(
+    u: f64,
+    previous: u8,
+    limits: &SafetyLimits,
+) -> (u8, Option<&'static str>) {
+    let requested = requested_level(u);
+    let capped = requested.min(limits.max_level);
+    let ceiling = previous.saturating_add(limits.max_rise_per_step);
+    if capped > ceiling {
+        (ceiling, Some("rise per step above max_rise_per_step"))
+    } else if capped < requested {
+        (capped, Some("above the profile's max_level"))
+    } else {
+        (capped, None)
     }
 }
 
@@ -219,26 +244,14 @@ impl SafetyGate {
         }
         let mut intensities = Vec::with_capacity(outputs.len());
         for (c, &u) in outputs.iter().enumerate() {
-            let requested = (u.clamp(0.0, 1.0) * crate::profile::LEVELS as f64).round() as u8;
-            let mut level = requested;
-            if level > limits.max_level {
-                level = limits.max_level;
+            let (level, limited) = deliverable_level(u, self.levels[c], &limits);
+            if let Some(why) = limited {
                 events.push(SafetyEvent::Limited {
                     channel: c,
-                    requested,
+                    requested: requested_level(u),
                     sent: level,
-                    why: "above the profile's max_level".into(),
+                    why: why.into(),
                 });
-            }
-            let ceiling = self.levels[c].saturating_add(limits.max_rise_per_step);
-            if level > ceiling {
-                events.push(SafetyEvent::Limited {
-                    channel: c,
-                    requested,
-                    sent: ceiling,
-                    why: "rise per step above max_rise_per_step".into(),
-                });
-                level = ceiling;
             }
             self.continuous_s[c] = if level > 0 {
                 self.continuous_s[c] + dt_s

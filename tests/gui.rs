@@ -462,7 +462,11 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         panic!("{:?}", h.state().prepare.message)
     };
     assert!(dir.starts_with(&policies), "{}", dir.display());
-    assert!(dir.join("manifest.json").exists());
+    let manifest = std::fs::read_to_string(dir.join("manifest.json")).unwrap();
+    assert!(
+        manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step\""),
+        "trained through the patient's levels: {manifest}"
+    );
     h.get_by_label("Continue to Run ▶").click();
     h.run();
     set_number(&mut h, "Episode length", 10.0);

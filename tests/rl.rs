@@ -242,3 +242,33 @@ fn actions_stay_in_the_stimulation_range() {
         assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
     }
 }
+
+#[test]
+fn training_through_a_profile_records_it_and_refuses_another_arm() {
+    let profile = stimloop::profile::Profile::demo();
+    let mut horizontal = Trainer::new(Plant::HorizontalArm, tiny(), 1).expect("trainer");
+    let refused = horizontal.deliver_through(profile.clone()).unwrap_err();
+    assert!(
+        refused.to_string().contains("is for the vertical-arm"),
+        "{refused}"
+    );
+    let mut trainer = Trainer::new(
+        Plant::VerticalArm,
+        RlConfig {
+            gradient_steps: 20,
+            model_steps: 2,
+            ..RlConfig::default()
+        },
+        1,
+    )
+    .expect("trainer");
+    trainer.deliver_through(profile).expect("same arm");
+    trainer.run_episode().expect("episode");
+    let dir = tempfile::tempdir().expect("temp dir");
+    trainer.agent().save(dir.path()).expect("save");
+    let loaded = Agent::load(dir.path(), Some(Plant::VerticalArm)).expect("load");
+    assert_eq!(
+        loaded.manifest().training.delivery.as_deref(),
+        Some("profile demo: levels up to 18 of 20, rise 3 per step")
+    );
+}

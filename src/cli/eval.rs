@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::{Agent, Manifest};
+use stimloop::limb::Limb;
 use stimloop::model::arm::Plant;
+use stimloop::model::delivery::{Delivered, describe};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
@@ -46,6 +48,10 @@ pub struct EvalArgs {
     /// Switch muscle fatigue off.
     #[arg(long)]
     pub no_fatigue: bool,
+    /// Stimulate through this profile's levels and limits, as a session delivers them (every
+    /// controller compared). Default: continuous stimulation.
+    #[arg(long, value_name = "PROFILE.toml")]
+    pub profile: Option<PathBuf>,
     /// Write the settings and metrics as JSON.
     #[arg(long, value_name = "OUT.json")]
     pub json: Option<PathBuf>,
@@ -72,6 +78,7 @@ struct Settings {
     patient: PatientParams,
     q0_rad: f64,
     fatigue: bool,
+    delivery: Option<String>,
     software_version: &'static str,
 }
 
@@ -109,6 +116,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         None
     };
     let gains = PidGains::tuned(args.plant);
+    let profile = args
+        .profile
+        .as_ref()
+        .map(|p| stimloop::profile::Profile::load(p))
+        .transpose()?;
     let what = task.map_or_else(
         || {
             args.trajectory
@@ -119,14 +131,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     let mut runs: Vec<(ControllerKind, EpisodeLog)> = Vec::new();
     for kind in &kinds {
-        let mut limb = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
+        let patient = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
+        let mut limb: Box<dyn Limb> = match &profile {
+            Some(p) => Box::new(Delivered::new(patient, p.clone()).map_err(anyhow::Error::msg)?),
+            None => Box::new(patient),
+        };
         let log = match (kind, &agent) {
             (ControllerKind::Rl, Some(agent)) => {
-                episode::run(&mut limb, &mut agent.controller(false), &trajectory)?
+                episode::run(limb.as_mut(), &mut agent.controller(false), &trajectory)?
             }
             _ => {
                 let mut pid = Pid::new(gains, plant_channels(args.plant).len());
-                episode::run(&mut limb, &mut pid, &trajectory)?
+                episode::run(limb.as_mut(), &mut pid, &trajectory)?
             }
         };
         runs.push((*kind, log));
@@ -151,6 +167,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         patient,
         q0_rad: q0,
         fatigue: !args.no_fatigue,
+        delivery: profile.as_ref().map(describe),
         software_version: env!("CARGO_PKG_VERSION"),
     };
     write_outputs(args, settings, &metrics, &runs, &what)

@@ -28,6 +28,11 @@ pub struct TrainArgs {
     /// Reward cost per unit of stimulation change per step (default 0).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
+    /// Stimulate the training patients through this profile's levels and limits (rounded to its
+    /// 20 levels, capped at max_level, ramped by max_rise_per_step, the table's pulses), as a
+    /// session delivers them. Default: continuous stimulation.
+    #[arg(long, value_name = "PROFILE.toml")]
+    pub profile: Option<PathBuf>,
     /// Output directory: the policy, learning_curve.csv and learning_curve.png.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -47,6 +52,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut trainer = Trainer::new(args.plant, config, args.seed)?;
+    if let Some(path) = &args.profile {
+        trainer.deliver_through(stimloop::profile::Profile::load(path)?)?;
+    }
     let progress = indicatif::ProgressBar::new(args.episodes as u64);
     progress.set_style(
         indicatif::ProgressStyle::with_template(

@@ -1,6 +1,7 @@
 //! The neuromuscular simulator: pure, deterministic, no I/O.
 pub mod arm;
 pub mod curves;
+pub mod delivery;
 pub mod fatigue;
 pub mod geometry;
 pub mod muscle;

@@ -301,6 +301,19 @@ impl SimulatedPatient {
 
     /// Stimulation (0..1, the share of the electrode's reach) that a pulse of `charge_nc`
     /// recruits on `channel`, through the patient's recruitment curve.
+    /// Stimulation (0..1) per channel from one period's pulses (None: channel off).
+    pub fn stimulation_for_pulses(&self, pulses: &[Option<crate::profile::Intensity>]) -> Vec<f64> {
+        pulses
+            .iter()
+            .enumerate()
+            .map(|(c, p)| {
+                p.map_or(0.0, |p| {
+                    self.stimulation_for_charge(c, f64::from(p.charge_nc()))
+                })
+            })
+            .collect()
+    }
+
     pub fn stimulation_for_charge(&self, channel: usize, charge_nc: f64) -> f64 {
         plant_channels(self.plant).get(channel).map_or(0.0, |g| {
             let curve = &self.params.group(*g).recruitment;

@@ -75,16 +75,7 @@ impl Rig for SimulatedRig {
                 got: pulses.len(),
             });
         }
-        let stimulation: Vec<f64> = pulses
-            .iter()
-            .enumerate()
-            .map(|(c, p)| {
-                p.map_or(0.0, |p| {
-                    self.patient
-                        .stimulation_for_charge(c, f64::from(p.charge_nc()))
-                })
-            })
-            .collect();
+        let stimulation = self.patient.stimulation_for_pulses(pulses);
         self.advance(&stimulation, period_s)
     }
 

@@ -9,6 +9,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use crate::control::rl::config::RlConfig;
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::model::arm::Plant;
+use crate::profile::Profile;
 
 /// What to train.
 #[derive(Debug, Clone)]
@@ -19,6 +20,9 @@ pub struct TrainJob {
     pub seed: u64,
     /// Where the policy is saved when training completes.
     pub out_dir: PathBuf,
+    /// The patient's profile: training stimulates through its levels and limits, as the
+    /// sessions will.
+    pub profile: Profile,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -81,6 +85,9 @@ fn train(
     use_one_torch_thread();
     let mut trainer =
         Trainer::new(job.plant, job.config.clone(), job.seed).map_err(|e| e.to_string())?;
+    trainer
+        .deliver_through(job.profile.clone())
+        .map_err(|e| e.to_string())?;
     for _ in 0..job.episodes {
         if stop.load(Ordering::SeqCst) {
             return Ok(None);

@@ -182,6 +182,7 @@ impl PreparePage {
                         .paths
                         .policies
                         .join(format!("{}-{stamp}", profile.id)),
+                    profile: profile.clone(),
                 };
                 self.curve.clear();
                 self.message = None;
@@ -239,7 +240,8 @@ impl PreparePage {
         }
         ui.separator();
         ui.label(format!(
-            "Pre-train a new policy in simulation for the {}:",
+            "Pre-train a new policy in simulation for the {}, stimulating through this \
+             patient's levels and limits as sessions do:",
             profile.plant
         ));
         match &self.training {

@@ -53,6 +53,10 @@ pub struct TrainingRecord {
     pub seed: u64,
     /// Seconds spent learning (between episodes), in total.
     pub learning_s: f64,
+    /// How stimulation reached the simulated patients: through a profile's levels and limits
+    /// (what sessions deliver), or None for continuous stimulation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delivery: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

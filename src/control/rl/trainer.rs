@@ -14,9 +14,11 @@ use super::config::RlConfig;
 use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
-use crate::limb::LimbFault;
+use crate::limb::{Limb, LimbFault};
 use crate::model::arm::Plant;
+use crate::model::delivery::{Delivered, describe};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::profile::Profile;
 use crate::task::builtin::TaskName;
 use crate::task::episode::{self, EpisodeLog};
 
@@ -49,6 +51,8 @@ pub enum TrainError {
     Torch(#[from] tch::TchError),
     #[error(transparent)]
     Limb(#[from] LimbFault),
+    #[error("delivery: {0}")]
+    Delivery(String),
 }
 
 /// One intra-op thread: these networks are small, a second thread gains ~5 %, and OpenMP's
@@ -67,6 +71,8 @@ pub struct Trainer {
     series: VecDeque<SeriesTensors>,
     rng: ChaCha8Rng,
     episodes: usize,
+    /// Training patients are stimulated through this profile's levels, as in a session.
+    delivery: Option<Profile>,
 }
 
 impl Trainer {
@@ -88,7 +94,22 @@ impl Trainer {
             model_opt,
             series: VecDeque::new(),
             rng: ChaCha8Rng::seed_from_u64(seed),
+            delivery: None,
         })
+    }
+
+    /// Stimulates the training patients through `profile`'s levels, ramp and cap (what a
+    /// session delivers) instead of continuously.
+    pub fn deliver_through(&mut self, profile: Profile) -> Result<(), TrainError> {
+        if profile.plant != self.agent.plant {
+            return Err(TrainError::Delivery(format!(
+                "profile {} is for the {}, training is for the {}",
+                profile.id, profile.plant, self.agent.plant
+            )));
+        }
+        self.agent.training.delivery = Some(describe(&profile));
+        self.delivery = Some(profile);
+        Ok(())
     }
 
     pub fn agent(&self) -> &Agent {
@@ -105,10 +126,16 @@ impl Trainer {
         let plant = self.agent.plant;
         let params = PatientParams::sample(&mut self.rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
-        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let mut limb: Box<dyn Limb> = match &self.delivery {
+            Some(profile) => {
+                Box::new(Delivered::new(patient, profile.clone()).map_err(TrainError::Delivery)?)
+            }
+            None => Box::new(patient),
+        };
         let log = {
             let mut controller = self.agent.controller(true);
-            episode::run(&mut limb, &mut controller, &trajectory)?
+            episode::run(limb.as_mut(), &mut controller, &trajectory)?
         };
         let episode = self.episodes;
         let learn = self.learn_from(&log)?;
