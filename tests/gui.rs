@@ -444,6 +444,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     let config = &mut h.state_mut().prepare.config;
     config.gradient_steps = 40;
     config.model_steps = 3;
+    h.state_mut().prepare.probe_episodes = 1;
     set_number(&mut h, "Training episodes", 2.0);
     h.get_by_label("Start pre-training").click();
     h.step();
@@ -482,6 +483,10 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     // point is that the session ran the new policy, which stimulated.
     assert!(view.ended().is_some());
     assert!(view.steps > 0 && view.levels[0].value.iter().any(|&l| l > 0.0));
+    assert!(
+        dir.join("fatigue_probe.json").exists() && !view.estimated_fatigue[0].is_empty(),
+        "the fatigue estimate is fitted and shown"
+    );
     assert_eq!(
         view.info.as_ref().unwrap().policy.as_ref(),
         Some(&dir),

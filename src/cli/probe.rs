@@ -20,6 +20,10 @@ pub struct ProbeArgs {
     /// Seed of the fitting patients; the test patients use seed + 1000.
     #[arg(long, default_value_t = 5000)]
     pub seed: u64,
+    /// Stimulate through this profile's levels and limits (for a policy trained with
+    /// `train --profile`, the same profile).
+    #[arg(long, value_name = "PROFILE.toml")]
+    pub profile: Option<PathBuf>,
     /// Ridge penalty.
     #[arg(long, default_value_t = 1e-3)]
     pub lambda: f64,
@@ -27,8 +31,18 @@ pub struct ProbeArgs {
 
 pub fn run(args: &ProbeArgs) -> Result<()> {
     let agent = Agent::load(&args.policy, None)?;
-    let fit = fatigue_probe::collect(&agent, args.fit_episodes, args.seed)?;
-    let test = fatigue_probe::collect(&agent, args.test_episodes, args.seed + 1000)?;
+    let profile = args
+        .profile
+        .as_ref()
+        .map(|p| stimloop::profile::Profile::load(p))
+        .transpose()?;
+    let fit = fatigue_probe::collect(&agent, args.fit_episodes, args.seed, profile.as_ref())?;
+    let test = fatigue_probe::collect(
+        &agent,
+        args.test_episodes,
+        args.seed + 1000,
+        profile.as_ref(),
+    )?;
     let Some(probe) = FatigueProbe::fit(&fit, args.lambda) else {
         bail!("the probe could not be fitted (no samples, or a singular system)");
     };

@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::limb::{CONTROL_PERIOD_S, Observation};
 use crate::model::arm::{MuscleGroup, Plant};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
-use crate::profile::{LEVELS, Profile};
+use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, SensorReading, StopReason};
 use crate::task::builtin::TaskName;
 use crate::task::episode::{EpisodeLog, StepRecord};
@@ -638,11 +638,6 @@ impl Session {
             }
             let latency_us = taken.elapsed().as_micros() as u64;
             timing.add(latency_us, jitter_us, sensor_age_us);
-            let applied: Vec<f64> = decision
-                .levels
-                .iter()
-                .map(|&l| f64::from(l) / LEVELS as f64)
-                .collect();
             let after = self.rig.0.sample();
             let true_fatigue = self.rig.0.true_fatigue();
             // The simulated rig's sample after `apply` is the end of this period; the next
@@ -653,7 +648,10 @@ impl Session {
                     target_rad: target,
                     angle_rad: a.angle_deg.to_radians(),
                     velocity_rad_s: a.velocity_deg_s.to_radians(),
-                    stimulation: applied,
+                    // The controller's output, as in training through the levels (the gate
+                    // and the table are part of the plant the state model learns): the same
+                    // input the controller's GRU saw. The levels sent are in the Step event.
+                    stimulation: action.clone(),
                     capacity: true_fatigue
                         .as_ref()
                         .map(|f| f.iter().map(|f| 1.0 - f).collect()),

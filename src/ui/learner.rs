@@ -7,9 +7,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::control::rl::config::RlConfig;
+use crate::control::rl::fatigue_probe::{self, FatigueProbe};
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::model::arm::Plant;
 use crate::profile::Profile;
+
+/// Ridge penalty of the fatigue estimate (as `stimloop fatigue-probe`'s default).
+const PROBE_RIDGE: f64 = 1e-3;
 
 /// What to train.
 #[derive(Debug, Clone)]
@@ -23,6 +27,9 @@ pub struct TrainJob {
     /// The patient's profile: training stimulates through its levels and limits, as the
     /// sessions will.
     pub profile: Profile,
+    /// Random-target episodes (new simulated patients) the fatigue estimate is fitted on after
+    /// training; 0: no estimate.
+    pub probe_episodes: usize,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -106,9 +113,22 @@ fn train(
     if stop.load(Ordering::SeqCst) {
         return Ok(None);
     }
-    trainer
-        .into_agent()
-        .save(&job.out_dir)
+    let agent = trainer.into_agent();
+    agent.save(&job.out_dir).map_err(|e| e.to_string())?;
+    if job.probe_episodes > 0 {
+        // The live fatigue estimate: fitted where the true fatigue is known.
+        let samples = fatigue_probe::collect(
+            &agent,
+            job.probe_episodes,
+            job.seed.wrapping_add(1),
+            Some(&job.profile),
+        )
         .map_err(|e| e.to_string())?;
+        let probe = FatigueProbe::fit(&samples, PROBE_RIDGE)
+            .ok_or("the fatigue estimate could not be fitted")?;
+        let text = serde_json::to_string_pretty(&probe).map_err(|e| e.to_string())?;
+        let path = job.out_dir.join("fatigue_probe.json");
+        std::fs::write(&path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     Ok(Some(job.out_dir.clone()))
 }

@@ -57,6 +57,8 @@ pub struct PreparePage {
     pub episodes: usize,
     /// Learning settings of a pre-training (tests shorten them).
     pub config: RlConfig,
+    /// Episodes the fatigue estimate is fitted on after a pre-training.
+    pub probe_episodes: usize,
     pub message: Option<String>,
 }
 
@@ -69,6 +71,7 @@ impl PreparePage {
             curve: Vec::new(),
             episodes: 30,
             config: RlConfig::default(),
+            probe_episodes: 10,
             message: None,
         };
         page.refresh(shared);
@@ -183,6 +186,7 @@ impl PreparePage {
                         .policies
                         .join(format!("{}-{stamp}", profile.id)),
                     profile: profile.clone(),
+                    probe_episodes: self.probe_episodes,
                 };
                 self.curve.clear();
                 self.message = None;

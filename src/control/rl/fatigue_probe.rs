@@ -11,7 +11,9 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use crate::control::Controller;
 use crate::limb::{CONTROL_PERIOD_S, Limb, LimbFault};
+use crate::model::delivery::Delivered;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::profile::Profile;
 use crate::task::builtin::TaskName;
 
 /// Hidden state and true fatigue per channel at one step.
@@ -39,15 +41,27 @@ pub fn time_only(samples: &[Sample]) -> Vec<Sample> {
 }
 
 /// Runs the agent (mean actions) on `episodes` sampled patients with random targets and records
-/// (hidden state, true fatigue) at every step. Patients come from `seed`.
-pub fn collect(agent: &Agent, episodes: usize, seed: u64) -> Result<Vec<Sample>, LimbFault> {
+/// (hidden state, true fatigue) at every step. Patients come from `seed`; with `delivery`, they
+/// are stimulated through that profile's levels (as the policy was trained and will be used).
+pub fn collect(
+    agent: &Agent,
+    episodes: usize,
+    seed: u64,
+    delivery: Option<&Profile>,
+) -> Result<Vec<Sample>, LimbFault> {
     let plant = agent.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut samples = Vec::new();
     for _ in 0..episodes {
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
-        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let mut limb: Box<dyn Limb> = match delivery {
+            Some(profile) => {
+                Box::new(Delivered::new(patient, profile.clone()).map_err(LimbFault::Device)?)
+            }
+            None => Box::new(patient),
+        };
         let mut controller = agent.controller(false);
         let mut observation = limb.observe();
         let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
