@@ -45,3 +45,49 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
     assert_eq!(probe.weights.len(), 1);
     assert_eq!(probe.weights[0].len(), 21, "20 hidden units and a bias");
 }
+
+/// The demo profile's policy, trained through that profile's levels: on the path sessions
+/// deliver (levels, cap, ramp, the table's pulses), it beats the PID on an unseen patient.
+#[test]
+fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
+    use stimloop::model::delivery::Delivered;
+    use stimloop::profile::Profile;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let profile = Profile::load(&root.join("profiles/demo.toml")).expect("demo profile");
+    let dir = root.join(
+        profile
+            .controller
+            .policy
+            .as_ref()
+            .expect("the demo runs a policy"),
+    );
+    let agent = Agent::load(&dir, Some(Plant::VerticalArm)).expect("the demo policy loads");
+    assert_eq!(
+        agent.training.delivery.as_deref(),
+        Some("profile demo: levels up to 18 of 20, rise 3 per step")
+    );
+    let plant = Plant::VerticalArm;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = TaskName::Ramps.trajectory(plant, &mut rng);
+    let run = |controller: &mut dyn stimloop::control::Controller| {
+        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let mut limb = Delivered::new(patient, profile.clone()).expect("same arm");
+        episode::run(&mut limb, controller, &trajectory)
+            .expect("simulated")
+            .metrics()
+    };
+    let rl = run(&mut agent.controller(false));
+    let pid = run(&mut Pid::new(PidGains::tuned(plant), 1));
+    println!(
+        "ramps through the demo profile, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
+        rl.rmse_deg, pid.rmse_deg
+    );
+    assert!(
+        rl.rmse_deg < 0.8 * pid.rmse_deg,
+        "rl {} vs pid {}",
+        rl.rmse_deg,
+        pid.rmse_deg
+    );
+    assert!(dir.join("fatigue_probe.json").exists());
+}

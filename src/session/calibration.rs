@@ -198,12 +198,6 @@ impl Drop for BurstHandle {
     }
 }
 
-/// The intensity of `level` (1-based) on `channel`, if the table has it.
-pub fn level_intensity(profile: &Profile, channel: usize, level: u8) -> Option<Intensity> {
-    let index = usize::from(level).checked_sub(1)?;
-    profile.channels.get(channel)?.levels.get(index).copied()
-}
-
 /// Re-spaces `channel`'s table: new level 1 is the old level `first` (first visible contraction),
 /// new level 20 the old level `max` (highest tolerated), the levels between interpolated in
 /// current (even mA) and pulse width. Levels are 1-based. Refused (table unchanged) when the

@@ -10,6 +10,7 @@ use crate::control::rl::fatigue_probe::FatigueProbe;
 use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
 use crate::limb::Observation;
 use crate::model::arm::Plant;
+use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
 
 /// File of a policy folder holding its fatigue probe (written by `stimloop fatigue-probe`).
@@ -28,9 +29,10 @@ impl SessionController {
         Self::Pid(Pid::new(PidGains::tuned(plant), channels))
     }
 
-    /// Loads a policy for `plant`; its fatigue probe too, where the folder has one.
-    pub fn rl(policy: &Path, plant: Plant, seed: u64) -> Result<Self, TrainError> {
-        let agent = Agent::load(policy, Some(plant))?;
+    /// Loads a policy for `profile`'s arm; its fatigue probe too, where the folder has one.
+    /// Fine-tuning rehearses on simulated patients stimulated through `profile`.
+    pub fn rl(policy: &Path, profile: &Profile, seed: u64) -> Result<Self, TrainError> {
+        let agent = Agent::load(policy, Some(profile.plant))?;
         let path = policy.join(PROBE_FILE);
         let probe = match std::fs::read_to_string(&path) {
             Ok(text) => Some(
@@ -41,8 +43,10 @@ impl SessionController {
             ),
             Err(_) => None,
         };
+        let mut trainer = Trainer::from_agent(agent, seed)?;
+        trainer.deliver_through(profile.clone())?;
         Ok(Self::Rl {
-            trainer: Box::new(Trainer::from_agent(agent, seed)?),
+            trainer: Box::new(trainer),
             probe,
         })
     }
@@ -77,8 +81,14 @@ impl SessionController {
     }
 }
 
+/// Simulated episodes the first fine-tuning round starts from (see [`Trainer::rehearse`]).
+pub const REHEARSAL_EPISODES: usize = 8;
+
 /// Runs one round of fine-tuning (on the learner thread).
 pub fn fine_tune(trainer: &mut Trainer, log: &EpisodeLog) -> Result<LearnReport, TrainError> {
+    if trainer.kept_episodes() == 0 {
+        trainer.rehearse(REHEARSAL_EPISODES)?;
+    }
     trainer.learn_from(log)
 }
 

@@ -353,7 +353,7 @@ impl Session {
         let mut controller = match &self.config.controller {
             ControllerChoice::Pid => Ok(SessionController::pid(plant, channels.len())),
             ControllerChoice::Rl { policy } => {
-                SessionController::rl(policy, plant, self.config.seed)
+                SessionController::rl(policy, &self.config.profile, self.config.seed)
                     .map_err(|e| SessionError::Controller(e.to_string()))
             }
         };

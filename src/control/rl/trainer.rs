@@ -123,6 +123,35 @@ impl Trainer {
     /// A training episode on a freshly sampled patient with random targets (the paper's setup),
     /// the policy exploring; then learning.
     pub fn run_episode(&mut self) -> Result<EpisodeReport, TrainError> {
+        let log = self.simulated_episode()?;
+        let episode = self.episodes;
+        let learn = self.learn_from(&log)?;
+        Ok(EpisodeReport {
+            episode,
+            mean_abs_error_deg: log.metrics().mae_deg,
+            learn,
+        })
+    }
+
+    /// Keeps `episodes` more simulated episodes (the policy exploring, as in training) without
+    /// learning from them yet: fine-tuning on a real patient starts from these, so that one
+    /// short real episode does not make up the whole replay (many gradient steps over a single
+    /// episode overfit it and worsen the policy).
+    pub fn rehearse(&mut self, episodes: usize) -> Result<(), TrainError> {
+        for _ in 0..episodes {
+            let log = self.simulated_episode()?;
+            self.keep(&log);
+        }
+        Ok(())
+    }
+
+    /// Episodes of series kept for learning.
+    pub fn kept_episodes(&self) -> usize {
+        self.series.len()
+    }
+
+    /// One episode on a freshly sampled patient with random targets, the policy exploring.
+    fn simulated_episode(&mut self) -> Result<EpisodeLog, TrainError> {
         let plant = self.agent.plant;
         let params = PatientParams::sample(&mut self.rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
@@ -133,27 +162,22 @@ impl Trainer {
             }
             None => Box::new(patient),
         };
-        let log = {
-            let mut controller = self.agent.controller(true);
-            episode::run(limb.as_mut(), &mut controller, &trajectory)?
-        };
-        let episode = self.episodes;
-        let learn = self.learn_from(&log)?;
-        Ok(EpisodeReport {
-            episode,
-            mean_abs_error_deg: log.metrics().mae_deg,
-            learn,
-        })
+        let mut controller = self.agent.controller(true);
+        Ok(episode::run(limb.as_mut(), &mut controller, &trajectory)?)
+    }
+
+    fn keep(&mut self, log: &EpisodeLog) {
+        self.series.push_back(SeriesTensors::from_log(log));
+        while self.series.len() > self.agent.config.kept_episodes {
+            self.series.pop_front();
+        }
     }
 
     /// Learns from one more recorded episode (simulated or real).
     pub fn learn_from(&mut self, log: &EpisodeLog) -> Result<LearnReport, TrainError> {
         let start = Instant::now();
         let config = self.agent.config.clone();
-        self.series.push_back(SeriesTensors::from_log(log));
-        while self.series.len() > config.kept_episodes {
-            self.series.pop_front();
-        }
+        self.keep(log);
         let model_loss = self.train_state_model(config.model_steps);
         let model_s = start.elapsed().as_secs_f64();
         let penalties = Penalties {

@@ -34,6 +34,9 @@ pub(super) fn stimulator(common: &Common, pty: &Pty) {
             if outcome.ack.is_some() && outcome.ack_delay_ms > 0 {
                 std::thread::sleep(Duration::from_millis(u64::from(outcome.ack_delay_ms)));
             }
+            // The ack is written under the lock, so that whoever reads it finds the frame in
+            // the log (the write does not block).
+            let mut shared = common.lock();
             let mut dropped = 0;
             let acked_at_s = outcome.ack.map(|ack| {
                 match pty.write_nonblocking(&[ack]) {
@@ -43,7 +46,6 @@ pub(super) fn stimulator(common: &Common, pty: &Pty) {
                 }
                 common.now_s()
             });
-            let mut shared = common.lock();
             let stats = &mut shared.stats;
             stats.dropped_bytes += dropped;
             match (&outcome.decoded, outcome.ack) {
