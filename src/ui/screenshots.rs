@@ -135,8 +135,16 @@ impl Script {
                 Stage::Controller
             }
             Stage::Controller => {
-                let plant = app.shared.profile.as_ref().map(|p| p.plant);
-                match app.prepare.policies.iter().find(|p| Some(p.plant) == plant) {
+                // The patient's own policy, else any for the arm.
+                let profile = app.shared.profile.as_ref();
+                let plant = profile.map(|p| p.plant);
+                let own = profile.and_then(|p| p.controller.policy.as_ref());
+                let policies = &app.prepare.policies;
+                let pick = policies
+                    .iter()
+                    .find(|p| own.is_some_and(|o| o.file_name() == p.dir.file_name()))
+                    .or_else(|| policies.iter().find(|p| Some(p.plant) == plant));
+                match pick {
                     Some(p) => app.push(Command::Prepare(prepare::Action::Load(p.dir.clone()))),
                     None => app.push(Command::Prepare(prepare::Action::UsePid)),
                 }
