@@ -15,7 +15,7 @@ MCAP_PY_PINS  := mcap==1.6.0 lz4==4.4.5 zstandard==0.26.0
 MCAP_STAMP    := $(TORCH_VENV)/.mcap-1.6.0
 TOOLS_VENV    := $(CACHE_DIR)/tools-venv
 
-.PHONY: all setup run test lint bench reference-tools opensim-data clean-setup
+.PHONY: all setup run test lint bench pretrained-demo reference-tools opensim-data clean-setup
 
 all: test
 
@@ -56,6 +56,13 @@ lint: setup
 
 bench: setup
 	cargo run --release -- bench sim --compare-mujoco
+
+# The demo profile's policy, trained through its levels (docs/RL.md; about 4 minutes).
+DEMO_POLICY := assets/pretrained/vertical-arm-demo
+pretrained-demo: setup
+	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 2 \
+	  --profile profiles/demo.toml --chatter-penalty 0.05 --out $(DEMO_POLICY)
+	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
 
 # Optional Python tools for developers: OpenSim (reference data), MuJoCo (speed peer).
 reference-tools: $(TOOLS_VENV)/.installed
