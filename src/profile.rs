@@ -137,7 +137,8 @@ pub struct ControllerSettings {
     pub episodes: usize,
     pub episode_s: f64,
     pub rest_s: f64,
-    /// Fine-tune the learning controller during rests.
+    /// Fine-tune the learning controller during rests. Off by default: in simulation it does not
+    /// yet beat the frozen policy (docs/RL.md).
     pub fine_tune: bool,
 }
 
@@ -173,7 +174,7 @@ impl Default for ControllerSettings {
             episodes: 3,
             episode_s: 180.0,
             rest_s: 60.0,
-            fine_tune: true,
+            fine_tune: false,
         }
     }
 }
