@@ -5,9 +5,40 @@ use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_probe::FatigueProbe;
 use stimloop::model::arm::Plant;
+use stimloop::model::delivery::stimulated;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode;
+use stimloop::task::metrics::Metrics;
+
+/// The policy and the PID on the same unseen simulated patient and `task`, stimulated through
+/// `delivery`'s levels or continuously: their metrics.
+fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Metrics, Metrics) {
+    let plant = agent.plant;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = task.trajectory(plant, &mut rng);
+    let run = |controller: &mut dyn stimloop::control::Controller| {
+        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let mut limb = stimulated(patient, delivery).expect("same arm");
+        episode::run(limb.as_mut(), controller, &trajectory)
+            .expect("simulated")
+            .metrics()
+    };
+    let rl = run(&mut agent.controller(false));
+    let pid = run(&mut Pid::new(
+        PidGains::tuned(plant),
+        agent.channels().len(),
+    ));
+    println!(
+        "{}, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
+        task.name(),
+        rl.rmse_deg,
+        pid.rmse_deg
+    );
+    (rl, pid)
+}
 
 #[test]
 fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
@@ -15,22 +46,7 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/vertical-arm");
     let agent = Agent::load(&dir, Some(Plant::VerticalArm)).expect("the shipped policy loads");
     assert_eq!(agent.training.episodes, 30);
-    let plant = Plant::VerticalArm;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
-    let params = PatientParams::sample(&mut rng);
-    let trajectory = TaskName::Periodic.trajectory(plant, &mut rng);
-    let run = |controller: &mut dyn stimloop::control::Controller| {
-        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        episode::run(&mut limb, controller, &trajectory)
-            .expect("simulated")
-            .metrics()
-    };
-    let rl = run(&mut agent.controller(false));
-    let pid = run(&mut Pid::new(PidGains::tuned(plant), 1));
-    println!(
-        "periodic, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
-        rl.rmse_deg, pid.rmse_deg
-    );
+    let (rl, pid) = rl_and_pid(&agent, TaskName::Periodic, None);
     assert!(
         rl.rmse_deg < 1.25 * pid.rmse_deg,
         "rl {} vs pid {}",
@@ -50,8 +66,6 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
 /// deliver (levels, cap, ramp, the table's pulses), it beats the PID on an unseen patient.
 #[test]
 fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
-    use stimloop::model::delivery::Delivered;
-    use stimloop::profile::Profile;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let profile = Profile::load(&root.join("profiles/demo.toml")).expect("demo profile");
     let dir = root.join(
@@ -66,23 +80,7 @@ fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
         agent.training.delivery.as_deref(),
         Some("profile demo: levels up to 18 of 20, rise 3 per step")
     );
-    let plant = Plant::VerticalArm;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
-    let params = PatientParams::sample(&mut rng);
-    let trajectory = TaskName::Ramps.trajectory(plant, &mut rng);
-    let run = |controller: &mut dyn stimloop::control::Controller| {
-        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb = Delivered::new(patient, profile.clone()).expect("same arm");
-        episode::run(&mut limb, controller, &trajectory)
-            .expect("simulated")
-            .metrics()
-    };
-    let rl = run(&mut agent.controller(false));
-    let pid = run(&mut Pid::new(PidGains::tuned(plant), 1));
-    println!(
-        "ramps through the demo profile, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
-        rl.rmse_deg, pid.rmse_deg
-    );
+    let (rl, pid) = rl_and_pid(&agent, TaskName::Ramps, Some(&profile));
     assert!(
         rl.rmse_deg < 0.8 * pid.rmse_deg,
         "rl {} vs pid {}",

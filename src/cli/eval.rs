@@ -6,9 +6,8 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::{Agent, Manifest};
-use stimloop::limb::Limb;
 use stimloop::model::arm::Plant;
-use stimloop::model::delivery::{Delivered, describe};
+use stimloop::model::delivery::{describe, stimulated};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
@@ -132,10 +131,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut runs: Vec<(ControllerKind, EpisodeLog)> = Vec::new();
     for kind in &kinds {
         let patient = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
-        let mut limb: Box<dyn Limb> = match &profile {
-            Some(p) => Box::new(Delivered::new(patient, p.clone()).map_err(anyhow::Error::msg)?),
-            None => Box::new(patient),
-        };
+        let mut limb = stimulated(patient, profile.as_ref()).map_err(anyhow::Error::msg)?;
         let log = match (kind, &agent) {
             (ControllerKind::Rl, Some(agent)) => {
                 episode::run(limb.as_mut(), &mut agent.controller(false), &trajectory)?

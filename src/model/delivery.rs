@@ -40,6 +40,18 @@ impl Delivered {
     }
 }
 
+/// The patient as a controller meets it: through `delivery`'s levels and limits where a profile
+/// is given, else stimulated continuously (the paper's setting).
+pub fn stimulated(
+    patient: SimulatedPatient,
+    delivery: Option<&Profile>,
+) -> Result<Box<dyn Limb>, String> {
+    Ok(match delivery {
+        Some(profile) => Box::new(Delivered::new(patient, profile.clone())?),
+        None => Box::new(patient),
+    })
+}
+
 /// What training through a profile's levels records about it (policy manifests).
 pub fn describe(profile: &Profile) -> String {
     let l = &profile.limits;

@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
 use crate::control::Controller;
-use crate::limb::{CONTROL_PERIOD_S, Limb, LimbFault};
-use crate::model::delivery::Delivered;
+use crate::limb::{CONTROL_PERIOD_S, LimbFault};
+use crate::model::delivery::stimulated;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
@@ -56,12 +56,7 @@ pub fn collect(
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb: Box<dyn Limb> = match delivery {
-            Some(profile) => {
-                Box::new(Delivered::new(patient, profile.clone()).map_err(LimbFault::Device)?)
-            }
-            None => Box::new(patient),
-        };
+        let mut limb = stimulated(patient, delivery).map_err(LimbFault::Device)?;
         let mut controller = agent.controller(false);
         let mut observation = limb.observe();
         let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;

@@ -14,9 +14,9 @@ use super::config::RlConfig;
 use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
-use crate::limb::{Limb, LimbFault};
+use crate::limb::LimbFault;
 use crate::model::arm::Plant;
-use crate::model::delivery::{Delivered, describe};
+use crate::model::delivery::{describe, stimulated};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
@@ -156,12 +156,7 @@ impl Trainer {
         let params = PatientParams::sample(&mut self.rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb: Box<dyn Limb> = match &self.delivery {
-            Some(profile) => {
-                Box::new(Delivered::new(patient, profile.clone()).map_err(TrainError::Delivery)?)
-            }
-            None => Box::new(patient),
-        };
+        let mut limb = stimulated(patient, self.delivery.as_ref()).map_err(TrainError::Delivery)?;
         let mut controller = self.agent.controller(true);
         Ok(episode::run(limb.as_mut(), &mut controller, &trajectory)?)
     }
