@@ -287,24 +287,11 @@ impl Recording {
             ];
             row.extend((0..n).map(|c| cell(s.action.get(c).map(f64::to_string))));
             row.extend((0..n).map(|c| cell(s.levels.get(c).map(u8::to_string))));
-            row.extend((0..n).map(|c| {
-                cell(
-                    s.intensities
-                        .get(c)
-                        .copied()
-                        .flatten()
-                        .map(|i| i.current_ma.to_string()),
-                )
-            }));
-            row.extend((0..n).map(|c| {
-                cell(
-                    s.intensities
-                        .get(c)
-                        .copied()
-                        .flatten()
-                        .map(|i| i.pulse_width_us.to_string()),
-                )
-            }));
+            let pulse = |c: usize, field: fn(crate::profile::Intensity) -> String| {
+                cell(s.intensities.get(c).copied().flatten().map(field))
+            };
+            row.extend((0..n).map(|c| pulse(c, |i| i.current_ma.to_string())));
+            row.extend((0..n).map(|c| pulse(c, |i| i.pulse_width_us.to_string())));
             for (present, values) in [
                 (estimated, &s.estimated_fatigue),
                 (true_fatigue, &s.true_fatigue),
