@@ -44,7 +44,8 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     // Die quietly on a closed pipe (`stimloop eval ... | head`) as command-line tools do, instead
-    // of panicking on the next print. Rust sets SIGPIPE to ignore before main.
+    // of panicking on the next print. Rust sets SIGPIPE to ignore before main. Programs that
+    // stimulate ignore it again (`hw::shutdown::install`): they must end their session first.
     // SAFETY: restoring a signal's default disposition at start-up, before any thread exists.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
@@ -73,11 +74,20 @@ fn main() -> std::process::ExitCode {
         Command::Review(a) => cli::review::run(&a),
         Command::Bench(c) => cli::bench::run(&c),
     };
+    let signal = stimloop::hw::shutdown::termination_signal();
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) if signal.is_none() => std::process::ExitCode::SUCCESS,
+        Ok(()) => signal_exit(signal),
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            signal_exit(signal)
         }
     }
+}
+
+/// 128 + the signal that ended the program (as shells report it), or 1.
+fn signal_exit(signal: Option<i32>) -> std::process::ExitCode {
+    signal.map_or(std::process::ExitCode::FAILURE, |sig| {
+        std::process::ExitCode::from(stimloop::hw::shutdown::exit_code(sig))
+    })
 }

@@ -2,10 +2,19 @@
 //!
 //! Each control step the gate turns the controller's 0..1 outputs into profile levels and
 //! enforces, per the patient's profile: the maximum level, the maximum rise per step (falls are
-//! always allowed), the elbow-angle range, a fresh sensor sample, the longest continuous
-//! stimulation per channel, and the emergency stop, which any thread may press. Any stop is
-//! latched: every later step is off until the clinician re-arms the gate. Every intervention is
-//! an event with its reason.
+//! always allowed), the elbow-angle range, a sensor that is fresh, calibrated, not faulty, not
+//! degraded and not frozen, the longest continuous stimulation per channel, and the emergency
+//! stop, which any thread may press. Any stop is latched: every later step is off until the
+//! clinician re-arms the gate.
+//!
+//! The gate's state follows what was delivered: after any time with stimulation off (a rest, a
+//! pause, a Stop, a new episode) the caller says so with [`SafetyGate::delivered_off`], and the
+//! next pulse ramps from 0 again with fresh continuous-stimulation and saturation timers. Each
+//! step's `dt_s` is the time since the previous delivered step (longer when a step was late), so
+//! the timers count wall time and the rise limit holds per step actually sent.
+//!
+//! Stops are events with their reason; limits applied as designed (the rise limit, the
+//! max_level cap) are counted ([`Decision::limited`], [`LimitCounts`]), not reported one by one.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,6 +32,20 @@ pub enum StopReason {
         age_ms: u64,
     },
     SensorMissing,
+    /// The sensor reported an angle that is not a number.
+    SensorInvalid,
+    /// The sensor flagged a fault of its own (I2C failure, NaN in its filter).
+    SensorFault,
+    /// The sensor never reported CALIBRATED (zero not set on the Connect page).
+    SensorUncalibrated,
+    /// The angle stayed bit-identical while stimulating: a frozen sensor repeats its last value.
+    SensorFrozen {
+        ms: u64,
+    },
+    /// Every sample for this long was flagged degraded (gyro saturated, accelerometer disturbed).
+    SensorDegraded {
+        ms: u64,
+    },
     ContinuousStimulation {
         channel: usize,
         seconds: f64,
@@ -36,6 +59,8 @@ pub enum StopReason {
     Stimulator(String),
     /// The controller produced something unusable (wrong channel count, not a number).
     BadOutput(String),
+    /// The process was asked to end by a signal (SIGHUP, SIGTERM, ...).
+    Signal(String),
     /// The session ended (normal end, quit, window closed).
     SessionEnded,
 }
@@ -52,6 +77,23 @@ impl std::fmt::Display for StopReason {
                 write!(f, "no fresh sensor sample for {age_ms} ms")
             }
             StopReason::SensorMissing => write!(f, "no sensor sample yet"),
+            StopReason::SensorInvalid => write!(f, "the sensor sent an angle that is not a number"),
+            StopReason::SensorFault => write!(
+                f,
+                "the sensor reports a fault (no data from its IMU): check its cable and mounting"
+            ),
+            StopReason::SensorUncalibrated => write!(
+                f,
+                "the sensor is not calibrated: set its zero on the Connect page"
+            ),
+            StopReason::SensorFrozen { ms } => write!(
+                f,
+                "the sensor's angle has not changed for {ms} ms while stimulating: frozen sensor"
+            ),
+            StopReason::SensorDegraded { ms } => write!(
+                f,
+                "the sensor has flagged every sample degraded for {ms} ms"
+            ),
             StopReason::ContinuousStimulation { channel, seconds } => {
                 write!(
                     f,
@@ -66,6 +108,7 @@ impl std::fmt::Display for StopReason {
             ),
             StopReason::Stimulator(why) => write!(f, "stimulator: {why}"),
             StopReason::BadOutput(why) => write!(f, "controller output: {why}"),
+            StopReason::Signal(name) => write!(f, "the program received {name}"),
             StopReason::SessionEnded => write!(f, "session ended"),
         }
     }
@@ -74,7 +117,8 @@ impl std::fmt::Display for StopReason {
 /// Something the gate did.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SafetyEvent {
-    /// A channel's level was lowered from what the controller asked.
+    /// A channel's level was lowered from what the controller asked. Only in recordings made
+    /// before limits were counted per episode ([`LimitCounts`]); sessions no longer publish it.
     Limited {
         channel: usize,
         requested: u8,
@@ -85,21 +129,97 @@ pub enum SafetyEvent {
     Stopped(StopReason),
 }
 
+/// The one wording of a safety event: the app, the CLI and the recording all use it.
+impl std::fmt::Display for SafetyEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SafetyEvent::Limited {
+                channel,
+                requested,
+                sent,
+                why,
+            } => write!(
+                f,
+                "channel {}: level {requested} lowered to {sent} ({why})",
+                channel + 1
+            ),
+            SafetyEvent::Stopped(reason) => write!(f, "stimulation stopped: {reason}"),
+        }
+    }
+}
+
+/// How often limits applied as designed lowered a level: channel-steps, per episode.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LimitCounts {
+    /// Lowered by `max_rise_per_step` (the ramp).
+    pub rise: u32,
+    /// Capped at `max_level`.
+    pub max_level: u32,
+}
+
+impl LimitCounts {
+    pub fn add(&mut self, other: LimitCounts) {
+        self.rise += other.rise;
+        self.max_level += other.max_level;
+    }
+
+    pub fn total(&self) -> u32 {
+        self.rise + self.max_level
+    }
+}
+
+impl std::fmt::Display for LimitCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rise limit {} steps, max level {} steps",
+            self.rise, self.max_level
+        )
+    }
+}
+
 /// What one step may send: a level per channel (0 = off) and its intensity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
     pub levels: Vec<u8>,
     pub intensities: Vec<Option<Intensity>>,
+    /// The stop this step caused, if any (a latched gate reports nothing new).
     pub events: Vec<SafetyEvent>,
     /// True from the step the gate stops on: the caller must send Stop.
     pub stopped: bool,
+    /// Limits applied as designed on this step.
+    pub limited: LimitCounts,
 }
 
 /// The latest sensor reading as the gate needs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorReading {
     pub angle_deg: f64,
+    /// Age of the newest sample, ms.
     pub age_ms: u64,
+    /// How long the angle has been bit-identical, ms.
+    pub unchanged_ms: u64,
+    /// How long every sample has been flagged degraded, ms (0 when the newest is not).
+    pub degraded_ms: u64,
+    /// The sensor reports CALIBRATED.
+    pub calibrated: bool,
+    /// The sensor flags a fault of its own.
+    pub fault: bool,
+}
+
+impl SensorReading {
+    /// A calibrated, healthy sample `age_ms` old whose angle just changed (the simulated
+    /// patient's, and tests').
+    pub fn healthy(angle_deg: f64, age_ms: u64) -> Self {
+        Self {
+            angle_deg,
+            age_ms,
+            unchanged_ms: 0,
+            degraded_ms: 0,
+            calibrated: true,
+            fault: false,
+        }
+    }
 }
 
 /// Presses the emergency stop from any thread (GUI, signal handler, panic hook).
@@ -107,12 +227,27 @@ pub struct SensorReading {
 pub struct EmergencyStop(Arc<AtomicBool>);
 
 impl EmergencyStop {
+    /// A stop of its own, not pressed (a gate makes one; the watchdog tests too).
+    pub fn new() -> Self {
+        Self(Arc::new(AtomicBool::new(false)))
+    }
+
     pub fn press(&self) {
         self.0.store(true, Ordering::SeqCst);
     }
 
     pub fn is_pressed(&self) -> bool {
         self.0.load(Ordering::SeqCst)
+    }
+
+    fn release(&self) {
+        self.0.store(false, Ordering::SeqCst);
+    }
+}
+
+impl Default for EmergencyStop {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -121,21 +256,24 @@ fn requested_level(u: f64) -> u8 {
     (u.clamp(0.0, 1.0) * crate::profile::LEVELS as f64).round() as u8
 }
 
+/// Which limit lowered a level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Limit {
+    Rise,
+    MaxLevel,
+}
+
 /// The level the gate lets through for output `u` after `previous` on the same channel: rounded
-/// to the table, capped at `max_level`, its rise limited to `max_rise_per_step`; with why it
-/// was lowered, if it was. Training simulates delivery with this too (what a session sends).
-pub fn deliverable_level(
-    u: f64,
-    previous: u8,
-    limits: &SafetyLimits,
-) -> (u8, Option<&'static str>) {
+/// to the table, capped at `max_level`, its rise limited to `max_rise_per_step`; with the limit
+/// that lowered it, if one did. Training simulates delivery with this too (what a session sends).
+pub fn deliverable_level(u: f64, previous: u8, limits: &SafetyLimits) -> (u8, Option<Limit>) {
     let requested = requested_level(u);
     let capped = requested.min(limits.max_level);
     let ceiling = previous.saturating_add(limits.max_rise_per_step);
     if capped > ceiling {
-        (ceiling, Some("rise per step above max_rise_per_step"))
+        (ceiling, Some(Limit::Rise))
     } else if capped < requested {
-        (capped, Some("above the profile's max_level"))
+        (capped, Some(Limit::MaxLevel))
     } else {
         (capped, None)
     }
@@ -159,7 +297,7 @@ impl SafetyGate {
             continuous_s: vec![0.0; channels],
             saturated_s: vec![0.0; channels],
             stopped: None,
-            emergency: EmergencyStop(Arc::new(AtomicBool::new(false))),
+            emergency: EmergencyStop::new(),
         }
     }
 
@@ -176,13 +314,24 @@ impl SafetyGate {
         self.stopped.as_ref()
     }
 
-    /// Re-arms after a stop (the clinician's decision); the emergency stop is released too.
-    pub fn rearm(&mut self) {
-        self.stopped = None;
-        self.emergency.0.store(false, Ordering::SeqCst);
+    /// The levels last let through (0 = off), as delivered.
+    pub fn levels(&self) -> &[u8] {
+        &self.levels
+    }
+
+    /// Stimulation was off (a rest or a pause passed, a Stop was sent, an episode starts): the
+    /// next pulse ramps from 0, and the continuous and saturation timers start again.
+    pub fn delivered_off(&mut self) {
         self.levels.iter_mut().for_each(|l| *l = 0);
         self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
         self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
+    /// Re-arms after a stop (the clinician's decision); the emergency stop is released too.
+    pub fn rearm(&mut self) {
+        self.stopped = None;
+        self.emergency.release();
+        self.delivered_off();
     }
 
     /// Records a stop from outside the gate (stimulator fault, session end).
@@ -197,7 +346,7 @@ impl SafetyGate {
             events.push(SafetyEvent::Stopped(reason.clone()));
             self.stopped = Some(reason);
         }
-        self.levels.iter_mut().for_each(|l| *l = 0);
+        self.delivered_off();
     }
 
     fn off(&self, events: Vec<SafetyEvent>) -> Decision {
@@ -207,51 +356,77 @@ impl SafetyGate {
             intensities: vec![None; n],
             events,
             stopped: true,
+            limited: LimitCounts::default(),
+        }
+    }
+
+    /// Why the sensor cannot be trusted for the next step, if it cannot (also asked before an
+    /// episode starts, so that nothing starts on a sensor that would be refused).
+    pub fn sensor_problem(&self, sensor: Option<SensorReading>) -> Option<StopReason> {
+        let limits = &self.profile.limits;
+        let timeout = u64::from(limits.sensor_timeout_ms);
+        let Some(reading) = sensor else {
+            return Some(StopReason::SensorMissing);
+        };
+        let stimulating = self.levels.iter().any(|&l| l > 0);
+        if reading.age_ms > timeout {
+            Some(StopReason::SensorStale {
+                age_ms: reading.age_ms,
+            })
+        } else if reading.fault {
+            Some(StopReason::SensorFault)
+        } else if !reading.calibrated {
+            Some(StopReason::SensorUncalibrated)
+        } else if !reading.angle_deg.is_finite() {
+            Some(StopReason::SensorInvalid)
+        } else if reading.degraded_ms > timeout {
+            Some(StopReason::SensorDegraded {
+                ms: reading.degraded_ms,
+            })
+        } else if stimulating && reading.unchanged_ms > timeout {
+            Some(StopReason::SensorFrozen {
+                ms: reading.unchanged_ms,
+            })
+        } else if !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&reading.angle_deg) {
+            Some(StopReason::AngleOutOfRange {
+                angle_deg: reading.angle_deg,
+            })
+        } else {
+            None
         }
     }
 
     /// One control step: controller outputs (0..1 per channel), the newest sensor reading, and
-    /// the step's length.
+    /// the time since the previous step was delivered, s.
     pub fn step(&mut self, outputs: &[f64], sensor: Option<SensorReading>, dt_s: f64) -> Decision {
         let mut events = Vec::new();
-        let limits = self.profile.limits.clone();
-        let check = || -> Result<(), StopReason> {
-            if self.emergency.is_pressed() {
-                return Err(StopReason::EmergencyStop);
-            }
-            let reading = sensor.ok_or(StopReason::SensorMissing)?;
-            if reading.age_ms > u64::from(limits.sensor_timeout_ms) {
-                return Err(StopReason::SensorStale {
-                    age_ms: reading.age_ms,
-                });
-            }
-            if !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&reading.angle_deg) {
-                return Err(StopReason::AngleOutOfRange {
-                    angle_deg: reading.angle_deg,
-                });
-            }
-            if outputs.len() != self.levels.len() || outputs.iter().any(|u| !u.is_finite()) {
-                return Err(StopReason::BadOutput(format!(
-                    "{outputs:?} for {} channels",
-                    self.levels.len()
-                )));
-            }
-            Ok(())
+        let problem = if let Some(latched) = self.stopped.clone() {
+            Some(latched)
+        } else if self.emergency.is_pressed() {
+            Some(StopReason::EmergencyStop)
+        } else if let Some(problem) = self.sensor_problem(sensor) {
+            Some(problem)
+        } else if outputs.len() != self.levels.len() || outputs.iter().any(|u| !u.is_finite()) {
+            Some(StopReason::BadOutput(format!(
+                "{outputs:?} for {} channels",
+                self.levels.len()
+            )))
+        } else {
+            None
         };
-        if let Some(reason) = self.stopped.clone().map(Err).unwrap_or_else(check).err() {
+        if let Some(reason) = problem {
             self.latch(reason, &mut events);
             return self.off(events);
         }
+        let limits = self.profile.limits.clone();
+        let mut limited = LimitCounts::default();
         let mut intensities = Vec::with_capacity(outputs.len());
         for (c, &u) in outputs.iter().enumerate() {
-            let (level, limited) = deliverable_level(u, self.levels[c], &limits);
-            if let Some(why) = limited {
-                events.push(SafetyEvent::Limited {
-                    channel: c,
-                    requested: requested_level(u),
-                    sent: level,
-                    why: why.into(),
-                });
+            let (level, limit) = deliverable_level(u, self.levels[c], &limits);
+            match limit {
+                Some(Limit::Rise) => limited.rise += 1,
+                Some(Limit::MaxLevel) => limited.max_level += 1,
+                None => {}
             }
             self.continuous_s[c] = if level > 0 {
                 self.continuous_s[c] + dt_s
@@ -296,6 +471,7 @@ impl SafetyGate {
             intensities,
             events,
             stopped: false,
+            limited,
         }
     }
 }
@@ -310,10 +486,85 @@ mod tests {
     }
 
     fn ok_sensor(angle_deg: f64) -> Option<SensorReading> {
-        Some(SensorReading {
-            angle_deg,
-            age_ms: 10,
-        })
+        Some(SensorReading::healthy(angle_deg, 10))
+    }
+
+    /// A healthy reading at 40 deg, changed by `f`.
+    fn with(f: impl Fn(&mut SensorReading)) -> Option<SensorReading> {
+        let mut r = SensorReading::healthy(40.0, 10);
+        f(&mut r);
+        Some(r)
+    }
+
+    #[test]
+    fn after_stimulation_was_off_the_ramp_starts_from_zero() {
+        let mut gate = SafetyGate::new(demo());
+        for _ in 0..5 {
+            gate.step(&[1.0], ok_sensor(40.0), 0.1);
+        }
+        assert_eq!(gate.levels(), [15]);
+        // A rest, a pause or a Stop: the next pulse is at most one rise above 0.
+        gate.delivered_off();
+        assert_eq!(gate.step(&[1.0], ok_sensor(40.0), 0.1).levels, [3]);
+    }
+
+    #[test]
+    fn the_continuous_stimulation_timer_restarts_after_a_rest() {
+        let mut gate = SafetyGate::new(demo());
+        let limit = demo().limits.max_continuous_stimulation_s;
+        // Three stretches of stimulation, each just under the limit, with rests between.
+        for _ in 0..3 {
+            for _ in 0..((limit / 0.1) as usize - 1) {
+                assert!(!gate.step(&[0.3], ok_sensor(40.0), 0.1).stopped);
+            }
+            gate.delivered_off();
+        }
+        // A late step counts its whole length: the timer follows wall time.
+        let mut gate = SafetyGate::new(demo());
+        assert!(!gate.step(&[0.3], ok_sensor(40.0), 0.1).stopped);
+        assert!(gate.step(&[0.3], ok_sensor(40.0), limit).stopped);
+    }
+
+    #[test]
+    fn a_frozen_angle_stops_only_while_stimulating() {
+        let mut gate = SafetyGate::new(demo());
+        // Off: an arm at rest may read the same value for a while.
+        assert!(
+            !gate
+                .step(&[0.0], with(|r| r.unchanged_ms = 2000), 0.1)
+                .stopped
+        );
+        assert!(
+            !gate
+                .step(&[0.3], with(|r| r.unchanged_ms = 300), 0.1)
+                .stopped
+        );
+        let d = gate.step(&[0.3], with(|r| r.unchanged_ms = 400), 0.1);
+        assert!(d.stopped);
+        assert_eq!(
+            d.events,
+            [SafetyEvent::Stopped(StopReason::SensorFrozen { ms: 400 })]
+        );
+    }
+
+    #[test]
+    fn limits_applied_as_designed_are_counted_not_reported() {
+        let mut gate = SafetyGate::new(demo());
+        let mut counts = LimitCounts::default();
+        for _ in 0..8 {
+            let d = gate.step(&[1.0], ok_sensor(40.0), 0.1);
+            assert!(d.events.is_empty(), "{:?}", d.events);
+            counts.add(d.limited);
+        }
+        // 3, 6, ..., 15 lowered by the rise limit (5 steps), then 20 capped at 18 (3 steps).
+        assert_eq!(
+            counts,
+            LimitCounts {
+                rise: 5,
+                max_level: 3
+            }
+        );
+        assert_eq!(counts.to_string(), "rise limit 5 steps, max level 3 steps");
     }
 
     #[test]
@@ -339,16 +590,7 @@ mod tests {
                 "outside the profile's range",
             ),
             (
-                Box::new(|g| {
-                    g.step(
-                        &[0.5],
-                        Some(SensorReading {
-                            angle_deg: 40.0,
-                            age_ms: 301,
-                        }),
-                        0.1,
-                    )
-                }),
+                Box::new(|g| g.step(&[0.5], Some(SensorReading::healthy(40.0, 301)), 0.1)),
                 "no fresh sensor sample for 301 ms",
             ),
             (
@@ -358,6 +600,27 @@ mod tests {
             (
                 Box::new(|g| g.step(&[f64::NAN], ok_sensor(40.0), 0.1)),
                 "controller output",
+            ),
+            (
+                Box::new(|g| g.step(&[0.5], ok_sensor(f64::NAN), 0.1)),
+                "not a number",
+            ),
+            (
+                Box::new(|g| g.step(&[0.5], with(|r| r.fault = true), 0.1)),
+                "sensor reports a fault",
+            ),
+            (
+                Box::new(|g| g.step(&[0.5], with(|r| r.calibrated = false), 0.1)),
+                "not calibrated",
+            ),
+            (
+                Box::new(|g| g.step(&[0.5], with(|r| r.degraded_ms = 301), 0.1)),
+                "degraded for 301 ms",
+            ),
+            (
+                // The previous step stimulated (level 6): a frozen angle stops.
+                Box::new(|g| g.step(&[0.5], with(|r| r.unchanged_ms = 301), 0.1)),
+                "has not changed for 301 ms",
             ),
             (
                 Box::new(|g| g.step(&[0.5, 0.5], ok_sensor(40.0), 0.1)),
@@ -452,8 +715,9 @@ mod tests {
                 let d = match event {
                     0 => gate.stop(StopReason::Stimulator("fault".into())),
                     1 => { gate.emergency_stop().press(); gate.step(&[u], ok_sensor(angle), 0.1) }
-                    2 => { gate.rearm(); previous = 0; gate.step(&[u], Some(SensorReading { angle_deg: angle, age_ms: age }), 0.1) }
-                    _ => gate.step(&[u], Some(SensorReading { angle_deg: angle, age_ms: age }), 0.1),
+                    2 => { gate.rearm(); previous = 0; gate.step(&[u], Some(SensorReading::healthy(angle, age)), 0.1) }
+                    3 => { gate.delivered_off(); previous = 0; gate.step(&[u], Some(SensorReading::healthy(angle, age)), 0.1) }
+                    _ => gate.step(&[u], Some(SensorReading::healthy(angle, age)), 0.1),
                 };
                 let level = d.levels[0];
                 prop_assert!(level <= limits.max_level);

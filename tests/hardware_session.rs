@@ -13,9 +13,10 @@ use stimloop::profile::Profile;
 use stimloop::safety::SafetyGate;
 use stimloop::session::calibration;
 use stimloop::session::clock::Pace;
-use stimloop::session::events::{EndReason, SessionEvent};
+use stimloop::session::events::{EndReason, FinalStop, SessionEvent};
 use stimloop::session::hardware::open_rig;
 use stimloop::session::review::Recording;
+use stimloop::session::rig::{ElbowSample, Rig, RigFault};
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -25,6 +26,8 @@ struct Run {
     events: Vec<SessionEvent>,
     received: Vec<ReceivedCommand>,
     reason: EndReason,
+    /// Whether the emulated device was still stimulating after the session ended.
+    stimulating_after: bool,
 }
 
 fn emulator(faults: &[&str]) -> EmulatorHandle {
@@ -35,11 +38,21 @@ fn emulator(faults: &[&str]) -> EmulatorHandle {
 }
 
 fn session(faults: &[&str], episode_s: f64, task: TaskName) -> Run {
+    session_with(faults, episode_s, task, |rig| rig)
+}
+
+/// A session on the emulator through `wrap(rig)`.
+fn session_with(
+    faults: &[&str],
+    episode_s: f64,
+    task: TaskName,
+    wrap: impl FnOnce(Box<dyn Rig>) -> Box<dyn Rig>,
+) -> Run {
     let dir = tempfile::tempdir().unwrap();
     let recording = dir.path().join("session.mcap");
     let emulator = emulator(faults);
     let profile = Profile::demo();
-    let rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
+    let rig = wrap(open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap());
     let mut config = SessionConfig::new(profile, ControllerChoice::Pid, TaskChoice::Builtin(task));
     config.episodes = 1;
     config.episode_s = episode_s;
@@ -60,6 +73,15 @@ fn session(faults: &[&str], episode_s: f64, task: TaskName) -> Run {
         events,
         received,
         reason,
+        stimulating_after: emulator.stimulating(),
+    }
+}
+
+/// How the session's final Stop went.
+fn final_stop(run: &Run) -> &FinalStop {
+    match run.events.last() {
+        Some(SessionEvent::Ended { stop, .. }) => stop,
+        other => panic!("no end: {other:?}"),
     }
 }
 
@@ -144,7 +166,7 @@ fn an_emulated_session_runs_in_real_time_and_ends_with_stop() {
     );
 }
 
-fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &str) {
+fn assert_fault_ends_session(faults: &[&str], episode_s: f64, task: TaskName, expect: &str) -> Run {
     let run = session(faults, episode_s, task);
     let why = match &run.reason {
         EndReason::Fault(why) | EndReason::Safety(why) => why.clone(),
@@ -162,6 +184,18 @@ fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &
     );
     assert_in_profile(&run);
     assert_stopped_on_the_wire(&run);
+    run
+}
+
+/// The fault ended stimulation: the device applied the Stop, its outputs are off, and the
+/// session says the Stop was acknowledged.
+fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &str) {
+    let run = assert_fault_ends_session(faults, episode_s, task, expect);
+    assert!(
+        !run.stimulating_after,
+        "{faults:?}: the outputs are still on"
+    );
+    assert_eq!(*final_stop(&run), FinalStop::Confirmed, "{faults:?}");
 }
 
 #[test]
@@ -169,14 +203,30 @@ fn a_nak_stops_stimulation() {
     assert_fault_stops(&["nak@1"], 4.0, TaskName::Periodic, "NAK");
 }
 
+/// A device that never answers again also never applies the Stop: it keeps stimulating with the
+/// last Update (the RehaStim 1 has no watchdog of its own). Software cannot fix that; the session
+/// must not claim stimulation is off: its end says the Stop was not confirmed (the app shows a
+/// red banner telling the clinician to press the stimulator's own stop button).
 #[test]
-fn a_stimulator_that_stops_answering_stops_stimulation() {
-    assert_fault_stops(&["no-answer@1"], 4.0, TaskName::Periodic, "no ack");
+fn a_stimulator_that_stops_answering_is_reported_as_possibly_still_stimulating() {
+    let run = assert_fault_ends_session(&["no-answer@1"], 4.0, TaskName::Periodic, "no ack");
+    assert!(
+        run.stimulating_after,
+        "a deaf device keeps the last Update in force"
+    );
+    let FinalStop::Unconfirmed(why) = final_stop(&run) else {
+        panic!("the final Stop is reported confirmed")
+    };
+    assert!(why.contains("no ack"), "{why}");
 }
 
 #[test]
 fn a_slow_answer_stops_stimulation() {
-    assert_fault_stops(&["slow-answer=80@1"], 4.0, TaskName::Periodic, "no ack");
+    let run = assert_fault_ends_session(&["slow-answer=80@1"], 4.0, TaskName::Periodic, "no ack");
+    // The device applied the Stop, but its ack came after the host stopped waiting: the host
+    // cannot know, and says so.
+    assert!(!run.stimulating_after, "the outputs are still on");
+    assert!(matches!(final_stop(&run), FinalStop::Unconfirmed(_)));
 }
 
 #[test]
@@ -239,7 +289,9 @@ fn a_calibration_burst_ramps_to_its_level_for_one_second_and_ends_with_stop() {
         events: Vec::new(),
         received: emulator.received(),
         reason: EndReason::Completed,
+        stimulating_after: emulator.stimulating(),
     };
+    assert!(!run.stimulating_after, "the outputs are still on");
     assert_eq!(burst.stopped, None);
     assert!(matches!(commands(&run)[0], Command::Init(_)));
     // The gate's ramp (3 levels per step in the demo profile), then level 6 to the end of the
@@ -297,7 +349,9 @@ fn the_emergency_stop_cuts_a_calibration_burst_short() {
         events: Vec::new(),
         received: emulator.received(),
         reason: EndReason::Completed,
+        stimulating_after: emulator.stimulating(),
     };
+    assert!(!run.stimulating_after, "the outputs are still on");
     assert_eq!(
         result.stopped,
         Some(stimloop::safety::StopReason::EmergencyStop)
@@ -330,4 +384,187 @@ fn a_port_that_cannot_be_opened_ends_the_session_before_anything_is_sent() {
         matches!(reason, EndReason::Fault(why) if why.contains("stimulator /dev/no-such-stimulator")),
         "{reason:?}"
     );
+}
+
+#[test]
+fn a_frozen_sensor_stops_stimulation() {
+    assert_fault_stops(
+        &["sensor-frozen@1"],
+        4.0,
+        TaskName::Periodic,
+        "has not changed",
+    );
+}
+
+#[test]
+fn a_sensor_that_flags_a_fault_stops_stimulation() {
+    assert_fault_stops(
+        &["sensor-fault@1"],
+        4.0,
+        TaskName::Periodic,
+        "sensor reports a fault",
+    );
+}
+
+#[test]
+fn an_uncalibrated_sensor_refuses_to_start() {
+    let run = session(&["sensor-uncalibrated@0"], 4.0, TaskName::Periodic);
+    assert!(
+        matches!(&run.reason, EndReason::Safety(why) if why.contains("not calibrated")),
+        "{:?}",
+        run.reason
+    );
+    // Nothing was sent but the final Stop: no Init, no Update.
+    assert!(
+        commands(&run).iter().all(|c| matches!(c, Command::Stop)),
+        "{:?}",
+        commands(&run)
+    );
+    assert!(!run.stimulating_after);
+}
+
+/// The hardware rig, with the session thread stalling for `stall` in the step after `after`
+/// updates (a controller, a learner or a log that blocks).
+struct Stalling {
+    inner: Box<dyn Rig>,
+    applied: usize,
+    stall: Option<(usize, std::time::Duration)>,
+}
+
+impl Rig for Stalling {
+    fn channels(&self) -> &[stimloop::model::arm::MuscleGroup] {
+        self.inner.channels()
+    }
+    fn start(&mut self) -> Result<(), RigFault> {
+        self.inner.start()
+    }
+    fn sample(&mut self) -> Option<ElbowSample> {
+        if let Some((_, how_long)) = self.stall.filter(|(at, _)| *at == self.applied) {
+            self.stall = None;
+            std::thread::sleep(how_long);
+        }
+        self.inner.sample()
+    }
+    fn apply(
+        &mut self,
+        pulses: &[Option<stimloop::profile::Intensity>],
+        period_s: f64,
+    ) -> Result<(), RigFault> {
+        self.applied += 1;
+        self.inner.apply(pulses, period_s)
+    }
+    fn stop(&mut self) -> Result<(), RigFault> {
+        self.inner.stop()
+    }
+    fn watch_emergency_stop(&mut self, estop: &stimloop::safety::EmergencyStop) {
+        self.inner.watch_emergency_stop(estop);
+    }
+}
+
+fn stalling(after: usize, ms: u64) -> impl FnOnce(Box<dyn Rig>) -> Box<dyn Rig> {
+    move |inner| {
+        Box::new(Stalling {
+            inner,
+            applied: 0,
+            stall: Some((after, std::time::Duration::from_millis(ms))),
+        })
+    }
+}
+
+/// When the device received the last Update, and the first Stop after it, s.
+fn last_update_then_stop(run: &Run) -> (f64, f64) {
+    let at = |r: &ReceivedCommand| r.at_s;
+    let update = run
+        .received
+        .iter()
+        .filter(|r| matches!(r.decoded, Ok(Command::Update(_))) && r.applied)
+        .map(at)
+        .fold(f64::NAN, f64::max);
+    let stop = run
+        .received
+        .iter()
+        .filter(|r| matches!(r.decoded, Ok(Command::Stop)) && r.at_s > update)
+        .map(at)
+        .fold(f64::INFINITY, f64::min);
+    (update, stop)
+}
+
+#[test]
+fn a_step_that_stalls_500_ms_gets_stop_from_the_watchdog() {
+    let run = session_with(&[], 4.0, TaskName::Periodic, stalling(10, 500));
+    let (update, stop) = last_update_then_stop(&run);
+    let late_ms = (stop - update) * 1000.0;
+    // The deadline is 250 ms after the last acknowledged Update; the Stop comes within 300 ms
+    // of it, while the session thread is still asleep.
+    assert!(
+        (250.0..550.0).contains(&late_ms),
+        "Stop {late_ms:.0} ms after the last update"
+    );
+    assert!(
+        matches!(&run.reason, EndReason::Fault(why) if why.contains("watchdog")),
+        "{:?}",
+        run.reason
+    );
+    // After the watchdog's Stop nothing more was applied but Stops.
+    assert!(
+        run.received
+            .iter()
+            .filter(|r| r.at_s > stop && r.applied)
+            .all(|r| matches!(r.decoded, Ok(Command::Stop))),
+        "{:?}",
+        run.received
+    );
+    assert!(!run.stimulating_after);
+    assert_in_profile(&run);
+}
+
+#[test]
+fn the_emergency_stop_reaches_the_wire_while_the_session_thread_is_stuck() {
+    let emulator = emulator(&[]);
+    let profile = Profile::demo();
+    let rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
+    let mut config = SessionConfig::new(
+        profile,
+        ControllerChoice::Pid,
+        TaskChoice::Builtin(TaskName::Periodic),
+    );
+    config.episode_s = 30.0;
+    config.pace = Pace::RealTime;
+    // Stuck for 5 s in the 10th step: far longer than the window may take to close.
+    let rig = stalling(10, 5000)(rig);
+    let session = SessionHandle::spawn(config, RigChoice::Other(rig), || {}).unwrap();
+    let updates = || {
+        emulator
+            .received()
+            .iter()
+            .filter(|r| matches!(r.decoded, Ok(Command::Update(_))))
+            .count()
+    };
+    let start = std::time::Instant::now();
+    while updates() < 10 {
+        assert!(start.elapsed().as_secs() < 5, "no updates");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    // Stuck now; press well inside the watchdog's 250 ms, so that the press is what stops.
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    let pressed = std::time::Instant::now();
+    let pressed_at_s = (pressed - emulator.started()).as_secs_f64();
+    session.press_emergency_stop();
+    // The window closes: dropping the handle returns within 2 s although the thread is stuck.
+    drop(session);
+    let closed = pressed.elapsed();
+    assert!(
+        closed < std::time::Duration::from_secs(2),
+        "closing took {closed:?}"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    let stop_at = emulator
+        .received()
+        .iter()
+        .find(|r| matches!(r.decoded, Ok(Command::Stop)) && r.at_s > pressed_at_s)
+        .map(|r| r.at_s)
+        .expect("a Stop after the press");
+    let ms = (stop_at - pressed_at_s) * 1000.0;
+    assert!(ms < 50.0, "Stop {ms:.1} ms after the press");
+    assert!(!emulator.stimulating());
 }

@@ -99,10 +99,7 @@ impl Simulation {
         let action = self.pid.act(&observation, target);
         let decision = self.gate.step(
             &action,
-            Some(SensorReading {
-                angle_deg,
-                age_ms: 0,
-            }),
+            Some(SensorReading::healthy(angle_deg, 0)),
             CONTROL_PERIOD_S,
         );
         let stimulation: Vec<f64> = decision

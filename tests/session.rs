@@ -50,6 +50,33 @@ fn ended(events: &[SessionEvent]) -> &EndReason {
     }
 }
 
+/// Every step's levels stay within the profile, and rise at most `max_rise_per_step` above the
+/// level last delivered, which is 0 after any time with stimulation off (episode start, rest,
+/// pause): the ramp starts from 0 again.
+fn assert_ramps_from_zero(events: &[SessionEvent]) {
+    let limits = Profile::demo().limits;
+    let mut previous = 0u8;
+    for e in events {
+        match e {
+            SessionEvent::EpisodeStarted { .. }
+            | SessionEvent::RestStarted { .. }
+            | SessionEvent::Paused { .. }
+            | SessionEvent::Resumed { .. } => previous = 0,
+            SessionEvent::Step(s) => {
+                let level = s.levels[0];
+                assert!(level <= limits.max_level);
+                assert!(
+                    level <= previous + limits.max_rise_per_step,
+                    "at {:.1} s: {previous} -> {level}",
+                    s.time_s
+                );
+                previous = level;
+            }
+            _ => {}
+        }
+    }
+}
+
 /// What a rig was asked to do, and faults to inject into a real simulated rig.
 #[derive(Default)]
 struct Script {
@@ -57,6 +84,10 @@ struct Script {
     fail_apply_at: Option<usize>,
     panic_apply_at: Option<usize>,
     silent_after: Option<usize>,
+    /// Before the step with this many applies done, the session thread stalls this long.
+    stall_at: Option<(usize, Duration)>,
+    /// When each apply happened.
+    applied_at: Vec<Instant>,
 }
 
 struct Watched {
@@ -90,6 +121,11 @@ impl Rig for Watched {
         self.inner.start()
     }
     fn sample(&mut self) -> Option<ElbowSample> {
+        let stall = self.script.lock().unwrap().stall_at;
+        if let Some((_, how_long)) = stall.filter(|(at, _)| *at == self.applied) {
+            self.script.lock().unwrap().stall_at = None;
+            std::thread::sleep(how_long);
+        }
         let silent_after = self.script.lock().unwrap().silent_after;
         let mut s = self.inner.sample()?;
         if let Some(n) = silent_after.filter(|n| self.applied >= *n) {
@@ -103,6 +139,7 @@ impl Rig for Watched {
         let (fail, panic) = {
             let mut s = self.script.lock().unwrap();
             s.calls.push("apply".into());
+            s.applied_at.push(Instant::now());
             (s.fail_apply_at, s.panic_apply_at)
         };
         if fail == Some(self.applied) {
@@ -173,16 +210,12 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
         "{}",
         steps[200].time_s
     );
+    assert_ramps_from_zero(&events);
     let profile = Profile::demo();
-    let mut previous = 0u8;
     for s in &steps {
-        let level = s.levels[0];
-        assert!(level <= profile.limits.max_level);
-        assert!(level <= previous + profile.limits.max_rise_per_step || s.time_s == 25.1);
         let sent = s.intensities[0];
-        assert_eq!(sent, profile.intensity(0, f64::from(level) / 20.0));
+        assert_eq!(sent, profile.intensity(0, f64::from(s.levels[0]) / 20.0));
         assert!(s.true_fatigue.is_some() && s.estimated_fatigue.is_none());
-        previous = level;
     }
     let max_angle = steps.iter().map(|s| s.angle_deg).fold(0.0, f64::max);
     assert!(max_angle > 40.0, "the arm hardly moved: {max_angle}");
@@ -285,6 +318,8 @@ fn pause_turns_stimulation_off_and_resume_goes_on() {
     let events: Vec<SessionEvent> = session.events().iter().collect();
     assert_eq!(*ended(&events), EndReason::Completed);
     assert_eq!(steps(&events).len(), 10);
+    // After the pause the gate ramps from 0 again.
+    assert_ramps_from_zero(&events);
     // Paused: Stop was sent and nothing applied after it.
     let last_stop = calls_while_paused
         .iter()
@@ -376,4 +411,77 @@ fn a_profile_that_does_not_fit_the_rig_is_refused() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("max_level"), "{err}");
+}
+
+#[test]
+fn after_every_rest_the_ramp_starts_from_zero() {
+    // The periodic task asks for high levels at each episode's end and start: without the ramp
+    // restarting, the first pulse after a rest jumped from 0 to the level before it.
+    let mut c = config(3, 9.0, 5.0);
+    c.task = TaskChoice::Builtin(TaskName::Periodic);
+    let (events, outcome) = run(
+        c,
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    assert_ramps_from_zero(&events);
+    // The case that matters happened: an episode ended above one rise of the ramp.
+    let max_rise = Profile::demo().limits.max_rise_per_step;
+    let ends: Vec<u8> = events
+        .windows(2)
+        .filter_map(|w| match w {
+            [SessionEvent::Step(s), SessionEvent::EpisodeEnded { .. }] => Some(s.levels[0]),
+            _ => None,
+        })
+        .collect();
+    assert!(ends.iter().any(|&l| l > max_rise), "{ends:?}");
+    // Limits applied as designed are counted per episode, not reported one by one.
+    assert!(!events.iter().any(|e| matches!(
+        e,
+        SessionEvent::Safety {
+            event: SafetyEvent::Limited { .. },
+            ..
+        }
+    )));
+    let rises: Vec<u32> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::EpisodeEnded { limits, .. } => Some(limits.rise),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(rises.len(), 3);
+    assert!(rises.iter().all(|&r| r > 0), "{rises:?}");
+}
+
+#[test]
+fn a_late_step_is_skipped_not_caught_up() {
+    let (rig, script) = watched(Script {
+        stall_at: Some((10, Duration::from_millis(450))),
+        ..Script::default()
+    });
+    let mut c = config(1, 3.0, 0.0);
+    c.pace = Pace::RealTime;
+    let (events, outcome) = run(c, RigChoice::Other(rig));
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    let applied = script.lock().unwrap().applied_at.clone();
+    // No step runs back to back to make up for the late one: every gap is about a period or
+    // more, so each rise of max_rise_per_step takes at least 100 ms of wall time.
+    let gaps: Vec<Duration> = applied.windows(2).map(|w| w[1] - w[0]).collect();
+    assert!(
+        gaps.iter().all(|g| *g > Duration::from_millis(60)),
+        "{gaps:?}"
+    );
+    assert!(gaps.iter().any(|g| *g > Duration::from_millis(400)));
+    let Some(SessionEvent::Ended { timing, .. }) = events.last() else {
+        panic!("no end")
+    };
+    assert!(
+        (3..=5).contains(&timing.missed_ticks),
+        "{} deadlines missed",
+        timing.missed_ticks
+    );
+    assert_ramps_from_zero(&events);
 }

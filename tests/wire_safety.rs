@@ -89,6 +89,10 @@ impl StimPort for Wire {
         self.0.lock().unwrap().acks.clear();
         Ok(())
     }
+    fn discard_output(&mut self) -> io::Result<()> {
+        // Every write reaches the device at once: nothing is ever queued.
+        Ok(())
+    }
 }
 
 fn profile() -> Profile {
@@ -154,20 +158,29 @@ fn random_outputs(rng: &mut impl Rng, channels: usize) -> Vec<f64> {
 }
 
 fn random_sensor(rng: &mut impl Rng) -> Option<SensorReading> {
+    let fine = SensorReading::healthy(rng.random_range(0.0..120.0), rng.random_range(0..300));
     match rng.random_range(0..100) {
         0..=1 => None,
-        2..=4 => Some(SensorReading {
-            angle_deg: 40.0,
-            age_ms: rng.random_range(301..5000),
+        2..=4 => Some(SensorReading::healthy(40.0, rng.random_range(301..5000))),
+        5..=7 => Some(SensorReading::healthy(rng.random_range(-90.0..250.0), 5)),
+        8 => Some(SensorReading::healthy(f64::NAN, 5)),
+        9 => Some(SensorReading {
+            fault: true,
+            ..fine
         }),
-        5..=7 => Some(SensorReading {
-            angle_deg: rng.random_range(-90.0..250.0),
-            age_ms: 5,
+        10 => Some(SensorReading {
+            calibrated: false,
+            ..fine
         }),
-        _ => Some(SensorReading {
-            angle_deg: rng.random_range(0.0..120.0),
-            age_ms: rng.random_range(0..300),
+        11 => Some(SensorReading {
+            unchanged_ms: rng.random_range(301..5000),
+            ..fine
         }),
+        12 => Some(SensorReading {
+            degraded_ms: rng.random_range(301..5000),
+            ..fine
+        }),
+        _ => Some(fine),
     }
 }
 

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use stimloop::safety::SafetyEvent;
-use stimloop::session::events::EndReason;
+use stimloop::safety::{LimitCounts, SafetyEvent};
+use stimloop::session::events::{EndReason, FinalStop, UNCONFIRMED_STOP_ADVICE};
 use stimloop::session::review::{self, EpisodeReview, Recording};
 
 #[derive(clap::Args, Debug)]
@@ -130,6 +130,11 @@ struct Summary<'a> {
     duration_s: f64,
     /// "completed", "stopped by user", "safety: ...", "fault: ...", or "not recorded".
     end: String,
+    /// "confirmed", "NOT CONFIRMED: ..." (the stimulator never acknowledged the final Stop), or
+    /// "not recorded".
+    final_stop: String,
+    /// Limits applied as designed over the session (channel-steps).
+    limits: LimitCounts,
     events: usize,
     steps: usize,
     episodes: Vec<EpisodeReview>,
@@ -169,31 +174,25 @@ impl<'a> Summary<'a> {
                 Some((_, EndReason::Safety(why))) => format!("safety: {why}"),
                 Some((_, EndReason::Fault(why))) => format!("fault: {why}"),
             },
+            final_stop: match r.final_stop() {
+                None => "not recorded".into(),
+                Some(FinalStop::Confirmed) => "confirmed".into(),
+                Some(FinalStop::Unconfirmed(why)) => format!("NOT CONFIRMED: {why}"),
+            },
+            limits: r.limits(),
             events: r.events.len(),
             steps: r.steps().count(),
             episodes: r.episodes(),
             safety_events: r
                 .safety_events()
                 .into_iter()
-                .map(|(time_s, e)| match e {
-                    SafetyEvent::Limited {
-                        channel,
-                        requested,
-                        sent,
-                        why,
-                    } => SafetyLine {
-                        time_s,
-                        kind: "limited",
-                        reason: format!(
-                            "channel {}: level {requested} -> {sent}: {why}",
-                            channel + 1
-                        ),
+                .map(|(time_s, e)| SafetyLine {
+                    time_s,
+                    kind: match e {
+                        SafetyEvent::Limited { .. } => "limited",
+                        SafetyEvent::Stopped(_) => "stopped",
                     },
-                    SafetyEvent::Stopped(reason) => SafetyLine {
-                        time_s,
-                        kind: "stopped",
-                        reason: reason.to_string(),
-                    },
+                    reason: e.to_string(),
                 })
                 .collect(),
             attachments: r
@@ -285,6 +284,11 @@ impl<'a> Summary<'a> {
                 "  (deg; errors of the angle reached at each period's end)"
             );
         }
+        let _ = writeln!(t, "final stop {}", self.final_stop);
+        if self.final_stop.starts_with("NOT") {
+            let _ = writeln!(t, "  {UNCONFIRMED_STOP_ADVICE}");
+        }
+        let _ = writeln!(t, "limits     applied as designed: {}", self.limits);
         let _ = writeln!(t, "safety     {} events", self.safety_events.len());
         for s in &self.safety_events {
             let _ = writeln!(t, "  {:>8.1} s  {:<8} {}", s.time_s, s.kind, s.reason);

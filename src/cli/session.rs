@@ -4,10 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use std::io::Write;
 use stimloop::hw::shutdown;
 use stimloop::profile::Profile;
 use stimloop::session::clock::Pace;
-use stimloop::session::events::{EndReason, SessionEvent};
+
+use stimloop::session::events::{EndReason, FinalStop, SessionEvent, UNCONFIRMED_STOP_ADVICE};
 use stimloop::session::hardware::open_rig;
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
@@ -122,12 +124,22 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     // Ctrl-C / SIGTERM press the session's emergency stop: it stops, records its end and exits.
     shutdown::install(shutdown::DEFAULT_GRACE)?;
     let session = SessionHandle::spawn(config, rig, || {})?;
+    let mut stdout = std::io::stdout();
+    let mut final_stop = FinalStop::Confirmed;
     for event in session.events() {
-        if !args.json {
-            print_event(&event);
+        if let SessionEvent::Ended { stop, .. } = &event {
+            final_stop = stop.clone();
+        }
+        // A closed stdout (SIGPIPE is ignored) must not end a session that stimulates: the
+        // session goes on, and ends as it would have.
+        if let Some(line) = describe(&event).filter(|_| !args.json) {
+            let _ = writeln!(stdout, "{line}");
         }
     }
     let outcome = session.join()?;
+    if let FinalStop::Unconfirmed(why) = &final_stop {
+        eprintln!("{UNCONFIRMED_STOP_ADVICE} ({why})");
+    }
     match &outcome.recorded {
         Some(Ok(summary)) => eprintln!(
             "recorded {} ({} steps, {} messages)",
@@ -139,14 +151,16 @@ pub fn run(args: &SessionArgs) -> Result<()> {
         None => {}
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "reason": outcome.reason,
-                "episodes": outcome.episodes,
-                "timing": outcome.timing,
-            }))?
-        );
+        let json = serde_json::to_string_pretty(&serde_json::json!({
+            "reason": outcome.reason,
+            "final_stop": final_stop,
+            "episodes": outcome.episodes,
+            "timing": outcome.timing,
+        }))?;
+        let _ = writeln!(stdout, "{json}");
+    }
+    if !final_stop.confirmed() {
+        bail!("the stimulator did not confirm the final Stop");
     }
     match outcome.reason {
         EndReason::Completed | EndReason::StoppedByUser => Ok(()),
@@ -155,9 +169,10 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     }
 }
 
-fn print_event(event: &SessionEvent) {
-    match event {
-        SessionEvent::Started(info) => println!(
+/// The line `stimloop session` prints for an event, if any.
+fn describe(event: &SessionEvent) -> Option<String> {
+    Some(match event {
+        SessionEvent::Started(info) => format!(
             "session: patient {}, {} controller, {} x {:.0} s episodes, task {}{}",
             info.profile.id,
             info.controller,
@@ -171,9 +186,12 @@ fn print_event(event: &SessionEvent) {
             }
         ),
         SessionEvent::EpisodeEnded {
-            episode, metrics, ..
-        } => println!(
-            "episode {}: RMSE {:.2} deg (first half {:.2}, second half {:.2}), {} overshoots, mean stimulation {:.3}",
+            episode,
+            metrics,
+            limits,
+            ..
+        } => format!(
+            "episode {}: RMSE {:.2} deg (first half {:.2}, second half {:.2}), {} overshoots, mean stimulation {:.3}; limits applied: {limits}",
             episode + 1,
             metrics.rmse_deg,
             metrics.rmse_first_half_deg,
@@ -181,8 +199,8 @@ fn print_event(event: &SessionEvent) {
             metrics.overshoot_count,
             metrics.mean_stimulation
         ),
-        SessionEvent::RestStarted { seconds, .. } => println!("rest: {seconds:.0} s"),
-        SessionEvent::Learner { update, .. } => println!(
+        SessionEvent::RestStarted { seconds, .. } => format!("rest: {seconds:.0} s"),
+        SessionEvent::Learner { update, .. } => format!(
             "fine-tuned after episode {}: GRU loss {:.4}, critic loss {:.4}, alpha {:.4}, {:.1} s",
             update.after_episode + 1,
             update.model_loss,
@@ -190,23 +208,29 @@ fn print_event(event: &SessionEvent) {
             update.alpha,
             update.learning_s
         ),
-        SessionEvent::Safety { time_s, event } => println!("safety at {time_s:.1} s: {event:?}"),
-        SessionEvent::Paused { time_s } => println!("paused at {time_s:.1} s"),
-        SessionEvent::Resumed { time_s } => println!("resumed at {time_s:.1} s"),
+        SessionEvent::Safety { time_s, event } => format!("safety at {time_s:.1} s: {event}"),
+        SessionEvent::Paused { time_s } => format!("paused at {time_s:.1} s"),
+        SessionEvent::Resumed { time_s } => format!("resumed at {time_s:.1} s"),
         SessionEvent::Ended {
             time_s,
             reason,
             timing,
-        } => println!(
-            "ended at {time_s:.1} s: {reason:?}\nstep latency p50 {} us, p99 {} us; jitter p50 {} us, p99 {} us; sensor age p50 {} us, p99 {} us ({} steps)",
+            stop,
+        } => format!(
+            "ended at {time_s:.1} s: {reason}; {}\nstep latency p50 {} us, p99 {} us; jitter p50 {} us, p99 {} us; sensor age p50 {} us, p99 {} us ({} steps, {} deadlines missed)",
+            match stop {
+                FinalStop::Confirmed => "stimulation off (Stop acknowledged)".to_string(),
+                FinalStop::Unconfirmed(why) => format!("STOP NOT CONFIRMED ({why})"),
+            },
             timing.latency_p50_us,
             timing.latency_p99_us,
             timing.jitter_p50_us,
             timing.jitter_p99_us,
             timing.sensor_age_p50_us,
             timing.sensor_age_p99_us,
-            timing.steps
+            timing.steps,
+            timing.missed_ticks
         ),
-        SessionEvent::EpisodeStarted { .. } | SessionEvent::Step(_) => {}
-    }
+        SessionEvent::EpisodeStarted { .. } | SessionEvent::Step(_) => return None,
+    })
 }

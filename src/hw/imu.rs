@@ -33,6 +33,13 @@ impl ImuFlags {
         self.0 & Self::CALIBRATED != 0
     }
 
+    /// The firmware could not measure (I2C failure, a value that is not a number).
+    pub const SENSOR_FAULT: u8 = 8;
+
+    pub fn fault(self) -> bool {
+        self.0 & Self::SENSOR_FAULT != 0
+    }
+
     /// The fusion cannot be trusted for this sample.
     pub fn degraded(self) -> bool {
         self.0 & (Self::GYRO_SATURATED | Self::ACCEL_DISTURBED) != 0

@@ -8,6 +8,7 @@ pub mod rig;
 pub mod sciencemode;
 pub mod sensor_port;
 pub mod shutdown;
+pub mod watchdog;
 
 #[cfg(test)]
 pub(crate) mod pty_device;

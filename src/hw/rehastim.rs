@@ -11,10 +11,15 @@
 //! that Stop. A failed Stop is retried once. Dropping the driver sends Stop too (best effort,
 //! never panics) unless the last command was an acknowledged Stop. A port opened with
 //! [`RehaStim::open`] is also registered with [`crate::hw::shutdown`], whose panic hook and
-//! signal watcher write a last-resort Stop to it.
+//! signal watcher write a last-resort Stop to it, and gets a stimulation watchdog
+//! ([`crate::hw::watchdog`]): a thread of its own that writes Stop when no Update has been
+//! acknowledged for 250 ms while an output is on, or when the emergency stop it watches is
+//! pressed. Once the watchdog has written Stop the driver refuses every command but Stop.
 //!
 //! Before each command the driver discards unread input, so a late ack of an earlier command
-//! cannot be taken for the answer to this one.
+//! cannot be taken for the answer to this one. Before the Stop after a failure it also discards
+//! output not sent yet: under RTS/CTS flow control stale Updates may be queued, and the Stop
+//! must not wait behind them (nor may they follow it).
 
 use std::io::{self, Read, Write};
 use std::os::fd::AsRawFd;
@@ -27,6 +32,8 @@ use crate::hw::sciencemode::{
     Ack, Channel, ChannelListInit, Command, Current, Ident, PulseWidth, Update,
 };
 use crate::hw::shutdown;
+use crate::hw::watchdog::{STEP_DEADLINE, Trip, Watchdog};
+use crate::safety::EmergencyStop;
 
 /// The device's line: 115200 baud, 8 data bits, no parity, 2 stop bits, RTS/CTS.
 pub const BAUD: u32 = 115_200;
@@ -56,6 +63,8 @@ pub trait StimPort: Read + Write + Send {
     fn set_timeout(&mut self, timeout: Duration) -> io::Result<()>;
     /// Drops bytes received but not read yet.
     fn discard_input(&mut self) -> io::Result<()>;
+    /// Drops bytes written but not sent yet (held back by flow control).
+    fn discard_output(&mut self) -> io::Result<()>;
 }
 
 impl StimPort for Box<dyn SerialPort> {
@@ -65,6 +74,9 @@ impl StimPort for Box<dyn SerialPort> {
     fn discard_input(&mut self) -> io::Result<()> {
         self.clear(ClearBuffer::Input).map_err(io::Error::from)
     }
+    fn discard_output(&mut self) -> io::Result<()> {
+        self.clear(ClearBuffer::Output).map_err(io::Error::from)
+    }
 }
 
 impl StimPort for TTYPort {
@@ -73,6 +85,9 @@ impl StimPort for TTYPort {
     }
     fn discard_input(&mut self) -> io::Result<()> {
         self.clear(ClearBuffer::Input).map_err(io::Error::from)
+    }
+    fn discard_output(&mut self) -> io::Result<()> {
+        self.clear(ClearBuffer::Output).map_err(io::Error::from)
     }
 }
 
@@ -158,8 +173,9 @@ enum Failure {
 
 /// A RehaStim 1 in ScienceMode behind `port`.
 pub struct RehaStim<P: StimPort> {
-    // Declared before `port`: unregistered before the port's descriptor is closed.
+    // Declared before `port`: unregistered and stopped before the port's descriptor is closed.
     _last_resort: Option<shutdown::PortRegistration>,
+    watchdog: Option<Watchdog>,
     port: P,
     timeouts: Timeouts,
     /// The Init in force (acknowledged, no Stop or failure since).
@@ -190,9 +206,12 @@ impl RehaStim<Box<dyn SerialPort>> {
         })
         .map_err(|e| open_error(e.to_string()))?;
         let registration = shutdown::register_port(tty.as_raw_fd());
+        let watchdog = Watchdog::spawn(tty.as_raw_fd(), STEP_DEADLINE)
+            .map_err(|e| open_error(e.to_string()))?;
         let port: Box<dyn SerialPort> = Box::new(tty);
         let mut stim = Self::new(port, timeouts);
         stim._last_resort = Some(registration);
+        stim.watchdog = Some(watchdog);
         Ok(stim)
     }
 }
@@ -202,6 +221,7 @@ impl<P: StimPort> RehaStim<P> {
     pub fn new(port: P, timeouts: Timeouts) -> Self {
         Self {
             _last_resort: None,
+            watchdog: None,
             port,
             timeouts,
             active: None,
@@ -218,9 +238,23 @@ impl<P: StimPort> RehaStim<P> {
         self.active.as_ref()
     }
 
+    /// Why the stimulation watchdog wrote Stop, if it did (then only Stop is sent).
+    pub fn watchdog_tripped(&self) -> Option<Trip> {
+        self.watchdog.as_ref().and_then(Watchdog::tripped)
+    }
+
+    /// The emergency stop the watchdog writes Stop for, even while this driver's thread is
+    /// stuck. A driver without a watchdog (over a port that `open` did not open) ignores it.
+    pub fn watch_emergency_stop(&self, estop: &EmergencyStop) {
+        if let Some(w) = &self.watchdog {
+            w.watch(estop);
+        }
+    }
+
     /// Starts channel list mode. Nothing is stimulated until the first Update.
     pub fn init(&mut self, init: &ChannelListInit) -> Result<(), StimulatorError> {
         self.active = None;
+        self.refuse_after_watchdog(Ident::Init)?;
         self.send(&Command::Init(*init))?;
         self.active = Some(*init);
         Ok(())
@@ -229,6 +263,7 @@ impl<P: StimPort> RehaStim<P> {
     /// New pulse parameters from the next stimulation period on. Refused (and Stop sent) unless
     /// it matches the Init in force and that Init's timing allows its pulse groups.
     pub fn update(&mut self, update: &Update) -> Result<(), StimulatorError> {
+        self.refuse_after_watchdog(Ident::Update)?;
         let problem = match &self.active {
             None => Some("no Channel List Mode Init in force".to_owned()),
             Some(init) if init.channels() != update.channels() => Some(format!(
@@ -246,7 +281,27 @@ impl<P: StimPort> RehaStim<P> {
             let command = Ident::Update;
             return Err(StimulatorError::NotSent { command, why, stop });
         }
-        self.send(&Command::Update(update.clone()))
+        self.send(&Command::Update(update.clone()))?;
+        if let Some(w) = &self.watchdog {
+            w.step_completed(update.stimulates());
+        }
+        Ok(())
+    }
+
+    /// After the watchdog's Stop nothing but Stop may follow: the session that drives this
+    /// driver was too late, and is over.
+    fn refuse_after_watchdog(&mut self, command: Ident) -> Result<(), StimulatorError> {
+        match self.watchdog_tripped() {
+            None => Ok(()),
+            Some(trip) => {
+                let stop = self.attempt_stop();
+                Err(StimulatorError::NotSent {
+                    command,
+                    why: trip.to_string(),
+                    stop,
+                })
+            }
+        }
     }
 
     /// Ends channel list mode: all outputs off. A failed Stop is retried once.
@@ -275,8 +330,7 @@ impl<P: StimPort> RehaStim<P> {
         match self.exchange(cmd, false) {
             Ok(()) => {
                 if command == Ident::Stop {
-                    self.active = None;
-                    self.stopped = true;
+                    self.stopped_ok();
                 }
                 Ok(())
             }
@@ -298,12 +352,23 @@ impl<P: StimPort> RehaStim<P> {
         }
     }
 
-    /// The Stop after a failure: once, tolerating a late ack of the failed command.
+    /// An acknowledged Stop: every output is off.
+    fn stopped_ok(&mut self) {
+        self.active = None;
+        self.stopped = true;
+        if let Some(w) = &self.watchdog {
+            w.outputs_off();
+        }
+    }
+
+    /// The Stop after a failure: once, tolerating a late ack of the failed command, and ahead
+    /// of whatever output is still queued.
     fn attempt_stop(&mut self) -> StopOutcome {
         self.active = None;
+        let _ = self.port.discard_output();
         match self.exchange(&Command::Stop, true) {
             Ok(()) => {
-                self.stopped = true;
+                self.stopped_ok();
                 StopOutcome::Acknowledged
             }
             Err(Failure::Link(e)) => StopOutcome::Unconfirmed(e.to_string()),

@@ -9,6 +9,10 @@
 //! Defence in depth: the safety gate decides every pulse, and the rig still refuses (with a
 //! Stop) any pulse that is not one of the channel's first `max_level` table levels within the
 //! profile's current and pulse-width limits.
+//!
+//! Samples carry what the gate needs to trust them: the sensor's CALIBRATED and fault flags,
+//! since when the angle has been bit-identical (a frozen sensor repeats its last value), and
+//! since when every sample has been flagged degraded.
 
 use crate::hw::rehastim::{RehaStim, StimPort};
 use crate::hw::sciencemode::{
@@ -18,7 +22,9 @@ use crate::hw::sciencemode::{
 use crate::hw::sensor_port::SensorPort;
 use crate::model::arm::MuscleGroup;
 use crate::profile::{Intensity, Profile};
+use crate::safety::EmergencyStop;
 use crate::session::rig::{ElbowSample, Rig, RigFault};
+use std::time::Instant;
 
 /// Why a profile cannot drive the stimulator.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -40,6 +46,8 @@ pub struct HardwareRig<P: StimPort> {
     init: ChannelListInit,
     stim: RehaStim<P>,
     sensor: SensorPort,
+    /// Since when every sample seen was flagged degraded.
+    degraded_since: Option<Instant>,
 }
 
 impl<P: StimPort> HardwareRig<P> {
@@ -88,6 +96,7 @@ impl<P: StimPort> HardwareRig<P> {
             init,
             stim,
             sensor,
+            degraded_since: None,
         })
     }
 
@@ -156,12 +165,23 @@ impl<P: StimPort> Rig for HardwareRig<P> {
     }
 
     fn sample(&mut self) -> Option<ElbowSample> {
-        let (s, received) = self.sensor.snapshot().newest?;
+        let snapshot = self.sensor.snapshot();
+        let (s, received) = snapshot.newest?;
+        // Judged on the samples this rig takes (one per step): a non-degraded sample between
+        // two steps is not seen, which errs on the side of stopping.
+        self.degraded_since = if s.flags.degraded() {
+            Some(self.degraded_since.unwrap_or(received))
+        } else {
+            None
+        };
         Some(ElbowSample {
             angle_deg: s.angle_rad.to_degrees(),
             velocity_deg_s: s.velocity_rad_s.to_degrees(),
             received,
-            degraded: s.flags.degraded(),
+            unchanged_since: snapshot.unchanged_since.unwrap_or(received),
+            degraded_since: self.degraded_since,
+            calibrated: s.flags.calibrated(),
+            fault: s.flags.fault(),
         })
     }
 
@@ -193,6 +213,10 @@ impl<P: StimPort> Rig for HardwareRig<P> {
         self.stim
             .stop()
             .map_err(|e| RigFault::Stimulator(e.to_string()))
+    }
+
+    fn watch_emergency_stop(&mut self, estop: &EmergencyStop) {
+        self.stim.watch_emergency_stop(estop);
     }
 }
 

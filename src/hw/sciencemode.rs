@@ -356,6 +356,12 @@ impl Update {
     pub fn channels(&self) -> ChannelSet {
         self.entries.iter().map(|&(ch, _)| ch).collect()
     }
+    /// Whether any output gets a pulse (nonzero current and pulse width).
+    pub fn stimulates(&self) -> bool {
+        self.entries
+            .iter()
+            .any(|(_, u)| u.current.milliamps() > 0 && u.pulse_width.micros() > 0)
+    }
     /// Largest pulse group in the update, for [`ChannelListInit::check_timing`].
     pub fn largest_group(&self) -> PulseMode {
         self.entries

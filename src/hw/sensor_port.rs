@@ -30,6 +30,9 @@ pub struct SensorSnapshot {
     /// The newest valid sample and when its last byte was read.
     pub newest: Option<(ImuSample, Instant)>,
     pub stats: ParserStats,
+    /// Arrival of the first sample of the run of samples whose angle is identical to the
+    /// newest's (a frozen sensor repeats its last value).
+    pub unchanged_since: Option<Instant>,
 }
 
 /// How the sensor looks from the host at one instant.
@@ -143,8 +146,14 @@ fn read_loop<R: Read>(mut reader: R, shared: &Mutex<Shared>, stop: &AtomicBool) 
                 let samples = parser.push(&buf[..n]);
                 let now = Instant::now();
                 let mut s = lock(shared);
-                if let Some(&last) = samples.last() {
-                    s.snapshot.newest = Some((last, now));
+                for &sample in &samples {
+                    let same = s.snapshot.newest.is_some_and(|(previous, _)| {
+                        previous.angle_rad.to_bits() == sample.angle_rad.to_bits()
+                    });
+                    if !same {
+                        s.snapshot.unchanged_since = Some(now);
+                    }
+                    s.snapshot.newest = Some((sample, now));
                 }
                 s.snapshot.stats = parser.stats();
             }

@@ -1,4 +1,5 @@
-//! Stop on every way out of the process: panic, SIGINT/SIGTERM, `std::process::exit`.
+//! Stop on every way out of the process: panic, SIGINT/SIGTERM/SIGHUP/SIGQUIT, a closed pipe,
+//! `std::process::exit`.
 //!
 //! The RehaStim 1 has no watchdog: in channel list mode it keeps stimulating with the last
 //! Update until told to stop. The normal ways out (session end, error, e-stop, window closed)
@@ -6,22 +7,29 @@
 //! rest with two process-wide registries: the open stimulator ports (raw descriptors, added by
 //! [`crate::hw::rehastim::RehaStim::open`]) and the safety gates' emergency stops.
 //!
-//! - **Signals.** [`install`] starts a thread that waits for SIGINT/SIGTERM through
+//! - **Signals.** [`install`] starts a thread that waits for SIGINT, SIGTERM, SIGHUP (the
+//!   terminal closed, a remote login dropped, a logout) and SIGQUIT through
 //!   `signal-hook`'s self-pipe: the handler itself only writes to that pipe, so nothing here runs
 //!   in signal context. On the first signal the thread presses every registered emergency stop;
 //!   the session loop sees it within one step and sends Stop through the driver, which is
 //!   acknowledged and recorded, and the program ends its session and exits. If it is still
 //!   running after the grace period (a stuck loop, or a program that does not exit), the thread
 //!   writes the 1-byte Stop 0xC0 to every port still open and exits with 128 + signal. A second
-//!   signal does that at once.
+//!   signal does that at once. The program itself exits with 128 + signal too
+//!   ([`exit_code`]).
+//! - **SIGPIPE** is ignored once installed: a closed pipe on stdout (`stimloop session | head`)
+//!   must not kill a process that is stimulating; writes fail instead, and the program keeps
+//!   running and ends its session normally.
 //! - **Panics.** The panic hook (chained before the previous one) presses every emergency stop
 //!   and writes 0xC0 to every open port, whichever thread panicked. A panic in the thread that
 //!   owns the driver also unwinds into the driver's Drop, which sends an acknowledged Stop.
 //! - **`exit`.** An `atexit` handler writes 0xC0 to every port still open, since `exit` runs no
 //!   destructors.
 //!
-//! The raw write waits at most 20 ms for the port to accept a byte (flow control may hold it
-//! off) and never panics. A tty's `write` holds the kernel's per-tty write lock, so a 0xC0
+//! The raw write first discards output the port has not sent yet (under RTS/CTS flow control
+//! stale Updates may be queued ahead of it), then waits at most 20 ms for the port to accept
+//! the byte, and never panics. The stimulation watchdog ([`crate::hw::watchdog`]) writes its
+//! Stop the same way. A tty's `write` holds the kernel's per-tty write lock, so a 0xC0
 //! written concurrently with the driver's frame lands before or after that frame, not inside
 //! it; and 0xC0 is a start byte, so the device resynchronises on it in any case. A port stays
 //! registered until just before its descriptor is closed, so the descriptor cannot be reused
@@ -32,7 +40,7 @@ use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
 use std::sync::{Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::time::Duration;
 
-use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
 use signal_hook::iterator::Signals;
 
 use crate::safety::EmergencyStop;
@@ -51,7 +59,7 @@ static INSTALL: OnceLock<Result<(), ShutdownError>> = OnceLock::new();
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ShutdownError {
-    #[error("cannot watch SIGINT/SIGTERM: {0}")]
+    #[error("cannot watch SIGINT/SIGTERM/SIGHUP/SIGQUIT: {0}")]
     Signals(String),
     #[error("cannot register the exit handler")]
     Exit,
@@ -97,12 +105,29 @@ pub fn open_ports() -> usize {
     lock(&PORTS).len()
 }
 
-/// The signal (SIGINT 2, SIGTERM 15) that asked the process to end, if one did.
+/// The signal (SIGHUP 1, SIGINT 2, SIGQUIT 3, SIGTERM 15) that asked the process to end, if one
+/// did.
 pub fn termination_signal() -> Option<i32> {
     match SIGNALLED.load(Ordering::SeqCst) {
         0 => None,
         sig => Some(sig),
     }
+}
+
+/// The signal's name, for messages and recordings.
+pub fn signal_name(sig: i32) -> String {
+    match sig {
+        SIGHUP => "SIGHUP".into(),
+        SIGINT => "SIGINT".into(),
+        SIGQUIT => "SIGQUIT".into(),
+        SIGTERM => "SIGTERM".into(),
+        other => format!("signal {other}"),
+    }
+}
+
+/// The exit code of a process ended by a signal: 128 + its number, as shells report it.
+pub fn exit_code(sig: i32) -> u8 {
+    u8::try_from(128 + sig).unwrap_or(u8::MAX)
 }
 
 /// Installs the panic hook, the `atexit` handler and the signal thread, once per process (later
@@ -115,8 +140,12 @@ pub fn install(grace: Duration) -> Result<(), ShutdownError> {
 }
 
 fn install_once(grace: Duration) -> Result<(), ShutdownError> {
-    let mut signals =
-        Signals::new([SIGINT, SIGTERM]).map_err(|e| ShutdownError::Signals(e.to_string()))?;
+    let mut signals = Signals::new([SIGINT, SIGTERM, SIGHUP, SIGQUIT])
+        .map_err(|e| ShutdownError::Signals(e.to_string()))?;
+    // SAFETY: setting a signal's disposition to ignore; no handler runs.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_IGN);
+    }
     let previous = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         press_emergency_stops();
@@ -149,7 +178,7 @@ fn install_once(grace: Duration) -> Result<(), ShutdownError> {
 
 /// Exits with 128 + `sig`; the `atexit` handler writes the Stop.
 fn force_exit(sig: i32) -> ! {
-    std::process::exit(128 + sig)
+    std::process::exit(i32::from(exit_code(sig)))
 }
 
 extern "C" fn on_exit() {
@@ -168,11 +197,14 @@ pub fn write_stop_to_open_ports() -> usize {
     let Some(ports) = try_lock_briefly(&PORTS) else {
         return 0;
     };
-    ports.iter().filter(|&&(_, fd)| write_stop_byte(fd)).count()
+    ports.iter().filter(|&&(_, fd)| write_stop(fd)).count()
 }
 
-/// One byte, if the port accepts it within 20 ms.
-fn write_stop_byte(fd: RawFd) -> bool {
+/// Discards the port's unsent output, then writes Stop (one byte) if the port accepts it within
+/// 20 ms. `fd` must be open.
+pub(crate) fn write_stop(fd: RawFd) -> bool {
+    // SAFETY: tcflush on an open descriptor; on a non-tty it fails harmlessly.
+    unsafe { libc::tcflush(fd, libc::TCOFLUSH) };
     let mut pfd = libc::pollfd {
         fd,
         events: libc::POLLOUT,

@@ -4,13 +4,13 @@
 //! watched. The clinician marks the first level with a visible contraction and the highest level
 //! the patient tolerates, and the table is re-spaced between the two.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::Receiver;
 
 use crate::limb::CONTROL_PERIOD_S;
 use crate::profile::{Intensity, LEVELS, Profile};
-use crate::safety::{EmergencyStop, SafetyGate, SensorReading, StopReason};
+use crate::safety::{EmergencyStop, SafetyGate, StopReason};
 
 use super::clock::{Pace, Ticker, Wake};
 use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
@@ -129,10 +129,7 @@ fn stimulate(
             rig.idle(CONTROL_PERIOD_S);
             continue;
         }
-        let reading = sample.map(|s| SensorReading {
-            angle_deg: s.angle_deg,
-            age_ms: s.received.elapsed().as_millis() as u64,
-        });
+        let reading = sample.map(|s| s.reading(Instant::now()));
         let decision = gate.step(&outputs, reading, CONTROL_PERIOD_S);
         if decision.stopped {
             rig.stop()?;
@@ -170,7 +167,8 @@ impl BurstHandle {
             .name("calibration".into())
             .spawn(move || {
                 let _signals = registration;
-                let outcome = rig.open(&profile).and_then(|rig| {
+                let outcome = rig.open(&profile).and_then(|mut rig| {
+                    rig.watch_emergency_stop(&gate.emergency_stop());
                     let mut rig = StopOnDrop(rig);
                     burst(rig.0.as_mut(), &mut gate, channel, level, Pace::RealTime)
                         .map_err(|e| e.to_string())

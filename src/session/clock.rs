@@ -1,6 +1,11 @@
 //! The session's clock: absolute 100 ms deadlines in real time (no drift: each deadline is
 //! `start + k * period`, never `last + period`), or no waiting at all in simulated time.
 //! Waiting wakes early for a command from the clinician and for the emergency stop.
+//!
+//! When the loop comes back a whole period or more after a deadline (a slow step), the deadlines
+//! missed are skipped and counted, never caught up, and the clock starts again: the next tick is
+//! one period after that moment. Steps therefore never run back to back after a slow one, and
+//! the rise limit holds per period of wall time.
 
 use std::time::{Duration, Instant};
 
@@ -20,9 +25,11 @@ pub enum Pace {
 /// What ended a wait.
 #[derive(Debug)]
 pub enum Wake<C> {
-    /// The next step is due; it started this late, us.
+    /// The next step is due; it started this late after its deadline, us, and this many
+    /// deadlines before it were missed (skipped, not caught up) because a step overran.
     Tick {
         jitter_us: u64,
+        missed: u32,
     },
     Command(C),
     EmergencyStop,
@@ -52,7 +59,19 @@ impl Ticker {
     /// Waits for the next deadline, a command or the emergency stop. The first tick is due at
     /// once.
     pub fn wait<C>(&mut self, commands: &Receiver<C>, estop: &EmergencyStop) -> Wake<C> {
-        let deadline = self.start + self.period * self.ticks;
+        let mut deadline = self.start + self.period * self.ticks;
+        let mut missed = 0u32;
+        if self.pace == Pace::RealTime {
+            let late = Instant::now().saturating_duration_since(deadline);
+            if late >= self.period {
+                // The last step overran by a whole period or more: skip what was missed and
+                // start again from now, one full period after that step ended.
+                missed = 1 + (late.as_nanos() / self.period.as_nanos().max(1)) as u32;
+                self.start = Instant::now() + self.period;
+                self.ticks = 0;
+                deadline = self.start;
+            }
+        }
         loop {
             if estop.is_pressed() {
                 return Wake::EmergencyStop;
@@ -67,7 +86,7 @@ impl Ticker {
                     Pace::RealTime => now.duration_since(deadline).as_micros() as u64,
                     Pace::AsFastAsPossible => 0,
                 };
-                return Wake::Tick { jitter_us };
+                return Wake::Tick { jitter_us, missed };
             }
             match commands.recv_timeout((deadline - now).min(ESTOP_POLL)) {
                 Ok(c) => return Wake::Command(c),
@@ -107,6 +126,42 @@ mod tests {
         assert!(
             (0.207..0.230).contains(&elapsed),
             "10 periods took {elapsed} s"
+        );
+    }
+
+    #[test]
+    fn missed_deadlines_are_skipped_and_counted_never_caught_up() {
+        let (_tx, rx) = crossbeam_channel::unbounded::<()>();
+        let estop = EmergencyStop::new();
+        let mut ticker = Ticker::new(Pace::RealTime, 0.05);
+        assert!(matches!(
+            ticker.wait(&rx, &estop),
+            Wake::Tick { missed: 0, .. }
+        ));
+        // A step that takes 3.4 periods: deadlines 1, 2 and 3 (50, 100, 150 ms) have passed
+        // when it returns at 170 ms.
+        std::thread::sleep(Duration::from_millis(170));
+        let t0 = Instant::now();
+        let Wake::Tick { missed, jitter_us } = ticker.wait(&rx, &estop) else {
+            panic!("no tick")
+        };
+        assert_eq!(missed, 3, "deadlines 1, 2 and 3 skipped");
+        assert!(jitter_us < 20_000, "{jitter_us} us");
+        // Not at once: a full period after the slow step ended.
+        let waited = t0.elapsed();
+        assert!(
+            waited >= Duration::from_millis(50) && waited < Duration::from_millis(80),
+            "{waited:?}"
+        );
+        // And on the new grid from then on, nothing missed.
+        assert!(matches!(
+            ticker.wait(&rx, &estop),
+            Wake::Tick { missed: 0, .. }
+        ));
+        let waited = t0.elapsed();
+        assert!(
+            waited >= Duration::from_millis(100) && waited < Duration::from_millis(130),
+            "{waited:?}"
         );
     }
 

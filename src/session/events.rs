@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::arm::{MuscleGroup, Plant};
 use crate::profile::{Intensity, Profile};
-use crate::safety::SafetyEvent;
+use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
 
 /// How a session was started: written once, at its start.
@@ -73,6 +73,38 @@ pub enum EndReason {
     Fault(String),
 }
 
+impl std::fmt::Display for EndReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EndReason::Completed => write!(f, "completed"),
+            EndReason::StoppedByUser => write!(f, "stopped by the clinician"),
+            EndReason::Safety(why) => write!(f, "stopped by the safety gate: {why}"),
+            EndReason::Fault(why) => write!(f, "fault: {why}"),
+        }
+    }
+}
+
+/// Whether the stimulator confirmed the Stop that ended the session.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FinalStop {
+    /// Acknowledged by the stimulator (or nothing to stop: the simulated patient, or a session
+    /// that ended before it stimulated).
+    Confirmed,
+    /// Sent but never acknowledged: the stimulator may still be stimulating. The clinician must
+    /// press the stimulator's own stop button.
+    Unconfirmed(String),
+}
+
+impl FinalStop {
+    pub fn confirmed(&self) -> bool {
+        *self == FinalStop::Confirmed
+    }
+}
+
+/// What the clinician must do when the final Stop was not confirmed: one wording everywhere.
+pub const UNCONFIRMED_STOP_ADVICE: &str = "The stimulator did not confirm Stop: it may still be \
+     stimulating. Press the stimulator's own stop button now.";
+
 /// Step latency and jitter over a session, us (p50 and p99 over its control steps).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Timing {
@@ -83,6 +115,9 @@ pub struct Timing {
     pub jitter_p99_us: u64,
     pub sensor_age_p50_us: u64,
     pub sensor_age_p99_us: u64,
+    /// Control deadlines skipped because a step was late (never caught up).
+    #[serde(default)]
+    pub missed_ticks: u64,
 }
 
 /// A learner round between two episodes (online fine-tuning).
@@ -113,6 +148,8 @@ pub enum SessionEvent {
         time_s: f64,
         episode: usize,
         metrics: Metrics,
+        /// How often limits applied as designed lowered a level in this episode.
+        limits: LimitCounts,
     },
     RestStarted {
         time_s: f64,
@@ -133,5 +170,7 @@ pub enum SessionEvent {
         time_s: f64,
         reason: EndReason,
         timing: Timing,
+        /// What became of the final Stop; only an acknowledged one means stimulation is off.
+        stop: FinalStop,
     },
 }

@@ -32,9 +32,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing};
+use super::events::{
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
+};
 use crate::profile::Intensity;
-use crate::safety::SafetyEvent;
+use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
 
 /// Version of this layout. A reader refuses files with a newer one.
@@ -172,6 +174,7 @@ const SESSION_SCHEMA: &str = r#"{
     },
     "reason": {"enum": ["completed", "stopped_by_user", "safety", "fault"], "description": "ended: why"},
     "detail": {"type": ["string", "null"], "description": "ended: the safety stop or fault, as text"},
+    "stop_unconfirmed": {"type": ["string", "null"], "description": "ended: why the stimulator did not acknowledge the final Stop (it may have kept stimulating); null when it did"},
     "timing": {
       "type": "object",
       "description": "ended: p50/p99 over the session's steps, us",
@@ -179,7 +182,8 @@ const SESSION_SCHEMA: &str = r#"{
         "steps": {"type": "integer"},
         "latency_p50_us": {"type": "integer"}, "latency_p99_us": {"type": "integer"},
         "jitter_p50_us": {"type": "integer"}, "jitter_p99_us": {"type": "integer"},
-        "sensor_age_p50_us": {"type": "integer"}, "sensor_age_p99_us": {"type": "integer"}
+        "sensor_age_p50_us": {"type": "integer"}, "sensor_age_p99_us": {"type": "integer"},
+        "missed_ticks": {"type": "integer", "description": "control deadlines skipped because a step was late"}
       }
     }
   }
@@ -260,7 +264,7 @@ const CONTROLLER_SCHEMA: &str = r#"{
 const SAFETY_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "stimloop.Safety",
-  "description": "Something the safety gate did: a level lowered (limited) or stimulation stopped (stopped, latched until re-armed).",
+  "description": "Stimulation stopped (stopped, latched until re-armed), with its reason. Files written before limits were counted per episode also hold levels lowered by a limit (limited).",
   "type": "object",
   "required": ["time_s", "kind", "text", "event"],
   "properties": {
@@ -299,6 +303,14 @@ const EPISODE_SCHEMA: &str = r#"{
         "overshoot_max_deg": {"type": ["number", "null"]},
         "mean_stimulation": {"type": ["number", "null"]},
         "mean_stimulation_change": {"type": ["number", "null"]}
+      }
+    },
+    "limits": {
+      "type": "object",
+      "description": "ended: channel-steps whose level a limit lowered as designed (the ramp, the max_level cap)",
+      "properties": {
+        "rise": {"type": "integer"},
+        "max_level": {"type": "integer"}
       }
     }
   }
@@ -390,6 +402,9 @@ pub enum SessionMsg {
         /// Step latency, jitter and sensor age over the session (absent in older files).
         #[serde(default)]
         timing: Timing,
+        /// Why the final Stop was not acknowledged; None when it was (absent in older files).
+        #[serde(default)]
+        stop_unconfirmed: Option<String>,
     },
 }
 
@@ -558,6 +573,9 @@ pub enum EpisodeMsg {
         time_s: f64,
         episode: usize,
         metrics: MetricsMsg,
+        /// Absent in older files (which logged each limit as a safety event instead).
+        #[serde(default)]
+        limits: LimitCounts,
     },
     Rest {
         time_s: f64,
@@ -624,6 +642,7 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
             time_s,
             reason,
             timing,
+            stop,
         } => {
             let (reason, detail) = match reason {
                 EndReason::Completed => (EndKind::Completed, None),
@@ -638,6 +657,10 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
                     reason,
                     detail,
                     timing: *timing,
+                    stop_unconfirmed: match stop {
+                        FinalStop::Confirmed => None,
+                        FinalStop::Unconfirmed(why) => Some(why.clone()),
+                    },
                 }),
             )
         }
@@ -652,12 +675,14 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
             time_s,
             episode,
             metrics,
+            limits,
         } => one(
             Topic::Episode,
             serde_json::to_vec(&EpisodeMsg::Ended {
                 time_s: *time_s,
                 episode: *episode,
                 metrics: (*metrics).into(),
+                limits: *limits,
             }),
         ),
         SessionEvent::RestStarted { time_s, seconds } => one(
@@ -680,24 +705,11 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
             }),
         ),
         SessionEvent::Safety { time_s, event } => {
-            let (kind, text) = match event {
-                SafetyEvent::Limited {
-                    channel,
-                    requested,
-                    sent,
-                    why,
-                } => (
-                    SafetyKind::Limited,
-                    format!(
-                        "channel {}: level {requested} lowered to {sent}: {why}",
-                        channel + 1
-                    ),
-                ),
-                SafetyEvent::Stopped(reason) => (
-                    SafetyKind::Stopped,
-                    format!("stimulation stopped: {reason}"),
-                ),
+            let kind = match event {
+                SafetyEvent::Limited { .. } => SafetyKind::Limited,
+                SafetyEvent::Stopped(_) => SafetyKind::Stopped,
             };
+            let text = event.to_string();
             one(
                 Topic::Safety,
                 serde_json::to_vec(&SafetyMsg {
@@ -810,9 +822,11 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
                 reason,
                 detail,
                 timing,
+                stop_unconfirmed,
             } => SessionEvent::Ended {
                 time_s,
                 timing,
+                stop: stop_unconfirmed.map_or(FinalStop::Confirmed, FinalStop::Unconfirmed),
                 reason: match reason {
                     EndKind::Completed => EndReason::Completed,
                     EndKind::StoppedByUser => EndReason::StoppedByUser,
@@ -829,10 +843,12 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
                 time_s,
                 episode,
                 metrics,
+                limits,
             } => SessionEvent::EpisodeEnded {
                 time_s,
                 episode,
                 metrics: metrics.into(),
+                limits,
             },
             EpisodeMsg::Rest { time_s, seconds } => SessionEvent::RestStarted { time_s, seconds },
         },

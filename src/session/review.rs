@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use mcap::records::{self, MessageHeader, Metadata, Record, op};
 use serde::Serialize;
 
-use super::events::{EndReason, SessionEvent, SessionInfo, StepSample};
+use super::events::{EndReason, FinalStop, SessionEvent, SessionInfo, StepSample};
 use super::format::{self, FORMAT_VERSION, StepAssembler, Topic};
 use super::recorder::Attachment;
-use crate::safety::SafetyEvent;
+use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
 
 /// The MCAP magic; byte 5 is the format's major version.
@@ -177,6 +177,25 @@ impl Recording {
             SessionEvent::Ended { time_s, reason, .. } => Some((*time_s, reason)),
             _ => None,
         })
+    }
+
+    /// What became of the final Stop, if the recording got to the end.
+    pub fn final_stop(&self) -> Option<&FinalStop> {
+        self.events.iter().rev().find_map(|e| match e {
+            SessionEvent::Ended { stop, .. } => Some(stop),
+            _ => None,
+        })
+    }
+
+    /// Limits applied as designed over every episode that ended.
+    pub fn limits(&self) -> LimitCounts {
+        let mut total = LimitCounts::default();
+        for e in &self.events {
+            if let SessionEvent::EpisodeEnded { limits, .. } = e {
+                total.add(*limits);
+            }
+        }
+        total
     }
 
     /// Session time of the last event, s.

@@ -8,16 +8,53 @@ use std::time::{Duration, Instant};
 
 use crate::model::arm::MuscleGroup;
 use crate::profile::Intensity;
+use crate::safety::{EmergencyStop, SensorReading};
 
-/// The newest elbow reading a rig has.
+/// The newest elbow reading a rig has, with what the safety gate needs to trust it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ElbowSample {
     pub angle_deg: f64,
     pub velocity_deg_s: f64,
     /// When it arrived (hardware) or was computed (simulation).
     pub received: Instant,
-    /// The sensor's own flags say its estimate is degraded (saturated gyro, disturbed accel).
-    pub degraded: bool,
+    /// Since when the angle has been bit-identical: the arrival of the first sample of the run
+    /// of identical angles that ends with this one (`received` when it just changed).
+    pub unchanged_since: Instant,
+    /// Since when every sample has been flagged degraded (saturated gyro, disturbed
+    /// accelerometer); None when this one is not.
+    pub degraded_since: Option<Instant>,
+    /// The sensor reports CALIBRATED (its zero was set).
+    pub calibrated: bool,
+    /// The sensor flags a fault of its own (I2C failure, NaN).
+    pub fault: bool,
+}
+
+impl ElbowSample {
+    /// A healthy, calibrated sample that arrived at `received` (the simulated patient's).
+    pub fn healthy(angle_deg: f64, velocity_deg_s: f64, received: Instant) -> Self {
+        Self {
+            angle_deg,
+            velocity_deg_s,
+            received,
+            unchanged_since: received,
+            degraded_since: None,
+            calibrated: true,
+            fault: false,
+        }
+    }
+
+    /// The reading the safety gate judges, as seen at `now`.
+    pub fn reading(&self, now: Instant) -> SensorReading {
+        let ms = |since: Instant| now.saturating_duration_since(since).as_millis() as u64;
+        SensorReading {
+            angle_deg: self.angle_deg,
+            age_ms: ms(self.received),
+            unchanged_ms: ms(self.unchanged_since),
+            degraded_ms: self.degraded_since.map_or(0, ms),
+            calibrated: self.calibrated,
+            fault: self.fault,
+        }
+    }
 }
 
 /// Why a rig could not do what it was asked.
@@ -58,6 +95,11 @@ pub trait Rig: Send {
     fn true_fatigue(&self) -> Option<Vec<f64>> {
         None
     }
+
+    /// Hands the rig the emergency stop of whoever drives it: a rig on a wire gives it to its
+    /// stimulation watchdog, which writes Stop when it is pressed even if the driving thread is
+    /// stuck. Nothing to do where nothing is on a wire.
+    fn watch_emergency_stop(&mut self, _estop: &EmergencyStop) {}
 }
 
 /// Holds a rig; dropping it (on any way out, unwinding included) stops stimulation.

@@ -6,6 +6,14 @@
 //! episode just recorded, on its own thread, while the loop keeps watching the clock and the
 //! clinician's commands. Every way out of the loop (end, stop, e-stop, fault, panic) stops the
 //! rig: the rig sits in a guard whose drop sends Stop.
+//!
+//! The gate's state follows what was delivered: every Stop the loop sends (pause, end of an
+//! episode) and every period with stimulation off (rests, pauses) tells the gate, so the first
+//! pulse after it ramps from 0 and the continuous-stimulation timer restarts. A late step is
+//! skipped, not caught up (see [`Ticker`]); the gate is told the real time since the last step.
+//! A rig on a wire watches the session's emergency stop with its own watchdog thread, so the
+//! button reaches the stimulator even while this thread is stuck, and a session handle dropped
+//! (the window closed) waits at most [`HANDLE_DROP_WAIT`] for this thread.
 
 use std::path::PathBuf;
 use std::thread::JoinHandle;
@@ -19,7 +27,7 @@ use crate::limb::{CONTROL_PERIOD_S, Observation};
 use crate::model::arm::{MuscleGroup, Plant};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
-use crate::safety::{EmergencyStop, SafetyGate, SensorReading, StopReason};
+use crate::safety::{EmergencyStop, LimitCounts, SafetyGate, StopReason};
 use crate::task::builtin::TaskName;
 use crate::task::episode::{EpisodeLog, StepRecord};
 use crate::task::metrics::Metrics;
@@ -27,7 +35,9 @@ use crate::task::trajectory::Trajectory;
 
 use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
-use super::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing};
+use super::events::{
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
+};
 use super::recorder::{Attachment, RecordError, RecordSummary, Recorder};
 use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
 use super::simulated::SimulatedRig;
@@ -35,6 +45,10 @@ use super::timing::TimingStats;
 
 /// How long a session waits for the sensor's first sample before it gives up.
 const SENSOR_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Longest a dropped [`SessionHandle`] waits for its session to end (the window closes within
+/// 2 s whatever the session thread does; the watchdog has put Stop on the wire meanwhile).
+pub const HANDLE_DROP_WAIT: std::time::Duration = std::time::Duration::from_millis(1500);
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControllerChoice {
@@ -195,20 +209,29 @@ impl SessionHandle {
             TaskChoice::Builtin(_) => None,
             TaskChoice::Trajectory(path) => Some(Trajectory::load_csv(path)?),
         };
+        let gate = SafetyGate::new(config.profile.clone());
+        let estop = gate.emergency_stop();
         // Rigs already at hand are checked here; ports are opened on the session thread.
         let rig = match rig {
             RigChoice::Hardware { .. } => Err(rig),
-            other => Ok(other.open(&config.profile).map_err(SessionError::Profile)?),
+            other => {
+                let mut rig = other.open(&config.profile).map_err(SessionError::Profile)?;
+                rig.watch_emergency_stop(&estop);
+                Ok(rig)
+            }
         };
-        let gate = SafetyGate::new(config.profile.clone());
-        let estop = gate.emergency_stop();
+        let thread_estop = estop.clone();
         let (event_tx, events) = crossbeam_channel::unbounded();
         let (commands, command_rx) = crossbeam_channel::unbounded();
         let publisher = Publisher::new(event_tx, Box::new(wake));
         let thread = std::thread::Builder::new()
             .name("session".into())
             .spawn(move || {
-                let rig = match rig.or_else(|ports| ports.open(&config.profile)) {
+                let rig = match rig.or_else(|ports| {
+                    let mut rig = ports.open(&config.profile)?;
+                    rig.watch_emergency_stop(&thread_estop);
+                    Ok::<_, String>(rig)
+                }) {
                     Ok(rig) => rig,
                     Err(why) => {
                         // Nothing was stimulated: the session ends before it starts.
@@ -216,6 +239,7 @@ impl SessionHandle {
                             time_s: 0.0,
                             reason: EndReason::Fault(why.clone()),
                             timing: Timing::default(),
+                            stop: FinalStop::Confirmed,
                         });
                         return Err(SessionError::Rig(why));
                     }
@@ -290,11 +314,24 @@ impl SessionHandle {
 }
 
 impl Drop for SessionHandle {
-    /// A handle dropped (window closed, caller gone) stops its session.
+    /// A handle dropped (window closed, caller gone) stops its session, waiting at most
+    /// [`HANDLE_DROP_WAIT`]. A session thread stuck longer gets the emergency stop, which the
+    /// rig's watchdog puts on the wire without it, and is left behind (the process's exit
+    /// writes Stop to every open port once more).
     fn drop(&mut self) {
-        if self.thread.is_some() {
-            self.stop();
-            let _ = self.wait();
+        let Some(thread) = self.thread.take() else {
+            return;
+        };
+        self.stop();
+        let deadline = Instant::now() + HANDLE_DROP_WAIT;
+        while !thread.is_finished() && Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        if thread.is_finished() {
+            let _ = thread.join();
+        } else {
+            tracing::error!("the session thread did not end in time: emergency stop pressed");
+            self.press_emergency_stop();
         }
     }
 }
@@ -366,6 +403,7 @@ impl Session {
                     time_s: 0.0,
                     reason: EndReason::Fault(why.clone()),
                     timing: Timing::default(),
+                    stop: FinalStop::Confirmed,
                 });
                 return Err(SessionError::Recording(why));
             }
@@ -385,6 +423,10 @@ impl Session {
             self.publish_stop(StopReason::SessionEnded);
         }
         let stopped = self.rig.0.stop();
+        let stop = match &stopped {
+            Ok(()) => FinalStop::Confirmed,
+            Err(e) => FinalStop::Unconfirmed(e.to_string()),
+        };
         let reason = match (reason, stopped) {
             (EndReason::Completed | EndReason::StoppedByUser, Err(e)) => {
                 EndReason::Fault(format!("sending Stop at the end: {e}"))
@@ -396,6 +438,7 @@ impl Session {
             time_s: self.now_s(),
             reason: reason.clone(),
             timing,
+            stop,
         });
         // Closing the recorder's channel ends its file.
         self.out.sinks.truncate(1);
@@ -488,43 +531,75 @@ impl Session {
         episodes: &mut Vec<Metrics>,
     ) -> Result<EndReason, Interrupt> {
         for episode in 0..self.config.episodes {
-            if let Err(e) = self.await_sensor() {
-                return Err(self.fault(e));
-            }
+            self.await_sensor()?;
             if let Err(e) = self.rig.0.start() {
                 return Err(self.fault(e));
             }
+            // A new episode ramps from 0, whatever the last one ended on.
+            self.gate.delivered_off();
             ticker.restart();
-            let log = self.run_episode(episode, controller, ticker, timing)?;
+            let (log, limits) = self.run_episode(episode, controller, ticker, timing)?;
             let metrics = log.metrics();
             episodes.push(metrics);
             self.out.send(SessionEvent::EpisodeEnded {
                 time_s: self.now_s(),
                 episode,
                 metrics,
+                limits,
             });
             if episode + 1 < self.config.episodes {
-                if let Err(e) = self.rig.0.stop() {
-                    return Err(self.fault(e));
-                }
+                self.stop_stimulation()?;
                 self.rest(episode, &log, controller, ticker)?;
             }
         }
         Ok(EndReason::Completed)
     }
 
-    /// Waits for a fresh elbow sample before stimulating.
-    fn await_sensor(&mut self) -> Result<(), RigFault> {
+    /// Sends Stop (a pause, the end of an episode): the gate then ramps from 0 again.
+    fn stop_stimulation(&mut self) -> Result<(), Interrupt> {
+        self.gate.delivered_off();
+        self.rig.0.stop().map_err(|e| self.fault(e))
+    }
+
+    /// Waits for a fresh elbow sample before stimulating, and refuses to start on one the gate
+    /// would refuse (not calibrated, faulty, out of range): nothing is sent before that.
+    fn await_sensor(&mut self) -> Result<(), Interrupt> {
         let fresh = std::time::Duration::from_millis(u64::from(
             self.config.profile.limits.sensor_timeout_ms,
         ));
-        await_fresh_sample(self.rig.0.as_mut(), fresh, SENSOR_WAIT).map(|_| ())
+        let sample = await_fresh_sample(self.rig.0.as_mut(), fresh, SENSOR_WAIT)
+            .map_err(|e| self.fault(e))?;
+        match self
+            .gate
+            .sensor_problem(Some(sample.reading(Instant::now())))
+        {
+            None => Ok(()),
+            Some(reason) => {
+                self.publish_stop(reason.clone());
+                Err(Interrupt::End(EndReason::Safety(reason.to_string())))
+            }
+        }
     }
 
     fn fault(&mut self, fault: RigFault) -> Interrupt {
+        // The rig's watchdog writes Stop for a pressed emergency stop by itself, and the driver
+        // may meet that Stop's ack first: the stop is the clinician's, not a fault.
+        if self.gate.emergency_stop().is_pressed() {
+            let reason = self.emergency_reason();
+            self.publish_stop(reason.clone());
+            return Interrupt::End(EndReason::Safety(reason.to_string()));
+        }
         let why = fault.to_string();
         self.publish_stop(StopReason::Stimulator(why.clone()));
         Interrupt::End(EndReason::Fault(why))
+    }
+
+    /// Why the emergency stop is pressed: a signal asking the process to end, or the clinician.
+    fn emergency_reason(&self) -> StopReason {
+        match crate::hw::shutdown::termination_signal() {
+            Some(sig) => StopReason::Signal(crate::hw::shutdown::signal_name(sig)),
+            None => StopReason::EmergencyStop,
+        }
     }
 
     /// Handles a wake that is not a tick; returns the end it causes, if any.
@@ -532,8 +607,9 @@ impl Session {
         match wake {
             Wake::Tick { .. } | Wake::Command(SessionCommand::Wake) => None,
             Wake::EmergencyStop => {
-                self.publish_stop(StopReason::EmergencyStop);
-                Some(EndReason::Safety(StopReason::EmergencyStop.to_string()))
+                let reason = self.emergency_reason();
+                self.publish_stop(reason.clone());
+                Some(EndReason::Safety(reason.to_string()))
             }
             Wake::Command(SessionCommand::Stop) => Some(EndReason::StoppedByUser),
             Wake::Command(SessionCommand::Pause) => {
@@ -563,7 +639,7 @@ impl Session {
         controller: &mut SessionController,
         ticker: &mut Ticker,
         timing: &mut TimingStats,
-    ) -> Result<EpisodeLog, Interrupt> {
+    ) -> Result<(EpisodeLog, LimitCounts), Interrupt> {
         let trajectory = self.trajectory(episode);
         let steps = (self.config.episode_s / CONTROL_PERIOD_S).round() as usize;
         let channels = self.rig.0.channels().to_vec();
@@ -575,23 +651,27 @@ impl Session {
             initial_velocity_rad_s: first.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
             records: Vec::with_capacity(steps),
         };
+        let mut limits = LimitCounts::default();
         self.out.send(SessionEvent::EpisodeStarted {
             time_s: self.now_s(),
             episode,
         });
         let mut paused = false;
+        // When the last pulses were sent (None after stimulation was off).
+        let mut last_sent: Option<Instant> = None;
         let mut k = 0;
         while k < steps {
             let wake = ticker.wait(&self.commands, &self.gate.emergency_stop());
-            let jitter_us = match wake {
-                Wake::Tick { jitter_us } => jitter_us,
+            let (jitter_us, missed) = match wake {
+                Wake::Tick { jitter_us, missed } => (jitter_us, missed),
                 other => {
                     let was_paused = paused;
                     if let Some(end) = self.command(other, &mut paused) {
                         return Err(Interrupt::End(end));
                     }
                     if paused && !was_paused {
-                        self.rig.0.stop().map_err(|e| self.fault(e))?;
+                        self.stop_stimulation()?;
+                        last_sent = None;
                     } else if was_paused && !paused {
                         self.rig.0.start().map_err(|e| self.fault(e))?;
                         ticker.restart();
@@ -601,9 +681,11 @@ impl Session {
             };
             self.simulated_s += CONTROL_PERIOD_S;
             if paused {
+                self.gate.delivered_off();
                 self.rig.0.idle(CONTROL_PERIOD_S);
                 continue;
             }
+            timing.missed(missed);
             let taken = Instant::now();
             let sample = self.rig.0.sample();
             let t = k as f64 * CONTROL_PERIOD_S;
@@ -617,11 +699,16 @@ impl Session {
             let sensor_age_us = sample.map_or(u64::MAX, |s| {
                 taken.saturating_duration_since(s.received).as_micros() as u64
             });
-            let reading = sample.map(|s| SensorReading {
-                angle_deg: s.angle_deg,
-                age_ms: sensor_age_us / 1000,
-            });
-            let decision = self.gate.step(&action, reading, CONTROL_PERIOD_S);
+            // The gate's timers count the time since the last step was sent: longer after a
+            // late step (the stimulator kept the last pulses meanwhile).
+            let dt_s = match (self.config.pace, last_sent) {
+                (Pace::RealTime, Some(at)) => taken.duration_since(at).as_secs_f64(),
+                _ => CONTROL_PERIOD_S,
+            };
+            let decision = self
+                .gate
+                .step(&action, sample.map(|s| s.reading(taken)), dt_s);
+            limits.add(decision.limited);
             let time_s = self.now_s();
             for event in decision.events.iter().cloned() {
                 self.out.send(SessionEvent::Safety { time_s, event });
@@ -636,6 +723,7 @@ impl Session {
             if let Err(e) = self.rig.0.apply(&decision.intensities, CONTROL_PERIOD_S) {
                 return Err(self.fault(e));
             }
+            last_sent = Some(Instant::now());
             let latency_us = taken.elapsed().as_micros() as u64;
             timing.add(latency_us, jitter_us, sensor_age_us);
             let after = self.rig.0.sample();
@@ -675,7 +763,7 @@ impl Session {
             }));
             k += 1;
         }
-        Ok(log)
+        Ok((log, limits))
     }
 
     /// A rest: stimulation off for `rest_s`, the learner fine-tuning meanwhile.
@@ -711,10 +799,11 @@ impl Session {
             let mut k = 0;
             while k < steps && interrupted.is_none() {
                 match ticker.wait(&self.commands, &self.gate.emergency_stop()) {
-                    Wake::Tick { .. } => {
+                    Wake::Tick { missed, .. } => {
                         self.simulated_s += CONTROL_PERIOD_S;
+                        self.gate.delivered_off();
                         self.rig.0.idle(CONTROL_PERIOD_S);
-                        k += 1;
+                        k += 1 + missed as usize;
                     }
                     other => interrupted = self.command(other, &mut paused).map(Interrupt::End),
                 }

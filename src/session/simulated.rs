@@ -34,12 +34,11 @@ impl SimulatedRig {
 
     fn read(patient: &SimulatedPatient) -> ElbowSample {
         let o = patient.observe();
-        ElbowSample {
-            angle_deg: o.angle_rad.to_degrees(),
-            velocity_deg_s: o.velocity_rad_s.to_degrees(),
-            received: Instant::now(),
-            degraded: false,
-        }
+        ElbowSample::healthy(
+            o.angle_rad.to_degrees(),
+            o.velocity_rad_s.to_degrees(),
+            Instant::now(),
+        )
     }
 
     fn advance(&mut self, stimulation: &[f64], period_s: f64) -> Result<(), RigFault> {
@@ -62,10 +61,11 @@ impl Rig for SimulatedRig {
 
     /// The model is the sensor: its reading is always fresh, in simulated time too.
     fn sample(&mut self) -> Option<ElbowSample> {
-        Some(ElbowSample {
-            received: Instant::now(),
-            ..self.sample
-        })
+        Some(ElbowSample::healthy(
+            self.sample.angle_deg,
+            self.sample.velocity_deg_s,
+            Instant::now(),
+        ))
     }
 
     fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault> {

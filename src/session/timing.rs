@@ -1,4 +1,5 @@
-//! Step latency, jitter and sensor age over a session, summarised as p50 / p99.
+//! Step latency, jitter and sensor age over a session, summarised as p50 / p99, and the
+//! deadlines missed (skipped) because a step was late.
 
 use super::events::Timing;
 
@@ -7,6 +8,7 @@ pub struct TimingStats {
     latency_us: Vec<u64>,
     jitter_us: Vec<u64>,
     sensor_age_us: Vec<u64>,
+    missed_ticks: u64,
 }
 
 /// The `q` quantile (0..1) of `values`, nearest rank; 0 when empty.
@@ -21,6 +23,11 @@ fn quantile(values: &[u64], q: f64) -> u64 {
 }
 
 impl TimingStats {
+    /// Deadlines skipped before a step (see [`super::clock::Wake::Tick`]).
+    pub fn missed(&mut self, ticks: u32) {
+        self.missed_ticks += u64::from(ticks);
+    }
+
     pub fn add(&mut self, latency_us: u64, jitter_us: u64, sensor_age_us: u64) {
         self.latency_us.push(latency_us);
         self.jitter_us.push(jitter_us);
@@ -36,6 +43,7 @@ impl TimingStats {
             jitter_p99_us: quantile(&self.jitter_us, 0.99),
             sensor_age_p50_us: quantile(&self.sensor_age_us, 0.5),
             sensor_age_p99_us: quantile(&self.sensor_age_us, 0.99),
+            missed_ticks: self.missed_ticks,
         }
     }
 }

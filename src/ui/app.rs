@@ -266,6 +266,7 @@ impl StimLoopApp {
             }
         });
         self.patients.modal(ui, &mut self.commands);
+        self.hardware_limits_notice(ui.ctx());
         self.apply_all();
         if std::mem::take(&mut self.shared.defaults_changed)
             && let Some(p) = &self.shared.profile
@@ -288,6 +289,36 @@ impl StimLoopApp {
         if let Some(script) = &mut self.script {
             script.frame_time(started.elapsed().as_secs_f64() * 1e3);
         }
+    }
+}
+
+/// Said once, at the first hardware connection (README: what software cannot catch).
+pub const HARDWARE_LIMITS_NOTICE: &str = "StimLoop stops the stimulator on every fault it can see, \
+but not when the computer itself is gone: the program killed (SIGKILL, out of memory), a crash \
+inside a library, power loss, a frozen computer. The RehaStim 1 then keeps stimulating with its \
+last setting. Keep the stimulator's own stop button within reach for the whole session.";
+
+impl StimLoopApp {
+    /// A window (not modal: the emergency stop stays usable) until acknowledged, once.
+    fn hardware_limits_notice(&mut self, ctx: &egui::Context) {
+        let hardware = matches!(
+            self.shared.connection,
+            Some(connect::Connection::Hardware { .. })
+        );
+        if !hardware || self.shared.settings.hardware_limits_acknowledged {
+            return;
+        }
+        egui::Window::new("Before stimulating a person")
+            .anchor(egui::Align2::RIGHT_BOTTOM, [-12.0, -12.0])
+            .collapsible(false)
+            .resizable(false)
+            .default_width(380.0)
+            .show(ctx, |ui| {
+                ui.label(HARDWARE_LIMITS_NOTICE);
+                if ui.button("I understand").clicked() {
+                    self.shared.settings.hardware_limits_acknowledged = true;
+                }
+            });
     }
 }
 

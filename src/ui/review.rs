@@ -319,6 +319,16 @@ fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<
             if info.simulated { " · simulated" } else { "" }
         ));
     }
+    if let Some(why) = o.view.stop_unconfirmed() {
+        ui.colored_label(
+            ui.visuals().error_fg_color,
+            format!("This session's final Stop was never acknowledged by the stimulator ({why})."),
+        );
+    }
+    let limits = o.view.limits();
+    if limits.total() > 0 {
+        ui.label(format!("Limits applied as designed: {limits}"));
+    }
     metrics_table(ui, &o.view, slot);
     // Plots of both slots share one link group: zoom one, the others follow.
     session_plots(

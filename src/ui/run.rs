@@ -17,7 +17,7 @@ use super::widgets::{labelled, number_field, warn_text};
 use crate::model::patient::PatientParams;
 use crate::safety::EmergencyStop;
 use crate::session::clock::Pace;
-use crate::session::events::EndReason;
+use crate::session::events::{EndReason, UNCONFIRMED_STOP_ADVICE};
 use crate::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -336,12 +336,21 @@ fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
         Phase::Ended(EndReason::Fault(why)) => format!("ended by a fault: {why}"),
     };
     ui.label(RichText::new(text).strong());
-    let (stim, colour) = if view.stimulating() {
-        ("● stimulating", egui::Color32::from_rgb(220, 120, 0))
+    if let Some(why) = view.stop_unconfirmed() {
+        unconfirmed_stop_banner(ui, why);
     } else {
-        ("○ stimulation off", ui.visuals().text_color())
-    };
-    ui.colored_label(colour, stim);
+        let (stim, colour) = if view.stimulating() {
+            ("● stimulating", egui::Color32::from_rgb(220, 120, 0))
+        } else if view.final_stop.is_some() {
+            (
+                "○ stimulation off (Stop acknowledged)",
+                ui.visuals().text_color(),
+            )
+        } else {
+            ("○ stimulation off", ui.visuals().text_color())
+        };
+        ui.colored_label(colour, stim);
+    }
     if emergency {
         ui.colored_label(ui.visuals().error_fg_color, "emergency stop pressed");
     }
@@ -350,7 +359,31 @@ fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
     }
 }
 
+/// The final Stop was never acknowledged: nothing on screen may say "off".
+fn unconfirmed_stop_banner(ui: &mut Ui, why: &str) {
+    egui::Frame::new()
+        .fill(egui::Color32::from_rgb(200, 30, 30))
+        .inner_margin(8.0)
+        .show(ui, |ui| {
+            ui.label(
+                RichText::new(UNCONFIRMED_STOP_ADVICE)
+                    .color(egui::Color32::WHITE)
+                    .strong()
+                    .size(18.0),
+            );
+            ui.label(RichText::new(why).color(egui::Color32::WHITE));
+        });
+}
+
 fn safety_list(ui: &mut Ui, view: &SessionView) {
+    let limits = view.limits();
+    if limits.total() > 0 {
+        ui.label(format!("Limits applied as designed: {limits}"))
+            .on_hover_text(
+                "Levels the profile's rise limit or max_level lowered: the gate working as \
+                 designed, counted per episode.",
+            );
+    }
     if view.safety.is_empty() {
         return;
     }

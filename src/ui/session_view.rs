@@ -4,7 +4,10 @@
 //! Plain data, no egui: plots ask it for a decimated window of a series.
 
 use crate::model::arm::MuscleGroup;
-use crate::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, Timing};
+use crate::safety::{LimitCounts, SafetyEvent};
+use crate::session::events::{
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, Timing,
+};
 use crate::task::metrics::Metrics;
 
 /// Where the session is.
@@ -30,9 +33,11 @@ pub struct EpisodeSummary {
     pub episode: usize,
     pub ended_s: f64,
     pub metrics: Metrics,
+    /// Limits applied as designed in the episode (counted, not listed as safety events).
+    pub limits: LimitCounts,
 }
 
-/// One safety intervention, with its reason in words.
+/// One safety stop (or, in older recordings, a limited level), with its reason in words.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyNote {
     pub time_s: f64,
@@ -137,6 +142,8 @@ pub struct SessionView {
     pub steps: usize,
     /// Step latency and jitter, once the session ended.
     pub timing: Option<Timing>,
+    /// What became of the final Stop, once the session ended.
+    pub final_stop: Option<FinalStop>,
     before_pause: Option<Phase>,
 }
 
@@ -149,6 +156,21 @@ impl SessionView {
 
     pub fn channels(&self) -> &[MuscleGroup] {
         self.info.as_ref().map_or(&[], |i| i.channels.as_slice())
+    }
+
+    /// The session ended but the stimulator never acknowledged its Stop: it may be stimulating.
+    pub fn stop_unconfirmed(&self) -> Option<&str> {
+        match &self.final_stop {
+            Some(FinalStop::Unconfirmed(why)) => Some(why),
+            _ => None,
+        }
+    }
+
+    /// Limits applied as designed over the episodes that ended.
+    pub fn limits(&self) -> LimitCounts {
+        let mut total = LimitCounts::default();
+        self.episodes.iter().for_each(|e| total.add(e.limits));
+        total
     }
 
     /// True while the last step sent a pulse on some channel.
@@ -216,24 +238,8 @@ impl SessionView {
                 }
             }
             SessionEvent::Safety { time_s, event } => {
-                use crate::safety::SafetyEvent;
-                let (text, stop) = match event {
-                    SafetyEvent::Limited {
-                        channel,
-                        requested,
-                        sent,
-                        why,
-                    } => (
-                        format!(
-                            "channel {}: level {requested} asked, {sent} sent ({why})",
-                            channel + 1
-                        ),
-                        false,
-                    ),
-                    SafetyEvent::Stopped(reason) => {
-                        (format!("stimulation stopped: {reason}"), true)
-                    }
-                };
+                let stop = matches!(event, SafetyEvent::Stopped(_));
+                let text = event.to_string();
                 self.safety.push(SafetyNote {
                     time_s: *time_s,
                     text,
@@ -244,12 +250,14 @@ impl SessionView {
                 time_s,
                 episode,
                 metrics,
+                limits,
             } => {
                 self.now_s = *time_s;
                 self.episodes.push(EpisodeSummary {
                     episode: *episode,
                     ended_s: *time_s,
                     metrics: *metrics,
+                    limits: *limits,
                 });
             }
             SessionEvent::RestStarted { time_s, seconds } => {
@@ -278,9 +286,11 @@ impl SessionView {
                 time_s,
                 reason,
                 timing,
+                stop,
             } => {
                 self.now_s = *time_s;
                 self.timing = Some(*timing);
+                self.final_stop = Some(stop.clone());
                 self.phase = Phase::Ended(reason.clone());
             }
         }

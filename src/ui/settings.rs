@@ -15,6 +15,8 @@ pub struct Settings {
     pub last_profile: Option<String>,
     pub stimulator_port: String,
     pub sensor_port: String,
+    /// The clinician acknowledged, at the first hardware connection, what software cannot catch.
+    pub hardware_limits_acknowledged: bool,
 }
 
 impl Settings {

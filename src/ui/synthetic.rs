@@ -7,8 +7,8 @@ use crate::control::pid::{Pid, PidGains};
 use crate::limb::{CONTROL_PERIOD_S, Limb};
 use crate::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
 use crate::profile::Profile;
-use crate::safety::{SafetyGate, SensorReading};
-use crate::session::events::{EndReason, SessionEvent, SessionInfo, StepSample, Timing};
+use crate::safety::{LimitCounts, SafetyGate, SensorReading};
+use crate::session::events::{EndReason, FinalStop, SessionEvent, SessionInfo, StepSample, Timing};
 use crate::task::metrics::Metrics;
 
 /// `steps` control steps of the PID on the typical simulated patient, following a target that
@@ -38,6 +38,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
     }))];
     let mut observation = patient.observe();
     let mut episode_log: (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) = Default::default();
+    let mut limits = LimitCounts::default();
     for step in 0..steps {
         let time_s = step as f64 * CONTROL_PERIOD_S;
         let episode = step / episode_steps.max(1);
@@ -51,11 +52,9 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
             80.0
         };
         let action = pid.act(&observation, target_deg.to_radians());
-        let reading = SensorReading {
-            angle_deg: observation.angle_rad.to_degrees(),
-            age_ms: 0,
-        };
+        let reading = SensorReading::healthy(observation.angle_rad.to_degrees(), 0);
         let decision = gate.step(&action, Some(reading), CONTROL_PERIOD_S);
+        limits.add(decision.limited);
         for event in decision.events.iter().cloned() {
             events.push(SessionEvent::Safety { time_s, event });
         }
@@ -96,6 +95,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
                 time_s: time_s + CONTROL_PERIOD_S,
                 episode,
                 metrics: Metrics::compute(&t, &a, &s),
+                limits: std::mem::take(&mut limits),
             });
         }
     }
@@ -103,6 +103,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         time_s: steps as f64 * CONTROL_PERIOD_S,
         reason: EndReason::Completed,
         timing: Timing::default(),
+        stop: FinalStop::Confirmed,
     });
     events
 }

@@ -243,8 +243,37 @@ fn samples_come_from_the_sensor_port() {
     };
     assert!((sample.angle_deg - 72.5).abs() < 0.006);
     assert!((sample.velocity_deg_s + 30.0).abs() < 0.06);
-    assert!(sample.degraded);
+    assert!(sample.calibrated && !sample.fault);
+    assert_eq!(
+        sample.degraded_since,
+        Some(sample.received),
+        "degraded from this one on"
+    );
+    assert_eq!(sample.unchanged_since, sample.received, "a new angle");
     assert!(sample.received >= before);
+    // The same angle again, degraded again: the runs go on from the first sample.
+    let again = ImuSample {
+        sequence: 5,
+        angle_rad: 72.5f64.to_radians(),
+        velocity_rad_s: 0.0,
+        device_ms: 50,
+        flags: ImuFlags(ImuFlags::CALIBRATED | ImuFlags::ACCEL_DISTURBED | ImuFlags::SENSOR_FAULT),
+    }
+    .encode();
+    sensor.write_all(&again).unwrap();
+    let later = loop {
+        match rig.sample() {
+            Some(s) if s.received > sample.received => break s,
+            _ => std::thread::sleep(Duration::from_millis(1)),
+        }
+        assert!(Instant::now() < deadline, "no second sample");
+    };
+    assert!(later.fault);
+    assert_eq!(later.unchanged_since, sample.received);
+    assert_eq!(later.degraded_since, Some(sample.received));
+    let reading = later.reading(later.received + Duration::from_millis(400));
+    assert_eq!(reading.age_ms, 400);
+    assert!(reading.unchanged_ms >= 400 && reading.degraded_ms >= 400);
     drop(rig);
     device.finish();
 }

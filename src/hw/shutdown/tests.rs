@@ -1,4 +1,4 @@
-//! Stop on the ways out that need a process of their own: SIGTERM and panics. Each test runs
+//! Stop on the ways out that need a process of their own: SIGTERM, a stuck loop and panics. Each test runs
 //! this test binary again as a child (`child`, selected by an environment variable) that opens
 //! the slave side of a pseudo-terminal with `RehaStim::open`, exactly as a session would, while
 //! this process plays the stimulator on the master side and checks the bytes.
@@ -18,7 +18,7 @@ use crate::hw::rig::HardwareRig;
 use crate::hw::sciencemode::Command;
 use crate::hw::sensor_port::SensorPort;
 use crate::profile::Profile;
-use crate::safety::{SafetyGate, SensorReading};
+use crate::safety::SafetyGate;
 use crate::session::rig::Rig;
 
 const MODE: &str = "STIMLOOP_SHUTDOWN_CHILD";
@@ -32,7 +32,8 @@ fn demo() -> Profile {
     .unwrap()
 }
 
-/// A sensor that sends one packet at 60 deg every 10 ms, forever.
+/// A sensor that sends one packet near 60 deg every 10 ms, forever (its angle jitters by a few
+/// hundredths of a degree, as a real IMU's does: a frozen angle would stop stimulation).
 struct PacedSensor {
     sequence: u8,
     pending: Vec<u8>,
@@ -45,7 +46,7 @@ impl Read for PacedSensor {
             self.sequence = self.sequence.wrapping_add(1);
             let sample = ImuSample {
                 sequence: self.sequence,
-                angle_rad: 60f64.to_radians(),
+                angle_rad: (60.0 + f64::from(self.sequence % 4) * 0.01).to_radians(),
                 velocity_rad_s: 0.0,
                 device_ms: 0,
                 flags: ImuFlags(ImuFlags::CALIBRATED),
@@ -112,10 +113,7 @@ fn run_loop(mut gate: SafetyGate, mut rig: HardwareRig<Box<dyn SerialPort>>) {
     }
     let mut announced = false;
     loop {
-        let reading = rig.sample().map(|s| SensorReading {
-            angle_deg: s.angle_deg,
-            age_ms: s.received.elapsed().as_millis() as u64,
-        });
+        let reading = rig.sample().map(|s| s.reading(Instant::now()));
         let decision = gate.step(&[0.5], reading, 0.02);
         if decision.stopped {
             let reason = gate.stop_reason().map(ToString::to_string);
@@ -274,25 +272,42 @@ fn sigterm_presses_the_emergency_stop_and_the_loop_sends_stop() {
 }
 
 #[test]
-fn sigterm_to_a_stuck_loop_writes_stop_after_the_grace_and_exits() {
+fn a_stuck_loop_gets_stop_from_the_watchdog_and_sigterm_still_ends_the_process() {
     let (master, slave) = pty();
     let device = Device::spawn(master, vec![], Reply::Ack);
     let run = spawn_child("sigterm-stuck", &slave.name().unwrap());
     run.expect_line("CHILD:stimulating");
-    assert_eq!(stops(&device), 0);
+    // The loop never sends another update: the driver's watchdog writes Stop 250 ms after the
+    // last one, without that thread, long before anyone signals.
+    device.wait_for(Duration::from_secs(2), "the watchdog's Stop", |log| {
+        log.bytes.last() == Some(&STOP_BYTE)
+    });
+    let update_at = device
+        .with_log(|log| {
+            log.frames
+                .iter()
+                .find(|f| matches!(f.command, Command::Update(_)))
+                .map(|f| f.at)
+        })
+        .unwrap();
+    let waited = first_stop_at(&device).unwrap() - update_at;
+    assert!(
+        waited >= Duration::from_millis(250) && waited < Duration::from_millis(400),
+        "Stop {waited:?} after the last update; the watchdog's deadline is 250 ms"
+    );
+    // SIGTERM still ends the stuck process after its grace, with one more Stop on the way out.
     let signalled = Instant::now();
     run.sigterm();
     let status = run.wait();
     assert_eq!(status.code(), Some(128 + libc::SIGTERM), "{status:?}");
-    device.wait_for(Duration::from_secs(2), "the Stop", |log| {
-        log.bytes.last() == Some(&STOP_BYTE)
-    });
-    let waited = first_stop_at(&device).unwrap() - signalled;
     assert!(
-        waited >= Duration::from_millis(300) && waited < Duration::from_millis(1500),
-        "Stop {waited:?} after SIGTERM; the grace is 300 ms"
+        signalled.elapsed() >= Duration::from_millis(300),
+        "the grace"
     );
-    assert_eq!(kinds(&device), ["init", "update", "stop"]);
+    device.wait_for(Duration::from_secs(2), "the exit's Stop", |log| {
+        log.bytes.iter().filter(|&&b| b == STOP_BYTE).count() == 2
+    });
+    assert_eq!(kinds(&device), ["init", "update", "stop", "stop"]);
     drop(slave);
 }
 
@@ -306,9 +321,15 @@ fn a_panic_in_another_thread_writes_stop_and_exit_writes_another() {
     let status = run.wait();
     assert_eq!(status.code(), Some(0));
     device.wait_for(Duration::from_secs(2), "two Stops", |log| {
-        log.bytes.iter().filter(|&&b| b == STOP_BYTE).count() == 2
+        log.bytes.iter().filter(|&&b| b == STOP_BYTE).count() >= 2
     });
-    // The panic hook's Stop, then the atexit handler's (exit runs no destructors).
-    assert_eq!(kinds(&device), ["init", "update", "stop", "stop"]);
+    // The panic hook's Stop, then the atexit handler's (exit runs no destructors), and the
+    // watchdog's when printing the panic took longer than its 250 ms deadline.
+    let kinds = kinds(&device);
+    assert_eq!(kinds[..3], ["init", "update", "stop"], "{kinds:?}");
+    assert!(
+        kinds[3..].iter().all(|&k| k == "stop") && (4..=5).contains(&kinds.len()),
+        "{kinds:?}"
+    );
     drop(slave);
 }
