@@ -16,8 +16,10 @@ use stimloop::limb::{CONTROL_PERIOD_S, Limb};
 use stimloop::model::arm::Plant;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
 use stimloop::profile::{LEVELS, Profile};
-use stimloop::safety::{SafetyEvent, SafetyGate, SensorReading, StopReason};
-use stimloop::session::events::{EndReason, LearnerUpdate, SessionEvent, SessionInfo, StepSample};
+use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, SensorReading, StopReason};
+use stimloop::session::events::{
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample,
+};
 use stimloop::session::recorder::{Attachment, FLUSH_INTERVAL, Recorder, spawn_recorder};
 use stimloop::session::review::{self, Recording, ReviewError};
 use stimloop::task::builtin::TaskName;
@@ -68,6 +70,8 @@ struct Simulation {
     trajectory: Trajectory,
     time_s: f64,
     step: u64,
+    /// Limits applied in the episode so far.
+    limits: LimitCounts,
 }
 
 impl Simulation {
@@ -87,6 +91,7 @@ impl Simulation {
                 .trajectory(PLANT, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)),
             time_s: 0.0,
             step: 0,
+            limits: LimitCounts::default(),
         }
     }
 
@@ -138,11 +143,13 @@ impl Simulation {
             .expect("one channel");
         self.time_s = ((self.step + 1) as f64 * CONTROL_PERIOD_S * 1e6).round() / 1e6;
         self.step += 1;
+        self.limits.add(decision.limited);
         (sample, decision.events, after.angle_rad.to_degrees())
     }
 
-    /// Rest: the patient relaxes with no stimulation.
+    /// Rest: the patient relaxes with no stimulation (the gate ramps from 0 after it).
     fn rest(&mut self, seconds: f64) {
+        self.gate.delivered_off();
         let steps = (seconds / CONTROL_PERIOD_S).round() as u64;
         for _ in 0..steps {
             self.patient
@@ -201,6 +208,7 @@ fn simulate_session(
             time_s: sim.time_s,
             episode,
             metrics,
+            limits: std::mem::take(&mut sim.limits),
         });
         if episode + 1 < episodes {
             events.push(SessionEvent::RestStarted {
@@ -221,6 +229,7 @@ fn simulate_session(
         time_s: sim.time_s,
         reason: EndReason::Completed,
         timing: Default::default(),
+        stop: FinalStop::Confirmed,
     });
     (events, reference)
 }
@@ -263,14 +272,11 @@ fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
     assert_eq!(r.attachments, attachments);
     assert!(r.recovered.is_none());
 
-    // The stream is realistic: the gate limited the PID's rises and stopped at the end.
+    // The stream is realistic: the gate limited the PID's rises (counted per episode) and
+    // stopped at the end.
+    assert!(r.limits().rise > 0, "{:?}", r.limits());
+    assert_eq!(r.final_stop(), Some(&FinalStop::Confirmed));
     let safety = r.safety_events();
-    assert!(
-        safety
-            .iter()
-            .any(|(_, e)| matches!(e, SafetyEvent::Limited { why, .. } if why.contains("rise"))),
-        "{safety:?}"
-    );
     assert!(matches!(
         safety.last(),
         Some((_, SafetyEvent::Stopped(StopReason::SessionEnded)))
@@ -356,10 +362,24 @@ fn every_event_kind_round_trips() {
                 seconds: 180.1,
             }),
         },
+        // As files written before limits were counted per episode hold them.
+        SessionEvent::Safety {
+            time_s: 0.8,
+            event: SafetyEvent::Limited {
+                channel: 0,
+                requested: 9,
+                sent: 6,
+                why: "rise per step above max_rise_per_step".into(),
+            },
+        },
         SessionEvent::EpisodeEnded {
             time_s: 1.0,
             episode: 0,
             metrics: Metrics::compute(&[70.0, 70.0], &[60.0, 72.5], &[vec![0.2], vec![0.0]]),
+            limits: LimitCounts {
+                rise: 4,
+                max_level: 1,
+            },
         },
         SessionEvent::Learner {
             time_s: 1.0,
@@ -380,6 +400,7 @@ fn every_event_kind_round_trips() {
             time_s: 61.0,
             reason: EndReason::Safety("emergency stop".into()),
             timing: Default::default(),
+            stop: FinalStop::Unconfirmed("no ack within 50 ms".into()),
         },
     ];
     let mut recorder = Recorder::create(&path, &info, &[]).expect("create");
@@ -671,10 +692,11 @@ fn python_mcap_reads_the_recording() {
         out["session_kinds"],
         serde_json::json!(["started", "ended"])
     );
+    // Limits applied as designed are counted per episode: the one safety event is the stop.
     assert!(
         out["safety_texts"][0]
             .as_str()
-            .is_some_and(|t| t.contains("max_rise_per_step")),
+            .is_some_and(|t| t == "stimulation stopped: session ended"),
         "{}",
         out["safety_texts"]
     );
@@ -901,8 +923,9 @@ fn review_command_summarises_exports_and_recovers() {
         "controller pid, task periodic, simulated patient",
         "ended: completed",
         "episodes   2",
-        "rise per step above max_rise_per_step",
-        "session ended",
+        "limits     applied as designed: rise limit",
+        "final stop confirmed",
+        "stimulation stopped: session ended",
         "actor.safetensors",
     ] {
         assert!(text.contains(expected), "{expected:?} in\n{text}");
