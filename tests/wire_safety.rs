@@ -8,6 +8,12 @@
 //! The bytes go from the real driver (src/hw/rehastim.rs) through the real rig (src/hw/rig.rs)
 //! into the emulator's device logic (src/hw/emulator) in memory: a pseudo-terminal would make a
 //! million steps take hours; tests/hardware_session.rs covers the same path over ptys.
+//!
+//! The second property runs the session loop itself (src/session/runner.rs) over the same wire
+//! for a million steps: sessions of several episodes with rests, pauses and resumes sent from
+//! another thread, sensor faults (stale, not a number, not calibrated, faulty, frozen, degraded,
+//! out of range) and stimulator faults. The device starts every output from level 0 after each
+//! Init and Stop, so a ramp that did not restart after a rest or a pause fails here.
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
 
@@ -23,9 +29,19 @@ use stimloop::hw::rehastim::{RehaStim, StimPort, Timeouts};
 use stimloop::hw::rig::HardwareRig;
 use stimloop::hw::sciencemode::{Channel, Command};
 use stimloop::hw::sensor_port::SensorPort;
+use stimloop::model::arm::{MuscleGroup, Plant};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::profile::Intensity;
 use stimloop::profile::Profile;
 use stimloop::safety::{SafetyGate, SensorReading, StopReason};
-use stimloop::session::rig::Rig;
+use stimloop::session::clock::Pace;
+use stimloop::session::events::SessionEvent;
+use stimloop::session::rig::{ElbowSample, Rig, RigFault};
+use stimloop::session::runner::{
+    ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+};
+use stimloop::session::simulated::SimulatedRig;
+use stimloop::task::builtin::TaskName;
 
 /// The emulated device's side of the wire, and what it saw.
 struct Device {
@@ -257,4 +273,136 @@ fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
     // The run exercised both worlds: plenty of stimulation and plenty of stops.
     assert!(d.updates_applied > 300_000, "{}", d.updates_applied);
     assert!(stops > 10_000 && faults_seen > 100 && d.stops_applied > 10_000);
+}
+
+/// The real hardware rig on the in-memory wire, its elbow read from a simulated patient that
+/// the delivered pulses move, with sensor faults injected into the samples.
+struct WireRig {
+    hardware: HardwareRig<Wire>,
+    patient: SimulatedRig,
+    device: Arc<Mutex<Device>>,
+    rng: ChaCha8Rng,
+}
+
+impl Rig for WireRig {
+    fn channels(&self) -> &[MuscleGroup] {
+        self.hardware.channels()
+    }
+    fn start(&mut self) -> Result<(), RigFault> {
+        self.hardware.start()
+    }
+    fn sample(&mut self) -> Option<ElbowSample> {
+        let mut s = self.patient.sample()?;
+        let r = &mut self.rng;
+        match r.random_range(0..20_000) {
+            0 => s.received -= Duration::from_millis(r.random_range(301..3000)),
+            1 => s.angle_deg = f64::NAN,
+            2 => s.calibrated = false,
+            3 => s.fault = true,
+            4 => s.unchanged_since -= Duration::from_millis(r.random_range(301..3000)),
+            5 => s.degraded_since = Some(s.received - Duration::from_millis(400)),
+            6 => s.angle_deg = r.random_range(121.0..200.0),
+            7 => return None,
+            _ => {}
+        }
+        Some(s)
+    }
+    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault> {
+        // Stimulator faults come and go.
+        let fault = match self.rng.random_range(0..30_000) {
+            0 => Some(FaultKind::Nak),
+            1 => Some(FaultKind::NoAnswer),
+            _ => None,
+        };
+        self.device.lock().unwrap().fault = fault;
+        self.hardware.apply(pulses, period_s)?;
+        self.patient.apply(pulses, period_s)
+    }
+    fn idle(&mut self, period_s: f64) {
+        self.patient.idle(period_s);
+    }
+    fn stop(&mut self) -> Result<(), RigFault> {
+        self.device.lock().unwrap().fault = None;
+        self.hardware.stop()
+    }
+}
+
+#[test]
+fn a_million_session_loop_steps_with_rests_pauses_and_faults_stay_in_profile() {
+    let mut rng = ChaCha8Rng::seed_from_u64(20261215);
+    let device = Arc::new(Mutex::new(Device {
+        stimulator: Stimulator::new(),
+        acks: VecDeque::new(),
+        fault: None,
+        levels: vec![0; profile().channels.len()],
+        updates_applied: 0,
+        stops_applied: 0,
+    }));
+    let timeouts = Timeouts {
+        ack: Duration::from_micros(200),
+        write: Duration::from_millis(10),
+    };
+    let tasks = [TaskName::Random, TaskName::Periodic, TaskName::Ramps];
+    let (mut steps, mut sessions, mut stopped_early, mut pauses) = (0usize, 0usize, 0usize, 0usize);
+    while steps < 1_000_000 {
+        let (sensor_reader, _sensor_writer) = std::io::pipe().unwrap();
+        let stim = RehaStim::new(Wire(device.clone()), timeouts);
+        let hardware =
+            HardwareRig::new(&profile(), stim, SensorPort::spawn(sensor_reader).unwrap()).unwrap();
+        let start_deg = rng.random_range(10.0..60.0f64);
+        let patient = SimulatedPatient::new(
+            Plant::VerticalArm,
+            PatientParams::typical(),
+            start_deg.to_radians().max(rest_angle(Plant::VerticalArm)),
+            true,
+        );
+        let rig = WireRig {
+            hardware,
+            patient: SimulatedRig::new(patient),
+            device: device.clone(),
+            rng: ChaCha8Rng::seed_from_u64(rng.next_u64()),
+        };
+        let task = tasks[rng.random_range(0..tasks.len())];
+        let mut config =
+            SessionConfig::new(profile(), ControllerChoice::Pid, TaskChoice::Builtin(task));
+        config.episodes = rng.random_range(1..5);
+        config.episode_s = rng.random_range(5.0..120.0);
+        config.rest_s = rng.random_range(0.5..10.0);
+        config.pace = Pace::AsFastAsPossible;
+        config.seed = rng.next_u64();
+        let session = SessionHandle::spawn(config, RigChoice::Other(Box::new(rig)), || {}).unwrap();
+        // The clinician pauses and resumes now and then, from another thread.
+        let pausing = rng.random_bool(0.3);
+        let mut ended = None;
+        let mut seen = 0usize;
+        for event in session.events() {
+            match &event {
+                SessionEvent::Step(_) => {
+                    seen += 1;
+                    if pausing && seen % 997 == 0 {
+                        session.pause();
+                        pauses += 1;
+                        session.resume();
+                    }
+                }
+                SessionEvent::Ended { reason, .. } => ended = Some(reason.clone()),
+                _ => {}
+            }
+        }
+        session.join().unwrap();
+        steps += seen;
+        sessions += 1;
+        stopped_early += usize::from(!matches!(
+            ended,
+            Some(stimloop::session::events::EndReason::Completed)
+        ));
+    }
+    let d = device.lock().unwrap();
+    println!(
+        "{steps} session steps in {sessions} sessions ({stopped_early} stopped by a fault, {pauses} pauses): {} updates and {} stops applied by the device",
+        d.updates_applied, d.stops_applied
+    );
+    // Both worlds were exercised: long sessions that completed and many that a fault ended.
+    assert!(d.updates_applied > 500_000, "{}", d.updates_applied);
+    assert!(stopped_early > 10 && sessions - stopped_early > 10);
 }
