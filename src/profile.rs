@@ -2,6 +2,7 @@
 //! patient's own table of 20 safe stimulation intensities per channel, the safety limits, and
 //! the controller settings. A profile that is invalid is refused with a message naming the field.
 
+use std::ops::RangeInclusive;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -26,8 +27,54 @@ fn device_pulse_width(us: u16) -> bool {
     us > 0 && PulseWidth::from_micros(us).is_ok()
 }
 
-/// Stimulation frequencies a profile may ask for (FES uses 20..50 Hz).
-const FREQUENCY_HZ: std::ops::RangeInclusive<f64> = 10.0..=100.0;
+// Bounds of the profile's settings (inclusive; refusal messages write them `lo..hi`). The
+// Patients page's fields use the same constants.
+
+/// Stimulation frequency, Hz: the FES range (fused contractions from about 20 Hz; above 50 Hz
+/// the muscle tires faster for no more force). The stimulator's own timing for the channel list
+/// is checked when the rig opens (src/hw/rig.rs).
+pub const FREQUENCY_HZ: RangeInclusive<f64> = 10.0..=50.0;
+/// `limits.max_level`: a level of the table.
+pub const MAX_LEVEL: RangeInclusive<u8> = 1..=LEVELS as u8;
+/// `limits.max_rise_per_step`, levels per 100 ms step: at least 1 or nothing could start; at
+/// most 5, so that one step multiplies charge by at most `MAX_STEP_CHARGE_RATIO`^5 (about 7.6).
+pub const MAX_RISE_PER_STEP: RangeInclusive<u8> = 1..=5;
+/// `limits.elbow_min_deg` and `elbow_max_deg`, deg: the joint moves 0..130 deg and a sensor
+/// reads a little past either end.
+pub const ELBOW_DEG: RangeInclusive<f64> = -10.0..=140.0;
+/// `limits.max_continuous_stimulation_s`, s: at least the 1 s calibration burst, at most 10 min.
+pub const MAX_CONTINUOUS_STIMULATION_S: RangeInclusive<f64> = 1.0..=600.0;
+/// `limits.sensor_timeout_ms`, ms: 50 ms is five samples of the elbow sensor (100 Hz); beyond
+/// 500 ms the gate would go on stimulating for more than five control steps on a stale angle.
+pub const SENSOR_TIMEOUT_MS: RangeInclusive<u32> = 50..=500;
+/// `limits.max_saturated_s`, s.
+pub const MAX_SATURATED_S: RangeInclusive<f64> = 0.5..=60.0;
+
+/// Largest charge ratio between adjacent levels of a table: no level more than 50 % stronger
+/// than the one below. A level is the smallest change a controller can make, so it must be a
+/// modest change in recruitment, and the gate lets a channel rise by `max_rise_per_step` levels
+/// per 100 ms step: at the largest rise (5) one step multiplies charge by at most 1.5^5 (about
+/// 7.6), at the demo's 3 by 3.4. A table spread over the clinical range (first contraction to
+/// full recruitment, 4..10x the charge) steps by about 1.1x (the demo's by 1.04..1.17x); a
+/// slipped digit (20 -> 200 us) is 10x. 1.5 is also what a 2 mA current step (the device's
+/// resolution) needs from 4 mA up.
+pub const MAX_STEP_CHARGE_RATIO: f64 = 1.5;
+
+/// `field: must be within lo..hi unit, got value` when `value` is outside `range` (NaN is).
+fn outside<T: PartialOrd + std::fmt::Display>(
+    field: &str,
+    range: &RangeInclusive<T>,
+    unit: &str,
+    value: T,
+) -> Option<String> {
+    (!range.contains(&value)).then(|| {
+        format!(
+            "{field}: must be within {}..{}{unit}, got {value}",
+            range.start(),
+            range.end()
+        )
+    })
+}
 
 /// One stimulation intensity: a (current, pulse width) pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -54,32 +101,102 @@ pub struct ChannelProfile {
     /// Where the electrodes are (free text for the clinician).
     #[serde(default)]
     pub electrodes: String,
-    /// Levels 1..=20 in increasing strength.
+    /// Levels 1..=20 in increasing strength: each level's charge above the one below and at
+    /// most `MAX_STEP_CHARGE_RATIO` times it; currents even and at most `max_current_ma`, pulse
+    /// widths 20..=`max_pulse_width_us`.
     pub levels: Vec<Intensity>,
 }
 
+/// What the safety gate enforces for this patient. Ranges are inclusive and checked on load
+/// (`Profile::problem`, bounds above); a field without a default must be in the file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyLimits {
-    /// Highest level that may be used, 1..=20.
+    /// Highest level that may be used, 1..=20 (no default).
     pub max_level: u8,
-    /// Highest current and pulse width that may be sent, whatever the table says.
+    /// Highest current any level may have, whatever the table says, mA: even, 0..=126, the
+    /// stimulator's range (no default).
     pub max_current_ma: u8,
+    /// Highest pulse width any level may have, us: 20..=500, the stimulator's range (no
+    /// default).
     pub max_pulse_width_us: u16,
-    /// Largest rise in level from one 100 ms step to the next (falls are always allowed).
+    /// Largest rise in level from one 100 ms step to the next, 1..=5 (falls are always
+    /// allowed; no default).
     pub max_rise_per_step: u8,
-    /// Stimulation stops when the elbow leaves this range, deg.
+    /// Stimulation stops when the elbow leaves `elbow_min_deg..=elbow_max_deg`, deg: both
+    /// within -10..=140, min below max (no default).
     pub elbow_min_deg: f64,
     pub elbow_max_deg: f64,
-    /// Longest uninterrupted stimulation of a channel, s.
+    /// Longest uninterrupted stimulation of a channel, s: 1..=600 (no default).
     pub max_continuous_stimulation_s: f64,
-    /// Stimulation stops when no fresh sensor sample arrived for this long, ms.
+    /// Stimulation stops when no fresh sensor sample arrived for this long, ms: 50..=500,
+    /// default 300.
     #[serde(default = "default_sensor_timeout")]
     pub sensor_timeout_ms: u32,
     /// Stimulation stops when a channel stays at `max_level` this long, s: the muscle is not
     /// doing what it is asked (electrode off, skin resistance too high, muscle exhausted).
+    /// 0.5..=60, default 5.
     #[serde(default = "default_max_saturated")]
     pub max_saturated_s: f64,
+}
+
+impl SafetyLimits {
+    /// Why the limits are unusable on their own (the table is checked against them after),
+    /// naming the field, or None.
+    fn problem(&self) -> Option<String> {
+        if let Some(problem) = outside("limits.max_level", &MAX_LEVEL, "", self.max_level) {
+            return Some(problem);
+        }
+        if !device_current(self.max_current_ma) {
+            return Some(format!(
+                "limits.max_current_ma: must be even and at most 126 mA, got {}",
+                self.max_current_ma
+            ));
+        }
+        if !device_pulse_width(self.max_pulse_width_us) {
+            return Some(format!(
+                "limits.max_pulse_width_us: must be within 20..500 us, got {}",
+                self.max_pulse_width_us
+            ));
+        }
+        let (min, max) = (self.elbow_min_deg, self.elbow_max_deg);
+        if !(ELBOW_DEG.contains(&min) && ELBOW_DEG.contains(&max) && min < max) {
+            return Some(format!(
+                "limits.elbow_min_deg/elbow_max_deg: need {} <= min < max <= {} deg, got {min}..{max}",
+                ELBOW_DEG.start(),
+                ELBOW_DEG.end()
+            ));
+        }
+        [
+            outside(
+                "limits.max_rise_per_step",
+                &MAX_RISE_PER_STEP,
+                " levels per step",
+                self.max_rise_per_step,
+            ),
+            outside(
+                "limits.max_continuous_stimulation_s",
+                &MAX_CONTINUOUS_STIMULATION_S,
+                " s",
+                self.max_continuous_stimulation_s,
+            ),
+            outside(
+                "limits.max_saturated_s",
+                &MAX_SATURATED_S,
+                " s",
+                self.max_saturated_s,
+            ),
+            outside(
+                "limits.sensor_timeout_ms",
+                &SENSOR_TIMEOUT_MS,
+                " ms",
+                self.sensor_timeout_ms,
+            ),
+        ]
+        .into_iter()
+        .flatten()
+        .next()
+    }
 }
 
 fn default_max_saturated() -> f64 {
@@ -116,7 +233,7 @@ pub struct Profile {
     #[serde(default)]
     pub notes: String,
     pub plant: Plant,
-    /// Stimulation frequency, Hz (default 35, the paper's).
+    /// Stimulation frequency, Hz: 10..=50, default 35 (the paper's).
     #[serde(default = "default_frequency")]
     pub frequency_hz: f64,
     pub channels: Vec<ChannelProfile>,
@@ -186,11 +303,8 @@ impl Profile {
         if self.id.trim().is_empty() || self.id.contains(['/', '\\']) {
             return Some("id: must be a non-empty name without slashes".into());
         }
-        if !FREQUENCY_HZ.contains(&self.frequency_hz) {
-            return Some(format!(
-                "frequency_hz: must be within 10..100 Hz, got {}",
-                self.frequency_hz
-            ));
+        if let Some(problem) = outside("frequency_hz", &FREQUENCY_HZ, " Hz", self.frequency_hz) {
+            return Some(problem);
         }
         let expected = crate::model::patient::plant_channels(self.plant);
         let groups: Vec<MuscleGroup> = self.channels.iter().map(|c| c.group).collect();
@@ -200,54 +314,8 @@ impl Profile {
                 self.plant, expected, groups
             ));
         }
-        if !(1..=LEVELS as u8).contains(&l.max_level) {
-            return Some(format!(
-                "limits.max_level: must be within 1..20, got {}",
-                l.max_level
-            ));
-        }
-        if !device_current(l.max_current_ma) {
-            return Some(format!(
-                "limits.max_current_ma: must be even and at most 126 mA, got {}",
-                l.max_current_ma
-            ));
-        }
-        if !device_pulse_width(l.max_pulse_width_us) {
-            return Some(format!(
-                "limits.max_pulse_width_us: must be within 20..500 us, got {}",
-                l.max_pulse_width_us
-            ));
-        }
-        if l.max_rise_per_step == 0 {
-            return Some("limits.max_rise_per_step: must be at least 1".into());
-        }
-        // The joint moves 0..130 deg; a sensor reads a little past either end.
-        if !(-10.0..=140.0).contains(&l.elbow_min_deg)
-            || !(-10.0..=140.0).contains(&l.elbow_max_deg)
-            || l.elbow_min_deg >= l.elbow_max_deg
-        {
-            return Some(format!(
-                "limits.elbow_min_deg/elbow_max_deg: need -10 <= min < max <= 140 deg, got {}..{}",
-                l.elbow_min_deg, l.elbow_max_deg
-            ));
-        }
-        if !(l.max_continuous_stimulation_s > 0.0 && l.max_continuous_stimulation_s <= 600.0) {
-            return Some(format!(
-                "limits.max_continuous_stimulation_s: must be within (0, 600] s, got {}",
-                l.max_continuous_stimulation_s
-            ));
-        }
-        if !(l.max_saturated_s >= 0.5 && l.max_saturated_s <= 60.0) {
-            return Some(format!(
-                "limits.max_saturated_s: must be within 0.5..60 s, got {}",
-                l.max_saturated_s
-            ));
-        }
-        if !(50..=1000).contains(&l.sensor_timeout_ms) {
-            return Some(format!(
-                "limits.sensor_timeout_ms: must be within 50..1000 ms, got {}",
-                l.sensor_timeout_ms
-            ));
+        if let Some(problem) = l.problem() {
+            return Some(problem);
         }
         let mut outputs = std::collections::HashSet::new();
         for (c, channel) in self.channels.iter().enumerate() {
@@ -282,11 +350,19 @@ impl Profile {
                         l.max_pulse_width_us, level.pulse_width_us
                     ));
                 }
-                if let Some(previous) = i.checked_sub(1).map(|p| channel.levels[p])
-                    && level.charge_nc() <= previous.charge_nc()
-                {
+                let Some(previous) = i.checked_sub(1).map(|p| channel.levels[p]) else {
+                    continue;
+                };
+                let (charge, below) = (level.charge_nc(), previous.charge_nc());
+                if charge <= below {
                     return Some(format!(
                         "{at}: must be stronger (charge = current x pulse width) than level {i}"
+                    ));
+                }
+                if f64::from(charge) > MAX_STEP_CHARGE_RATIO * f64::from(below) {
+                    return Some(format!(
+                        "{at}: must be at most {MAX_STEP_CHARGE_RATIO}x the charge of level {i} \
+                         ({below} nC), got {charge} nC"
                     ));
                 }
             }
@@ -420,6 +496,133 @@ mod tests {
         refused(|p| p.plant = Plant::HorizontalArm, "channels");
         // A limit below the table's own values is a contradiction too.
         refused(|p| p.limits.max_current_ma = 20, "channels[0].levels");
+    }
+
+    fn accepted(edit: impl FnOnce(&mut Profile)) {
+        let mut p = demo();
+        edit(&mut p);
+        assert_eq!(p.problem(), None);
+    }
+
+    /// Each bound at its edge: the last value inside is accepted, the first outside refused
+    /// with a message naming the field.
+    #[test]
+    fn each_bound_accepts_its_edge_and_refuses_just_past_it() {
+        accepted(|p| p.frequency_hz = 10.0);
+        accepted(|p| p.frequency_hz = 50.0);
+        refused(
+            |p| p.frequency_hz = 9.9,
+            "frequency_hz: must be within 10..50 Hz",
+        );
+        refused(|p| p.frequency_hz = 50.1, "frequency_hz");
+        refused(|p| p.frequency_hz = f64::NAN, "frequency_hz");
+
+        accepted(|p| p.limits.max_level = 1);
+        accepted(|p| p.limits.max_level = 20);
+        refused(
+            |p| p.limits.max_level = 21,
+            "limits.max_level: must be within 1..20, got 21",
+        );
+
+        accepted(|p| p.limits.max_current_ma = 126);
+        refused(|p| p.limits.max_current_ma = 51, "limits.max_current_ma");
+
+        accepted(|p| p.limits.max_pulse_width_us = 500);
+        refused(
+            |p| p.limits.max_pulse_width_us = 501,
+            "limits.max_pulse_width_us",
+        );
+
+        accepted(|p| p.limits.max_rise_per_step = 1);
+        accepted(|p| p.limits.max_rise_per_step = 5);
+        refused(
+            |p| p.limits.max_rise_per_step = 0,
+            "limits.max_rise_per_step",
+        );
+        refused(
+            |p| p.limits.max_rise_per_step = 6,
+            "limits.max_rise_per_step: must be within 1..5 levels per step, got 6",
+        );
+
+        accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (-10.0, 140.0));
+        accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (20.0, 20.5));
+        let elbow = "limits.elbow_min_deg/elbow_max_deg";
+        refused(|p| p.limits.elbow_min_deg = -10.1, elbow);
+        refused(|p| p.limits.elbow_max_deg = 140.1, elbow);
+        refused(|p| p.limits.elbow_max_deg = p.limits.elbow_min_deg, elbow);
+        refused(|p| p.limits.elbow_max_deg = f64::NAN, elbow);
+
+        let continuous = "limits.max_continuous_stimulation_s";
+        accepted(|p| p.limits.max_continuous_stimulation_s = 1.0);
+        accepted(|p| p.limits.max_continuous_stimulation_s = 600.0);
+        refused(|p| p.limits.max_continuous_stimulation_s = 0.9, continuous);
+        refused(
+            |p| p.limits.max_continuous_stimulation_s = 600.1,
+            continuous,
+        );
+        refused(
+            |p| p.limits.max_continuous_stimulation_s = f64::NAN,
+            continuous,
+        );
+
+        accepted(|p| p.limits.max_saturated_s = 0.5);
+        accepted(|p| p.limits.max_saturated_s = 60.0);
+        refused(|p| p.limits.max_saturated_s = 0.4, "limits.max_saturated_s");
+        refused(
+            |p| p.limits.max_saturated_s = 60.1,
+            "limits.max_saturated_s",
+        );
+
+        accepted(|p| p.limits.sensor_timeout_ms = 50);
+        accepted(|p| p.limits.sensor_timeout_ms = 500);
+        refused(
+            |p| p.limits.sensor_timeout_ms = 49,
+            "limits.sensor_timeout_ms",
+        );
+        refused(
+            |p| p.limits.sensor_timeout_ms = 501,
+            "limits.sensor_timeout_ms: must be within 50..500 ms, got 501",
+        );
+    }
+
+    #[test]
+    fn no_level_is_more_than_half_again_as_strong_as_the_one_below() {
+        // Level 2 is 14 mA x 210 us = 2940 nC; level 3 (16 mA x 200 us) stays above it.
+        let level = |current_ma, pulse_width_us| Intensity {
+            current_ma,
+            pulse_width_us,
+        };
+        let with_first = |first: Intensity| {
+            move |p: &mut Profile| {
+                p.channels[0].levels[0] = first;
+                p.channels[0].levels[1] = level(14, 210);
+            }
+        };
+        // 1960 nC x 1.5 = 2940 nC: exactly the largest step.
+        accepted(with_first(level(10, 196)));
+        refused(
+            with_first(level(10, 195)),
+            "channels[0].levels[1] (level 2): must be at most 1.5x the charge of level 1 \
+             (1950 nC), got 2940 nC",
+        );
+        // Any pair of adjacent levels, the top one too.
+        refused(
+            |p| p.channels[0].levels[19] = level(50, 300),
+            "channels[0].levels[19] (level 20)",
+        );
+    }
+
+    #[test]
+    fn every_shipped_profile_is_valid() {
+        let mut checked = 0;
+        for entry in std::fs::read_dir("profiles").unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                Profile::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 1, "profiles/demo.toml at least");
     }
 
     #[test]

@@ -315,3 +315,18 @@ fn rl_needs_a_policy() {
         "--policy",
     );
 }
+
+#[test]
+fn bad_profile_file_names_the_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let profile = dir.path().join("bad.toml");
+    let demo = std::fs::read_to_string("profiles/demo.toml").expect("demo profile");
+    // Accepted before the limits had upper bounds: a second without a fresh sensor sample.
+    let bad = demo.replace("sensor_timeout_ms = 300", "sensor_timeout_ms = 1000");
+    assert_ne!(bad, demo);
+    std::fs::write(&profile, bad).expect("write");
+    fails_with(
+        &["eval", "--plant", "vertical-arm", "--profile", s(&profile)],
+        "bad.toml: limits.sensor_timeout_ms: must be within 50..500 ms, got 1000",
+    );
+}

@@ -11,7 +11,7 @@ use super::profile_store::{Entry, ProfileStore, template};
 use super::widgets::{field_error, labelled, number_field, text_field, warn_text};
 use crate::control::ControllerKind;
 use crate::model::arm::Plant;
-use crate::profile::Profile;
+use crate::profile::{self, Profile};
 use crate::session::calibration::{self, Burst, BurstHandle};
 use crate::session::runner::RigChoice;
 
@@ -545,7 +545,7 @@ fn edit_profile(
         ui,
         "Stimulation frequency",
         &mut p.frequency_hz,
-        10.0..=100.0,
+        profile::FREQUENCY_HZ,
         " Hz",
     );
     field_error(ui, problem, "frequency_hz");
@@ -579,7 +579,7 @@ fn edit_profile(
 
     ui.heading("Safety limits");
     let l = &mut p.limits;
-    number_field(ui, "Max level", &mut l.max_level, 1..=20, "");
+    number_field(ui, "Max level", &mut l.max_level, profile::MAX_LEVEL, "");
     field_error(ui, problem, "limits.max_level");
     number_field(ui, "Max current", &mut l.max_current_ma, 0..=126, " mA");
     field_error(ui, problem, "limits.max_current_ma");
@@ -595,18 +595,30 @@ fn edit_profile(
         ui,
         "Max level rise per step",
         &mut l.max_rise_per_step,
-        0..=20,
+        profile::MAX_RISE_PER_STEP,
         "",
     );
     field_error(ui, problem, "limits.max_rise_per_step");
-    number_field(ui, "Elbow min", &mut l.elbow_min_deg, -10.0..=140.0, " deg");
-    number_field(ui, "Elbow max", &mut l.elbow_max_deg, -10.0..=140.0, " deg");
+    number_field(
+        ui,
+        "Elbow min",
+        &mut l.elbow_min_deg,
+        profile::ELBOW_DEG,
+        " deg",
+    );
+    number_field(
+        ui,
+        "Elbow max",
+        &mut l.elbow_max_deg,
+        profile::ELBOW_DEG,
+        " deg",
+    );
     field_error(ui, problem, "limits.elbow_min_deg");
     number_field(
         ui,
         "Max continuous stimulation",
         &mut l.max_continuous_stimulation_s,
-        0.0..=600.0,
+        profile::MAX_CONTINUOUS_STIMULATION_S,
         " s",
     );
     field_error(ui, problem, "limits.max_continuous_stimulation_s");
@@ -614,10 +626,18 @@ fn edit_profile(
         ui,
         "Sensor timeout",
         &mut l.sensor_timeout_ms,
-        0..=1000,
+        profile::SENSOR_TIMEOUT_MS,
         " ms",
     );
     field_error(ui, problem, "limits.sensor_timeout_ms");
+    number_field(
+        ui,
+        "Max time at max level",
+        &mut l.max_saturated_s,
+        profile::MAX_SATURATED_S,
+        " s",
+    );
+    field_error(ui, problem, "limits.max_saturated_s");
 
     for (c, channel) in p.channels.iter_mut().enumerate() {
         let at = format!("channels[{c}]");
