@@ -493,3 +493,130 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         "the session ran the new policy"
     );
 }
+
+/// A patient whose table can be re-spaced between nearby levels (20 mA, 100..480 us): the
+/// demo's 2 mA steps at one pulse width are too coarse for calibrating between levels 1 and 6.
+fn fine_table_workspace() -> (tempfile::TempDir, AppPaths) {
+    let (dir, paths) = workspace();
+    let mut p = Profile::demo();
+    p.id = "fine".into();
+    p.name = "Fine table".into();
+    p.limits.max_pulse_width_us = 500;
+    for (i, level) in p.channels[0].levels.iter_mut().enumerate() {
+        (level.current_ma, level.pulse_width_us) = (20, 100 + 20 * i as u16);
+    }
+    p.save(&paths.profiles.join("fine.toml")).unwrap();
+    (dir, paths)
+}
+
+/// Scrolls the control into view and clicks it, as a clinician would.
+fn press(h: &mut Harness<'_, StimLoopApp>, label: &str) {
+    h.get_by_label(label).scroll_to_me();
+    h.run();
+    h.get_by_label(label).click();
+}
+
+fn burst(h: &mut Harness<'_, StimLoopApp>, level: u8, emergency_stop: bool) {
+    press(h, &format!("Stimulate level {level} for 1 s"));
+    h.step();
+    wait_until(h, "the burst to start", |a| a.patients.burst_running());
+    if emergency_stop {
+        h.get_by_label(EMERGENCY_STOP).click();
+        h.step();
+    }
+    wait_until(h, "the burst to end", |a| !a.patients.burst_running());
+}
+
+/// Marks `level` of channel 1 as the maximum tolerated through the page's action, as the button
+/// would, bypassing the button: refused, with `why` in the page's message.
+fn mark_max_is_refused(h: &mut Harness<'_, StimLoopApp>, level: u8, why: &str) {
+    use stimloop::ui::patients::Action;
+    let app = h.state_mut();
+    app.patients
+        .apply(Action::MarkMax { channel: 0, level }, &mut app.shared);
+    assert_eq!(app.patients.calibration[0].max, None);
+    let message = app.patients.message.clone().unwrap_or_default();
+    assert!(message.contains(why), "{message}");
+    h.run();
+}
+
+/// Why the button is disabled (its accessible description, also its tooltip), or None when it
+/// is enabled.
+fn disabled_because(h: &Harness<'_, StimLoopApp>, label: &str) -> Option<String> {
+    let button = h.get_by_label(label);
+    let node = button.accesskit_node();
+    node.is_disabled()
+        .then(|| node.description().unwrap_or_default())
+}
+
+#[test]
+fn only_a_level_stimulated_to_the_end_of_its_burst_can_be_marked_as_tolerated() {
+    let (_dir, paths) = fine_table_workspace();
+    let mut h = app(paths);
+    h.get_by_label("fine — Fine table").click();
+    h.run();
+    h.get_by_label("Calibrate channel 1").click();
+    h.run();
+    h.get_by_label_contains("Bursts go to the simulated patient");
+    set_number(&mut h, "Channel 1 level to try", 6.0);
+    let mark = "Mark level 6 as maximum tolerated";
+
+    // Untried: refused, and saying why; pressing it anyway marks nothing.
+    assert_eq!(
+        disabled_because(&h, mark).as_deref(),
+        Some("stimulate level 6 first")
+    );
+    press(&mut h, mark);
+    h.run();
+    assert_eq!(h.state().patients.calibration[0].max, None);
+    mark_max_is_refused(&mut h, 6, "stimulate level 6 first");
+
+    // Emergency-stopped: not tolerated.
+    burst(&mut h, 6, true);
+    h.get_by_label_contains("level 6: stopped (emergency stop)");
+    assert_eq!(
+        disabled_because(&h, mark).as_deref(),
+        Some("the burst at level 6 was stopped: emergency stop")
+    );
+    mark_max_is_refused(
+        &mut h,
+        6,
+        "the burst at level 6 was stopped: emergency stop",
+    );
+
+    // Started over, a burst that runs to its end: marked, and applied.
+    press(&mut h, "Start channel 1 calibration over");
+    h.run();
+    assert!(h.query_by_label_contains("level 6: stopped").is_none());
+    assert_eq!(
+        h.state().patients.calibration[0].level,
+        1,
+        "from level 1 up again"
+    );
+    set_number(&mut h, "Channel 1 level to try", 6.0);
+    burst(&mut h, 6, false);
+    h.get_by_label_contains("level 6: elbow rose");
+    assert_eq!(disabled_because(&h, mark), None);
+    let tolerated = h.state().patients.editor.as_ref().unwrap().draft.channels[0].levels[5];
+    press(&mut h, mark);
+    h.run();
+    set_number(&mut h, "Channel 1 level to try", 1.0);
+    press(&mut h, "Mark level 1 as first visible contraction");
+    h.run();
+    h.get_by_label_contains("maximum tolerated: level 6");
+    press(&mut h, "Apply to the table");
+    h.run();
+    h.get_by_label_contains("table re-spaced from level 1 to 6");
+    let draft = &h.state().patients.editor.as_ref().unwrap().draft;
+    assert_eq!(draft.problem(), None);
+    // Re-spaced, the old level 6 is the new table's top: max_level counts levels of the new
+    // table (20 here), none stronger than what the patient tolerated.
+    assert_eq!(draft.limits.max_level, 20);
+    let allowed = &draft.channels[0].levels[..usize::from(draft.limits.max_level)];
+    assert!(
+        allowed.iter().all(|l| l.current_ma <= tolerated.current_ma
+            && l.pulse_width_us <= tolerated.pulse_width_us),
+        "{allowed:?} above {tolerated:?}"
+    );
+    assert_eq!(allowed.last(), Some(&tolerated));
+}

@@ -3,15 +3,17 @@
 
 use std::path::PathBuf;
 
-use eframe::egui::{self, RichText, Ui};
+use eframe::egui::{self, Response, RichText, Ui};
 
 use super::app::{Command, Page, Shared};
 use super::connect::Connection;
 use super::profile_store::{Entry, ProfileStore, template};
 use super::widgets::{field_error, labelled, number_field, text_field, warn_text};
 use crate::control::ControllerKind;
+use crate::limb::CONTROL_PERIOD_S;
 use crate::model::arm::Plant;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Intensity, LEVELS, Profile, SafetyLimits};
+use crate::safety::deliverable_level;
 use crate::session::calibration::{self, Burst, BurstHandle};
 use crate::session::runner::RigChoice;
 
@@ -45,6 +47,29 @@ pub enum Action {
     ApplyCalibration {
         channel: usize,
     },
+    /// Forget the channel's bursts and marks (a stopped level stays refused until then).
+    ClearCalibration {
+        channel: usize,
+    },
+}
+
+/// One calibration burst as the page keeps it.
+#[derive(Debug, Clone)]
+pub struct Tried {
+    pub level: u8,
+    /// The table's intensity at `level` when the burst started: what the gate could send.
+    pub intensity: Intensity,
+    /// The highest level the gate's ramp (`max_rise_per_step`) lets the burst reach in its
+    /// second.
+    pub reached: u8,
+    pub outcome: Result<Burst, String>,
+}
+
+impl Tried {
+    /// Why the burst stopped, when the gate cut it short.
+    fn stopped(&self) -> Option<&crate::safety::StopReason> {
+        self.outcome.as_ref().ok()?.stopped.as_ref()
+    }
 }
 
 /// Guided calibration state of one channel.
@@ -53,8 +78,158 @@ pub struct ChannelCalibration {
     pub level: u8,
     pub first: Option<u8>,
     pub max: Option<u8>,
-    /// Each burst tried: its level and what it did.
-    pub tried: Vec<(u8, Result<Burst, String>)>,
+    /// Every burst of this calibration, in order.
+    pub tried: Vec<Tried>,
+}
+
+impl ChannelCalibration {
+    fn new() -> Self {
+        Self {
+            level: 1,
+            ..Default::default()
+        }
+    }
+
+    /// The intensity the patient tolerated at `level` of `table` (the channel's table as it is
+    /// now), or why `level` cannot be marked as the maximum tolerated. It can when it is within
+    /// `max_level`, a burst of this calibration stimulated it at its present intensity, reached
+    /// it and ended by itself, and no burst at that charge or below was stopped (a stop, the
+    /// emergency stop or the gate's, means the patient did not tolerate it).
+    pub fn tolerated(
+        &self,
+        level: u8,
+        table: &[Intensity],
+        max_level: u8,
+    ) -> Result<Intensity, String> {
+        let intensity = level
+            .checked_sub(1)
+            .and_then(|i| table.get(usize::from(i)))
+            .copied()
+            .ok_or_else(|| format!("there is no level {level}"))?;
+        if level > max_level {
+            return Err(format!(
+                "level {level} is above limits.max_level ({max_level})"
+            ));
+        }
+        if let Some((t, why)) = self
+            .tried
+            .iter()
+            .filter(|t| t.intensity.charge_nc() <= intensity.charge_nc())
+            .find_map(|t| Some((t, t.stopped()?)))
+        {
+            return Err(format!("the burst at level {} was stopped: {why}", t.level));
+        }
+        let mut here = self.tried.iter().filter(|t| t.level == level).peekable();
+        if here.peek().is_none() {
+            return Err(format!("stimulate level {level} first"));
+        }
+        let mut current = here.filter(|t| t.intensity == intensity).peekable();
+        if current.peek().is_none() {
+            return Err(format!(
+                "level {level} changed in the table since its burst: stimulate it again"
+            ));
+        }
+        // No burst at this intensity was stopped (above): each either ran or failed to.
+        let mut last_error = None;
+        for t in current {
+            match &t.outcome {
+                Ok(_) if t.reached >= level => return Ok(intensity),
+                Ok(_) => {
+                    return Err(format!(
+                        "the burst at level {level} reached level {} only: raise \
+                         limits.max_rise_per_step to try it",
+                        t.reached
+                    ));
+                }
+                Err(e) => last_error = Some(e),
+            }
+        }
+        Err(format!(
+            "the burst at level {level} did not run: {}",
+            last_error.map_or("no result", String::as_str)
+        ))
+    }
+}
+
+/// The highest level a burst asking for `level` reaches in its second: the gate raises a
+/// channel by at most `max_rise_per_step` levels per step, the same rule it applies in the burst.
+fn burst_reach(limits: &SafetyLimits, level: u8) -> u8 {
+    let steps = (calibration::BURST_S / CONTROL_PERIOD_S).round() as usize;
+    let u = f64::from(level) / LEVELS as f64;
+    (0..steps).fold(0, |sent, _| deliverable_level(u, sent, limits).0)
+}
+
+const MARK_BOTH: &str = "mark the first visible contraction and the maximum tolerated first";
+
+/// Re-spaces `channel`'s table between the marked levels, and lowers `limits.max_level` so that
+/// nothing becomes stronger than it was allowed to be: the calibrated channel's strongest
+/// allowed level no stronger (in charge) than its tolerated burst, every other channel's no
+/// stronger than before (`max_level` is the profile's, shared by all channels). Returns the new
+/// `max_level`; the profile is unchanged when refused.
+pub fn apply_calibration(
+    profile: &mut Profile,
+    cal: &ChannelCalibration,
+    channel: usize,
+) -> Result<u8, String> {
+    let (Some(first), Some(max)) = (cal.first, cal.max) else {
+        return Err(MARK_BOTH.into());
+    };
+    let max_level = profile.limits.max_level;
+    let table = &profile
+        .channels
+        .get(channel)
+        .ok_or_else(|| format!("no channel {}", channel + 1))?
+        .levels;
+    let tolerated = cal
+        .tolerated(max, table, max_level)
+        .map_err(|why| format!("not applied: level {max} is not a tolerated maximum: {why}"))?;
+    let caps: Vec<u32> = profile
+        .channels
+        .iter()
+        .enumerate()
+        .map(|(c, ch)| match c == channel {
+            true => tolerated.charge_nc(),
+            false => strongest_charge(&ch.levels, max_level),
+        })
+        .collect();
+    let mut candidate = profile.clone();
+    calibration::respace(&mut candidate, channel, first, max)?;
+    let within_caps = |level: usize| {
+        candidate
+            .channels
+            .iter()
+            .zip(&caps)
+            .all(|(ch, &cap)| strongest_charge(&ch.levels, level as u8) <= cap)
+    };
+    let new_max = (1..=usize::from(candidate.limits.max_level))
+        .rev()
+        .find(|&level| within_caps(level))
+        .ok_or("not applied: even level 1 would be stronger than the tolerated maximum")?;
+    candidate.limits.max_level = new_max as u8;
+    if let Some(problem) = candidate.problem() {
+        return Err(format!("not applied: {problem}"));
+    }
+    *profile = candidate;
+    Ok(new_max as u8)
+}
+
+/// Charge of the strongest level up to `max_level` of a table, nC.
+fn strongest_charge(table: &[Intensity], max_level: u8) -> u32 {
+    table
+        .iter()
+        .take(usize::from(max_level))
+        .map(|l| l.charge_nc())
+        .max()
+        .unwrap_or(0)
+}
+
+/// The burst under way and what the record needs of it.
+struct Running {
+    channel: usize,
+    level: u8,
+    intensity: Intensity,
+    reached: u8,
+    handle: BurstHandle,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,8 +270,8 @@ pub struct PatientsPage {
     page_after: Option<Page>,
     pub message: Option<String>,
     pub calibration: Vec<ChannelCalibration>,
-    /// The burst under way: (channel, level, its thread).
-    burst: Option<(usize, u8, BurstHandle)>,
+    /// The burst under way, for the patient open in the editor.
+    burst: Option<Running>,
 }
 
 impl PatientsPage {
@@ -146,31 +321,40 @@ impl PatientsPage {
         let Some(entry) = self.entries.iter().find(|e| e.path == path) else {
             return;
         };
-        match &entry.profile {
+        let profile = entry.profile.clone();
+        self.forget_calibration();
+        match profile {
             Ok(p) => {
-                self.calibration.clear();
                 self.editor = Some(Editor {
                     path,
                     saved: Some(p.clone()),
-                    draft: p.clone(),
+                    draft: p,
                 });
                 self.message = None;
             }
             Err(e) => {
                 self.editor = None;
-                self.message = Some(e.clone());
+                self.message = Some(e);
             }
         }
     }
 
     fn new_profile(&mut self, plant: Plant) {
         let id = self.store.free_id("new-patient");
-        self.calibration.clear();
+        self.forget_calibration();
         self.editor = Some(Editor {
             path: self.store.path_of(&id),
             saved: None,
             draft: template(&id, plant),
         });
+    }
+
+    /// A calibration belongs to the patient it was made with: another patient starts afresh, and
+    /// a burst still under way is stopped (dropping its handle presses its emergency stop) and
+    /// not recorded.
+    fn forget_calibration(&mut self) {
+        self.calibration.clear();
+        self.burst = None;
     }
 
     /// Saves the draft; the file is named after the id (a renamed id moves the file).
@@ -290,6 +474,14 @@ impl PatientsPage {
                     self.message = Some(format!("fix the profile before calibrating: {problem}"));
                     return;
                 }
+                let Some(&intensity) = level
+                    .checked_sub(1)
+                    .and_then(|i| e.draft.channels.get(channel)?.levels.get(usize::from(i)))
+                else {
+                    self.message = Some(format!("channel {} has no level {level}", channel + 1));
+                    return;
+                };
+                let reached = burst_reach(&e.draft.limits, level);
                 let ctx = shared.ctx.clone();
                 let handle = BurstHandle::spawn(
                     e.draft.clone(),
@@ -298,43 +490,69 @@ impl PatientsPage {
                     level,
                     move || ctx.request_repaint(),
                 );
-                self.burst = Some((channel, level, handle));
+                self.burst = Some(Running {
+                    channel,
+                    level,
+                    intensity,
+                    reached,
+                    handle,
+                });
             }
             Action::MarkFirst { channel, level } => {
                 self.calibration_of(channel).first = Some(level)
             }
-            Action::MarkMax { channel, level } => self.calibration_of(channel).max = Some(level),
+            // Re-checked here, not only by the button: the table may have changed since.
+            Action::MarkMax { channel, level } => match self.tolerated(channel, level) {
+                Ok(_) => self.calibration_of(channel).max = Some(level),
+                Err(why) => {
+                    self.message = Some(format!(
+                        "level {level} not marked as the maximum tolerated: {why}"
+                    ))
+                }
+            },
             Action::ApplyCalibration { channel } => {
                 let c = self.calibration_of(channel).clone();
                 let Some(e) = &mut self.editor else { return };
-                let (Some(first), Some(max)) = (c.first, c.max) else {
-                    self.message = Some("mark the first contraction and the maximum first".into());
-                    return;
-                };
-                self.message = Some(
-                    match calibration::respace(&mut e.draft, channel, first, max) {
-                        Ok(()) => format!(
-                            "channel {}: table re-spaced from level {first} to {max}; review and save",
+                self.message = Some(match apply_calibration(&mut e.draft, &c, channel) {
+                    Ok(max_level) => {
+                        let (first, max) = (c.first.unwrap_or(0), c.max.unwrap_or(0));
+                        // The marks and the bursts name levels of the old table.
+                        *self.calibration_of(channel) = ChannelCalibration::new();
+                        format!(
+                            "channel {}: table re-spaced from level {first} to {max}, max level \
+                             now {max_level}; review and save",
                             channel + 1
-                        ),
-                        Err(why) => why,
-                    },
-                );
+                        )
+                    }
+                    Err(why) => why,
+                });
+            }
+            Action::ClearCalibration { channel } => {
+                *self.calibration_of(channel) = ChannelCalibration::new()
             }
         }
     }
 
     fn calibration_of(&mut self, channel: usize) -> &mut ChannelCalibration {
         if self.calibration.len() <= channel {
-            self.calibration.resize(
-                channel + 1,
-                ChannelCalibration {
-                    level: 1,
-                    ..Default::default()
-                },
-            );
+            self.calibration
+                .resize(channel + 1, ChannelCalibration::new());
         }
         &mut self.calibration[channel]
+    }
+
+    /// [`ChannelCalibration::tolerated`] for the profile being edited.
+    fn tolerated(&self, channel: usize, level: u8) -> Result<Intensity, String> {
+        let e = self.editor.as_ref().ok_or("no profile open")?;
+        let table = &e
+            .draft
+            .channels
+            .get(channel)
+            .ok_or_else(|| format!("no channel {}", channel + 1))?
+            .levels;
+        let fresh = ChannelCalibration::new();
+        let cal = self.calibration.get(channel).unwrap_or(&fresh);
+        cal.tolerated(level, table, e.draft.limits.max_level)
     }
 
     /// A calibration burst is under way (the emergency stop is shown and armed).
@@ -344,20 +562,25 @@ impl PatientsPage {
 
     /// Stops the burst under way now.
     pub fn emergency_stop(&self) {
-        if let Some((_, _, handle)) = &self.burst {
-            handle.emergency_stop();
+        if let Some(running) = &self.burst {
+            running.handle.emergency_stop();
         }
     }
 
     /// Burst results from the calibration thread.
     pub fn poll(&mut self) {
-        let Some((channel, level, handle)) = &self.burst else {
+        let Some(running) = &self.burst else {
             return;
         };
-        if let Ok(result) = handle.result.try_recv() {
-            let (channel, level) = (*channel, *level);
-            self.burst = None;
-            self.calibration_of(channel).tried.push((level, result));
+        if let Ok(outcome) = running.handle.result.try_recv()
+            && let Some(r) = self.burst.take()
+        {
+            self.calibration_of(r.channel).tried.push(Tried {
+                level: r.level,
+                intensity: r.intensity,
+                reached: r.reached,
+                outcome,
+            });
         }
     }
 
@@ -493,20 +716,15 @@ impl PatientsPage {
                       page to calibrate on it)."
                     .to_owned(),
             };
-            let running = self.burst.as_ref().map(|(c, l, _)| (*c, *l));
+            let running = self.burst.as_ref().map(|r| (r.channel, r.level));
             let calibration = &mut self.calibration;
             // Each channel's calibration sits above the table it re-spaces.
-            let mut calibrate = |ui: &mut Ui, c: usize| {
+            let mut calibrate = |ui: &mut Ui, channel: &Channel| {
+                let c = channel.index;
                 if calibration.len() <= c {
-                    calibration.resize(
-                        c + 1,
-                        ChannelCalibration {
-                            level: 1,
-                            ..Default::default()
-                        },
-                    );
+                    calibration.resize(c + 1, ChannelCalibration::new());
                 }
-                calibration_ui(ui, c, &mut calibration[c], &target, running, out);
+                calibration_ui(ui, channel, &mut calibration[c], &target, running, out);
             };
             egui::ScrollArea::vertical().show(ui, |ui| {
                 edit_profile(ui, &mut editor.draft, problem.as_deref(), &mut calibrate);
@@ -532,7 +750,7 @@ fn edit_profile(
     ui: &mut Ui,
     p: &mut Profile,
     problem: Option<&str>,
-    calibrate: &mut dyn FnMut(&mut Ui, usize),
+    calibrate: &mut dyn FnMut(&mut Ui, &Channel),
 ) {
     ui.heading("Patient");
     text_field(ui, "Pseudonymous id", &mut p.id);
@@ -639,6 +857,7 @@ fn edit_profile(
     );
     field_error(ui, problem, "limits.max_saturated_s");
 
+    let max_level = p.limits.max_level;
     for (c, channel) in p.channels.iter_mut().enumerate() {
         let at = format!("channels[{c}]");
         egui::CollapsingHeader::new(format!("Channel {} — {:?}", c + 1, channel.group))
@@ -657,7 +876,12 @@ fn edit_profile(
                     &format!("Channel {} electrode placement", c + 1),
                     &mut channel.electrodes,
                 );
-                calibrate(ui, c);
+                let table = Channel {
+                    index: c,
+                    table: &channel.levels,
+                    max_level,
+                };
+                calibrate(ui, &table);
                 ui.label("Intensity table (level 0 is off):");
                 field_error(ui, problem, &format!("{at}.levels"));
                 egui::Grid::new(format!("levels-{c}"))
@@ -698,31 +922,55 @@ fn edit_profile(
     }
 }
 
+/// The channel a calibration section is for, as the table stands now.
+struct Channel<'a> {
+    index: usize,
+    table: &'a [Intensity],
+    max_level: u8,
+}
+
+/// A button, disabled when there is a reason not to press it: the reason is its tooltip and its
+/// accessible description (what a screen reader, and the tests, read).
+fn button_unless(ui: &mut Ui, why_not: Option<&str>, text: String) -> Response {
+    let response = ui.add_enabled(why_not.is_none(), egui::Button::new(text));
+    let Some(why) = why_not else {
+        return response;
+    };
+    response
+        .ctx
+        .accesskit_node_builder(response.id, |node| node.set_description(why));
+    response.on_disabled_hover_text(why)
+}
+
 fn calibration_ui(
     ui: &mut Ui,
-    c: usize,
+    channel: &Channel,
     cal: &mut ChannelCalibration,
     target: &str,
     running: Option<(usize, u8)>,
     out: &mut Vec<Command>,
 ) {
     let act = |out: &mut Vec<Command>, a| out.push(Command::Patients(a));
+    let c = channel.index;
+    let tolerated =
+        |cal: &ChannelCalibration, level| cal.tolerated(level, channel.table, channel.max_level);
     egui::CollapsingHeader::new(format!("Calibrate channel {}", c + 1)).show(ui, |ui| {
         ui.label(
             "Try single levels, one second each, from level 1 up; mark the first level with a \
-             visible contraction and the highest level the patient tolerates, then apply. Each \
-             burst goes through the safety gate with this profile's limits; the emergency stop \
-             (or space) ends it at once.",
+             visible contraction and the highest level the patient tolerates (a level whose \
+             burst ran to its end), then apply. Each burst goes through the safety gate with \
+             this profile's limits; the emergency stop (or space) ends it at once.",
         );
         ui.label(target);
         number_field(
             ui,
             &format!("Channel {} level to try", c + 1),
             &mut cal.level,
-            1..=20,
+            1..=LEVELS as u8,
             "",
         );
         let level = cal.level;
+        let cannot_mark = tolerated(cal, level).err();
         ui.horizontal(|ui| {
             if ui
                 .add_enabled(
@@ -733,7 +981,7 @@ fn calibration_ui(
             {
                 act(out, Action::Burst { channel: c, level });
             }
-            if ui.button("Next level").clicked() && cal.level < 20 {
+            if ui.button("Next level").clicked() && usize::from(cal.level) < LEVELS {
                 cal.level += 1;
             }
             if ui
@@ -742,10 +990,8 @@ fn calibration_ui(
             {
                 act(out, Action::MarkFirst { channel: c, level });
             }
-            if ui
-                .button(format!("Mark level {level} as maximum tolerated"))
-                .clicked()
-            {
+            let text = format!("Mark level {level} as maximum tolerated");
+            if button_unless(ui, cannot_mark.as_deref(), text).clicked() {
                 act(out, Action::MarkMax { channel: c, level });
             }
         });
@@ -754,9 +1000,19 @@ fn calibration_ui(
         {
             ui.label(format!("● stimulating level {l}…"));
         }
-        for (l, result) in &cal.tried {
-            match result {
+        for t in &cal.tried {
+            let l = t.level;
+            match &t.outcome {
                 Ok(b) => match &b.stopped {
+                    None if t.reached < l => warn_text(
+                        ui,
+                        format!(
+                            "level {l}: elbow rose {:.1} deg, but the ramp reached level {} only \
+                             (limits.max_rise_per_step)",
+                            b.rise_deg(),
+                            t.reached
+                        ),
+                    ),
                     None => {
                         ui.label(format!("level {l}: elbow rose {:.1} deg", b.rise_deg()));
                     }
@@ -777,14 +1033,209 @@ fn calibration_ui(
             mark(cal.first),
             mark(cal.max)
         ));
-        if ui
-            .add_enabled(
-                cal.first.is_some() && cal.max.is_some(),
-                egui::Button::new("Apply to the table"),
-            )
-            .clicked()
-        {
-            act(out, Action::ApplyCalibration { channel: c });
-        }
+        let cannot_apply = match (cal.first, cal.max) {
+            (Some(_), Some(max)) => tolerated(cal, max)
+                .err()
+                .map(|why| format!("level {max} is no longer a tolerated maximum: {why}")),
+            _ => Some(MARK_BOTH.into()),
+        };
+        ui.horizontal(|ui| {
+            if button_unless(ui, cannot_apply.as_deref(), "Apply to the table".into()).clicked() {
+                act(out, Action::ApplyCalibration { channel: c });
+            }
+            if ui
+                .add_enabled(
+                    running.is_none()
+                        && !(cal.tried.is_empty() && cal.first.is_none() && cal.max.is_none()),
+                    egui::Button::new(format!("Start channel {} calibration over", c + 1)),
+                )
+                .clicked()
+            {
+                act(out, Action::ClearCalibration { channel: c });
+            }
+        });
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::safety::StopReason;
+    use crate::ui::profile_store::template;
+
+    /// A table that can be re-spaced between nearby levels: 20 mA, 100..480 us in 20 us steps
+    /// (the demo's 2 mA steps at one pulse width are too coarse for that).
+    fn fine_profile(plant: Plant) -> Profile {
+        let mut p = template("fine", plant);
+        p.limits.max_pulse_width_us = 500;
+        for channel in &mut p.channels {
+            for (i, level) in channel.levels.iter_mut().enumerate() {
+                *level = Intensity {
+                    current_ma: 20,
+                    pulse_width_us: 100 + 20 * i as u16,
+                };
+            }
+        }
+        assert_eq!(p.problem(), None);
+        p
+    }
+
+    fn burst_of(p: &Profile, level: u8, outcome: Result<Option<StopReason>, &str>) -> Tried {
+        Tried {
+            level,
+            intensity: p.channels[0].levels[usize::from(level) - 1],
+            reached: burst_reach(&p.limits, level),
+            outcome: outcome
+                .map(|stopped| Burst {
+                    channel: 0,
+                    level,
+                    start_deg: 0.0,
+                    peak_deg: 10.0,
+                    stopped,
+                })
+                .map_err(str::to_owned),
+        }
+    }
+
+    fn tolerated(p: &Profile, cal: &ChannelCalibration, level: u8) -> Result<Intensity, String> {
+        cal.tolerated(level, &p.channels[0].levels, p.limits.max_level)
+    }
+
+    #[test]
+    fn only_a_level_whose_burst_ran_to_its_end_can_be_the_maximum_tolerated() {
+        let p = fine_profile(Plant::VerticalArm);
+        let mut cal = ChannelCalibration::new();
+        assert_eq!(
+            tolerated(&p, &cal, 6),
+            Err("stimulate level 6 first".into())
+        );
+        cal.tried
+            .push(burst_of(&p, 6, Err("sensor: no sample in 2 s")));
+        assert_eq!(
+            tolerated(&p, &cal, 6),
+            Err("the burst at level 6 did not run: sensor: no sample in 2 s".into())
+        );
+        cal.tried.push(burst_of(&p, 6, Ok(None)));
+        assert_eq!(tolerated(&p, &cal, 6), Ok(p.channels[0].levels[5]));
+        assert_eq!(
+            tolerated(&p, &cal, 7),
+            Err("stimulate level 7 first".into()),
+            "a weaker level's burst says nothing of a stronger one"
+        );
+        // The table changed since the burst: what was tolerated is not this level any more.
+        let mut edited = p.clone();
+        edited.channels[0].levels[5].pulse_width_us += 1;
+        assert_eq!(
+            tolerated(&edited, &cal, 6),
+            Err("level 6 changed in the table since its burst: stimulate it again".into())
+        );
+        let mut lowered = p.clone();
+        lowered.limits.max_level = 5;
+        assert_eq!(
+            tolerated(&lowered, &cal, 6),
+            Err("level 6 is above limits.max_level (5)".into())
+        );
+    }
+
+    #[test]
+    fn a_stopped_burst_refuses_its_level_and_every_stronger_one() {
+        let p = fine_profile(Plant::VerticalArm);
+        let mut cal = ChannelCalibration::new();
+        for level in [4, 5, 7] {
+            cal.tried.push(burst_of(&p, level, Ok(None)));
+        }
+        cal.tried
+            .push(burst_of(&p, 6, Ok(Some(StopReason::EmergencyStop))));
+        let stopped = Err("the burst at level 6 was stopped: emergency stop".to_owned());
+        assert_eq!(tolerated(&p, &cal, 6), stopped);
+        assert_eq!(
+            tolerated(&p, &cal, 7),
+            stopped,
+            "stronger than a stopped one"
+        );
+        assert!(tolerated(&p, &cal, 5).is_ok(), "weaker: still tolerated");
+        // A clean retry does not undo the stop; starting the calibration over does.
+        cal.tried.push(burst_of(&p, 6, Ok(None)));
+        assert_eq!(tolerated(&p, &cal, 6), stopped);
+        let angle = StopReason::AngleOutOfRange { angle_deg: 125.0 };
+        let mut cal = ChannelCalibration::new();
+        cal.tried.push(burst_of(&p, 6, Ok(Some(angle))));
+        assert_eq!(
+            tolerated(&p, &cal, 6),
+            Err(
+                "the burst at level 6 was stopped: elbow at 125.0 deg, outside the profile's range"
+                    .into()
+            ),
+            "any gate stop, not only the emergency stop"
+        );
+    }
+
+    #[test]
+    fn a_level_the_ramp_did_not_reach_in_the_burst_is_not_tolerated() {
+        let mut p = fine_profile(Plant::VerticalArm);
+        p.limits.max_rise_per_step = 1;
+        p.limits.max_level = 20;
+        assert_eq!(
+            (burst_reach(&p.limits, 10), burst_reach(&p.limits, 15)),
+            (10, 10)
+        );
+        let mut cal = ChannelCalibration::new();
+        cal.tried.push(burst_of(&p, 10, Ok(None)));
+        cal.tried.push(burst_of(&p, 15, Ok(None)));
+        assert!(tolerated(&p, &cal, 10).is_ok());
+        assert_eq!(
+            tolerated(&p, &cal, 15),
+            Err(
+                "the burst at level 15 reached level 10 only: raise limits.max_rise_per_step \
+                 to try it"
+                    .into()
+            )
+        );
+    }
+
+    #[test]
+    fn applying_allows_nothing_stronger_than_the_tolerated_burst() {
+        let mut p = fine_profile(Plant::VerticalArm);
+        let mut cal = ChannelCalibration::new();
+        cal.first = Some(1);
+        cal.max = Some(6);
+        let before = p.clone();
+        assert!(
+            apply_calibration(&mut p, &cal, 0)
+                .unwrap_err()
+                .contains("stimulate level 6 first")
+        );
+        assert_eq!(p, before, "refused: unchanged");
+        cal.tried.push(burst_of(&p, 6, Ok(None)));
+        let tolerated = p.channels[0].levels[5];
+        let max_level = apply_calibration(&mut p, &cal, 0).unwrap();
+        // Re-spaced: the old level 6 is the new level 20, so all 20 levels are allowed, none
+        // stronger than what the patient tolerated.
+        assert_eq!(max_level, 20);
+        assert_eq!(p.limits.max_level, max_level);
+        assert_eq!(p.channels[0].levels[19], tolerated);
+        assert_eq!(p.channels[0].levels[0], before.channels[0].levels[0]);
+        assert_eq!(
+            strongest_charge(&p.channels[0].levels, max_level),
+            tolerated.charge_nc()
+        );
+        assert_eq!(p.problem(), None);
+        // The old burst named the old table's level 6: applying again is refused.
+        assert!(apply_calibration(&mut p, &cal, 0).is_err());
+    }
+
+    #[test]
+    fn applying_to_one_channel_unlocks_nothing_on_the_others() {
+        let mut p = fine_profile(Plant::HorizontalArm);
+        assert_eq!(p.channels.len(), 2);
+        let old_max = p.limits.max_level;
+        let mut cal = ChannelCalibration::new();
+        (cal.first, cal.max) = (Some(1), Some(6));
+        cal.tried.push(burst_of(&p, 6, Ok(None)));
+        let (tolerated, triceps) = (p.channels[0].levels[5], p.channels[1].clone());
+        let max_level = apply_calibration(&mut p, &cal, 0).unwrap();
+        assert!(max_level <= old_max, "{max_level} > {old_max}");
+        assert_eq!(p.channels[1], triceps);
+        assert!(strongest_charge(&p.channels[0].levels, max_level) <= tolerated.charge_nc());
+    }
 }
