@@ -1225,6 +1225,38 @@ mod tests {
     }
 
     #[test]
+    fn a_re_spacing_that_would_step_more_than_1_5x_is_refused() {
+        // Each level up to 10 about 1.5x the one below (4..126 mA at 200 us), then wider
+        // pulses: valid, but spread evenly from level 1 to 10, level 2 would be 2.5x level 1.
+        let mut p = template("wide", Plant::VerticalArm);
+        (p.limits.max_current_ma, p.limits.max_level) = (126, 20);
+        let currents = [4, 6, 8, 12, 18, 26, 38, 56, 84, 126];
+        for (i, level) in p.channels[0].levels.iter_mut().enumerate() {
+            *level = match currents.get(i) {
+                Some(&current_ma) => Intensity {
+                    current_ma,
+                    pulse_width_us: 200,
+                },
+                None => Intensity {
+                    current_ma: 126,
+                    pulse_width_us: 200 + 10 * (i as u16 - 9),
+                },
+            };
+        }
+        assert_eq!(p.problem(), None);
+        let mut cal = ChannelCalibration::new();
+        (cal.first, cal.max) = (Some(1), Some(10));
+        cal.tried.push(burst_of(&p, 10, Ok(None)));
+        let before = p.clone();
+        let why = apply_calibration(&mut p, &cal, 0).unwrap_err();
+        assert!(
+            why.contains("(level 2): must be at most 1.5x the charge of level 1"),
+            "{why}"
+        );
+        assert_eq!(p, before, "refused: unchanged");
+    }
+
+    #[test]
     fn applying_to_one_channel_unlocks_nothing_on_the_others() {
         let mut p = fine_profile(Plant::HorizontalArm);
         assert_eq!(p.channels.len(), 2);
