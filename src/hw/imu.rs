@@ -11,11 +11,21 @@
 //! | 3, 4 | elbow angle, i16, 0.01 deg |
 //! | 5, 6 | elbow angular velocity, i16, 0.1 deg/s |
 //! | 7, 8 | device time, u16, ms (wraps) |
-//! | 9 | flags: bit 0 calibrated, bit 1 gyro saturated, bit 2 accelerometer disturbed |
+//! | 9 | flags, see below |
 //! | 10, 11 | CRC-16/CCITT-FALSE of bytes 2..=9 |
+//!
+//! | flag bit | meaning |
+//! |---|---|
+//! | 0 (1) | calibrated: the zero ('z') has been set since power-up |
+//! | 1 (2) | gyroscope saturated |
+//! | 2 (4) | accelerometer disturbed (or no fresh data this period): gyro only |
+//! | 3 (8) | sensor fault: the IMU did not start or cannot be read, or the fusion produced a non-finite value; angle and velocity are sent as 0 |
 //!
 //! A bad checksum costs one byte, not a packet: the parser looks for the next sync one byte on,
 //! so a sync pattern inside garbage cannot hide the real packet behind it.
+//!
+//! The host sends one byte to calibrate ([`SensorCommand`]): `z` zero at full extension, `f` the
+//! 90 deg mark, `c` clear.
 
 pub const PACKET_LEN: usize = 12;
 const SYNC: [u8; 2] = [0xA5, 0x5A];
@@ -28,14 +38,14 @@ impl ImuFlags {
     pub const CALIBRATED: u8 = 1;
     pub const GYRO_SATURATED: u8 = 2;
     pub const ACCEL_DISTURBED: u8 = 4;
+    pub const SENSOR_FAULT: u8 = 8;
 
     pub fn calibrated(self) -> bool {
         self.0 & Self::CALIBRATED != 0
     }
 
-    /// The firmware could not measure (I2C failure, a value that is not a number).
-    pub const SENSOR_FAULT: u8 = 8;
-
+    /// The sensor cannot measure (IMU missing or unreadable, non-finite fusion): the angle
+    /// carries no information.
     pub fn fault(self) -> bool {
         self.0 & Self::SENSOR_FAULT != 0
     }
@@ -43,6 +53,46 @@ impl ImuFlags {
     /// The fusion cannot be trusted for this sample.
     pub fn degraded(self) -> bool {
         self.0 & (Self::GYRO_SATURATED | Self::ACCEL_DISTURBED) != 0
+    }
+}
+
+/// A calibration command, one byte from the host to the sensor (the firmware's `z`/`f`/`c`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SensorCommand {
+    /// `z`: the current inclination is 0 deg (elbow fully extended); sets CALIBRATED.
+    SetZero,
+    /// `f`: the current inclination is 90 deg (forearm horizontal); sets the scale and sign.
+    /// Ignored before a zero, or less than 30 deg from it.
+    SetNinety,
+    /// `c`: clears the calibration (CALIBRATED off, offset 0, scale 1).
+    Clear,
+}
+
+impl SensorCommand {
+    pub const ALL: [Self; 3] = [Self::SetZero, Self::SetNinety, Self::Clear];
+
+    /// The byte on the wire.
+    pub fn byte(self) -> u8 {
+        match self {
+            Self::SetZero => b'z',
+            Self::SetNinety => b'f',
+            Self::Clear => b'c',
+        }
+    }
+
+    /// The command a byte stands for (other bytes are ignored by the sensor).
+    pub fn from_byte(byte: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.byte() == byte)
+    }
+}
+
+impl std::fmt::Display for SensorCommand {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::SetZero => "set zero",
+            Self::SetNinety => "set 90 deg",
+            Self::Clear => "clear calibration",
+        })
     }
 }
 
@@ -208,6 +258,19 @@ mod tests {
             device_ms: 1234,
             flags: ImuFlags(ImuFlags::CALIBRATED),
         }
+    }
+
+    #[test]
+    fn flags_and_commands() {
+        let f = ImuFlags(ImuFlags::CALIBRATED | ImuFlags::SENSOR_FAULT);
+        assert!(f.calibrated() && f.fault() && !f.degraded());
+        assert!(!ImuFlags(ImuFlags::CALIBRATED | ImuFlags::ACCEL_DISTURBED).fault());
+        let bytes: Vec<u8> = SensorCommand::ALL.iter().map(|c| c.byte()).collect();
+        assert_eq!(bytes, b"zfc");
+        for c in SensorCommand::ALL {
+            assert_eq!(SensorCommand::from_byte(c.byte()), Some(c));
+        }
+        assert_eq!(SensorCommand::from_byte(b'x'), None);
     }
 
     #[test]
