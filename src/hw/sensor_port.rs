@@ -1,14 +1,16 @@
 //! The elbow sensor's serial port on the host: a reader thread feeds [`ImuParser`] and keeps the
-//! newest sample with the instant it arrived, the parser's statistics, and why the thread ended
-//! (port closed or failed), in one shared slot the session thread reads without blocking on I/O.
+//! newest sample with the instant it arrived, since when its angle has not changed, the parser's
+//! statistics, and why the thread ended (port closed or failed), in one shared slot the session
+//! thread reads without blocking on I/O. Calibration commands go the other way, through a clone
+//! of the port's descriptor that only writes.
 
-use std::io::{self, Read};
+use std::io::{self, Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::hw::imu::{ImuParser, ImuSample, ParserStats};
+use crate::hw::imu::{ImuParser, ImuSample, ParserStats, SensorCommand};
 
 /// The sensor firmware's line (assets/firmware/stimloop_imu): 115200 baud, 8N1, no flow control.
 pub const BAUD: u32 = 115_200;
@@ -22,6 +24,13 @@ pub enum SensorError {
     Open { path: String, reason: String },
     #[error("cannot start the sensor reader thread: {0}")]
     Thread(String),
+    #[error("this sensor cannot be written (a reader without a port)")]
+    ReadOnly,
+    #[error("cannot send `{command}` to the sensor: {reason}")]
+    Write {
+        command: SensorCommand,
+        reason: String,
+    },
 }
 
 /// Everything the reader thread has published.
@@ -29,10 +38,19 @@ pub enum SensorError {
 pub struct SensorSnapshot {
     /// The newest valid sample and when its last byte was read.
     pub newest: Option<(ImuSample, Instant)>,
-    pub stats: ParserStats,
-    /// Arrival of the first sample of the run of samples whose angle is identical to the
-    /// newest's (a frozen sensor repeats its last value).
+    /// Arrival of the first sample of the current run of samples whose raw angle (the i16 on
+    /// the wire) equals the newest one's; a new angle value resets it to its own arrival. A
+    /// live sensor's noise changes the angle every few samples; a frozen one never does.
     pub unchanged_since: Option<Instant>,
+    pub stats: ParserStats,
+}
+
+impl SensorSnapshot {
+    /// How long the angle has been identical, judged at `now` (None before any sample).
+    pub fn unchanged_for(&self, now: Instant) -> Option<Duration> {
+        self.unchanged_since
+            .map(|since| now.saturating_duration_since(since))
+    }
 }
 
 /// How the sensor looks from the host at one instant.
@@ -60,22 +78,44 @@ pub struct SensorPort {
     shared: Arc<Mutex<Shared>>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    /// Where commands go; None for a reader without a port.
+    writer: Option<Mutex<Box<dyn Write + Send>>>,
 }
 
 impl SensorPort {
-    /// Opens the sensor's serial port (115200 8N1) and starts reading it.
+    /// Opens the sensor's serial port read+write (115200 8N1) and starts reading it; a clone
+    /// of the descriptor carries [`SensorPort::send`]'s commands.
     pub fn open(path: &str) -> Result<Self, SensorError> {
+        let open_error = |e: serialport::Error| SensorError::Open {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        };
         let port = super::open_serial(|| serialport::new(path, BAUD).timeout(POLL).open())
-            .map_err(|e| SensorError::Open {
-                path: path.to_owned(),
-                reason: e.to_string(),
-            })?;
-        Self::spawn(port)
+            .map_err(open_error)?;
+        let writer = port.try_clone().map_err(open_error)?;
+        Self::start(port, Some(Box::new(writer)))
     }
 
     /// Starts reading any byte source. A read timeout (`TimedOut`/`WouldBlock`) is not an
     /// error: the sensor may just be quiet. End of file or any other error ends the thread.
+    /// [`SensorPort::send`] on it fails with [`SensorError::ReadOnly`].
     pub fn spawn<R: Read + Send + 'static>(reader: R) -> Result<Self, SensorError> {
+        Self::start(reader, None)
+    }
+
+    /// Like [`SensorPort::spawn`], with commands written to `writer`.
+    pub fn spawn_with_writer<R, W>(reader: R, writer: W) -> Result<Self, SensorError>
+    where
+        R: Read + Send + 'static,
+        W: Write + Send + 'static,
+    {
+        Self::start(reader, Some(Box::new(writer)))
+    }
+
+    fn start<R: Read + Send + 'static>(
+        reader: R,
+        writer: Option<Box<dyn Write + Send>>,
+    ) -> Result<Self, SensorError> {
         let shared = Arc::new(Mutex::new(Shared::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -89,7 +129,21 @@ impl SensorPort {
             shared,
             stop,
             thread: Some(thread),
+            writer: writer.map(Mutex::new),
         })
+    }
+
+    /// Sends one calibration command. The sensor answers only through its flags and angle:
+    /// watch the snapshot to see it applied.
+    pub fn send(&self, command: SensorCommand) -> Result<(), SensorError> {
+        let writer = self.writer.as_ref().ok_or(SensorError::ReadOnly)?;
+        let mut w = writer.lock().unwrap_or_else(PoisonError::into_inner);
+        w.write_all(&[command.byte()])
+            .and_then(|()| w.flush())
+            .map_err(|e| SensorError::Write {
+                command,
+                reason: e.to_string(),
+            })
     }
 
     pub fn snapshot(&self) -> SensorSnapshot {
@@ -147,10 +201,11 @@ fn read_loop<R: Read>(mut reader: R, shared: &Mutex<Shared>, stop: &AtomicBool) 
                 let now = Instant::now();
                 let mut s = lock(shared);
                 for &sample in &samples {
-                    let same = s.snapshot.newest.is_some_and(|(previous, _)| {
-                        previous.angle_rad.to_bits() == sample.angle_rad.to_bits()
+                    // Bit patterns: decoded from the same i16, equal angles have equal bits.
+                    let same = s.snapshot.newest.is_some_and(|(prev, _)| {
+                        prev.angle_rad.to_bits() == sample.angle_rad.to_bits()
                     });
-                    if !same {
+                    if !same || s.snapshot.unchanged_since.is_none() {
                         s.snapshot.unchanged_since = Some(now);
                     }
                     s.snapshot.newest = Some((sample, now));

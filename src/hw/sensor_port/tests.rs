@@ -1,12 +1,12 @@
 //! The sensor reader over a real pseudo-terminal: the master plays the sensor.
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
 use serialport::SerialPort;
 
 use super::*;
-use crate::hw::imu::ImuFlags;
+use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::hw::pty_device::pty;
 
 fn packet(sequence: u8, deg: f64) -> [u8; crate::hw::imu::PACKET_LEN] {
@@ -134,4 +134,96 @@ fn end_of_file_ends_the_reader() {
     });
     assert_eq!(sensor.snapshot().newest.unwrap().0.sequence, 7);
     assert!(sensor.ended().unwrap().contains("end of file"));
+}
+
+#[test]
+fn unchanged_since_holds_over_identical_angles_and_resets_on_a_change() {
+    let (mut master, slave) = pty();
+    let sensor = SensorPort::spawn(slave).unwrap();
+    let wait_for = |packets: u64| {
+        wait_until(Duration::from_secs(2), "the packets", || {
+            sensor.snapshot().stats.packets == packets
+        });
+    };
+    assert_eq!(sensor.snapshot().unchanged_since, None);
+    master.write_all(&packet(0, 30.0)).unwrap();
+    wait_for(1);
+    let first = sensor.snapshot();
+    let since = first.unchanged_since.unwrap();
+    assert_eq!(Some(since), first.newest.map(|(_, at)| at), "first sample");
+    // Five more identical angles, fresh sequence numbers and device times: a frozen sensor.
+    for seq in 1..6u8 {
+        std::thread::sleep(Duration::from_millis(10));
+        let p = ImuSample {
+            sequence: seq,
+            angle_rad: 30f64.to_radians(),
+            // A changing velocity does not make a changing angle.
+            velocity_rad_s: f64::from(seq),
+            device_ms: u16::from(seq) * 10,
+            flags: ImuFlags(ImuFlags::CALIBRATED),
+        };
+        master.write_all(&p.encode()).unwrap();
+    }
+    wait_for(6);
+    let frozen = sensor.snapshot();
+    let (newest, at) = frozen.newest.unwrap();
+    assert_eq!(newest.sequence, 5);
+    assert_eq!(frozen.unchanged_since, Some(since), "held over the run");
+    assert!(at - since >= Duration::from_millis(50), "{:?}", at - since);
+    let now = Instant::now();
+    assert_eq!(frozen.unchanged_for(now), Some(now - since));
+    // One step of 0.01 deg, the wire's resolution, is a change.
+    master.write_all(&packet(6, 30.01)).unwrap();
+    wait_for(7);
+    let changed = sensor.snapshot();
+    let (_, at6) = changed.newest.unwrap();
+    assert_eq!(
+        changed.unchanged_since,
+        Some(at6),
+        "reset to the new value's arrival"
+    );
+    std::thread::sleep(Duration::from_millis(10));
+    master.write_all(&packet(7, 30.01)).unwrap();
+    wait_for(8);
+    let held = sensor.snapshot();
+    assert_eq!(held.unchanged_since, Some(at6));
+    assert!(held.newest.unwrap().1 > at6);
+}
+
+#[test]
+fn commands_go_out_on_the_opened_port() {
+    let (mut master, slave) = pty();
+    let path = slave.name().unwrap();
+    let sensor = SensorPort::open(&path).unwrap();
+    for c in SensorCommand::ALL {
+        sensor.send(c).unwrap();
+    }
+    master.set_timeout(Duration::from_millis(500)).unwrap();
+    let mut got = Vec::new();
+    let mut buf = [0u8; 8];
+    while got.len() < 3 {
+        let n = master.read(&mut buf).unwrap();
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(got, b"zfc");
+    // Reading goes on beside the writes.
+    master.write_all(&packet(1, 5.0)).unwrap();
+    wait_until(Duration::from_secs(2), "a packet", || {
+        sensor.snapshot().newest.is_some()
+    });
+    drop(slave);
+}
+
+#[test]
+fn a_reader_without_a_port_cannot_send() {
+    let sensor = SensorPort::spawn(std::io::Cursor::new(Vec::new())).unwrap();
+    assert_eq!(
+        sensor.send(SensorCommand::SetZero),
+        Err(SensorError::ReadOnly)
+    );
+    assert!(
+        SensorError::ReadOnly
+            .to_string()
+            .contains("cannot be written")
+    );
 }
