@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use stimloop::hw::emulator::{Emulator, EmulatorConfig, Fault, ReceivedCommand};
+use stimloop::hw::emulator::{AppliedOutput, Emulator, EmulatorConfig, Fault, ReceivedCommand};
 use stimloop::profile::Profile;
 
 use super::patient_choice::PatientChoice;
@@ -22,8 +22,10 @@ pub struct EmulateArgs {
     #[arg(long, value_name = "DEG")]
     pub angle: Option<f64>,
     /// Fault to inject, KIND@AT[:DURATION] in s from the start (repeatable): nak, no-answer,
-    /// slow-answer=MS, electrode-off, sensor-silent, sensor-garbage. E.g. `nak@5`,
-    /// `sensor-silent@10:2`, `slow-answer=80@3`.
+    /// slow-answer=MS, electrode-off, sensor-silent, sensor-garbage, sensor-frozen (valid
+    /// packets, angle stuck), sensor-uncalibrated (CALIBRATED flag off), sensor-fault
+    /// (SENSOR_FAULT flag, angle 0). E.g. `nak@5`, `sensor-silent@10:2`, `slow-answer=80@3`,
+    /// `sensor-frozen@10:3`.
     #[arg(long = "fault", value_name = "SPEC")]
     pub faults: Vec<Fault>,
     /// Write every frame received to this CSV at exit.
@@ -51,6 +53,15 @@ fn describe(r: &ReceivedCommand) -> String {
         Ok(cmd) => format!("{cmd:?}"),
         Err(e) => format!("refused: {e}"),
     }
+}
+
+/// "off", or "ON (channel 1 at 20 mA / 200 us, ...)": what the device was applying.
+fn outputs_text(outputs: &[AppliedOutput]) -> String {
+    if outputs.is_empty() {
+        return "off".into();
+    }
+    let each: Vec<String> = outputs.iter().map(ToString::to_string).collect();
+    format!("ON ({})", each.join(", "))
 }
 
 fn write_log(path: &PathBuf, received: &[ReceivedCommand]) -> Result<()> {
@@ -97,13 +108,15 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
     let received = emulator.received();
     let stats = emulator.stats();
     let elbow_deg = emulator.elbow_deg();
+    let outputs = emulator.outputs();
     emulator.shutdown();
     let count = |pred: fn(&ReceivedCommand) -> bool| received.iter().filter(|r| pred(r)).count();
     use stimloop::hw::sciencemode::Command as C;
     writeln!(
         out,
         "received {} commands (init {}, update {}, stop {}, single pulse {}), {} refused frames; \
-         acks {} ok, {} error, {} unanswered; sensor packets {}; elbow {elbow_deg:.1} deg",
+         acks {} ok, {} error, {} unanswered; sensor packets {}, sensor commands {}; \
+         elbow {elbow_deg:.1} deg",
         stats.commands,
         count(|r| matches!(r.decoded, Ok(C::Init(_)))),
         count(|r| matches!(r.decoded, Ok(C::Update(_)))),
@@ -114,7 +127,10 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
         stats.acks_error,
         stats.unanswered,
         stats.sensor_packets,
+        stats.sensor_commands,
     )?;
+    // Last, on its own line: whether the stimulator was left stimulating.
+    writeln!(out, "outputs at exit: {}", outputs_text(&outputs))?;
     if let Some(path) = &args.log {
         write_log(path, &received).with_context(|| format!("writing {}", path.display()))?;
         writeln!(out, "wrote {}", path.display())?;

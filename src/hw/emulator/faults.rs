@@ -22,6 +22,27 @@ pub enum FaultKind {
     SensorSilent,
     /// The sensor sends random bytes and packets with bad checksums instead of samples.
     SensorGarbage,
+    /// The sensor keeps sending valid packets (fresh sequence numbers and device times) whose
+    /// angle and velocity are bit-identical to the last ones before the fault: a hung fusion.
+    SensorFrozen,
+    /// Packets without the CALIBRATED flag (the board was reset or `c` was sent).
+    SensorUncalibrated,
+    /// Packets with the SENSOR_FAULT flag, angle and velocity 0 (the IMU cannot be read).
+    SensorFault,
+}
+
+impl FaultKind {
+    /// The kinds without a value, by name (`slow-answer=MS` is parsed apart).
+    const NAMED: [(&'static str, FaultKind); 8] = [
+        ("nak", FaultKind::Nak),
+        ("no-answer", FaultKind::NoAnswer),
+        ("electrode-off", FaultKind::ElectrodeOff),
+        ("sensor-silent", FaultKind::SensorSilent),
+        ("sensor-garbage", FaultKind::SensorGarbage),
+        ("sensor-frozen", FaultKind::SensorFrozen),
+        ("sensor-uncalibrated", FaultKind::SensorUncalibrated),
+        ("sensor-fault", FaultKind::SensorFault),
+    ];
 }
 
 /// One fault in the schedule.
@@ -51,7 +72,7 @@ pub fn active<T>(faults: &[Fault], t_s: f64, pick: impl Fn(FaultKind) -> Option<
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "fault `{spec}`: {problem} (expected KIND@AT[:DURATION], KIND one of nak, no-answer, slow-answer=MS, electrode-off, sensor-silent, sensor-garbage; e.g. nak@5, sensor-silent@10:2, slow-answer=80@3)"
+    "fault `{spec}`: {problem} (expected KIND@AT[:DURATION], KIND one of nak, no-answer, slow-answer=MS, electrode-off, sensor-silent, sensor-garbage, sensor-frozen, sensor-uncalibrated, sensor-fault; e.g. nak@5, sensor-silent@10:2, slow-answer=80@3)"
 )]
 pub struct FaultParseError {
     spec: String,
@@ -70,23 +91,20 @@ fn parse_kind(text: &str) -> Result<FaultKind, String> {
         Some((n, v)) => (n, Some(v)),
         None => (text, None),
     };
-    let kind = match name {
-        "nak" => FaultKind::Nak,
-        "no-answer" => FaultKind::NoAnswer,
-        "electrode-off" => FaultKind::ElectrodeOff,
-        "sensor-silent" => FaultKind::SensorSilent,
-        "sensor-garbage" => FaultKind::SensorGarbage,
-        "slow-answer" => {
-            let value = value.ok_or("slow-answer needs a delay: slow-answer=MS")?;
-            let delay_ms = value
-                .parse::<u32>()
-                .ok()
-                .filter(|ms| (1..=10_000).contains(ms))
-                .ok_or(format!("slow-answer delay `{value}` is not 1..10000 ms"))?;
-            return Ok(FaultKind::SlowAnswer { delay_ms });
-        }
-        other => return Err(format!("unknown kind `{other}`")),
-    };
+    if name == "slow-answer" {
+        let value = value.ok_or("slow-answer needs a delay: slow-answer=MS")?;
+        let delay_ms = value
+            .parse::<u32>()
+            .ok()
+            .filter(|ms| (1..=10_000).contains(ms))
+            .ok_or(format!("slow-answer delay `{value}` is not 1..10000 ms"))?;
+        return Ok(FaultKind::SlowAnswer { delay_ms });
+    }
+    let kind = FaultKind::NAMED
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|&(_, k)| k)
+        .ok_or(format!("unknown kind `{name}`"))?;
     match value {
         Some(_) => Err(format!("`{name}` takes no value")),
         None => Ok(kind),
@@ -133,6 +151,9 @@ impl fmt::Display for FaultKind {
             Self::ElectrodeOff => write!(f, "electrode-off"),
             Self::SensorSilent => write!(f, "sensor-silent"),
             Self::SensorGarbage => write!(f, "sensor-garbage"),
+            Self::SensorFrozen => write!(f, "sensor-frozen"),
+            Self::SensorUncalibrated => write!(f, "sensor-uncalibrated"),
+            Self::SensorFault => write!(f, "sensor-fault"),
         }
     }
 }
@@ -181,8 +202,29 @@ mod tests {
         assert_eq!(fault("no-answer@0.5:0.25").duration_s, Some(0.25));
         assert_eq!(fault("electrode-off@1").kind, FaultKind::ElectrodeOff);
         assert_eq!(fault("sensor-garbage@1").kind, FaultKind::SensorGarbage);
-        for s in ["slow-answer=80@3", "sensor-silent@10:2", "nak@5"] {
+        assert_eq!(fault("sensor-frozen@2:1").kind, FaultKind::SensorFrozen);
+        assert_eq!(
+            fault("sensor-uncalibrated@0").kind,
+            FaultKind::SensorUncalibrated
+        );
+        assert_eq!(fault("sensor-fault@3.5").kind, FaultKind::SensorFault);
+        for s in [
+            "slow-answer=80@3",
+            "sensor-silent@10:2",
+            "nak@5",
+            "sensor-frozen@2:1",
+            "sensor-uncalibrated@0",
+            "sensor-fault@3.5",
+        ] {
             assert_eq!(fault(s).to_string(), s, "display round-trips");
+        }
+        for (name, kind) in FaultKind::NAMED {
+            assert_eq!(
+                kind.to_string(),
+                name,
+                "every named kind displays by its name"
+            );
+            assert!(problem("zap@1").contains(name), "the error lists {name}");
         }
     }
 

@@ -6,7 +6,9 @@
 //! - the stimulator thread reads the stimulator pty, decodes each frame ([`Stimulator`]), answers
 //!   it, and logs it ([`ReceivedCommand`]) for tests in the same process;
 //! - the physics thread advances the arm in 10 ms slices against absolute deadlines (no drift)
-//!   with the stimulation in force, and writes one sensor packet per slice (100 Hz).
+//!   with the stimulation in force, writes one sensor packet per slice (100 Hz), and applies the
+//!   calibration bytes (`z`/`f`/`c`) the host wrote on the sensor pty, as the firmware does. The
+//!   sensor starts calibrated at offset 0, scale 1 (as if calibrated before the start).
 //!
 //! A pulse recruits through the patient's curve: the output's charge per pulse (mA x us) becomes
 //! the channel's stimulation by [`SimulatedPatient::stimulation_for_charge`]; outputs map to
@@ -28,7 +30,9 @@ use std::time::Instant;
 
 pub use faults::{Fault, FaultKind, FaultParseError};
 pub use pty::Pty;
-pub use sensor::{ANGLE_NOISE_DEG, SensorStream};
+pub use sensor::{
+    ANGLE_NOISE_DEG, Calibration, MIN_NINETY_SPAN_DEG, SensorFaults, SensorStream, wrap_deg,
+};
 pub use stimulator::{Outcome, ReceivedCommand, Stimulator};
 
 use crate::model::patient::{PatientParams, rest_angle};
@@ -100,10 +104,38 @@ pub struct EmulatorStats {
     pub sensor_packets: u64,
     /// Garbage bytes written by `sensor-garbage`.
     pub sensor_garbage_bytes: u64,
+    /// Calibration commands (`z`, `f`, `c`) received on the sensor pty.
+    pub sensor_commands: u64,
     /// Bytes the pty did not take because no client read them.
     pub dropped_bytes: u64,
     /// Physics slices that ran more than one slice late.
     pub late_slices: u64,
+}
+
+/// One output's pulses as the device applies them now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AppliedOutput {
+    /// Stimulator output, 1..=8.
+    pub output: u8,
+    pub current_ma: u8,
+    pub pulse_width_us: u16,
+}
+
+impl AppliedOutput {
+    /// Charge per pulse, nC (mA x us).
+    pub fn charge_nc(&self) -> u32 {
+        u32::from(self.current_ma) * u32::from(self.pulse_width_us)
+    }
+}
+
+impl std::fmt::Display for AppliedOutput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "channel {} at {} mA / {} us",
+            self.output, self.current_ma, self.pulse_width_us
+        )
+    }
 }
 
 /// State the threads share with the handle.
@@ -224,6 +256,31 @@ impl EmulatorHandle {
     }
     pub fn stats(&self) -> EmulatorStats {
         self.common.lock().stats
+    }
+    /// The outputs delivering pulses now: channel list mode in force, nonzero current and pulse
+    /// width, in output order (empty when nothing is applied).
+    pub fn outputs(&self) -> Vec<AppliedOutput> {
+        let shared = self.common.lock();
+        let stim = &shared.stimulator;
+        if stim.channel_list().is_none() {
+            return Vec::new();
+        }
+        (1..=8u8)
+            .filter_map(|n| crate::hw::sciencemode::Channel::new(n).ok())
+            .filter_map(|ch| {
+                let u = stim.output(ch)?;
+                let applied = AppliedOutput {
+                    output: ch.number(),
+                    current_ma: u.current.milliamps(),
+                    pulse_width_us: u.pulse_width.micros(),
+                };
+                (applied.charge_nc() > 0).then_some(applied)
+            })
+            .collect()
+    }
+    /// Whether the device is stimulating now (some output in [`EmulatorHandle::outputs`]).
+    pub fn stimulating(&self) -> bool {
+        !self.outputs().is_empty()
     }
     /// The simulated elbow's angle now, deg (without sensor noise).
     pub fn elbow_deg(&self) -> f64 {

@@ -1,11 +1,12 @@
 //! The emulator's two threads: the stimulator's read-decide-answer loop and the real-time
-//! physics loop that also feeds the sensor.
+//! physics loop that also plays the sensor (its packets out, the host's calibration bytes in).
 
 use std::time::{Duration, Instant};
 
 use super::faults::{FaultKind, active};
-use super::sensor::SensorStream;
+use super::sensor::{SensorFaults, SensorStream};
 use super::{Common, EmulatorConfig, Pty, ReceivedCommand, SLICE_S};
+use crate::hw::imu::SensorCommand;
 use crate::hw::sciencemode::{Channel, DecodeError};
 use crate::model::patient::SimulatedPatient;
 
@@ -141,13 +142,23 @@ pub(super) fn physics(common: &Common, pty: &Pty, config: &EmulatorConfig) {
             obs.angle_rad.to_degrees().to_bits(),
             std::sync::atomic::Ordering::Relaxed,
         );
-        let sample = sensor.sample(&obs, u64::from(k) * 10);
-        let silent = active(&common.faults, t_s, |k| {
-            (k == FaultKind::SensorSilent).then_some(())
-        });
-        let garbage = active(&common.faults, t_s, |k| {
-            (k == FaultKind::SensorGarbage).then_some(())
-        });
+        let commands = match read_commands(pty, &mut sensor, obs.angle_rad.to_degrees()) {
+            Ok(n) => n,
+            Err(e) => {
+                tracing::error!("emulator: sensor pty read failed: {e}");
+                return;
+            }
+        };
+        let in_force =
+            |kind: FaultKind| active(&common.faults, t_s, |k| (k == kind).then_some(())).is_some();
+        let faults = SensorFaults {
+            frozen: in_force(FaultKind::SensorFrozen),
+            uncalibrated: in_force(FaultKind::SensorUncalibrated),
+            fault: in_force(FaultKind::SensorFault),
+        };
+        let sample = sensor.sample_with(&obs, u64::from(k) * 10, faults);
+        let silent = in_force(FaultKind::SensorSilent).then_some(());
+        let garbage = in_force(FaultKind::SensorGarbage).then_some(());
         let bytes = match (silent, garbage) {
             (Some(()), _) => Vec::new(),
             (None, Some(())) => sensor.garbage(&sample),
@@ -163,11 +174,29 @@ pub(super) fn physics(common: &Common, pty: &Pty, config: &EmulatorConfig) {
         let mut shared = common.lock();
         let stats = &mut shared.stats;
         stats.late_slices += u64::from(late);
+        stats.sensor_commands += commands;
         stats.dropped_bytes += (bytes.len() - written) as u64;
         if garbage.is_some() && silent.is_none() {
             stats.sensor_garbage_bytes += written as u64;
         } else if written == bytes.len() && !bytes.is_empty() {
             stats.sensor_packets += 1;
+        }
+    }
+}
+
+/// Applies the calibration bytes the host has sent since the last slice (without waiting), the
+/// arm at `true_deg`; other bytes are ignored, as by the firmware. Returns how many commands.
+fn read_commands(pty: &Pty, sensor: &mut SensorStream, true_deg: f64) -> std::io::Result<u64> {
+    let mut buf = [0u8; 64];
+    let mut commands = 0;
+    loop {
+        let n = pty.read_timeout(&mut buf, Duration::ZERO)?;
+        let Some(bytes) = buf.get(..n).filter(|b| !b.is_empty()) else {
+            return Ok(commands);
+        };
+        for command in bytes.iter().filter_map(|&b| SensorCommand::from_byte(b)) {
+            sensor.command(command, true_deg);
+            commands += 1;
         }
     }
 }
