@@ -1,14 +1,18 @@
 //! Connect: the simulated patient, or the stimulator and sensor ports (listed by serialport on a
 //! background thread); a connection check shows the stimulator's acknowledgement and live sensor
-//! values before anything is stimulated. Only a passed check makes the connection usable.
+//! values and flags before anything is stimulated, and calibrates the sensor (Set zero, Set
+//! 90 deg, Clear). Only a passed check (stimulator acknowledged, sensor streaming, calibrated and
+//! without a fault) makes the connection usable.
 
 use std::sync::mpsc::{Receiver, channel};
+use std::time::Duration;
 
 use eframe::egui::{self, RichText, Ui};
 
 use super::app::{Command, Page, Shared};
-use super::link_check::{CheckMsg, LinkCheck, Target};
+use super::link_check::{CheckMsg, LinkCheck, SIMULATED_ALWAYS_CALIBRATED, Target};
 use super::widgets::{labelled, warn_text};
+use crate::hw::imu::{ImuFlags, SensorCommand};
 
 /// The rig a session will drive.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,7 +38,17 @@ pub enum Action {
     Check,
     /// Accept the checked connection and go on.
     Accept,
+    /// Send a calibration command to the checked sensor.
+    Calibrate(SensorCommand),
 }
+
+/// The calibration buttons, by label.
+pub const SET_ZERO: &str = "Set zero (arm straight)";
+pub const SET_NINETY: &str = "Set 90 deg (forearm horizontal)";
+pub const CLEAR_CALIBRATION: &str = "Clear calibration";
+
+/// An angle identical for longer than this is shown as a possibly frozen sensor.
+const FROZEN_WARNING: Duration = Duration::from_secs(2);
 
 /// A running check and what it has seen.
 pub struct Check {
@@ -45,11 +59,26 @@ pub struct Check {
     pub samples: usize,
     pub last_angle_deg: Option<f64>,
     pub last_velocity_deg_s: Option<f64>,
+    /// The newest sample's flags.
+    pub last_flags: Option<ImuFlags>,
+    pub unchanged_for: Duration,
+    /// The last calibration command sent, and its outcome (None while on its way).
+    pub command: Option<(SensorCommand, Option<Result<(), String>>)>,
 }
 
 impl Check {
+    /// Stimulator acknowledged, sensor streaming, calibrated and without a fault.
     pub fn passed(&self) -> bool {
-        matches!(self.stimulator, Some(Ok(_))) && self.samples > 0 && self.sensor_error.is_none()
+        matches!(self.stimulator, Some(Ok(_)))
+            && self.samples > 0
+            && self.sensor_error.is_none()
+            && self.sensor_ready()
+    }
+
+    /// The newest sample says CALIBRATED and no SENSOR_FAULT.
+    pub fn sensor_ready(&self) -> bool {
+        self.last_flags
+            .is_some_and(|f| f.calibrated() && !f.fault())
     }
 }
 
@@ -119,12 +148,19 @@ impl ConnectPage {
                     CheckMsg::Sensor {
                         angle_deg,
                         velocity_deg_s,
+                        flags,
+                        unchanged_for,
                     } => {
                         check.samples += 1;
                         check.last_angle_deg = Some(angle_deg);
                         check.last_velocity_deg_s = Some(velocity_deg_s);
+                        check.last_flags = Some(flags);
+                        check.unchanged_for = unchanged_for;
                     }
                     CheckMsg::SensorFailed(e) => check.sensor_error = Some(e),
+                    CheckMsg::Command { command, result } => {
+                        check.command = Some((command, Some(result)));
+                    }
                 }
             }
         }
@@ -160,6 +196,9 @@ impl ConnectPage {
                     samples: 0,
                     last_angle_deg: None,
                     last_velocity_deg_s: None,
+                    last_flags: None,
+                    unchanged_for: Duration::ZERO,
+                    command: None,
                 });
             }
             Action::Accept => {
@@ -168,6 +207,13 @@ impl ConnectPage {
                     check.link.cancel();
                     shared.connection = Some(check.target);
                     shared.page = Page::Prepare;
+                }
+            }
+            Action::Calibrate(command) => {
+                if let Some(check) = &mut self.check {
+                    let result = (!check.link.send(command))
+                        .then(|| Err("the connection check has ended".to_owned()));
+                    check.command = Some((command, result));
                 }
             }
         }
@@ -236,20 +282,90 @@ impl ConnectPage {
             }
         };
         match (check.last_angle_deg, check.last_velocity_deg_s) {
-            (Some(a), Some(v)) => ui.label(format!(
-                "Sensor: ✔ elbow {a:.1} deg, {v:.1} deg/s ({} samples)",
-                check.samples
-            )),
+            (Some(a), Some(v)) => {
+                let mark = if check.sensor_ready() { "✔" } else { "✘" };
+                ui.label(format!(
+                    "Sensor: {mark} elbow {a:.1} deg, {v:.1} deg/s ({} samples)",
+                    check.samples
+                ))
+            }
             _ => ui.label("Sensor: waiting for samples…"),
         };
         if let Some(e) = &check.sensor_error {
             ui.colored_label(ui.visuals().error_fg_color, format!("Sensor: ✘ {e}"));
         }
+        sensor_calibration(ui, check, out);
         if ui
             .add_enabled(check.passed(), egui::Button::new("Use this connection ▶"))
             .clicked()
         {
             act(out, Action::Accept);
+        }
+    }
+}
+
+/// The sensor's flags and, for hardware, the calibration buttons.
+fn sensor_calibration(ui: &mut Ui, check: &Check, out: &mut Vec<Command>) {
+    let error = ui.visuals().error_fg_color;
+    if check.target == Connection::Simulated {
+        ui.label(format!("Calibration: ✔ {SIMULATED_ALWAYS_CALIBRATED}"));
+        return;
+    }
+    let Some(flags) = check.last_flags else {
+        return;
+    };
+    if flags.calibrated() {
+        ui.label("Calibration: ✔ calibrated");
+    } else {
+        ui.colored_label(
+            error,
+            "Calibration: ✘ not calibrated: straighten the arm and press Set zero",
+        );
+    }
+    if flags.fault() {
+        ui.colored_label(
+            error,
+            "Sensor fault: the IMU cannot be read (check the board and its cable)",
+        );
+    }
+    if flags.degraded() {
+        warn_text(
+            ui,
+            "Fusion degraded (gyro saturated or accelerometer disturbed): hold the arm still",
+        );
+    }
+    if check.unchanged_for > FROZEN_WARNING {
+        warn_text(
+            ui,
+            format!(
+                "Angle unchanged for {:.1} s: move the arm; a frozen angle stops stimulation",
+                check.unchanged_for.as_secs_f64()
+            ),
+        );
+    }
+    ui.horizontal(|ui| {
+        for (label, command) in [
+            (SET_ZERO, SensorCommand::SetZero),
+            (SET_NINETY, SensorCommand::SetNinety),
+            (CLEAR_CALIBRATION, SensorCommand::Clear),
+        ] {
+            if ui.button(label).clicked() {
+                out.push(Command::Connect(Action::Calibrate(command)));
+            }
+        }
+    });
+    match &check.command {
+        None => {}
+        Some((c, None)) => {
+            ui.label(format!("Sending {c}…"));
+        }
+        Some((c, Some(Ok(())))) => {
+            ui.label(format!(
+                "Sent {c}: watch the angle and the calibration above"
+            ));
+        }
+        Some((c, Some(Err(e)))) => {
+            ui.colored_label(error, format!("Cannot send {c}: {e}"));
         }
     }
 }

@@ -1,12 +1,15 @@
 //! The connection check, on its own thread: the stimulator is sent a Stop (the one command that
 //! cannot stimulate) through the RehaStim driver and must acknowledge it; the sensor's samples
-//! are streamed until the check is closed. The simulated patient answers the same way without hardware. No egui.
+//! and flags are streamed until the check is closed, and calibration commands from the page go
+//! out through the check's sensor port (the thread owns it). The simulated patient answers the
+//! same way without hardware, its sensor always calibrated. No egui.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::{Duration, Instant};
 
+use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::hw::rehastim::{RehaStim, Timeouts};
 use crate::hw::sensor_port::SensorPort;
 use crate::limb::{CONTROL_PERIOD_S, Limb};
@@ -28,25 +31,45 @@ pub enum CheckMsg {
     Sensor {
         angle_deg: f64,
         velocity_deg_s: f64,
+        flags: ImuFlags,
+        /// How long the raw angle has been identical (a frozen sensor's grows).
+        unchanged_for: Duration,
     },
     SensorFailed(String),
+    /// A calibration command was written to the sensor, or why not.
+    Command {
+        command: SensorCommand,
+        result: Result<(), String>,
+    },
 }
 
 pub struct LinkCheck {
     pub rx: Receiver<CheckMsg>,
     cancel: Arc<AtomicBool>,
+    commands: Sender<SensorCommand>,
 }
 
 impl LinkCheck {
     pub fn spawn(target: Target, wake: impl Fn() + Send + Clone + 'static) -> Self {
         let (tx, rx) = channel();
+        let (commands, commands_rx) = channel();
         let cancel = Arc::new(AtomicBool::new(false));
         let stop = cancel.clone();
         std::thread::Builder::new()
             .name("link-check".into())
-            .spawn(move || run(target, &tx, &stop, &wake))
+            .spawn(move || run(target, &tx, &commands_rx, &stop, &wake))
             .ok();
-        Self { rx, cancel }
+        Self {
+            rx,
+            cancel,
+            commands,
+        }
+    }
+
+    /// Asks the check's thread to send a calibration command to the sensor; the outcome comes
+    /// back as [`CheckMsg::Command`]. False when the check has ended.
+    pub fn send(&self, command: SensorCommand) -> bool {
+        self.commands.send(command).is_ok()
     }
 
     pub fn cancel(&self) {
@@ -63,7 +86,16 @@ impl Drop for LinkCheck {
 /// How long the sensor check streams at most, s (it is live only while the page shows it).
 const SENSOR_STREAM_S: u64 = 600;
 
-fn run(target: Target, tx: &Sender<CheckMsg>, stop: &AtomicBool, wake: &dyn Fn()) {
+/// Why the simulated sensor takes no calibration command.
+pub const SIMULATED_ALWAYS_CALIBRATED: &str = "the simulated sensor is always calibrated";
+
+fn run(
+    target: Target,
+    tx: &Sender<CheckMsg>,
+    commands: &Receiver<SensorCommand>,
+    stop: &AtomicBool,
+    wake: &dyn Fn(),
+) {
     let send = |m: CheckMsg| {
         let ok = tx.send(m).is_ok();
         wake();
@@ -78,10 +110,16 @@ fn run(target: Target, tx: &Sender<CheckMsg>, stop: &AtomicBool, wake: &dyn Fn()
                 SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
             let off = vec![0.0; patient.channels().len()];
             while !stop.load(Ordering::SeqCst) {
+                for command in commands.try_iter() {
+                    let result = Err(SIMULATED_ALWAYS_CALIBRATED.to_owned());
+                    send(CheckMsg::Command { command, result });
+                }
                 let Ok(o) = patient.step(&off) else { break };
                 let sample = CheckMsg::Sensor {
                     angle_deg: o.angle_rad.to_degrees(),
                     velocity_deg_s: o.velocity_rad_s.to_degrees(),
+                    flags: ImuFlags(ImuFlags::CALIBRATED),
+                    unchanged_for: Duration::ZERO,
                 };
                 if !send(sample) {
                     return;
@@ -91,7 +129,7 @@ fn run(target: Target, tx: &Sender<CheckMsg>, stop: &AtomicBool, wake: &dyn Fn()
         }
         Target::Hardware { stimulator, sensor } => {
             send(CheckMsg::Stimulator(check_stimulator(&stimulator)));
-            if let Err(e) = stream_sensor(&sensor, stop, &|m| send(m)) {
+            if let Err(e) = stream_sensor(&sensor, commands, stop, &|m| send(m)) {
                 send(CheckMsg::SensorFailed(e));
             }
         }
@@ -105,9 +143,11 @@ fn check_stimulator(port: &str) -> Result<String, String> {
     Ok(format!("{port}: Stop acknowledged"))
 }
 
-/// Streams the sensor's newest samples (10 per second) until stopped.
+/// Streams the sensor's newest samples (10 per second) until stopped, and writes the page's
+/// calibration commands to it.
 fn stream_sensor(
     port: &str,
+    commands: &Receiver<SensorCommand>,
     stop: &AtomicBool,
     send: &dyn Fn(CheckMsg) -> bool,
 ) -> Result<(), String> {
@@ -118,12 +158,21 @@ fn stream_sensor(
         if let Some(why) = sensor.ended() {
             return Err(format!("{port}: {why}"));
         }
-        match sensor.snapshot().newest {
+        for command in commands.try_iter() {
+            let result = sensor.send(command).map_err(|e| e.to_string());
+            if !send(CheckMsg::Command { command, result }) {
+                return Ok(());
+            }
+        }
+        let snapshot = sensor.snapshot();
+        match snapshot.newest {
             Some((s, at)) if last_seen != Some(at) => {
                 last_seen = Some(at);
                 let m = CheckMsg::Sensor {
                     angle_deg: s.angle_rad.to_degrees(),
                     velocity_deg_s: s.velocity_rad_s.to_degrees(),
+                    flags: s.flags,
+                    unchanged_for: snapshot.unchanged_for(Instant::now()).unwrap_or_default(),
                 };
                 if !send(m) {
                     return Ok(());
