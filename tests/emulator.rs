@@ -17,6 +17,9 @@ use stimloop::hw::sciencemode::{
 use stimloop::model::patient::PatientParams;
 use stimloop::profile::Profile;
 
+#[path = "emulator/sensor.rs"]
+mod sensor;
+
 const REST_DEG: f64 = 20.0;
 const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/demo.toml");
 
@@ -430,12 +433,52 @@ fn cli_prints_two_paths_that_work_and_a_summary() {
         rest.contains("received 1 commands (init 0, update 0, stop 1"),
         "{rest}"
     );
+    assert!(rest.contains("outputs at exit: off"), "{rest}");
     let mut reader = csv::Reader::from_path(&log).unwrap();
     let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
     assert_eq!(rows.len(), 1);
     assert_eq!(
         (&rows[0][1], &rows[0][3], &rows[0][4]),
         ("C0", "true", "81")
+    );
+}
+
+/// Runs `stimloop emulate` with `args`; returns the stimulator's path, the child and the rest of
+/// its stdout.
+fn cli(args: &[&str]) -> (String, KillOnDrop, BufReader<std::process::ChildStdout>) {
+    let mut child = Process::new(env!("CARGO_BIN_EXE_stimloop"))
+        .args(["emulate", "--profile", DEMO])
+        .args(args)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("stimloop emulate starts");
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    let child = KillOnDrop(child);
+    let mut l = String::new();
+    stdout.read_line(&mut l).expect("a line");
+    let stimulator = l
+        .trim()
+        .strip_prefix("stimulator: ")
+        .unwrap_or_else(|| panic!("{l}"))
+        .to_owned();
+    (stimulator, child, stdout)
+}
+
+#[test]
+fn cli_says_the_outputs_were_left_on() {
+    let (stimulator, mut child, mut stdout) =
+        cli(&["--fault", "sensor-frozen@1", "--fault", "sensor-fault@2:1"]);
+    let mut port = open(Path::new(&stimulator));
+    assert_eq!(exchange(&mut port, &init_35hz()), Some(0x01));
+    assert_eq!(exchange(&mut port, &update(20, 200)), Some(0x41));
+    // SAFETY: signalling the child this test started, by its id.
+    assert_eq!(unsafe { libc::kill(child.0.id() as i32, libc::SIGTERM) }, 0);
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).unwrap();
+    assert!(child.0.wait().unwrap().success());
+    assert!(
+        rest.contains("outputs at exit: ON (channel 1 at 20 mA / 200 us)"),
+        "{rest}"
     );
 }
 
@@ -448,4 +491,14 @@ fn cli_refuses_bad_fault_specs() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("slow-answer needs a delay"), "{stderr}");
+    let out = Process::new(env!("CARGO_BIN_EXE_stimloop"))
+        .args(["emulate", "--profile", DEMO, "--fault", "sensor-stuck@3"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("unknown kind `sensor-stuck`") && stderr.contains("sensor-frozen"),
+        "{stderr}"
+    );
 }
