@@ -424,6 +424,67 @@ fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
 }
 
 #[test]
+fn the_connect_page_calibrates_the_emulated_sensor() {
+    use stimloop::ui::connect::{CLEAR_CALIBRATION, SET_ZERO};
+    let (_dir, paths) = workspace();
+    let emulator = emulator();
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    h.get_by_label("RehaStim 1 stimulator and elbow sensor")
+        .click();
+    h.run();
+    h.get_by_label("Stimulator port path")
+        .set_text_value_accesskit(&emulator.stimulator_path().display().to_string());
+    h.get_by_label("Sensor port path")
+        .set_text_value_accesskit(&emulator.sensor_path().display().to_string());
+    h.run();
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label("Calibration: ✔ calibrated");
+    let angle = |a: &StimLoopApp| {
+        a.connect
+            .check
+            .as_ref()
+            .and_then(|c| c.last_angle_deg)
+            .unwrap()
+    };
+    assert!(
+        (angle(h.state()) - 20.0).abs() < 3.0,
+        "offset 0 at the start"
+    );
+
+    // Cleared: the check no longer passes, and says what to do.
+    h.get_by_label(CLEAR_CALIBRATION).click();
+    h.run();
+    wait_until(&mut h, "the calibration to clear", |a| {
+        a.connect.check.as_ref().is_some_and(|c| !c.passed())
+    });
+    h.get_by_label_contains("not calibrated: straighten the arm and press Set zero");
+    assert!(
+        h.get_by_label("Use this connection ▶")
+            .accesskit_node()
+            .is_disabled()
+    );
+
+    // Set zero with the arm at rest: calibrated again, the angle about 0.
+    h.get_by_label(SET_ZERO).click();
+    h.run();
+    wait_until(&mut h, "the angle to be re-zeroed", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed()) && angle(a).abs() < 0.5
+    });
+    h.get_by_label("Calibration: ✔ calibrated");
+    h.get_by_label_contains("Sent set zero");
+    assert_eq!(emulator.stats().sensor_commands, 2);
+    assert!(!emulator.stimulating(), "calibrating stimulates nothing");
+}
+
+#[test]
 fn a_policy_pretrained_in_the_app_runs_a_session() {
     let (_dir, paths) = workspace();
     let policies = paths.policies.clone();
