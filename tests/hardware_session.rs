@@ -200,7 +200,8 @@ fn assert_fault_stops(faults: &[&str], episode_s: f64, task: TaskName, expect: &
 
 #[test]
 fn a_nak_stops_stimulation() {
-    assert_fault_stops(&["nak@1"], 4.0, TaskName::Periodic, "NAK");
+    // A device that refuses for 300 ms: the session retries the final Stop until it is applied.
+    assert_fault_stops(&["nak@0.15:0.3"], 4.0, TaskName::Periodic, "NAK");
 }
 
 /// A device that never answers again also never applies the Stop: it keeps stimulating with the
@@ -209,7 +210,8 @@ fn a_nak_stops_stimulation() {
 /// red banner telling the clinician to press the stimulator's own stop button).
 #[test]
 fn a_stimulator_that_stops_answering_is_reported_as_possibly_still_stimulating() {
-    let run = assert_fault_ends_session(&["no-answer@1"], 4.0, TaskName::Periodic, "no ack");
+    // While the forearm rises to the first target, so that the last Update stimulates.
+    let run = assert_fault_ends_session(&["no-answer@0.15"], 4.0, TaskName::Periodic, "no ack");
     assert!(
         run.stimulating_after,
         "a deaf device keeps the last Update in force"
@@ -389,7 +391,8 @@ fn a_port_that_cannot_be_opened_ends_the_session_before_anything_is_sent() {
 #[test]
 fn a_frozen_sensor_stops_stimulation() {
     assert_fault_stops(
-        &["sensor-frozen@1"],
+        // While the forearm still rises to the first target: the PID is stimulating.
+        &["sensor-frozen@0.15"],
         4.0,
         TaskName::Periodic,
         "has not changed",
@@ -423,11 +426,13 @@ fn an_uncalibrated_sensor_refuses_to_start() {
     assert!(!run.stimulating_after);
 }
 
-/// The hardware rig, with the session thread stalling for `stall` in the step after `after`
-/// updates (a controller, a learner or a log that blocks).
+/// The hardware rig, with the session thread stalling for `stall` in the first step after at
+/// least `after` updates whose last update stimulated (a controller, a learner or a log that
+/// blocks while the stimulator keeps the last pulses).
 struct Stalling {
     inner: Box<dyn Rig>,
     applied: usize,
+    last_on: bool,
     stall: Option<(usize, std::time::Duration)>,
 }
 
@@ -439,7 +444,10 @@ impl Rig for Stalling {
         self.inner.start()
     }
     fn sample(&mut self) -> Option<ElbowSample> {
-        if let Some((_, how_long)) = self.stall.filter(|(at, _)| *at == self.applied) {
+        if let Some((_, how_long)) = self
+            .stall
+            .filter(|(after, _)| self.applied >= *after && self.last_on)
+        {
             self.stall = None;
             std::thread::sleep(how_long);
         }
@@ -451,6 +459,7 @@ impl Rig for Stalling {
         period_s: f64,
     ) -> Result<(), RigFault> {
         self.applied += 1;
+        self.last_on = pulses.iter().any(Option::is_some);
         self.inner.apply(pulses, period_s)
     }
     fn stop(&mut self) -> Result<(), RigFault> {
@@ -466,6 +475,7 @@ fn stalling(after: usize, ms: u64) -> impl FnOnce(Box<dyn Rig>) -> Box<dyn Rig> 
         Box::new(Stalling {
             inner,
             applied: 0,
+            last_on: false,
             stall: Some((after, std::time::Duration::from_millis(ms))),
         })
     }
@@ -496,9 +506,24 @@ fn a_step_that_stalls_500_ms_gets_stop_from_the_watchdog() {
     let late_ms = (stop - update) * 1000.0;
     // The deadline is 250 ms after the last acknowledged Update; the Stop comes within 300 ms
     // of it, while the session thread is still asleep.
+    let frames: Vec<(f64, String, bool)> = run
+        .received
+        .iter()
+        .map(|r| {
+            let kind = match &r.decoded {
+                Ok(Command::Update(u)) if u.stimulates() => "update",
+                Ok(Command::Update(_)) => "update (off)",
+                Ok(Command::Stop) => "stop",
+                Ok(Command::Init(_)) => "init",
+                _ => "other",
+            };
+            (r.at_s, kind.to_string(), r.applied)
+        })
+        .collect();
     assert!(
         (250.0..550.0).contains(&late_ms),
-        "Stop {late_ms:.0} ms after the last update"
+        "Stop {late_ms:.0} ms after the last update: {frames:?} ended {:?}",
+        run.reason
     );
     assert!(
         matches!(&run.reason, EndReason::Fault(why) if why.contains("watchdog")),
@@ -540,14 +565,20 @@ fn the_emergency_stop_reaches_the_wire_while_the_session_thread_is_stuck() {
             .filter(|r| matches!(r.decoded, Ok(Command::Update(_))))
             .count()
     };
+    // Stuck once no update has come for 120 ms (they come every 100 ms); press then, well inside
+    // the watchdog's 250 ms, so that the press is what stops.
     let start = std::time::Instant::now();
-    while updates() < 10 {
-        assert!(start.elapsed().as_secs() < 5, "no updates");
-        std::thread::sleep(std::time::Duration::from_millis(5));
+    let (mut count, mut changed) = (0, std::time::Instant::now());
+    while count < 10 || changed.elapsed() < std::time::Duration::from_millis(120) {
+        assert!(start.elapsed().as_secs() < 5, "no stall");
+        let now = updates();
+        if now != count {
+            (count, changed) = (now, std::time::Instant::now());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    // Stuck now; press well inside the watchdog's 250 ms, so that the press is what stops.
-    std::thread::sleep(std::time::Duration::from_millis(50));
     let pressed = std::time::Instant::now();
+    assert!(changed.elapsed() < std::time::Duration::from_millis(200));
     let pressed_at_s = (pressed - emulator.started()).as_secs_f64();
     session.press_emergency_stop();
     // The window closes: dropping the handle returns within 2 s although the thread is stuck.

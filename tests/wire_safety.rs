@@ -379,7 +379,7 @@ fn a_million_session_loop_steps_with_rests_pauses_and_faults_stay_in_profile() {
             match &event {
                 SessionEvent::Step(_) => {
                     seen += 1;
-                    if pausing && seen % 997 == 0 {
+                    if pausing && seen.is_multiple_of(997) {
                         session.pause();
                         pauses += 1;
                         session.resume();

@@ -46,6 +46,9 @@ use super::timing::TimingStats;
 /// How long a session waits for the sensor's first sample before it gives up.
 const SENSOR_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
+/// How often the session's last Stop is sent again while the stimulator does not acknowledge it.
+const FINAL_STOP_RETRIES: usize = 5;
+
 /// Longest a dropped [`SessionHandle`] waits for its session to end (the window closes within
 /// 2 s whatever the session thread does; the watchdog has put Stop on the wire meanwhile).
 pub const HANDLE_DROP_WAIT: std::time::Duration = std::time::Duration::from_millis(1500);
@@ -422,7 +425,7 @@ impl Session {
         if self.gate.stop_reason().is_none() {
             self.publish_stop(StopReason::SessionEnded);
         }
-        let stopped = self.rig.0.stop();
+        let stopped = self.final_stop();
         let stop = match &stopped {
             Ok(()) => FinalStop::Confirmed,
             Err(e) => FinalStop::Unconfirmed(e.to_string()),
@@ -454,6 +457,22 @@ impl Session {
             timing,
             recorded,
         })
+    }
+
+    /// Sends the session's last Stop, again every 100 ms for up to half a second while it is
+    /// not acknowledged (a device that refuses for a moment); the last failure if it never is.
+    fn final_stop(&mut self) -> Result<(), RigFault> {
+        let mut result = self.rig.0.stop();
+        for _ in 0..FINAL_STOP_RETRIES {
+            if result.is_ok() {
+                break;
+            }
+            if self.config.pace == Pace::RealTime {
+                std::thread::sleep(std::time::Duration::from_secs_f64(CONTROL_PERIOD_S));
+            }
+            result = self.rig.0.stop();
+        }
+        result
     }
 
     fn info(&self, plant: Plant, channels: &[MuscleGroup]) -> SessionInfo {

@@ -341,15 +341,13 @@ fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
     } else {
         let (stim, colour) = if view.stimulating() {
             ("● stimulating", egui::Color32::from_rgb(220, 120, 0))
-        } else if view.final_stop.is_some() {
-            (
-                "○ stimulation off (Stop acknowledged)",
-                ui.visuals().text_color(),
-            )
         } else {
             ("○ stimulation off", ui.visuals().text_color())
         };
         ui.colored_label(colour, stim);
+        if view.final_stop.is_some() {
+            ui.label("(Stop acknowledged by the stimulator)");
+        }
     }
     if emergency {
         ui.colored_label(ui.visuals().error_fg_color, "emergency stop pressed");
