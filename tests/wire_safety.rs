@@ -200,17 +200,22 @@ fn random_sensor(rng: &mut impl Rng) -> Option<SensorReading> {
     }
 }
 
-#[test]
-fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
-    let mut rng = ChaCha8Rng::seed_from_u64(20261213);
-    let device = Arc::new(Mutex::new(Device {
+/// A device with every output off, nothing received yet.
+fn new_device() -> Arc<Mutex<Device>> {
+    Arc::new(Mutex::new(Device {
         stimulator: Stimulator::new(),
         acks: VecDeque::new(),
         fault: None,
         levels: vec![0; profile().channels.len()],
         updates_applied: 0,
         stops_applied: 0,
-    }));
+    }))
+}
+
+#[test]
+fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
+    let mut rng = ChaCha8Rng::seed_from_u64(20261213);
+    let device = new_device();
     // A sensor port that never sends: the gate gets its readings from the test.
     let (sensor_reader, _sensor_writer) = std::io::pipe().unwrap();
     let timeouts = Timeouts {
@@ -330,14 +335,7 @@ impl Rig for WireRig {
 #[test]
 fn a_million_session_loop_steps_with_rests_pauses_and_faults_stay_in_profile() {
     let mut rng = ChaCha8Rng::seed_from_u64(20261215);
-    let device = Arc::new(Mutex::new(Device {
-        stimulator: Stimulator::new(),
-        acks: VecDeque::new(),
-        fault: None,
-        levels: vec![0; profile().channels.len()],
-        updates_applied: 0,
-        stops_applied: 0,
-    }));
+    let device = new_device();
     let timeouts = Timeouts {
         ack: Duration::from_micros(200),
         write: Duration::from_millis(10),
