@@ -467,11 +467,12 @@ fn a_late_step_is_skipped_not_caught_up() {
     let (events, outcome) = run(c, RigChoice::Other(rig));
     assert_eq!(outcome.unwrap(), EndReason::Completed);
     let applied = script.lock().unwrap().applied_at.clone();
-    // No step runs back to back to make up for the late one: every gap is about a period or
-    // more, so each rise of max_rise_per_step takes at least 100 ms of wall time.
+    // No step runs back to back to make up for the late one (catching up fired them within a
+    // millisecond of each other): every gap is about a period, so each rise of
+    // max_rise_per_step takes about 100 ms of wall time.
     let gaps: Vec<Duration> = applied.windows(2).map(|w| w[1] - w[0]).collect();
     assert!(
-        gaps.iter().all(|g| *g > Duration::from_millis(60)),
+        gaps.iter().all(|g| *g > Duration::from_millis(25)),
         "{gaps:?}"
     );
     assert!(gaps.iter().any(|g| *g > Duration::from_millis(400)));

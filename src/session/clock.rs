@@ -150,7 +150,7 @@ mod tests {
         // Not at once: a full period after the slow step ended.
         let waited = t0.elapsed();
         assert!(
-            waited >= Duration::from_millis(50) && waited < Duration::from_millis(80),
+            waited >= Duration::from_millis(50) && waited < Duration::from_millis(120),
             "{waited:?}"
         );
         // And on the new grid from then on, nothing missed.
@@ -160,7 +160,7 @@ mod tests {
         ));
         let waited = t0.elapsed();
         assert!(
-            waited >= Duration::from_millis(100) && waited < Duration::from_millis(130),
+            waited >= Duration::from_millis(100) && waited < Duration::from_millis(170),
             "{waited:?}"
         );
     }

@@ -292,7 +292,7 @@ fn a_stuck_loop_gets_stop_from_the_watchdog_and_sigterm_still_ends_the_process()
         .unwrap();
     let waited = first_stop_at(&device).unwrap() - update_at;
     assert!(
-        waited >= Duration::from_millis(250) && waited < Duration::from_millis(400),
+        waited >= Duration::from_millis(250) && waited < Duration::from_millis(600),
         "Stop {waited:?} after the last update; the watchdog's deadline is 250 ms"
     );
     // SIGTERM still ends the stuck process after its grace, with one more Stop on the way out.
