@@ -328,12 +328,12 @@ fn assert_safe_and_stopped(commands: &[stimloop::hw::sciencemode::Command]) {
     );
 }
 
-#[test]
-fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
-    use stimloop::hw::sciencemode::Command;
-    let (_dir, paths) = workspace();
-    let emulator = emulator();
-    let mut h = app(paths);
+/// Chooses the demo patient and the emulator's ports on Connect, and waits for the connection
+/// check to pass, as a clinician would.
+fn check_connection_to(
+    h: &mut Harness<'_, StimLoopApp>,
+    emulator: &stimloop::hw::emulator::EmulatorHandle,
+) {
     h.get_by_label("demo — Demo patient").click();
     h.run();
     h.get_by_label("Use this patient ▶").click();
@@ -348,9 +348,18 @@ fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
     h.run();
     h.get_by_label("Check connection").click();
     h.run();
-    wait_until(&mut h, "the connection check", |a| {
+    wait_until(h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
+}
+
+#[test]
+fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
+    use stimloop::hw::sciencemode::Command;
+    let (_dir, paths) = workspace();
+    let emulator = emulator();
+    let mut h = app(paths);
+    check_connection_to(&mut h, &emulator);
     h.get_by_label_contains("Stop acknowledged");
     h.get_by_label_contains("Sensor: ✔ elbow");
     assert_eq!(
@@ -429,23 +438,7 @@ fn the_connect_page_calibrates_the_emulated_sensor() {
     let (_dir, paths) = workspace();
     let emulator = emulator();
     let mut h = app(paths);
-    h.get_by_label("demo — Demo patient").click();
-    h.run();
-    h.get_by_label("Use this patient ▶").click();
-    h.run();
-    h.get_by_label("RehaStim 1 stimulator and elbow sensor")
-        .click();
-    h.run();
-    h.get_by_label("Stimulator port path")
-        .set_text_value_accesskit(&emulator.stimulator_path().display().to_string());
-    h.get_by_label("Sensor port path")
-        .set_text_value_accesskit(&emulator.sensor_path().display().to_string());
-    h.run();
-    h.get_by_label("Check connection").click();
-    h.run();
-    wait_until(&mut h, "the connection check", |a| {
-        a.connect.check.as_ref().is_some_and(|c| c.passed())
-    });
+    check_connection_to(&mut h, &emulator);
     h.get_by_label("Calibration: ✔ calibrated");
     let angle = |a: &StimLoopApp| {
         a.connect
