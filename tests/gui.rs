@@ -353,6 +353,58 @@ fn check_connection_to(
     });
 }
 
+/// A stimulator that stops answering mid-session never confirms the final Stop: the Run page
+/// must not say "stimulation off" but tell the clinician to press the stimulator's own button.
+/// At the first hardware connection the app says once what software cannot catch.
+#[test]
+fn an_unconfirmed_final_stop_shows_the_red_banner_not_stimulation_off() {
+    use stimloop::hw::emulator::{Emulator, EmulatorConfig, Fault};
+    use stimloop::session::events::UNCONFIRMED_STOP_ADVICE;
+    use stimloop::ui::app::HARDWARE_LIMITS_NOTICE;
+    let (_dir, paths) = workspace();
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let mut config =
+        EmulatorConfig::new(profile, stimloop::model::patient::PatientParams::typical());
+    config.initial_angle_deg = 20.0;
+    // Deaf from 5 s on: time enough to connect and start stimulating.
+    config.faults = vec!["no-answer@5".parse::<Fault>().unwrap()];
+    let emulator = Emulator::start(config).unwrap();
+    let mut h = app(paths);
+    check_connection_to(&mut h, &emulator);
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    h.get_by_label(HARDWARE_LIMITS_NOTICE);
+    h.get_by_label("I understand").click();
+    h.run();
+    assert!(h.state().shared.settings.hardware_limits_acknowledged);
+    assert!(h.query_by_label("I understand").is_none(), "said once");
+    h.get_by_label("Run").click();
+    h.run();
+    set_number(&mut h, "Episode length", 30.0);
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    assert!(
+        emulator.started().elapsed() < Duration::from_secs(4),
+        "too slow to reach the session before the fault"
+    );
+    wait_until(&mut h, "the session to end by the fault", |a| {
+        !a.run.session_live()
+    });
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    assert!(
+        matches!(view.ended(), Some(EndReason::Fault(why)) if why.contains("no ack")),
+        "{:?}",
+        view.ended()
+    );
+    assert!(view.stop_unconfirmed().is_some());
+    h.get_by_label(UNCONFIRMED_STOP_ADVICE);
+    assert!(
+        h.query_by_label("○ stimulation off").is_none(),
+        "\"off\" shown without an acknowledged Stop"
+    );
+    assert!(emulator.stimulating(), "the deaf device kept stimulating");
+}
+
 #[test]
 fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
     use stimloop::hw::sciencemode::Command;
