@@ -344,3 +344,57 @@ fn update_round_trip_on_a_pty() {
     let log = device.finish();
     assert_eq!(log.frames.len(), 1 + 1000 + 1);
 }
+
+/// A port whose device holds CTS off: what is written queues in the port and nothing is
+/// answered; `flowing` later says what the device would receive once CTS comes back.
+#[derive(Default)]
+struct HeldOff {
+    queued: Vec<u8>,
+}
+
+impl std::io::Write for HeldOff {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.queued.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Read for HeldOff {
+    fn read(&mut self, _buf: &mut [u8]) -> io::Result<usize> {
+        std::thread::sleep(Duration::from_millis(1));
+        Err(io::ErrorKind::TimedOut.into())
+    }
+}
+
+impl StimPort for HeldOff {
+    fn set_timeout(&mut self, _timeout: Duration) -> io::Result<()> {
+        Ok(())
+    }
+    fn discard_input(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+    fn discard_output(&mut self) -> io::Result<()> {
+        self.queued.clear();
+        Ok(())
+    }
+}
+
+#[test]
+fn the_failure_stop_does_not_queue_behind_stale_updates() {
+    let timeouts = Timeouts {
+        ack: Duration::from_millis(5),
+        write: Duration::from_millis(5),
+    };
+    let mut stim = RehaStim::new(HeldOff::default(), timeouts);
+    // The Init queues up unanswered and times out; the driver sends Stop.
+    let err = stim.init(&init_ch1()).unwrap_err();
+    assert!(err.to_string().contains("no ack"), "{err}");
+    // When CTS comes back the device gets only Stop: the stale Init was dropped before the
+    // failure Stop was written, so nothing can follow the Stop.
+    let queued = &stim.port.queued;
+    assert!(queued.iter().all(|&b| b == STOP), "{queued:02X?}");
+    assert!(!queued.is_empty());
+}
