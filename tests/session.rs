@@ -457,6 +457,38 @@ fn after_every_rest_the_ramp_starts_from_zero() {
 }
 
 #[test]
+fn rests_restart_the_continuous_stimulation_timer() {
+    // The demo policy holds stimulation on from the last 70 deg hold of one episode into the first
+    // of the next: 20 s with only a 2 s rest between, against a 15 s limit that no episode reaches
+    // by itself. (The same as five 180 s episodes against the demo's 190 s, only shorter.)
+    let mut c = config(2, 30.0, 2.0);
+    c.controller = ControllerChoice::Rl {
+        policy: std::path::PathBuf::from("assets/pretrained/vertical-arm-demo"),
+    };
+    c.fine_tune = false;
+    c.task = TaskChoice::Builtin(TaskName::Periodic);
+    c.profile.limits.max_continuous_stimulation_s = 15.0;
+    let (events, outcome) = run(
+        c,
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), EndReason::Completed, "{:?}", events.last());
+    // Counted over the episodes alone, as if the rest were not there, stimulation stayed on
+    // longer than the limit: a timer that survived the rest would have stopped the session.
+    let (mut run, mut longest) = (0usize, 0usize);
+    for s in steps(&events) {
+        run = if s.levels[0] > 0 { run + 1 } else { 0 };
+        longest = longest.max(run);
+    }
+    assert!(
+        longest > 150,
+        "longest run {longest} steps: the test would not show the fault"
+    );
+}
+
+#[test]
 fn a_late_step_is_skipped_not_caught_up() {
     let (rig, script) = watched(Script {
         stall_at: Some((10, Duration::from_millis(450))),
