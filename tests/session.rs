@@ -474,7 +474,12 @@ fn rests_restart_the_continuous_stimulation_timer() {
             patient: PatientParams::typical(),
         },
     );
-    assert_eq!(outcome.unwrap(), EndReason::Completed, "{:?}", events.last());
+    assert_eq!(
+        outcome.unwrap(),
+        EndReason::Completed,
+        "{:?}",
+        events.last()
+    );
     // Counted over the episodes alone, as if the rest were not there, stimulation stayed on
     // longer than the limit: a timer that survived the rest would have stopped the session.
     let (mut run, mut longest) = (0usize, 0usize);
