@@ -167,8 +167,7 @@ impl BurstHandle {
             .name("calibration".into())
             .spawn(move || {
                 let _signals = registration;
-                let outcome = rig.open(&profile).and_then(|mut rig| {
-                    rig.watch_emergency_stop(&gate.emergency_stop());
+                let outcome = rig.open(&profile, &gate.emergency_stop()).and_then(|rig| {
                     let mut rig = StopOnDrop(rig);
                     burst(rig.0.as_mut(), &mut gate, channel, level, Pace::RealTime)
                         .map_err(|e| e.to_string())

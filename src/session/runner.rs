@@ -126,10 +126,11 @@ pub enum RigChoice {
 }
 
 impl RigChoice {
-    /// Opens the rig and checks that it drives the profile's plant.
-    pub fn open(self, profile: &Profile) -> Result<Box<dyn Rig>, String> {
+    /// Opens the rig, checks that it drives the profile's plant, and hands it the emergency
+    /// stop of whoever drives it (a rig on a wire watches it with its watchdog).
+    pub fn open(self, profile: &Profile, estop: &EmergencyStop) -> Result<Box<dyn Rig>, String> {
         let plant = profile.plant;
-        let rig: Box<dyn Rig> =
+        let mut rig: Box<dyn Rig> =
             match self {
                 RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
                     SimulatedPatient::new(plant, patient, rest_angle(plant), true),
@@ -147,6 +148,7 @@ impl RigChoice {
                 rig.channels()
             ));
         }
+        rig.watch_emergency_stop(estop);
         Ok(rig)
     }
 }
@@ -217,11 +219,9 @@ impl SessionHandle {
         // Rigs already at hand are checked here; ports are opened on the session thread.
         let rig = match rig {
             RigChoice::Hardware { .. } => Err(rig),
-            other => {
-                let mut rig = other.open(&config.profile).map_err(SessionError::Profile)?;
-                rig.watch_emergency_stop(&estop);
-                Ok(rig)
-            }
+            other => Ok(other
+                .open(&config.profile, &estop)
+                .map_err(SessionError::Profile)?),
         };
         let thread_estop = estop.clone();
         let (event_tx, events) = crossbeam_channel::unbounded();
@@ -230,11 +230,7 @@ impl SessionHandle {
         let thread = std::thread::Builder::new()
             .name("session".into())
             .spawn(move || {
-                let rig = match rig.or_else(|ports| {
-                    let mut rig = ports.open(&config.profile)?;
-                    rig.watch_emergency_stop(&thread_estop);
-                    Ok::<_, String>(rig)
-                }) {
+                let rig = match rig.or_else(|ports| ports.open(&config.profile, &thread_estop)) {
                     Ok(rig) => rig,
                     Err(why) => {
                         // Nothing was stimulated: the session ends before it starts.
