@@ -26,10 +26,16 @@ fn workspace() -> (tempfile::TempDir, AppPaths) {
     (dir, paths)
 }
 
+/// The app, once its start-up work is done: the serial ports are listed on a thread of their
+/// own, whose repaint would otherwise land inside a test's `run` on a loaded machine.
 fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
-    Harness::builder()
+    let mut h = Harness::builder()
         .with_size([1280.0, 900.0])
-        .build_eframe(move |cc| StimLoopApp::new(cc, paths))
+        .build_eframe(move |cc| StimLoopApp::new(cc, paths));
+    wait_until(&mut h, "the serial ports to be listed", |a| {
+        !a.connect.listing_ports()
+    });
+    h
 }
 
 /// Steps the app (its background threads run meanwhile) until `done` holds.

@@ -120,6 +120,11 @@ impl ConnectPage {
         self.ports_rx = Some(rx);
     }
 
+    /// The serial ports are still being listed (on their thread).
+    pub fn listing_ports(&self) -> bool {
+        self.ports_rx.is_some()
+    }
+
     fn chosen(&self) -> Connection {
         if self.simulated {
             Connection::Simulated
