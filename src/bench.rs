@@ -1,9 +1,10 @@
 //! Workloads shared by `stimloop bench` and the criterion benches, so both measure the same thing.
 
-use crate::limb::CONTROL_PERIOD_S;
-use crate::model::arm::{Arm, MUSCLE_GROUPS, MuscleGroup, Plant};
+use crate::model::arm::{Arm, MUSCLE_GROUPS};
 use crate::model::geometry::MUSCLE_COUNT;
 use crate::model::patient::PatientParams;
+use crate::units::CONTROL_PERIOD_S;
+use crate::units::{MuscleGroup, Plant};
 
 /// The simulator benchmark's arm: vertical, fatigue on, an average patient.
 pub fn vertical_arm_with_fatigue() -> Arm {

@@ -14,3 +14,4 @@ pub mod safety;
 pub mod session;
 pub mod task;
 pub mod ui;
+pub mod units;

@@ -3,19 +3,7 @@
 //! The simulated patient integrates its model; the real rig (stimulator + IMU) sends the
 //! stimulation and waits for the next tick. Controllers, tasks and sessions only see this trait.
 
-use crate::model::arm::MuscleGroup;
-
-/// Control period of every loop, s (the paper's 100 ms, covering the muscle's delayed response).
-pub const CONTROL_PERIOD_S: f64 = 0.1;
-
-/// What a controller can see: the elbow's angle and velocity.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Observation {
-    /// Time since the start, s.
-    pub time_s: f64,
-    pub angle_rad: f64,
-    pub velocity_rad_s: f64,
-}
+use crate::units::{MuscleGroup, Observation};
 
 /// Why a limb could not complete a step.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

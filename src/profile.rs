@@ -7,24 +7,22 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::ControllerKind;
-use crate::hw::sciencemode::{Current, PulseWidth};
 use crate::input::{InputError, read_text};
-use crate::model::arm::{MuscleGroup, Plant};
+use crate::units::{
+    ControllerKind, Intensity, LEVELS, MuscleGroup, Plant, device_current_ok, device_pulse_width_ok,
+};
 
 const DEMO_TOML: &str = include_str!("../profiles/demo.toml");
 
-/// Levels in every intensity table (level 0, off, is implicit).
-pub const LEVELS: usize = 20;
-
-/// The device's current and pulse-width ranges are the ScienceMode codec's (one definition);
-/// a level also needs a pulse, so a pulse width of 0 is refused here.
+/// The device's current and pulse-width ranges (one definition, in `units`, which the
+/// ScienceMode codec checks too); a level also needs a pulse, so a pulse width of 0 is refused
+/// here.
 fn device_current(ma: u8) -> bool {
-    Current::from_milliamps(ma).is_ok()
+    device_current_ok(ma)
 }
 
 fn device_pulse_width(us: u16) -> bool {
-    us > 0 && PulseWidth::from_micros(us).is_ok()
+    us > 0 && device_pulse_width_ok(us)
 }
 
 // Bounds of the profile's settings (inclusive; refusal messages write them `lo..hi`). The
@@ -74,21 +72,6 @@ fn outside<T: PartialOrd + std::fmt::Display>(
             range.end()
         )
     })
-}
-
-/// One stimulation intensity: a (current, pulse width) pair.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Intensity {
-    pub current_ma: u8,
-    pub pulse_width_us: u16,
-}
-
-impl Intensity {
-    /// Charge per pulse, nC (what recruits motor units).
-    pub fn charge_nc(self) -> u32 {
-        u32::from(self.current_ma) * u32::from(self.pulse_width_us)
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -306,7 +289,7 @@ impl Profile {
         if let Some(problem) = outside("frequency_hz", &FREQUENCY_HZ, " Hz", self.frequency_hz) {
             return Some(problem);
         }
-        let expected = crate::model::patient::plant_channels(self.plant);
+        let expected = self.plant.channels();
         let groups: Vec<MuscleGroup> = self.channels.iter().map(|c| c.group).collect();
         if groups != expected {
             return Some(format!(

@@ -19,7 +19,9 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::profile::{Intensity, Profile, SafetyLimits};
+use crate::profile::{Profile, SafetyLimits};
+
+use crate::units::Intensity;
 
 /// Why stimulation stopped.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -253,7 +255,7 @@ impl Default for EmergencyStop {
 
 /// The level (0..20) a controller output (0..1) asks for.
 fn requested_level(u: f64) -> u8 {
-    (u.clamp(0.0, 1.0) * crate::profile::LEVELS as f64).round() as u8
+    (u.clamp(0.0, 1.0) * crate::units::LEVELS as f64).round() as u8
 }
 
 /// Which limit lowered a level.
@@ -463,7 +465,7 @@ impl SafetyGate {
             self.levels[c] = level;
             intensities.push(
                 self.profile
-                    .intensity(c, f64::from(level) / crate::profile::LEVELS as f64),
+                    .intensity(c, f64::from(level) / crate::units::LEVELS as f64),
             );
         }
         Decision {

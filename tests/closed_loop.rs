@@ -3,11 +3,11 @@
 use rand::SeedableRng;
 use stimloop::control::Controller;
 use stimloop::control::pid::{Pid, PidGains};
-use stimloop::limb::Observation;
-use stimloop::model::arm::Plant;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
+use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
+use stimloop::units::Observation;
+use stimloop::units::Plant;
 
 /// Stimulates nothing: the floor any controller must beat.
 struct Off(usize);
@@ -42,7 +42,7 @@ fn pid_tracks_far_better_than_no_stimulation() {
         (Plant::VerticalArm, TaskName::Ramps),
         (Plant::HorizontalArm, TaskName::Random),
     ] {
-        let channels = plant_channels(plant).len();
+        let channels = plant.channels().len();
         let mut pid = Pid::new(PidGains::tuned(plant), channels);
         let pid_rmse = run(plant, task, 11, &mut pid).metrics().rmse_deg;
         let off_rmse = run(plant, task, 11, &mut Off(channels)).metrics().rmse_deg;

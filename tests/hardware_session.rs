@@ -437,7 +437,7 @@ struct Stalling {
 }
 
 impl Rig for Stalling {
-    fn channels(&self) -> &[stimloop::model::arm::MuscleGroup] {
+    fn channels(&self) -> &[stimloop::units::MuscleGroup] {
         self.inner.channels()
     }
     fn start(&mut self) -> Result<(), RigFault> {
@@ -455,7 +455,7 @@ impl Rig for Stalling {
     }
     fn apply(
         &mut self,
-        pulses: &[Option<stimloop::profile::Intensity>],
+        pulses: &[Option<stimloop::units::Intensity>],
         period_s: f64,
     ) -> Result<(), RigFault> {
         self.applied += 1;

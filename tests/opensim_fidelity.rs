@@ -5,9 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use stimloop::model::arm::Plant;
 use stimloop::model::patient::PatientParams;
 use stimloop::task::open_loop::{self, ExcitationSchedule};
+use stimloop::units::Plant;
 
 fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/opensim")

@@ -4,13 +4,13 @@ use rand::SeedableRng;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_probe::FatigueProbe;
-use stimloop::model::arm::Plant;
 use stimloop::model::delivery::stimulated;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode;
 use stimloop::task::metrics::Metrics;
+use stimloop::units::Plant;
 
 /// The policy and the PID on the same unseen simulated patient and `task`, stimulated through
 /// `delivery`'s levels or continuously: their metrics.

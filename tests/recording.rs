@@ -12,10 +12,9 @@ use rand::SeedableRng;
 
 use stimloop::control::Controller;
 use stimloop::control::pid::{Pid, PidGains};
-use stimloop::limb::{CONTROL_PERIOD_S, Limb};
-use stimloop::model::arm::Plant;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels};
-use stimloop::profile::{LEVELS, Profile};
+use stimloop::limb::Limb;
+use stimloop::model::patient::{PatientParams, SimulatedPatient};
+use stimloop::profile::Profile;
 use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, SensorReading, StopReason};
 use stimloop::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample,
@@ -25,6 +24,9 @@ use stimloop::session::review::{self, Recording, ReviewError};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
+use stimloop::units::CONTROL_PERIOD_S;
+use stimloop::units::LEVELS;
+use stimloop::units::Plant;
 
 const PLANT: Plant = Plant::VerticalArm;
 
@@ -40,7 +42,7 @@ fn session_info(episodes: usize, episode_s: f64, rest_s: f64) -> SessionInfo {
     SessionInfo {
         profile: demo_profile(),
         plant: PLANT,
-        channels: plant_channels(PLANT).to_vec(),
+        channels: PLANT.channels().to_vec(),
         controller: "pid".into(),
         policy: None,
         simulated: true,

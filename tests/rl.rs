@@ -9,11 +9,11 @@ use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::replay::{Penalties, Replay};
 use stimloop::control::rl::state_model::{ChunkBatch, SeriesTensors, StateModel, persistence_loss};
 use stimloop::control::rl::trainer::Trainer;
-use stimloop::limb::Observation;
-use stimloop::model::arm::Plant;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
+use stimloop::units::Observation;
+use stimloop::units::Plant;
 use tch::nn::OptimizerConfig;
 
 /// Piecewise-constant random stimulation held for 1 s: rich data for the state model.

@@ -6,9 +6,8 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use stimloop::model::arm::{MuscleGroup, Plant};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
-use stimloop::profile::{Intensity, Profile};
+use stimloop::profile::Profile;
 use stimloop::safety::{SafetyEvent, StopReason};
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent, StepSample};
@@ -19,6 +18,8 @@ use stimloop::session::runner::{
 };
 use stimloop::session::simulated::SimulatedRig;
 use stimloop::task::builtin::TaskName;
+use stimloop::units::Intensity;
+use stimloop::units::{MuscleGroup, Plant};
 
 fn config(episodes: usize, episode_s: f64, rest_s: f64) -> SessionConfig {
     let mut c = SessionConfig::new(

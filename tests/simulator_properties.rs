@@ -3,9 +3,9 @@
 
 use proptest::prelude::*;
 use stimloop::limb::Limb;
-use stimloop::model::arm::Plant;
 use stimloop::model::patient::{GroupCondition, PatientParams, SimulatedPatient};
 use stimloop::model::recruitment::Recruitment;
+use stimloop::units::Plant;
 
 fn group() -> impl Strategy<Value = GroupCondition> {
     (

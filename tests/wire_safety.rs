@@ -29,9 +29,7 @@ use stimloop::hw::rehastim::{RehaStim, StimPort, Timeouts};
 use stimloop::hw::rig::HardwareRig;
 use stimloop::hw::sciencemode::{Channel, Command};
 use stimloop::hw::sensor_port::SensorPort;
-use stimloop::model::arm::{MuscleGroup, Plant};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
-use stimloop::profile::Intensity;
 use stimloop::profile::Profile;
 use stimloop::safety::{SafetyGate, SensorReading, StopReason};
 use stimloop::session::clock::Pace;
@@ -42,6 +40,8 @@ use stimloop::session::runner::{
 };
 use stimloop::session::simulated::SimulatedRig;
 use stimloop::task::builtin::TaskName;
+use stimloop::units::Intensity;
+use stimloop::units::{MuscleGroup, Plant};
 
 /// The emulated device's side of the wire, and what it saw.
 struct Device {

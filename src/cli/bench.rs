@@ -5,7 +5,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use stimloop::limb::CONTROL_PERIOD_S;
+use stimloop::units::CONTROL_PERIOD_S;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
@@ -227,8 +227,8 @@ fn control_step_latency() -> Result<()> {
     use stimloop::control::Controller;
     use stimloop::control::rl::agent::Agent;
     use stimloop::control::rl::config::RlConfig;
-    use stimloop::limb::Observation;
-    use stimloop::model::arm::Plant;
+    use stimloop::units::Observation;
+    use stimloop::units::Plant;
     let agent = Agent::new(Plant::VerticalArm, RlConfig::default())?;
     let mut controller = agent.controller(false);
     let mut times: Vec<f64> = (0..5200)

@@ -6,17 +6,17 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::{Agent, Manifest};
-use stimloop::model::arm::Plant;
 use stimloop::model::delivery::{describe, stimulated};
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::{self, EpisodeLog};
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
+use stimloop::units::Plant;
 
 use super::patient_choice::PatientChoice;
 
-pub use stimloop::control::ControllerKind;
+pub use stimloop::units::ControllerKind;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
@@ -137,7 +137,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 episode::run(limb.as_mut(), &mut agent.controller(false), &trajectory)?
             }
             _ => {
-                let mut pid = Pid::new(gains, plant_channels(args.plant).len());
+                let mut pid = Pid::new(gains, args.plant.channels().len());
                 episode::run(limb.as_mut(), &mut pid, &trajectory)?
             }
         };

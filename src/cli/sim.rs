@@ -3,9 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use stimloop::model::arm::Plant;
 use stimloop::model::patient::PatientParams;
 use stimloop::task::open_loop::{self, ExcitationSchedule};
+use stimloop::units::Plant;
 
 /// Output sample interval, s.
 const SAMPLE_S: f64 = 0.01;

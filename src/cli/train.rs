@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
-use stimloop::model::arm::Plant;
+use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {

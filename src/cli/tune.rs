@@ -4,10 +4,10 @@ use anyhow::Result;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use stimloop::control::pid::{Pid, PidGains};
-use stimloop::model::arm::Plant;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode;
+use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug)]
 pub struct TuneArgs {
@@ -36,7 +36,7 @@ fn score(plant: Plant, gains: PidGains, episodes: u64, seed: u64) -> Result<(f64
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
         let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut pid = Pid::new(gains, plant_channels(plant).len());
+        let mut pid = Pid::new(gains, plant.channels().len());
         let m = episode::run(&mut limb, &mut pid, &trajectory)?.metrics();
         rmse += m.rmse_deg;
         overshoots += m.overshoot_count as f64;

@@ -2,37 +2,7 @@
 pub mod pid;
 pub mod rl;
 
-use crate::limb::Observation;
-
-/// Which controller to run.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    Default,
-    PartialEq,
-    Eq,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    /// The PID baseline with the tuned gains for the plant.
-    #[default]
-    Pid,
-    /// A GRU + SAC policy (a folder from `stimloop train`).
-    Rl,
-}
-
-impl ControllerKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Pid => "pid",
-            ControllerKind::Rl => "rl",
-        }
-    }
-}
+use crate::units::Observation;
 
 pub trait Controller {
     /// Short name for logs and reports.

@@ -9,8 +9,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::Controller;
-use crate::limb::{CONTROL_PERIOD_S, Observation};
-use crate::model::arm::Plant;
+use crate::units::Plant;
+use crate::units::{CONTROL_PERIOD_S, Observation};
 
 /// Gains of the PID, for angles in rad and time in s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

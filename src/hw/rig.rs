@@ -20,10 +20,11 @@ use crate::hw::sciencemode::{
     RangeError, TimingError, Update,
 };
 use crate::hw::sensor_port::SensorPort;
-use crate::model::arm::MuscleGroup;
-use crate::profile::{Intensity, Profile};
+use crate::profile::Profile;
 use crate::safety::EmergencyStop;
 use crate::session::rig::{ElbowSample, Rig, RigFault};
+use crate::units::Intensity;
+use crate::units::MuscleGroup;
 use std::time::Instant;
 
 /// Why a profile cannot drive the stimulator.

@@ -156,7 +156,7 @@ impl PulseWidth {
     pub const ZERO: Self = Self(0);
     pub const MAX: Self = Self(500);
     pub fn from_micros(us: u16) -> Result<Self, RangeError> {
-        if us == 0 || (20..=500).contains(&us) {
+        if crate::units::device_pulse_width_ok(us) {
             Ok(Self(us))
         } else {
             Err(RangeError::PulseWidth(us))
@@ -175,7 +175,7 @@ impl Current {
     pub const ZERO: Self = Self(0);
     pub const MAX: Self = Self(126);
     pub fn from_milliamps(ma: u8) -> Result<Self, RangeError> {
-        if ma <= 126 && ma.is_multiple_of(2) {
+        if crate::units::device_current_ok(ma) {
             Ok(Self(ma))
         } else {
             Err(RangeError::Current(ma))

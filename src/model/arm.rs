@@ -11,48 +11,7 @@ use super::curves::MuscleCurves;
 use super::fatigue::{FatigueRates, FatigueState};
 use super::geometry::{MUSCLE_COUNT, PathFit, arm26_paths};
 use super::muscle::{Fiber, MIN_ACTIVATION, MuscleParams, Musculotendon};
-
-/// Which limb and posture is simulated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Plant {
-    /// Upper arm vertical, forearm lifted against gravity; the biceps group is stimulated.
-    VerticalArm,
-    /// Arm on a table (gravity compensated); biceps and triceps groups are stimulated.
-    HorizontalArm,
-}
-
-impl Plant {
-    pub fn name(self) -> &'static str {
-        match self {
-            Plant::VerticalArm => "vertical-arm",
-            Plant::HorizontalArm => "horizontal-arm",
-        }
-    }
-}
-
-impl std::fmt::Display for Plant {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// The two muscle groups a surface electrode pair can reach.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MuscleGroup {
-    Biceps,
-    Triceps,
-}
-
-impl MuscleGroup {
-    pub fn name(self) -> &'static str {
-        match self {
-            MuscleGroup::Biceps => "biceps",
-            MuscleGroup::Triceps => "triceps",
-        }
-    }
-}
+use crate::units::{MuscleGroup, Plant};
 
 const fn muscle(
     name: &'static str,

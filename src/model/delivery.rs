@@ -4,11 +4,14 @@
 //! table, and the pulse's charge recruits the muscle through the electrode's recruitment curve.
 //! Training and evaluating through this is training what is deployed.
 
-use crate::limb::{Limb, LimbFault, Observation};
-use crate::model::arm::MuscleGroup;
+use crate::limb::{Limb, LimbFault};
+
 use crate::model::patient::SimulatedPatient;
-use crate::profile::{LEVELS, Profile};
+use crate::profile::Profile;
 use crate::safety::deliverable_level;
+use crate::units::LEVELS;
+use crate::units::MuscleGroup;
+use crate::units::Observation;
 
 pub struct Delivered {
     patient: SimulatedPatient,
@@ -96,8 +99,8 @@ impl Limb for Delivered {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::arm::Plant;
     use crate::model::patient::{PatientParams, rest_angle};
+    use crate::units::Plant;
 
     fn delivered() -> Delivered {
         let plant = Plant::VerticalArm;

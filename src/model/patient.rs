@@ -14,12 +14,14 @@ use std::path::Path;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use super::arm::{Arm, ArmParams, MUSCLE_GROUPS, MuscleCondition, MuscleGroup, Plant};
+use super::arm::{Arm, ArmParams, MUSCLE_GROUPS, MuscleCondition};
 use super::fatigue::{ELBOW_RECOVERY_RATE, FatigueRates};
 use super::geometry::MUSCLE_COUNT;
 use super::recruitment::Recruitment;
 use crate::input::{InputError, read_text};
-use crate::limb::{CONTROL_PERIOD_S, Limb, LimbFault, Observation};
+use crate::limb::{Limb, LimbFault};
+use crate::units::{CONTROL_PERIOD_S, Observation};
+use crate::units::{MuscleGroup, Plant};
 
 /// One muscle group's condition.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -235,14 +237,6 @@ pub fn rest_angle(plant: Plant) -> f64 {
     }
 }
 
-/// Muscle groups stimulated on each plant, in channel order.
-pub fn plant_channels(plant: Plant) -> &'static [MuscleGroup] {
-    match plant {
-        Plant::VerticalArm => &[MuscleGroup::Biceps],
-        Plant::HorizontalArm => &[MuscleGroup::Biceps, MuscleGroup::Triceps],
-    }
-}
-
 /// The simulated patient, a [`Limb`].
 #[derive(Debug, Clone)]
 pub struct SimulatedPatient {
@@ -275,7 +269,7 @@ impl SimulatedPatient {
 
     /// Excitation of every muscle for the given channel stimulation (scaled by the reach).
     fn excitation(&self, stimulation: &[f64]) -> [f64; MUSCLE_COUNT] {
-        let channels = plant_channels(self.plant);
+        let channels = self.plant.channels();
         std::array::from_fn(|m| {
             let group = MUSCLE_GROUPS[m];
             channels.iter().position(|g| *g == group).map_or(0.0, |c| {
@@ -302,7 +296,7 @@ impl SimulatedPatient {
     /// Stimulation (0..1, the share of the electrode's reach) that a pulse of `charge_nc`
     /// recruits on `channel`, through the patient's recruitment curve.
     /// Stimulation (0..1) per channel from one period's pulses (None: channel off).
-    pub fn stimulation_for_pulses(&self, pulses: &[Option<crate::profile::Intensity>]) -> Vec<f64> {
+    pub fn stimulation_for_pulses(&self, pulses: &[Option<crate::units::Intensity>]) -> Vec<f64> {
         pulses
             .iter()
             .enumerate()
@@ -315,7 +309,7 @@ impl SimulatedPatient {
     }
 
     pub fn stimulation_for_charge(&self, channel: usize, charge_nc: f64) -> f64 {
-        plant_channels(self.plant).get(channel).map_or(0.0, |g| {
+        self.plant.channels().get(channel).map_or(0.0, |g| {
             let curve = &self.params.group(*g).recruitment;
             curve.excitation(charge_nc) / curve.saturation
         })
@@ -335,7 +329,7 @@ impl SimulatedPatient {
 
 impl Limb for SimulatedPatient {
     fn channels(&self) -> &[MuscleGroup] {
-        plant_channels(self.plant)
+        self.plant.channels()
     }
 
     fn observe(&self) -> Observation {

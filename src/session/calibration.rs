@@ -8,9 +8,10 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::Receiver;
 
-use crate::limb::CONTROL_PERIOD_S;
-use crate::profile::{Intensity, LEVELS, Profile};
+use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, StopReason};
+use crate::units::CONTROL_PERIOD_S;
+use crate::units::{Intensity, LEVELS};
 
 use super::clock::{Pace, Ticker, Wake};
 use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
@@ -303,7 +304,7 @@ mod tests {
         );
         p.channels[0].levels[19].pulse_width_us = 300;
         p.limits.max_pulse_width_us = 300;
-        let hi = crate::profile::Intensity {
+        let hi = crate::units::Intensity {
             pulse_width_us: 300,
             ..hi
         };

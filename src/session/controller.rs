@@ -8,10 +8,10 @@ use crate::control::pid::{Pid, PidGains};
 use crate::control::rl::agent::{Agent, AgentController, PolicyError};
 use crate::control::rl::fatigue_probe::FatigueProbe;
 use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
-use crate::limb::Observation;
-use crate::model::arm::Plant;
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
+use crate::units::Observation;
+use crate::units::Plant;
 
 /// File of a policy folder holding its fatigue probe (written by `stimloop fatigue-probe`).
 pub const PROBE_FILE: &str = "fatigue_probe.json";

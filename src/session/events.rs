@@ -3,10 +3,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::arm::{MuscleGroup, Plant};
-use crate::profile::{Intensity, Profile};
+use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
+use crate::units::Intensity;
+use crate::units::{MuscleGroup, Plant};
 
 /// How a session was started: written once, at its start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

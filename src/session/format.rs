@@ -35,9 +35,9 @@ use serde::{Deserialize, Serialize};
 use super::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
 };
-use crate::profile::Intensity;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
+use crate::units::Intensity;
 
 /// Version of this layout. A reader refuses files with a newer one.
 pub const FORMAT_VERSION: u32 = 1;

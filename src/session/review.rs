@@ -116,7 +116,7 @@ pub fn metrics_of_steps(steps: &[&StepSample]) -> Metrics {
         .map(|s| {
             s.levels
                 .iter()
-                .map(|l| f64::from(*l) / crate::profile::LEVELS as f64)
+                .map(|l| f64::from(*l) / crate::units::LEVELS as f64)
                 .collect()
         })
         .collect();
@@ -306,7 +306,7 @@ impl Recording {
             ];
             row.extend((0..n).map(|c| cell(s.action.get(c).map(f64::to_string))));
             row.extend((0..n).map(|c| cell(s.levels.get(c).map(u8::to_string))));
-            let pulse = |c: usize, field: fn(crate::profile::Intensity) -> String| {
+            let pulse = |c: usize, field: fn(crate::units::Intensity) -> String| {
                 cell(s.intensities.get(c).copied().flatten().map(field))
             };
             row.extend((0..n).map(|c| pulse(c, |i| i.current_ma.to_string())));

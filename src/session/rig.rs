@@ -6,9 +6,9 @@
 
 use std::time::{Duration, Instant};
 
-use crate::model::arm::MuscleGroup;
-use crate::profile::Intensity;
 use crate::safety::{EmergencyStop, SensorReading};
+use crate::units::Intensity;
+use crate::units::MuscleGroup;
 
 /// The newest elbow reading a rig has, with what the safety gate needs to trust it.
 #[derive(Debug, Clone, Copy, PartialEq)]

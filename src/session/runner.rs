@@ -23,8 +23,6 @@ use crossbeam_channel::{Receiver, Sender};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::limb::{CONTROL_PERIOD_S, Observation};
-use crate::model::arm::{MuscleGroup, Plant};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, LimitCounts, SafetyGate, StopReason};
@@ -32,6 +30,8 @@ use crate::task::builtin::TaskName;
 use crate::task::episode::{EpisodeLog, StepRecord};
 use crate::task::metrics::Metrics;
 use crate::task::trajectory::Trajectory;
+use crate::units::{CONTROL_PERIOD_S, Observation};
+use crate::units::{MuscleGroup, Plant};
 
 use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
@@ -141,7 +141,7 @@ impl RigChoice {
                 }
                 RigChoice::Other(rig) => rig,
             };
-        let needed = crate::model::patient::plant_channels(plant);
+        let needed = plant.channels();
         if rig.channels() != needed {
             return Err(format!(
                 "channels: the rig drives {:?}, the profile's plant needs {needed:?}",

@@ -5,9 +5,9 @@
 use std::time::Instant;
 
 use crate::limb::Limb;
-use crate::model::arm::MuscleGroup;
 use crate::model::patient::SimulatedPatient;
-use crate::profile::Intensity;
+use crate::units::Intensity;
+use crate::units::MuscleGroup;
 
 use super::rig::{ElbowSample, Rig, RigFault};
 

@@ -3,7 +3,7 @@
 use rand::Rng;
 
 use super::trajectory::Trajectory;
-use crate::model::arm::Plant;
+use crate::units::Plant;
 
 /// Length of a training episode and of the paper's vertical-arm tests, s (1800 steps of 100 ms).
 pub const EPISODE_S: f64 = 180.0;

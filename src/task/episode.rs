@@ -6,8 +6,9 @@ use std::path::Path;
 use super::metrics::Metrics;
 use super::trajectory::Trajectory;
 use crate::control::Controller;
-use crate::limb::{CONTROL_PERIOD_S, Limb, LimbFault};
-use crate::model::arm::MuscleGroup;
+use crate::limb::{Limb, LimbFault};
+use crate::units::CONTROL_PERIOD_S;
+use crate::units::MuscleGroup;
 
 /// One control period, recorded at its end.
 #[derive(Debug, Clone, PartialEq)]

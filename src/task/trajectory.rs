@@ -42,7 +42,7 @@ impl Trajectory {
             points.insert(0, (0.0, points[0].1));
         }
         let t = Self::from_degrees(&points);
-        if t.duration() < crate::limb::CONTROL_PERIOD_S {
+        if t.duration() < crate::units::CONTROL_PERIOD_S {
             return Err(InputError::file(
                 path,
                 "the trajectory must last at least one control period (0.1 s)",

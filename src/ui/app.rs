@@ -273,7 +273,7 @@ impl StimLoopApp {
         {
             self.run.take_defaults(&p.controller);
             self.shared.controller = match (&p.controller.kind, &p.controller.policy) {
-                (crate::control::ControllerKind::Rl, Some(policy)) => {
+                (crate::units::ControllerKind::Rl, Some(policy)) => {
                     prepare::ControllerPick::Policy(policy.clone())
                 }
                 _ => prepare::ControllerPick::Pid,

@@ -9,8 +9,8 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use crate::control::rl::config::RlConfig;
 use crate::control::rl::fatigue_probe::{self, FatigueProbe};
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
-use crate::model::arm::Plant;
 use crate::profile::Profile;
+use crate::units::Plant;
 
 /// Ridge penalty of the fatigue estimate (as `stimloop fatigue-probe`'s default).
 const PROBE_RIDGE: f64 = 1e-3;

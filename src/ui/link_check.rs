@@ -12,9 +12,10 @@ use std::time::{Duration, Instant};
 use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::hw::rehastim::{RehaStim, Timeouts};
 use crate::hw::sensor_port::SensorPort;
-use crate::limb::{CONTROL_PERIOD_S, Limb};
-use crate::model::arm::Plant;
+use crate::limb::Limb;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::units::CONTROL_PERIOD_S;
+use crate::units::Plant;
 
 /// What to check.
 #[derive(Debug, Clone, PartialEq)]

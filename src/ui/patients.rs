@@ -9,13 +9,14 @@ use super::app::{Command, Page, Shared};
 use super::connect::Connection;
 use super::profile_store::{Entry, ProfileStore, template};
 use super::widgets::{field_error, labelled, number_field, text_field, warn_text};
-use crate::control::ControllerKind;
-use crate::limb::CONTROL_PERIOD_S;
-use crate::model::arm::Plant;
-use crate::profile::{self, Intensity, LEVELS, Profile, SafetyLimits};
+use crate::profile::{self, Profile, SafetyLimits};
 use crate::safety::deliverable_level;
 use crate::session::calibration::{self, Burst, BurstHandle};
 use crate::session::runner::RigChoice;
+use crate::units::CONTROL_PERIOD_S;
+use crate::units::ControllerKind;
+use crate::units::Plant;
+use crate::units::{Intensity, LEVELS};
 
 pub enum Action {
     Refresh,

@@ -13,7 +13,7 @@ use super::learner::{TrainJob, TrainMsg, Training};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
-use crate::model::arm::Plant;
+use crate::units::Plant;
 
 /// The controller sessions will use.
 #[derive(Debug, Clone, PartialEq)]

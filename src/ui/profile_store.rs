@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::model::arm::Plant;
-use crate::model::patient::plant_channels;
-use crate::profile::{ChannelProfile, Intensity, LEVELS, Profile, SafetyLimits};
+use crate::profile::{ChannelProfile, Profile, SafetyLimits};
+use crate::units::Plant;
+use crate::units::{Intensity, LEVELS};
 
 /// One file of the folder.
 #[derive(Debug, Clone)]
@@ -152,7 +152,8 @@ pub fn template(id: &str, plant: Plant) -> Profile {
         notes: String::new(),
         plant,
         frequency_hz: 35.0,
-        channels: plant_channels(plant)
+        channels: plant
+            .channels()
             .iter()
             .enumerate()
             .map(|(i, &group)| ChannelProfile {

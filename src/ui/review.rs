@@ -380,7 +380,7 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
 
 /// The recording as an episode log, for the PNG report (levels as 0..1 stimulation).
 fn episode_log(view: &SessionView) -> EpisodeLog {
-    let levels = crate::profile::LEVELS as f64;
+    let levels = crate::units::LEVELS as f64;
     let records = (0..view.angle_deg.len())
         .map(|i| StepRecord {
             time_s: view.angle_deg.time_s[i],

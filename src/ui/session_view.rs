@@ -3,12 +3,12 @@
 //! plottable series, the phase (episode, rest, paused, ended), safety events and metrics.
 //! Plain data, no egui: plots ask it for a decimated window of a series.
 
-use crate::model::arm::MuscleGroup;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, Timing,
 };
 use crate::task::metrics::Metrics;
+use crate::units::MuscleGroup;
 
 /// Where the session is.
 #[derive(Debug, Clone, PartialEq, Default)]

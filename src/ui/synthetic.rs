@@ -4,18 +4,19 @@
 
 use crate::control::Controller;
 use crate::control::pid::{Pid, PidGains};
-use crate::limb::{CONTROL_PERIOD_S, Limb};
-use crate::model::patient::{PatientParams, SimulatedPatient, plant_channels, rest_angle};
+use crate::limb::Limb;
+use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyGate, SensorReading};
 use crate::session::events::{EndReason, FinalStop, SessionEvent, SessionInfo, StepSample, Timing};
 use crate::task::metrics::Metrics;
+use crate::units::CONTROL_PERIOD_S;
 
 /// `steps` control steps of the PID on the typical simulated patient, following a target that
 /// alternates between 30 and 80 deg every 10 s, in episodes of `episode_steps`.
 pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec<SessionEvent> {
     let plant = profile.plant;
-    let channels = plant_channels(plant).to_vec();
+    let channels = plant.channels().to_vec();
     // Starts at the first target, inside the profile's elbow range (at rest the forearm hangs at
     // 0 deg, below it, and the gate would stop at once).
     let start = 30f64.to_radians().max(rest_angle(plant));
@@ -61,7 +62,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         let sent: Vec<f64> = decision
             .levels
             .iter()
-            .map(|&l| f64::from(l) / crate::profile::LEVELS as f64)
+            .map(|&l| f64::from(l) / crate::units::LEVELS as f64)
             .collect();
         let Ok(next) = patient.step(&sent) else { break };
         observation = next;

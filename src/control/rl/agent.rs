@@ -15,9 +15,8 @@ use super::replay::observation_size;
 use super::sac::Sac;
 use super::state_model::StateModel;
 use crate::control::Controller;
-use crate::limb::Observation;
-use crate::model::arm::{MuscleGroup, Plant};
-use crate::model::patient::plant_channels;
+use crate::units::Observation;
+use crate::units::{MuscleGroup, Plant};
 
 /// Version of the policy directory layout.
 const FORMAT: u32 = 1;
@@ -80,7 +79,7 @@ pub struct Agent {
 
 impl Agent {
     pub fn new(plant: Plant, config: RlConfig) -> Result<Self, PolicyError> {
-        let channels = plant_channels(plant).len() as i64;
+        let channels = plant.channels().len() as i64;
         let model_vs = nn::VarStore::new(tch::Device::Cpu);
         let model = StateModel::new(&model_vs.root(), channels, config.hidden_size);
         let sac = Sac::new(observation_size(config.hidden_size), channels, &config)?;
@@ -95,7 +94,7 @@ impl Agent {
     }
 
     pub fn channels(&self) -> &'static [MuscleGroup] {
-        plant_channels(self.plant)
+        self.plant.channels()
     }
 
     pub fn model_vs(&self) -> &nn::VarStore {
@@ -160,7 +159,7 @@ impl Agent {
                 found: manifest.plant.to_string(),
             });
         }
-        if manifest.channels != plant_channels(manifest.plant) {
+        if manifest.channels != manifest.plant.channels() {
             return Err(PolicyError::Mismatch {
                 path,
                 expected: format!("the channels of the {}", manifest.plant),

@@ -10,11 +10,12 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
 use crate::control::Controller;
-use crate::limb::{CONTROL_PERIOD_S, LimbFault};
+use crate::limb::LimbFault;
 use crate::model::delivery::stimulated;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
+use crate::units::CONTROL_PERIOD_S;
 
 /// Hidden state and true fatigue per channel at one step.
 pub struct Sample {

@@ -1,6 +1,6 @@
 //! The numbers the networks see, scaled to order one.
 
-use crate::limb::Observation;
+use crate::units::Observation;
 
 /// Elbow angle offset and scale (rad): 0..130 deg maps to about -1..1.
 pub const ANGLE_CENTER: f64 = 1.1;

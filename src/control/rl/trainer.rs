@@ -15,12 +15,12 @@ use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::limb::LimbFault;
-use crate::model::arm::Plant;
 use crate::model::delivery::{describe, stimulated};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
 use crate::task::episode::{self, EpisodeLog};
+use crate::units::Plant;
 
 /// What one round of learning did.
 #[derive(Debug, Clone, Copy, Default)]

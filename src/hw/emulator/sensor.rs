@@ -6,7 +6,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::hw::imu::{ImuFlags, ImuSample, PACKET_LEN, SensorCommand};
-use crate::limb::Observation;
+use crate::units::Observation;
 
 /// Default noise on the reported angle, deg (uniform, +-): a fused IMU's jitter at rest.
 pub const ANGLE_NOISE_DEG: f64 = 0.05;

@@ -12,8 +12,8 @@ use crate::hw::imu::{ImuFlags, ImuSample};
 use crate::hw::pty_device::{Device, Reply, pty};
 use crate::hw::rehastim::Timeouts;
 use crate::hw::sciencemode::Command;
-use crate::model::arm::Plant;
 use crate::profile::ChannelProfile;
+use crate::units::Plant;
 
 const STOP: u8 = 0xC0;
 
