@@ -3,10 +3,10 @@
 //! `model` is the neuromuscular simulator, `task` the targets, episodes and metrics, `control` the
 //! controllers, `limb` the seam between simulated and real patients.
 pub mod bench;
+pub mod closed_loop;
 pub mod control;
 pub mod hw;
 pub mod input;
-pub mod limb;
 pub mod model;
 pub mod profile;
 pub mod report;

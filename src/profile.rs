@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::input::{InputError, read_text};
 use crate::units::{
-    ControllerKind, Intensity, LEVELS, MuscleGroup, Plant, device_current_ok, device_pulse_width_ok,
+    ControllerKind, Intensity, LEVELS, Level, MuscleGroup, Plant, device_current_ok,
+    device_pulse_width_ok,
 };
 
 const DEMO_TOML: &str = include_str!("../profiles/demo.toml");
@@ -407,13 +408,12 @@ impl Profile {
         std::fs::rename(&temp, path).map_err(io)
     }
 
-    /// The intensity for a controller output u in 0..1 on a channel: level round(20 u), capped at
-    /// the profile's maximum level; None for level 0 (off).
-    pub fn intensity(&self, channel: usize, u: f64) -> Option<Intensity> {
-        let level = (u.clamp(0.0, 1.0) * LEVELS as f64).round() as usize;
-        let level = level.min(usize::from(self.limits.max_level));
+    /// The intensity of `level` on a channel, capped at the profile's maximum level; None for
+    /// off.
+    pub fn intensity(&self, channel: usize, level: Level) -> Option<Intensity> {
+        let level = level.min(Level::new(self.limits.max_level).unwrap_or(Level::MAX));
         let levels = &self.channels.get(channel)?.levels;
-        level.checked_sub(1).and_then(|i| levels.get(i)).copied()
+        level.row().and_then(|i| levels.get(i)).copied()
     }
 }
 
@@ -436,12 +436,19 @@ mod tests {
     fn demo_profile_is_valid_and_maps_outputs_to_levels() {
         let p = demo();
         assert_eq!(p.channels[0].levels.len(), LEVELS);
-        assert_eq!(p.intensity(0, 0.0), None, "0 is off");
-        assert_eq!(p.intensity(0, 0.02), None, "rounds to level 0");
-        assert_eq!(p.intensity(0, 0.05), Some(p.channels[0].levels[0]));
+        assert_eq!(p.intensity(0, Level::nearest(0.0)), None, "0 is off");
+        assert_eq!(
+            p.intensity(0, Level::nearest(0.02)),
+            None,
+            "rounds to level 0"
+        );
+        assert_eq!(
+            p.intensity(0, Level::nearest(0.05)),
+            Some(p.channels[0].levels[0])
+        );
         let top = usize::from(p.limits.max_level) - 1;
         assert_eq!(
-            p.intensity(0, 1.0),
+            p.intensity(0, Level::nearest(1.0)),
             Some(p.channels[0].levels[top]),
             "capped at max_level"
         );

@@ -93,9 +93,11 @@ pub fn plot_runs(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Resu
 
 fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), String> {
     register_font();
-    let with_force = runs
-        .iter()
-        .any(|(_, log)| log.records.first().is_some_and(|r| r.capacity.is_some()));
+    let with_force = runs.iter().any(|(_, log)| {
+        log.records
+            .first()
+            .is_some_and(|r| r.true_fatigue.is_some())
+    });
     let panels = if with_force { 3 } else { 2 };
     let height = 300 * panels * runs.len() + 60;
     let root = BitMapBackend::new(path, (1400, height as u32)).into_drawing_area();
@@ -105,8 +107,8 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
         .map_err(|e| e.to_string())?;
     let rows = root.split_evenly((runs.len() * panels, 1));
     for (r, (name, log)) in runs.iter().enumerate() {
-        let end = log.records.last().map_or(1.0, |x| x.time_s);
-        let times = || log.records.iter().map(|x| x.time_s);
+        let end = log.records.last().map_or(1.0, |x| x.time_s());
+        let times = || log.records.iter().map(|x| x.time_s());
 
         let mut angle = panel(
             &rows[r * panels],
@@ -117,23 +119,27 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
         )?;
         line(
             &mut angle,
-            times().zip(log.targets_deg()),
+            times().zip(log.records.iter().map(|x| x.target_deg)),
             BLACK,
             2,
             "target",
         )?;
-        line(&mut angle, times().zip(log.angles_deg()), BLUE, 2, "angle")?;
+        let angles = log.records.iter().map(|x| x.angle_deg);
+        line(&mut angle, times().zip(angles), BLUE, 2, "angle")?;
         legend(&mut angle)?;
 
         let mut stim = panel(
             &rows[r * panels + 1],
-            &format!("{name}: stimulation"),
+            &format!("{name}: stimulation sent"),
             end,
             0.0..1.05,
             "0..1",
         )?;
         for (c, group) in log.channels.iter().enumerate() {
-            let points = log.records.iter().map(|x| (x.time_s, x.stimulation[c]));
+            let points = log
+                .records
+                .iter()
+                .map(|x| (x.time_s(), x.stimulus[c].fraction()));
             line(&mut stim, points, CHANNEL_COLOURS[c % 2], 1, group.name())?;
         }
         legend(&mut stim)?;
@@ -147,10 +153,10 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
                 "%",
             )?;
             for (c, group) in log.channels.iter().enumerate() {
-                let points = log
-                    .records
-                    .iter()
-                    .filter_map(|x| x.capacity.as_ref().map(|cap| (x.time_s, 100.0 * cap[c])));
+                let points = log.records.iter().filter_map(|x| {
+                    let fatigue = x.true_fatigue.as_ref()?;
+                    Some((x.time_s(), 100.0 * (1.0 - fatigue[c])))
+                });
                 line(&mut force, points, CHANNEL_COLOURS[c % 2], 2, group.name())?;
             }
             legend(&mut force)?;

@@ -20,8 +20,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::profile::{Profile, SafetyLimits};
-
-use crate::units::Intensity;
+use crate::units::{Intensity, LEVELS, Level, Stimulus};
 
 /// Why stimulation stopped.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -180,17 +179,28 @@ impl std::fmt::Display for LimitCounts {
     }
 }
 
-/// What one step may send: a level per channel (0 = off) and its intensity.
+/// What one step may send: a stimulus per channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
-    pub levels: Vec<u8>,
-    pub intensities: Vec<Option<Intensity>>,
+    pub stimulus: Vec<Stimulus>,
     /// The stop this step caused, if any (a latched gate reports nothing new).
     pub events: Vec<SafetyEvent>,
     /// True from the step the gate stops on: the caller must send Stop.
     pub stopped: bool,
     /// Limits applied as designed on this step.
     pub limited: LimitCounts,
+}
+
+impl Decision {
+    /// The level sent per channel (off for continuous stimulation).
+    pub fn levels(&self) -> Vec<Level> {
+        self.stimulus.iter().map(|s| s.level()).collect()
+    }
+
+    /// The pulse sent per channel, if any.
+    pub fn intensities(&self) -> Vec<Option<Intensity>> {
+        self.stimulus.iter().map(|s| s.intensity()).collect()
+    }
 }
 
 /// The latest sensor reading as the gate needs it.
@@ -253,11 +263,6 @@ impl Default for EmergencyStop {
     }
 }
 
-/// The level (0..20) a controller output (0..1) asks for.
-fn requested_level(u: f64) -> u8 {
-    (u.clamp(0.0, 1.0) * crate::units::LEVELS as f64).round() as u8
-}
-
 /// Which limit lowered a level.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Limit {
@@ -268,10 +273,10 @@ pub enum Limit {
 /// The level the gate lets through for output `u` after `previous` on the same channel: rounded
 /// to the table, capped at `max_level`, its rise limited to `max_rise_per_step`; with the limit
 /// that lowered it, if one did. Training simulates delivery with this too (what a session sends).
-pub fn deliverable_level(u: f64, previous: u8, limits: &SafetyLimits) -> (u8, Option<Limit>) {
-    let requested = requested_level(u);
-    let capped = requested.min(limits.max_level);
-    let ceiling = previous.saturating_add(limits.max_rise_per_step);
+pub fn deliverable_level(u: f64, previous: Level, limits: &SafetyLimits) -> (Level, Option<Limit>) {
+    let requested = Level::nearest(u);
+    let capped = requested.min(Level::new(limits.max_level).unwrap_or(Level::MAX));
+    let ceiling = previous.raised(limits.max_rise_per_step);
     if capped > ceiling {
         (ceiling, Some(Limit::Rise))
     } else if capped < requested {
@@ -281,9 +286,19 @@ pub fn deliverable_level(u: f64, previous: u8, limits: &SafetyLimits) -> (u8, Op
     }
 }
 
+/// How the gate's outputs reach the muscle.
+#[derive(Debug, Clone, PartialEq)]
+enum Delivery {
+    /// Through the profile's table of levels, capped and rise-limited (every session).
+    Levels(Profile),
+    /// The paper's continuous stimulation, in simulation only: the output clamped to 0..1 with
+    /// every sensor and output check of the gate, no table, cap, ramp or stimulation timers.
+    Continuous { limits: SafetyLimits },
+}
+
 pub struct SafetyGate {
-    profile: Profile,
-    levels: Vec<u8>,
+    delivery: Delivery,
+    levels: Vec<Level>,
     continuous_s: Vec<f64>,
     saturated_s: Vec<f64>,
     stopped: Option<StopReason>,
@@ -293,9 +308,30 @@ pub struct SafetyGate {
 impl SafetyGate {
     pub fn new(profile: Profile) -> Self {
         let channels = profile.channels.len();
+        Self::with(Delivery::Levels(profile), channels)
+    }
+
+    /// A gate for the paper's continuous stimulation of `channels` channels (simulation only:
+    /// no rig on a wire takes it): outputs are clamped to 0..1; non-finite outputs, a missing or
+    /// bad sensor and the elbow outside the joint's range (`ELBOW_DEG`) stop it, as any gate.
+    pub fn continuous(channels: usize) -> Self {
+        let range = crate::profile::ELBOW_DEG;
+        let limits = SafetyLimits {
+            max_level: LEVELS as u8,
+            max_rise_per_step: LEVELS as u8,
+            elbow_min_deg: *range.start(),
+            elbow_max_deg: *range.end(),
+            max_continuous_stimulation_s: f64::INFINITY,
+            max_saturated_s: f64::INFINITY,
+            ..Profile::demo().limits
+        };
+        Self::with(Delivery::Continuous { limits }, channels)
+    }
+
+    fn with(delivery: Delivery, channels: usize) -> Self {
         Self {
-            profile,
-            levels: vec![0; channels],
+            delivery,
+            levels: vec![Level::OFF; channels],
             continuous_s: vec![0.0; channels],
             saturated_s: vec![0.0; channels],
             stopped: None,
@@ -303,8 +339,19 @@ impl SafetyGate {
         }
     }
 
-    pub fn profile(&self) -> &Profile {
-        &self.profile
+    /// The profile whose levels the gate sends (None for continuous stimulation).
+    pub fn profile(&self) -> Option<&Profile> {
+        match &self.delivery {
+            Delivery::Levels(profile) => Some(profile),
+            Delivery::Continuous { .. } => None,
+        }
+    }
+
+    pub fn limits(&self) -> &SafetyLimits {
+        match &self.delivery {
+            Delivery::Levels(profile) => &profile.limits,
+            Delivery::Continuous { limits } => limits,
+        }
     }
 
     pub fn emergency_stop(&self) -> EmergencyStop {
@@ -316,15 +363,16 @@ impl SafetyGate {
         self.stopped.as_ref()
     }
 
-    /// The levels last let through (0 = off), as delivered.
-    pub fn levels(&self) -> &[u8] {
+    /// The levels last let through (off = 0), as delivered (the nearest level for
+    /// continuous stimulation).
+    pub fn levels(&self) -> &[Level] {
         &self.levels
     }
 
     /// Stimulation was off (a rest or a pause passed, a Stop was sent, an episode starts): the
     /// next pulse ramps from 0, and the continuous and saturation timers start again.
     pub fn delivered_off(&mut self) {
-        self.levels.iter_mut().for_each(|l| *l = 0);
+        self.levels.iter_mut().for_each(|l| *l = Level::OFF);
         self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
         self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
     }
@@ -354,8 +402,7 @@ impl SafetyGate {
     fn off(&self, events: Vec<SafetyEvent>) -> Decision {
         let n = self.levels.len();
         Decision {
-            levels: vec![0; n],
-            intensities: vec![None; n],
+            stimulus: vec![Stimulus::Off; n],
             events,
             stopped: true,
             limited: LimitCounts::default(),
@@ -365,12 +412,12 @@ impl SafetyGate {
     /// Why the sensor cannot be trusted for the next step, if it cannot (also asked before an
     /// episode starts, so that nothing starts on a sensor that would be refused).
     pub fn sensor_problem(&self, sensor: Option<SensorReading>) -> Option<StopReason> {
-        let limits = &self.profile.limits;
+        let limits = self.limits();
         let timeout = u64::from(limits.sensor_timeout_ms);
         let Some(reading) = sensor else {
             return Some(StopReason::SensorMissing);
         };
-        let stimulating = self.levels.iter().any(|&l| l > 0);
+        let stimulating = self.levels.iter().any(|l| !l.is_off());
         if reading.age_ms > timeout {
             Some(StopReason::SensorStale {
                 age_ms: reading.age_ms,
@@ -420,21 +467,24 @@ impl SafetyGate {
             self.latch(reason, &mut events);
             return self.off(events);
         }
-        let limits = self.profile.limits.clone();
+        let limits = self.limits().clone();
         let mut limited = LimitCounts::default();
-        let mut intensities = Vec::with_capacity(outputs.len());
+        let mut stimulus = Vec::with_capacity(outputs.len());
         for (c, &u) in outputs.iter().enumerate() {
-            let (level, limit) = deliverable_level(u, self.levels[c], &limits);
+            let (level, limit) = match &self.delivery {
+                Delivery::Levels(_) => deliverable_level(u, self.levels[c], &limits),
+                Delivery::Continuous { .. } => (Level::nearest(u), None),
+            };
             match limit {
                 Some(Limit::Rise) => limited.rise += 1,
                 Some(Limit::MaxLevel) => limited.max_level += 1,
                 None => {}
             }
-            self.continuous_s[c] = if level > 0 {
-                self.continuous_s[c] + dt_s
-            } else {
-                0.0
+            let on = match &self.delivery {
+                Delivery::Levels(_) => !level.is_off(),
+                Delivery::Continuous { .. } => u > 0.0,
             };
+            self.continuous_s[c] = if on { self.continuous_s[c] + dt_s } else { 0.0 };
             if self.continuous_s[c] > limits.max_continuous_stimulation_s {
                 let seconds = self.continuous_s[c];
                 self.latch(
@@ -446,7 +496,7 @@ impl SafetyGate {
                 );
                 return self.off(events);
             }
-            self.saturated_s[c] = if level >= limits.max_level {
+            self.saturated_s[c] = if level.get() >= limits.max_level {
                 self.saturated_s[c] + dt_s
             } else {
                 0.0
@@ -463,14 +513,16 @@ impl SafetyGate {
                 return self.off(events);
             }
             self.levels[c] = level;
-            intensities.push(
-                self.profile
-                    .intensity(c, f64::from(level) / crate::units::LEVELS as f64),
-            );
+            stimulus.push(match &self.delivery {
+                Delivery::Levels(profile) => match profile.intensity(c, level) {
+                    Some(intensity) => Stimulus::Pulse { level, intensity },
+                    None => Stimulus::Off,
+                },
+                Delivery::Continuous { .. } => Stimulus::Continuous(u.clamp(0.0, 1.0)),
+            });
         }
         Decision {
-            levels: self.levels.clone(),
-            intensities,
+            stimulus,
             events,
             stopped: false,
             limited,
@@ -507,7 +559,7 @@ mod tests {
         assert_eq!(gate.levels(), [15]);
         // A rest, a pause or a Stop: the next pulse is at most one rise above 0.
         gate.delivered_off();
-        assert_eq!(gate.step(&[1.0], ok_sensor(40.0), 0.1).levels, [3]);
+        assert_eq!(gate.step(&[1.0], ok_sensor(40.0), 0.1).levels(), [3]);
     }
 
     #[test]
@@ -573,11 +625,11 @@ mod tests {
     fn ramps_up_by_the_allowed_rise_and_caps_at_max_level() {
         let mut gate = SafetyGate::new(demo());
         let levels: Vec<u8> = (0..8)
-            .map(|_| gate.step(&[1.0], ok_sensor(40.0), 0.1).levels[0])
+            .map(|_| gate.step(&[1.0], ok_sensor(40.0), 0.1).levels()[0].get())
             .collect();
         assert_eq!(levels, vec![3, 6, 9, 12, 15, 18, 18, 18]);
         assert_eq!(
-            gate.step(&[0.0], ok_sensor(40.0), 0.1).levels,
+            gate.step(&[0.0], ok_sensor(40.0), 0.1).levels(),
             vec![0],
             "falls at once"
         );
@@ -645,7 +697,7 @@ mod tests {
             assert!(!gate.step(&[0.3], ok_sensor(40.0), 0.1).stopped);
             let d = fault(&mut gate);
             assert!(
-                d.stopped && d.levels == vec![0] && d.intensities == vec![None],
+                d.stopped && d.levels() == vec![0] && d.intensities() == vec![None],
                 "{reason}"
             );
             match &d.events[..] {
@@ -656,7 +708,7 @@ mod tests {
             }
             // Latched: a good step afterwards still sends nothing, and says nothing new.
             let after = gate.step(&[0.3], ok_sensor(40.0), 0.1);
-            assert!(after.stopped && after.levels == vec![0] && after.events.is_empty());
+            assert!(after.stopped && after.levels() == vec![0] && after.events.is_empty());
             gate.rearm();
             assert!(!gate.step(&[0.1], ok_sensor(40.0), 0.1).stopped, "re-armed");
         }
@@ -689,7 +741,7 @@ mod tests {
             assert!(!d.stopped, "step {k}");
         }
         let d = gate.step(&[1.0], ok_sensor(40.0), 0.1);
-        assert!(d.stopped && d.levels == vec![0]);
+        assert!(d.stopped && d.levels() == vec![0]);
         assert!(matches!(
             d.events.last(),
             Some(SafetyEvent::Stopped(StopReason::Saturated {
@@ -721,17 +773,17 @@ mod tests {
                     3 => { gate.delivered_off(); previous = 0; gate.step(&[u], Some(SensorReading::healthy(angle, age)), 0.1) }
                     _ => gate.step(&[u], Some(SensorReading::healthy(angle, age)), 0.1),
                 };
-                let level = d.levels[0];
+                let level = d.levels()[0].get();
                 prop_assert!(level <= limits.max_level);
                 prop_assert!(level <= previous.saturating_add(limits.max_rise_per_step));
                 if d.stopped || !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&angle) || age > 300 {
                     prop_assert_eq!(level, 0);
                 }
-                if let Some(i) = d.intensities[0] {
+                if let Some(i) = d.intensities()[0] {
                     prop_assert!(i.current_ma <= limits.max_current_ma && i.pulse_width_us <= limits.max_pulse_width_us);
                     prop_assert!(i.current_ma % 2 == 0 && (20..=500).contains(&i.pulse_width_us));
                 }
-                prop_assert_eq!(d.intensities[0].is_some(), level > 0);
+                prop_assert_eq!(d.intensities()[0].is_some(), level > 0);
                 previous = level;
             }
         }

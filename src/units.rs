@@ -157,6 +157,12 @@ impl TryFrom<u8> for Level {
     }
 }
 
+impl PartialEq<u8> for Level {
+    fn eq(&self, other: &u8) -> bool {
+        self.0 == *other
+    }
+}
+
 impl From<Level> for u8 {
     fn from(level: Level) -> u8 {
         level.0

@@ -1,11 +1,12 @@
 //! Closed loop on the simulated patient: the PID tracks, fatigue shows, runs are deterministic.
 
 use rand::SeedableRng;
-use stimloop::control::Controller;
+use stimloop::closed_loop::Controller;
+use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::task::builtin::TaskName;
-use stimloop::task::episode::{self, EpisodeLog};
+use stimloop::task::episode::EpisodeLog;
 use stimloop::units::Observation;
 use stimloop::units::Plant;
 
@@ -31,8 +32,8 @@ fn run(plant: Plant, task: TaskName, seed: u64, controller: &mut dyn Controller)
     } else {
         1.0
     };
-    let mut limb = SimulatedPatient::new(plant, params, q0, true);
-    episode::run(&mut limb, controller, &trajectory).expect("simulated limb never faults")
+    let patient = SimulatedPatient::new(plant, params, q0, true);
+    simulated_episode(patient, None, controller, &trajectory).expect("simulated limb never faults")
 }
 
 #[test]
@@ -62,7 +63,7 @@ fn fatigue_lowers_capacity_and_the_pid_stimulates_harder() {
     let capacity: Vec<f64> = log
         .records
         .iter()
-        .map(|r| r.capacity.as_ref().expect("sim")[0])
+        .map(|r| 1.0 - r.true_fatigue.as_ref().expect("sim")[0])
         .collect();
     assert!(
         capacity[capacity.len() - 1] < capacity[0] - 0.05,
@@ -75,8 +76,8 @@ fn fatigue_lowers_capacity_and_the_pid_stimulates_harder() {
         let v: Vec<f64> = log
             .records
             .iter()
-            .filter(|r| r.time_s > from && r.time_s <= to)
-            .map(|r| r.stimulation[0])
+            .filter(|r| r.time_s() > from && r.time_s() <= to)
+            .map(|r| r.stimulus[0].fraction())
             .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };

@@ -11,6 +11,7 @@ use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use stimloop::profile::Profile;
 use stimloop::session::events::EndReason;
+use stimloop::session::review::Recording;
 use stimloop::ui::app::Page;
 use stimloop::ui::widgets::EMERGENCY_STOP;
 use stimloop::ui::{AppPaths, StimLoopApp};
@@ -207,7 +208,10 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
         steps + 1,
         "a header and one row per step"
     );
-    assert!(text.starts_with("time_s,angle_deg,target_deg,level_ch1,true_fatigue_ch1\n"));
+    assert!(text.starts_with(
+        "time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg,action_biceps,\
+         stimulation_biceps,level_biceps,current_ma_biceps,pulse_width_us_biceps,"
+    ));
 
     // The same session opened from its MCAP file: the recording holds what was shown live.
     let live = h
@@ -231,6 +235,28 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     assert_eq!(
         opened.view.ended(),
         Some(&EndReason::Safety("emergency stop".into()))
+    );
+
+    // One truth: the page shows the metrics `stimloop review` computes for the same file, and
+    // its Export CSV writes the same bytes as `stimloop review --csv`.
+    let file = Recording::open(&recording_path(&h)).expect("the recording reads back");
+    let reviewed = file.episodes();
+    assert!(!reviewed.is_empty());
+    let shown = opened.view.episode_metrics();
+    assert_eq!(shown.len(), reviewed.len());
+    for ((episode, metrics), review) in shown.iter().zip(&reviewed) {
+        assert_eq!((*episode, *metrics), (review.episode, review.metrics));
+        let rmse = format!("{:.2} deg", review.metrics.rmse_deg);
+        assert!(h.query_all_by_label(&rmse).next().is_some(), "{rmse} shown");
+    }
+    let from_cli = dir.path().join("review.csv");
+    file.write_csv(&from_cli).unwrap();
+    h.get_by_label("Export CSV").click();
+    h.run();
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        std::fs::read_to_string(&from_cli).unwrap(),
+        "the app's CSV is the review command's"
     );
     drop(dir);
 }

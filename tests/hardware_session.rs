@@ -6,6 +6,7 @@
 
 use std::collections::HashSet;
 
+use stimloop::closed_loop::rig::{ElbowSample, Rig, RigFault};
 use stimloop::hw::emulator::{Emulator, EmulatorConfig, EmulatorHandle, Fault, ReceivedCommand};
 use stimloop::hw::sciencemode::Command;
 use stimloop::model::patient::PatientParams;
@@ -16,7 +17,6 @@ use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, FinalStop, SessionEvent};
 use stimloop::session::hardware::open_rig;
 use stimloop::session::review::Recording;
-use stimloop::session::rig::{ElbowSample, Rig, RigFault};
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -285,7 +285,14 @@ fn a_calibration_burst_ramps_to_its_level_for_one_second_and_ends_with_stop() {
     let profile = Profile::demo();
     let mut rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
     let mut gate = SafetyGate::new(profile.clone());
-    let burst = calibration::burst(rig.as_mut(), &mut gate, 0, 6, Pace::RealTime).unwrap();
+    let burst = calibration::burst(
+        rig.as_mut(),
+        &mut gate,
+        0,
+        6,
+        &stimloop::closed_loop::Clock::Wall,
+    )
+    .unwrap();
     std::thread::sleep(std::time::Duration::from_millis(100));
     let run = Run {
         events: Vec::new(),
@@ -306,7 +313,13 @@ fn a_calibration_burst_ramps_to_its_level_for_one_second_and_ends_with_stop() {
     // Above the profile's max level: refused, nothing more on the wire.
     let sent = emulator.received().len();
     let mut gate = SafetyGate::new(profile.clone());
-    let refused = calibration::burst(rig.as_mut(), &mut gate, 0, 19, Pace::RealTime);
+    let refused = calibration::burst(
+        rig.as_mut(),
+        &mut gate,
+        0,
+        19,
+        &stimloop::closed_loop::Clock::Wall,
+    );
     assert!(
         refused
             .unwrap_err()
@@ -455,11 +468,11 @@ impl Rig for Stalling {
     }
     fn apply(
         &mut self,
-        pulses: &[Option<stimloop::units::Intensity>],
+        pulses: &[stimloop::units::Stimulus],
         period_s: f64,
     ) -> Result<(), RigFault> {
         self.applied += 1;
-        self.last_on = pulses.iter().any(Option::is_some);
+        self.last_on = pulses.iter().any(|s| !s.is_off());
         self.inner.apply(pulses, period_s)
     }
     fn stop(&mut self) -> Result<(), RigFault> {

@@ -1,14 +1,13 @@
 //! The shipped policy loads and tracks: it is what a new user runs first.
 
 use rand::SeedableRng;
+use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_probe::FatigueProbe;
-use stimloop::model::delivery::stimulated;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
-use stimloop::task::episode;
 use stimloop::task::metrics::Metrics;
 use stimloop::units::Plant;
 
@@ -19,10 +18,9 @@ fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Met
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
     let params = PatientParams::sample(&mut rng);
     let trajectory = task.trajectory(plant, &mut rng);
-    let run = |controller: &mut dyn stimloop::control::Controller| {
+    let run = |controller: &mut dyn stimloop::closed_loop::Controller| {
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb = stimulated(patient, delivery).expect("same arm");
-        episode::run(limb.as_mut(), controller, &trajectory)
+        simulated_episode(patient, delivery, controller, &trajectory)
             .expect("simulated")
             .metrics()
     };

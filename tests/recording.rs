@@ -10,14 +10,15 @@ use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
 
-use stimloop::control::Controller;
+use stimloop::closed_loop::Controller;
+use stimloop::closed_loop::step::{StepInput, step};
+use stimloop::closed_loop::{Clock, Rig, SimulatedRig};
 use stimloop::control::pid::{Pid, PidGains};
-use stimloop::limb::Limb;
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::profile::Profile;
-use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, SensorReading, StopReason};
+use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, StopReason};
 use stimloop::session::events::{
-    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample,
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepExtras, StepSample,
 };
 use stimloop::session::recorder::{Attachment, FLUSH_INTERVAL, Recorder, spawn_recorder};
 use stimloop::session::review::{self, Recording, ReviewError};
@@ -66,7 +67,8 @@ fn policy_attachments() -> Vec<Attachment> {
 /// period whose end the next step saw (the angle reached against the period's target), computed
 /// here from the patient's own state.
 struct Simulation {
-    patient: SimulatedPatient,
+    rig: SimulatedRig,
+    clock: Clock,
     pid: Pid,
     gate: SafetyGate,
     trajectory: Trajectory,
@@ -79,14 +81,14 @@ struct Simulation {
 impl Simulation {
     fn new() -> Self {
         let profile = demo_profile();
+        let clock = Clock::simulated();
         Self {
             // Start bent at 40 deg, inside the profile's 5..120 deg range.
-            patient: SimulatedPatient::new(
-                PLANT,
-                PatientParams::typical(),
-                40f64.to_radians(),
-                true,
+            rig: SimulatedRig::new(
+                SimulatedPatient::new(PLANT, PatientParams::typical(), 40f64.to_radians(), true),
+                clock.clone(),
             ),
+            clock,
             pid: Pid::new(PidGains::tuned(PLANT), 1),
             gate: SafetyGate::new(profile),
             trajectory: TaskName::Periodic
@@ -97,56 +99,33 @@ impl Simulation {
         }
     }
 
-    /// One control step of `episode` at `t_episode`; returns (step, safety events, the angle
-    /// reached at the end of the period, deg).
+    /// One control step of `episode` at `t_episode` (the one step every loop runs); returns
+    /// (step, safety events, the angle reached at the end of the period, deg, read from the
+    /// patient's own state).
     fn step(&mut self, episode: usize, t_episode: f64) -> (StepSample, Vec<SafetyEvent>, f64) {
-        let observation = self.patient.observe();
-        let angle_deg = observation.angle_rad.to_degrees();
-        let target = self.trajectory.target_at(t_episode);
-        let action = self.pid.act(&observation, target);
-        let decision = self.gate.step(
-            &action,
-            Some(SensorReading::healthy(angle_deg, 0)),
-            CONTROL_PERIOD_S,
-        );
-        let stimulation: Vec<f64> = decision
-            .intensities
-            .iter()
-            .enumerate()
-            .map(|(c, i)| {
-                i.map_or(0.0, |i| {
-                    self.patient
-                        .stimulation_for_charge(c, f64::from(i.charge_nc()))
-                })
-            })
-            .collect();
-        let sample = StepSample {
-            time_s: self.time_s,
-            episode,
-            angle_deg,
-            velocity_deg_s: observation.velocity_rad_s.to_degrees(),
-            target_deg: target.to_degrees(),
-            action,
-            levels: decision.levels.clone(),
-            intensities: decision.intensities.clone(),
-            estimated_fatigue: None,
-            true_fatigue: self
-                .patient
-                .true_capacity()
-                .map(|c| c.iter().map(|c| 1.0 - c).collect()),
-            hidden: None,
+        let input = StepInput {
+            step: (t_episode / CONTROL_PERIOD_S).round() as usize,
+            target_rad: self.trajectory.target_at(t_episode),
+            dt_s: CONTROL_PERIOD_S,
+            now: self.clock.now(),
+        };
+        let done = match step(&mut self.rig, &mut self.pid, &mut self.gate, input) {
+            Ok(done) => done,
+            Err(end) => panic!("the demo session stopped: {end:?}"),
+        };
+        let extras = StepExtras {
             latency_us: 180 + self.step % 7,
             sensor_age_us: 1500,
-            jitter_us: 0,
+            ..StepExtras::default()
         };
-        let after = self
-            .patient
-            .advance(&stimulation, CONTROL_PERIOD_S)
-            .expect("one channel");
+        let sample = StepSample::new(self.time_s, episode, &done.record, extras);
+        self.clock
+            .advance(Duration::from_secs_f64(CONTROL_PERIOD_S));
+        let after = self.rig.patient().observe().angle_rad.to_degrees();
         self.time_s = ((self.step + 1) as f64 * CONTROL_PERIOD_S * 1e6).round() / 1e6;
         self.step += 1;
-        self.limits.add(decision.limited);
-        (sample, decision.events, after.angle_rad.to_degrees())
+        self.limits.add(done.limited);
+        (sample, Vec::new(), after)
     }
 
     /// Rest: the patient relaxes with no stimulation (the gate ramps from 0 after it).
@@ -154,9 +133,7 @@ impl Simulation {
         self.gate.delivered_off();
         let steps = (seconds / CONTROL_PERIOD_S).round() as u64;
         for _ in 0..steps {
-            self.patient
-                .advance(&[0.0], CONTROL_PERIOD_S)
-                .expect("one channel");
+            self.rig.idle(CONTROL_PERIOD_S);
             self.step += 1;
         }
         self.time_s = (self.step as f64 * CONTROL_PERIOD_S * 1e6).round() / 1e6;
@@ -201,11 +178,14 @@ fn simulate_session(
             );
             events.push(SessionEvent::Step(sample));
         }
-        // What the session reports: every period of the episode.
-        let metrics = Metrics::compute(&targets, &reached, &stimulation);
-        // What the recording can recompute: the periods whose end a later step saw.
+        // What the session reports and the recording recomputes (one definition): the periods
+        // whose end a later step saw, here from the patient's own state.
         let n = steps - 1;
-        reference.push(Metrics::compute(&targets[..n], &reached[..n], &stimulation));
+        let metrics = Metrics {
+            steps,
+            ..Metrics::compute(&targets[..n], &reached[..n], &stimulation)
+        };
+        reference.push(metrics);
         events.push(SessionEvent::EpisodeEnded {
             time_s: sim.time_s,
             episode,
@@ -290,7 +270,7 @@ fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
         assert_eq!(e.steps, 250);
         assert_eq!(&e.metrics, reference, "episode {}", e.episode);
         let recorded = e.recorded.expect("episode ended");
-        assert!((recorded.rmse_deg - e.metrics.rmse_deg).abs() < 1.0);
+        assert_eq!(recorded, e.metrics, "the session's summary is the review's");
         assert!(
             e.metrics.rmse_deg > 1.0 && e.metrics.rmse_deg < 30.0,
             "{:?}",
@@ -308,8 +288,8 @@ fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
         lines.next(),
         Some(
             "time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg,action_biceps,\
-             level_biceps,current_ma_biceps,pulse_width_us_biceps,true_fatigue_biceps,\
-             latency_us,jitter_us"
+             stimulation_biceps,level_biceps,current_ma_biceps,pulse_width_us_biceps,\
+             true_fatigue_biceps,latency_us,jitter_us"
         )
     );
     assert_eq!(lines.count(), 500);
@@ -331,7 +311,7 @@ fn every_event_kind_round_trips() {
         target_deg: 70.0,
         action: vec![action],
         levels: vec![4],
-        intensities: vec![profile.intensity(0, 0.2)],
+        intensities: vec![profile.intensity(0, stimloop::units::Level::new(4).unwrap())],
         estimated_fatigue: Some(vec![0.125]),
         true_fatigue: Some(vec![0.1 + 0.2]),
         hidden: Some(vec![0.1, -2.5e-8, 3.0]),

@@ -3,7 +3,8 @@
 //! nothing.
 
 use rand::SeedableRng;
-use stimloop::control::Controller;
+use stimloop::closed_loop::Controller;
+use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::rl::agent::{Agent, PolicyError};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::replay::{Penalties, Replay};
@@ -11,7 +12,7 @@ use stimloop::control::rl::state_model::{ChunkBatch, SeriesTensors, StateModel, 
 use stimloop::control::rl::trainer::Trainer;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
-use stimloop::task::episode::{self, EpisodeLog};
+use stimloop::task::episode::EpisodeLog;
 use stimloop::units::Observation;
 use stimloop::units::Plant;
 use tch::nn::OptimizerConfig;
@@ -50,18 +51,18 @@ fn episode_with(controller: &mut dyn Controller, seed: u64) -> EpisodeLog {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let params = PatientParams::sample(&mut rng);
     let trajectory = TaskName::Random.trajectory(Plant::VerticalArm, &mut rng);
-    let mut limb = SimulatedPatient::new(
+    let patient = SimulatedPatient::new(
         Plant::VerticalArm,
         params,
         rest_angle(Plant::VerticalArm),
         true,
     );
-    episode::run(&mut limb, controller, &trajectory).expect("simulated")
+    simulated_episode(patient, None, controller, &trajectory).expect("simulated")
 }
 
 fn babble(seed: u64) -> SeriesTensors {
     let mut controller = Babble(rand_chacha::ChaCha8Rng::seed_from_u64(seed + 100), 0.0, 0);
-    SeriesTensors::from_log(&episode_with(&mut controller, seed))
+    SeriesTensors::from_log(&episode_with(&mut controller, seed)).expect("a whole episode")
 }
 
 #[test]

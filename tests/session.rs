@@ -6,19 +6,20 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use stimloop::closed_loop::Clock;
+use stimloop::closed_loop::rig::{ElbowSample, Rig, RigFault};
+use stimloop::closed_loop::simulated::SimulatedRig;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::safety::{SafetyEvent, StopReason};
 use stimloop::session::clock::Pace;
 use stimloop::session::events::{EndReason, SessionEvent, StepSample};
 use stimloop::session::review::Recording;
-use stimloop::session::rig::{ElbowSample, Rig, RigFault};
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionError, SessionHandle, TaskChoice,
 };
-use stimloop::session::simulated::SimulatedRig;
 use stimloop::task::builtin::TaskName;
-use stimloop::units::Intensity;
+use stimloop::units::{Level, Stimulus};
 use stimloop::units::{MuscleGroup, Plant};
 
 fn config(episodes: usize, episode_s: f64, rest_s: f64) -> SessionConfig {
@@ -106,7 +107,7 @@ fn watched(script: Script) -> (Box<dyn Rig>, Arc<Mutex<Script>>) {
         true,
     );
     let rig = Watched {
-        inner: SimulatedRig::new(patient),
+        inner: SimulatedRig::new(patient, Clock::Wall),
         script: script.clone(),
         applied: 0,
     };
@@ -136,7 +137,10 @@ impl Rig for Watched {
         }
         Some(s)
     }
-    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault> {
+    fn use_clock(&mut self, clock: &Clock) {
+        self.inner.use_clock(clock);
+    }
+    fn apply(&mut self, pulses: &[Stimulus], period_s: f64) -> Result<(), RigFault> {
         let (fail, panic) = {
             let mut s = self.script.lock().unwrap();
             s.calls.push("apply".into());
@@ -144,9 +148,7 @@ impl Rig for Watched {
             (s.fail_apply_at, s.panic_apply_at)
         };
         if fail == Some(self.applied) {
-            return Err(RigFault::Stimulator(
-                "no acknowledgement within 50 ms".into(),
-            ));
+            return Err(RigFault::Refused("no acknowledgement within 50 ms".into()));
         }
         if panic == Some(self.applied) {
             panic!("injected panic in the rig");
@@ -205,9 +207,10 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
     assert_eq!(kinds, ["episode", "end", "rest", "episode", "end"]);
     let steps = steps(&events);
     assert_eq!(steps.len(), 400);
-    // The second episode starts after 20 s of episode and 5 s of rest, in session time.
+    // The second episode starts after 20 s of episode and 5 s of rest, in session time (whole
+    // periods: the last step's pulses and the last rest period each last 100 ms).
     assert!(
-        (steps[200].time_s - 25.1).abs() < 1e-6,
+        (steps[200].time_s - 25.0).abs() < 1e-6,
         "{}",
         steps[200].time_s
     );
@@ -215,7 +218,7 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
     let profile = Profile::demo();
     for s in &steps {
         let sent = s.intensities[0];
-        assert_eq!(sent, profile.intensity(0, f64::from(s.levels[0]) / 20.0));
+        assert_eq!(sent, profile.intensity(0, Level::new(s.levels[0]).unwrap()));
         assert!(s.true_fatigue.is_some() && s.estimated_fatigue.is_none());
     }
     let max_angle = steps.iter().map(|s| s.angle_deg).fold(0.0, f64::max);

@@ -2,7 +2,6 @@
 //! consistent, whatever a controller (or a learning agent exploring) asks of it.
 
 use proptest::prelude::*;
-use stimloop::limb::Limb;
 use stimloop::model::patient::{GroupCondition, PatientParams, SimulatedPatient};
 use stimloop::model::recruitment::Recruitment;
 use stimloop::units::Plant;
@@ -50,7 +49,7 @@ proptest! {
         let channels = patient.channels().len();
         for (b, t) in stimulation {
             let command = if channels == 1 { vec![b] } else { vec![b, t] };
-            let o = patient.step(&command).expect("right channel count");
+            let o = patient.advance(&command, stimloop::units::CONTROL_PERIOD_S).expect("right channel count");
             prop_assert!(o.angle_rad.is_finite() && o.velocity_rad_s.is_finite());
             // The limit torque keeps the elbow within 8 deg of 0..130 deg even when a strong
             // muscle slams it into the stop.

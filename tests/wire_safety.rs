@@ -24,6 +24,9 @@ use std::time::Duration;
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use stimloop::closed_loop::Clock;
+use stimloop::closed_loop::rig::{ElbowSample, Rig, RigFault};
+use stimloop::closed_loop::simulated::SimulatedRig;
 use stimloop::hw::emulator::{Fault, FaultKind, Stimulator};
 use stimloop::hw::rehastim::{RehaStim, StimPort, Timeouts};
 use stimloop::hw::rig::HardwareRig;
@@ -34,13 +37,11 @@ use stimloop::profile::Profile;
 use stimloop::safety::{SafetyGate, SensorReading, StopReason};
 use stimloop::session::clock::Pace;
 use stimloop::session::events::SessionEvent;
-use stimloop::session::rig::{ElbowSample, Rig, RigFault};
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
-use stimloop::session::simulated::SimulatedRig;
 use stimloop::task::builtin::TaskName;
-use stimloop::units::Intensity;
+use stimloop::units::Stimulus;
 use stimloop::units::{MuscleGroup, Plant};
 
 /// The emulated device's side of the wire, and what it saw.
@@ -257,7 +258,7 @@ fn a_million_random_steps_put_no_out_of_profile_pulse_on_the_wire() {
         } else if !started {
             true
         } else {
-            rig.apply(&decision.intensities, 0.1).is_err()
+            rig.apply(&decision.stimulus, 0.1).is_err()
         };
         if failed {
             faults_seen += usize::from(!decision.stopped);
@@ -312,7 +313,10 @@ impl Rig for WireRig {
         }
         Some(s)
     }
-    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault> {
+    fn use_clock(&mut self, clock: &Clock) {
+        self.patient.use_clock(clock);
+    }
+    fn apply(&mut self, pulses: &[Stimulus], period_s: f64) -> Result<(), RigFault> {
         // Stimulator faults come and go.
         let fault = match self.rng.random_range(0..30_000) {
             0 => Some(FaultKind::Nak),
@@ -356,7 +360,7 @@ fn a_million_session_loop_steps_with_rests_pauses_and_faults_stay_in_profile() {
         );
         let rig = WireRig {
             hardware,
-            patient: SimulatedRig::new(patient),
+            patient: SimulatedRig::new(patient, Clock::Wall),
             device: device.clone(),
             rng: ChaCha8Rng::seed_from_u64(rng.next_u64()),
         };

@@ -224,7 +224,7 @@ fn state_model_throughput() -> Result<()> {
 
 /// Real-time inference: one control step (GRU step + actor mean), p50 and p99 over 5000 steps.
 fn control_step_latency() -> Result<()> {
-    use stimloop::control::Controller;
+    use stimloop::closed_loop::Controller;
     use stimloop::control::rl::agent::Agent;
     use stimloop::control::rl::config::RlConfig;
     use stimloop::units::Observation;

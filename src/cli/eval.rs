@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
+use stimloop::closed_loop::episode::{describe, simulated_episode};
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::control::rl::agent::{Agent, Manifest};
-use stimloop::model::delivery::{describe, stimulated};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
-use stimloop::task::episode::{self, EpisodeLog};
+use stimloop::task::episode::EpisodeLog;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
 use stimloop::units::Plant;
@@ -131,16 +131,24 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut runs: Vec<(ControllerKind, EpisodeLog)> = Vec::new();
     for kind in &kinds {
         let patient = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
-        let mut limb = stimulated(patient, profile.as_ref()).map_err(anyhow::Error::msg)?;
+        let delivery = profile.as_ref();
         let log = match (kind, &agent) {
             (ControllerKind::Rl, Some(agent)) => {
-                episode::run(limb.as_mut(), &mut agent.controller(false), &trajectory)?
+                let mut controller = agent.controller(false);
+                simulated_episode(patient, delivery, &mut controller, &trajectory)?
             }
             _ => {
                 let mut pid = Pid::new(gains, args.plant.channels().len());
-                episode::run(limb.as_mut(), &mut pid, &trajectory)?
+                simulated_episode(patient, delivery, &mut pid, &trajectory)?
             }
         };
+        if let Some(why) = &log.stopped {
+            println!(
+                "{}: the safety gate stopped the run after {} steps: {why}",
+                kind.name(),
+                log.records.len()
+            );
+        }
         runs.push((*kind, log));
     }
     let metrics: Vec<(ControllerKind, Metrics)> =

@@ -3,10 +3,10 @@
 use anyhow::Result;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::{Pid, PidGains};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
-use stimloop::task::episode;
 use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug)]
@@ -35,9 +35,9 @@ fn score(plant: Plant, gains: PidGains, episodes: u64, seed: u64) -> Result<(f64
         let mut rng = ChaCha8Rng::seed_from_u64(seed + i);
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
-        let mut limb = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
         let mut pid = Pid::new(gains, plant.channels().len());
-        let m = episode::run(&mut limb, &mut pid, &trajectory)?.metrics();
+        let m = simulated_episode(patient, None, &mut pid, &trajectory)?.metrics();
         rmse += m.rmse_deg;
         overshoots += m.overshoot_count as f64;
     }

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Controller;
+use crate::closed_loop::Controller;
 use crate::units::Plant;
 use crate::units::{CONTROL_PERIOD_S, Observation};
 

@@ -14,7 +14,8 @@
 //! since when the angle has been bit-identical (a frozen sensor repeats its last value), and
 //! since when every sample has been flagged degraded.
 
-use crate::hw::rehastim::{RehaStim, StimPort};
+use crate::closed_loop::rig::{ElbowSample, Rig, RigFault};
+use crate::hw::rehastim::{RehaStim, StimPort, StimulatorError};
 use crate::hw::sciencemode::{
     Channel, ChannelListInit, ChannelSet, ChannelUpdate, Current, PulseMode, PulseWidth,
     RangeError, TimingError, Update,
@@ -22,9 +23,7 @@ use crate::hw::sciencemode::{
 use crate::hw::sensor_port::SensorPort;
 use crate::profile::Profile;
 use crate::safety::EmergencyStop;
-use crate::session::rig::{ElbowSample, Rig, RigFault};
-use crate::units::Intensity;
-use crate::units::MuscleGroup;
+use crate::units::{Intensity, MuscleGroup, Stimulus};
 use std::time::Instant;
 
 /// Why a profile cannot drive the stimulator.
@@ -124,7 +123,7 @@ impl<P: StimPort> HardwareRig<P> {
             let (pulse_width, current) = match pulse {
                 None => (PulseWidth::ZERO, Current::ZERO),
                 Some(p) if !allowed.contains(p) => {
-                    return Err(RigFault::Stimulator(format!(
+                    return Err(RigFault::Refused(format!(
                         "channel {}: {} mA / {} us is not an allowed level of the profile",
                         i + 1,
                         p.current_ma,
@@ -132,7 +131,7 @@ impl<P: StimPort> HardwareRig<P> {
                     )));
                 }
                 Some(p) => {
-                    let range = |e: RangeError| RigFault::Stimulator(e.to_string());
+                    let range = |e: RangeError| RigFault::Refused(e.to_string());
                     (
                         PulseWidth::from_micros(p.pulse_width_us).map_err(range)?,
                         Current::from_milliamps(p.current_ma).map_err(range)?,
@@ -149,7 +148,16 @@ impl<P: StimPort> HardwareRig<P> {
         }
         // The wire carries no channel numbers: blocks go in increasing output order.
         entries.sort_by_key(|&(ch, _)| ch);
-        Update::new(self.init.channels(), entries).map_err(|e| RigFault::Stimulator(e.to_string()))
+        Update::new(self.init.channels(), entries).map_err(|e| RigFault::Refused(e.to_string()))
+    }
+}
+
+/// The driver's failure as the loop sees it: the link, or a refusal.
+fn rig_fault(e: StimulatorError) -> RigFault {
+    if e.is_link() {
+        RigFault::Link(e.to_string())
+    } else {
+        RigFault::Refused(e.to_string())
     }
 }
 
@@ -160,9 +168,7 @@ impl<P: StimPort> Rig for HardwareRig<P> {
 
     fn start(&mut self) -> Result<(), RigFault> {
         let init = self.init;
-        self.stim
-            .init(&init)
-            .map_err(|e| RigFault::Stimulator(e.to_string()))
+        self.stim.init(&init).map_err(rig_fault)
     }
 
     fn sample(&mut self) -> Option<ElbowSample> {
@@ -187,8 +193,22 @@ impl<P: StimPort> Rig for HardwareRig<P> {
     }
 
     /// Sends the Update and returns once it is acknowledged; the session's clock paces the
-    /// steps, so `period_s` is not used here.
-    fn apply(&mut self, pulses: &[Option<Intensity>], _period_s: f64) -> Result<(), RigFault> {
+    /// steps, so `period_s` is not used here. Continuous stimulation is refused (Stop sent):
+    /// only the profile's levels go on the wire.
+    fn apply(&mut self, stimuli: &[Stimulus], _period_s: f64) -> Result<(), RigFault> {
+        let mut pulses = Vec::with_capacity(stimuli.len());
+        for s in stimuli {
+            match s {
+                Stimulus::Continuous(_) => {
+                    let fault = RigFault::Refused(
+                        "continuous stimulation is for simulation; a stimulator takes levels"
+                            .into(),
+                    );
+                    return Err(self.stop_with(fault));
+                }
+                s => pulses.push(s.intensity()),
+            }
+        }
         if pulses.len() != self.outputs.len() {
             let (expected, got) = (self.outputs.len(), pulses.len());
             return Err(self.stop_with(RigFault::ChannelCount { expected, got }));
@@ -197,23 +217,19 @@ impl<P: StimPort> Rig for HardwareRig<P> {
             return Err(self.stop_with(RigFault::Sensor(why)));
         }
         if self.stim.active().is_none() {
-            let fault = RigFault::Stimulator("update before start (no Init in force)".into());
+            let fault = RigFault::Refused("update before start (no Init in force)".into());
             return Err(self.stop_with(fault));
         }
-        let update = match self.update_for(pulses) {
+        let update = match self.update_for(&pulses) {
             Ok(update) => update,
             Err(fault) => return Err(self.stop_with(fault)),
         };
         // The driver has already sent Stop when this fails.
-        self.stim
-            .update(&update)
-            .map_err(|e| RigFault::Stimulator(e.to_string()))
+        self.stim.update(&update).map_err(rig_fault)
     }
 
     fn stop(&mut self) -> Result<(), RigFault> {
-        self.stim
-            .stop()
-            .map_err(|e| RigFault::Stimulator(e.to_string()))
+        self.stim.stop().map_err(rig_fault)
     }
 
     fn watch_emergency_stop(&mut self, estop: &EmergencyStop) {

@@ -1,7 +1,6 @@
 //! The neuromuscular simulator: pure, deterministic, no I/O.
 pub mod arm;
 pub mod curves;
-pub mod delivery;
 pub mod fatigue;
 pub mod geometry;
 pub mod muscle;

@@ -19,9 +19,7 @@ use super::fatigue::{ELBOW_RECOVERY_RATE, FatigueRates};
 use super::geometry::MUSCLE_COUNT;
 use super::recruitment::Recruitment;
 use crate::input::{InputError, read_text};
-use crate::limb::{Limb, LimbFault};
-use crate::units::{CONTROL_PERIOD_S, Observation};
-use crate::units::{MuscleGroup, Plant};
+use crate::units::{MuscleGroup, Observation, Plant};
 
 /// One muscle group's condition.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -237,7 +235,15 @@ pub fn rest_angle(plant: Plant) -> f64 {
     }
 }
 
-/// The simulated patient, a [`Limb`].
+/// Stimulation for another number of channels than the patient has.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("stimulation has {got} channels, the patient has {expected}")]
+pub struct ChannelMismatch {
+    pub expected: usize,
+    pub got: usize,
+}
+
+/// The simulated patient: an arm, its recruitment curves and its fatigue.
 #[derive(Debug, Clone)]
 pub struct SimulatedPatient {
     plant: Plant,
@@ -278,12 +284,41 @@ impl SimulatedPatient {
         })
     }
 
-    /// Applies `stimulation` (0..1 per channel) for `dt_s` seconds, any length (the emulator
-    /// advances in real-time slices; [`Limb::step`] is one control period).
-    pub fn advance(&mut self, stimulation: &[f64], dt_s: f64) -> Result<Observation, LimbFault> {
+    /// Muscle group driven by each stimulation channel, in channel order.
+    pub fn channels(&self) -> &'static [MuscleGroup] {
+        self.plant.channels()
+    }
+
+    /// The elbow now (model time since the start).
+    pub fn observe(&self) -> Observation {
+        let s = self.arm.state();
+        Observation {
+            time_s: s.time,
+            angle_rad: s.angle,
+            velocity_rad_s: s.velocity,
+        }
+    }
+
+    /// Force capacity (1 - fatigue, 0..1) of each channel's muscle group.
+    pub fn true_capacity(&self) -> Option<Vec<f64>> {
+        Some(
+            self.channels()
+                .iter()
+                .map(|g| self.group_capacity(*g))
+                .collect(),
+        )
+    }
+
+    /// Applies `stimulation` (0..1 of the electrode's reach per channel) for `dt_s` seconds,
+    /// any length (a loop's control period; the emulator advances in real-time slices).
+    pub fn advance(
+        &mut self,
+        stimulation: &[f64],
+        dt_s: f64,
+    ) -> Result<Observation, ChannelMismatch> {
         let expected = self.channels().len();
         if stimulation.len() != expected {
-            return Err(LimbFault::ChannelCount {
+            return Err(ChannelMismatch {
                 expected,
                 got: stimulation.len(),
             });
@@ -295,19 +330,6 @@ impl SimulatedPatient {
 
     /// Stimulation (0..1, the share of the electrode's reach) that a pulse of `charge_nc`
     /// recruits on `channel`, through the patient's recruitment curve.
-    /// Stimulation (0..1) per channel from one period's pulses (None: channel off).
-    pub fn stimulation_for_pulses(&self, pulses: &[Option<crate::units::Intensity>]) -> Vec<f64> {
-        pulses
-            .iter()
-            .enumerate()
-            .map(|(c, p)| {
-                p.map_or(0.0, |p| {
-                    self.stimulation_for_charge(c, f64::from(p.charge_nc()))
-                })
-            })
-            .collect()
-    }
-
     pub fn stimulation_for_charge(&self, channel: usize, charge_nc: f64) -> f64 {
         self.plant.channels().get(channel).map_or(0.0, |g| {
             let curve = &self.params.group(*g).recruitment;
@@ -324,34 +346,6 @@ impl SimulatedPatient {
             .filter(|(g, _)| **g == group)
             .fold((0.0, 0), |(s, n), (_, f)| (s + f.capacity(), n + 1));
         sum / f64::from(n)
-    }
-}
-
-impl Limb for SimulatedPatient {
-    fn channels(&self) -> &[MuscleGroup] {
-        self.plant.channels()
-    }
-
-    fn observe(&self) -> Observation {
-        let s = self.arm.state();
-        Observation {
-            time_s: s.time,
-            angle_rad: s.angle,
-            velocity_rad_s: s.velocity,
-        }
-    }
-
-    fn step(&mut self, stimulation: &[f64]) -> Result<Observation, LimbFault> {
-        self.advance(stimulation, CONTROL_PERIOD_S)
-    }
-
-    fn true_capacity(&self) -> Option<Vec<f64>> {
-        Some(
-            self.channels()
-                .iter()
-                .map(|g| self.group_capacity(*g))
-                .collect(),
-        )
     }
 }
 
@@ -400,14 +394,14 @@ mod tests {
         let mut patient =
             SimulatedPatient::new(Plant::HorizontalArm, PatientParams::typical(), 1.0, true);
         for _ in 0..20 {
-            patient.step(&[0.4, 0.0]).expect("two channels");
+            patient.advance(&[0.4, 0.0], 0.1).expect("two channels");
         }
         assert!(patient.observe().angle_rad > 1.3, "biceps flexes");
         assert!(patient.group_capacity(MuscleGroup::Biceps) < 1.0);
         assert!(patient.group_capacity(MuscleGroup::Triceps) > 0.999);
         assert!(matches!(
-            patient.step(&[0.1]),
-            Err(LimbFault::ChannelCount {
+            patient.advance(&[0.1], 0.1),
+            Err(ChannelMismatch {
                 expected: 2,
                 got: 1
             })

@@ -4,17 +4,18 @@
 //! watched. The clinician marks the first level with a visible contraction and the highest level
 //! the patient tolerates, and the table is re-spaced between the two.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crossbeam_channel::Receiver;
 
+use crate::closed_loop::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
+use crate::closed_loop::step::{StepEnd, StepInput, step};
+use crate::closed_loop::{Clock, Controller};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, StopReason};
-use crate::units::CONTROL_PERIOD_S;
-use crate::units::{Intensity, LEVELS};
+use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Observation};
 
-use super::clock::{Pace, Ticker, Wake};
-use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
+use super::clock::{Ticker, Wake};
 use super::runner::RigChoice;
 
 /// Length of one test burst, s.
@@ -56,16 +57,36 @@ pub enum BurstError {
     Rig(#[from] RigFault),
 }
 
+/// The controller of a burst: the same output every step.
+struct Hold(Vec<f64>);
+
+impl Controller for Hold {
+    fn name(&self) -> &str {
+        "calibration burst"
+    }
+
+    fn reset(&mut self) {}
+
+    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        self.0.clone()
+    }
+}
+
 /// One burst of `level` (1-based) on `channel` through `gate` (fresh, for this burst only), as
-/// the gate lets it rise; every other channel stays off. Ends with Stop on every way out.
+/// the gate lets it rise, paced by `clock`; every other channel stays off. Ends with Stop on
+/// every way out.
 pub fn burst(
     rig: &mut dyn Rig,
     gate: &mut SafetyGate,
     channel: usize,
     level: u8,
-    pace: Pace,
+    clock: &Clock,
 ) -> Result<Burst, BurstError> {
-    let profile = gate.profile().clone();
+    let Some(profile) = gate.profile().cloned() else {
+        return Err(BurstError::Profile(
+            "calibration needs a profile's table".into(),
+        ));
+    };
     if let Some(problem) = profile.problem() {
         return Err(BurstError::Profile(problem));
     }
@@ -82,7 +103,7 @@ pub fn burst(
             max: profile.limits.max_level,
         });
     }
-    let result = stimulate(rig, gate, channel, level, pace);
+    let result = stimulate(rig, gate, channel, level, clock);
     let stopped = rig.stop();
     let burst = result?;
     stopped?;
@@ -94,13 +115,14 @@ fn stimulate(
     gate: &mut SafetyGate,
     channel: usize,
     level: u8,
-    pace: Pace,
+    clock: &Clock,
 ) -> Result<Burst, BurstError> {
-    let fresh = Duration::from_millis(u64::from(gate.profile().limits.sensor_timeout_ms));
-    let first = await_fresh_sample(rig, fresh, SENSOR_WAIT)?;
+    let fresh = Duration::from_millis(u64::from(gate.limits().sensor_timeout_ms));
+    let first = await_fresh_sample(rig, clock, fresh, SENSOR_WAIT)?;
     rig.start()?;
-    let mut outputs = vec![0.0; gate.profile().channels.len()];
+    let mut outputs = vec![0.0; rig.channels().len()];
     outputs[channel] = f64::from(level) / LEVELS as f64;
+    let mut hold = Hold(outputs);
     let mut burst = Burst {
         channel,
         level,
@@ -110,7 +132,7 @@ fn stimulate(
     };
     let estop = gate.emergency_stop();
     let no_commands = crossbeam_channel::never::<()>();
-    let mut ticker = Ticker::new(pace, CONTROL_PERIOD_S);
+    let mut ticker = Ticker::new(clock.clone(), CONTROL_PERIOD_S);
     let steps = (BURST_S / CONTROL_PERIOD_S).round() as usize;
     let settle = (SETTLE_S / CONTROL_PERIOD_S).round() as usize;
     for k in 0..steps + settle {
@@ -130,14 +152,21 @@ fn stimulate(
             rig.idle(CONTROL_PERIOD_S);
             continue;
         }
-        let reading = sample.map(|s| s.reading(Instant::now()));
-        let decision = gate.step(&outputs, reading, CONTROL_PERIOD_S);
-        if decision.stopped {
-            rig.stop()?;
-            burst.stopped = gate.stop_reason().cloned();
-            break;
+        let input = StepInput {
+            step: k,
+            target_rad: first.angle_deg.to_radians(),
+            dt_s: CONTROL_PERIOD_S,
+            now: clock.now(),
+        };
+        match step(rig, &mut hold, gate, input) {
+            Ok(_) => {}
+            Err(StepEnd::Stopped { reason, .. }) => {
+                rig.stop()?;
+                burst.stopped = Some(reason);
+                break;
+            }
+            Err(StepEnd::Fault(fault)) => return Err(fault.into()),
         }
-        rig.apply(&decision.intensities, CONTROL_PERIOD_S)?;
         if k + 1 == steps {
             rig.stop()?;
         }
@@ -168,11 +197,14 @@ impl BurstHandle {
             .name("calibration".into())
             .spawn(move || {
                 let _signals = registration;
-                let outcome = rig.open(&profile, &gate.emergency_stop()).and_then(|rig| {
-                    let mut rig = StopOnDrop(rig);
-                    burst(rig.0.as_mut(), &mut gate, channel, level, Pace::RealTime)
-                        .map_err(|e| e.to_string())
-                });
+                let clock = Clock::Wall;
+                let outcome = rig
+                    .open(&profile, &gate.emergency_stop(), &clock)
+                    .and_then(|rig| {
+                        let mut rig = StopOnDrop(rig);
+                        burst(rig.0.as_mut(), &mut gate, channel, level, &clock)
+                            .map_err(|e| e.to_string())
+                    });
                 let _ = tx.send(outcome);
                 wake();
             });
@@ -243,8 +275,8 @@ pub fn respace(profile: &mut Profile, channel: usize, first: u8, max: u8) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::closed_loop::simulated::SimulatedRig;
     use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
-    use crate::session::simulated::SimulatedRig;
 
     fn demo() -> Profile {
         Profile::demo()
@@ -254,9 +286,10 @@ mod tests {
         let plant = profile.plant;
         let patient =
             SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), false);
-        let mut rig = SimulatedRig::new(patient);
+        let clock = Clock::simulated();
+        let mut rig = SimulatedRig::new(patient, clock.clone());
         let mut gate = SafetyGate::new(profile.clone());
-        burst(&mut rig, &mut gate, 0, level, Pace::AsFastAsPossible)
+        burst(&mut rig, &mut gate, 0, level, &clock)
     }
 
     #[test]

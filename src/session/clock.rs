@@ -1,5 +1,6 @@
-//! The session's clock: absolute 100 ms deadlines in real time (no drift: each deadline is
-//! `start + k * period`, never `last + period`), or no waiting at all in simulated time.
+//! The session's pacing: absolute 100 ms deadlines on the wall clock (no drift: each deadline is
+//! `start + k * period`, never `last + period`), or no waiting at all on a simulated clock,
+//! which each tick moves on by one period (the loop's [`Clock`], injected).
 //! Waiting wakes early for a command from the clinician and for the emergency stop.
 //!
 //! When the loop comes back a whole period or more after a deadline (a slow step), the deadlines
@@ -11,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 
+use crate::closed_loop::Clock;
 use crate::safety::EmergencyStop;
 
 /// How fast a session runs.
@@ -39,21 +41,35 @@ pub enum Wake<C> {
 /// cannot send a message).
 const ESTOP_POLL: Duration = Duration::from_millis(5);
 
+impl Pace {
+    /// The clock a loop at this pace runs on.
+    pub fn clock(self) -> Clock {
+        match self {
+            Pace::RealTime => Clock::Wall,
+            Pace::AsFastAsPossible => Clock::simulated(),
+        }
+    }
+}
+
 pub struct Ticker {
-    pace: Pace,
+    clock: Clock,
     period: Duration,
     start: Instant,
     ticks: u32,
 }
 
 impl Ticker {
-    pub fn new(pace: Pace, period_s: f64) -> Self {
+    pub fn new(clock: Clock, period_s: f64) -> Self {
         Self {
-            pace,
+            start: clock.now(),
+            clock,
             period: Duration::from_secs_f64(period_s),
-            start: Instant::now(),
             ticks: 0,
         }
+    }
+
+    pub fn clock(&self) -> &Clock {
+        &self.clock
     }
 
     /// Waits for the next deadline, a command or the emergency stop. The first tick is due at
@@ -61,13 +77,20 @@ impl Ticker {
     pub fn wait<C>(&mut self, commands: &Receiver<C>, estop: &EmergencyStop) -> Wake<C> {
         let mut deadline = self.start + self.period * self.ticks;
         let mut missed = 0u32;
-        if self.pace == Pace::RealTime {
-            let late = Instant::now().saturating_duration_since(deadline);
+        let simulated = self.clock.is_simulated();
+        if simulated {
+            // Simulated time: the deadline is reached by moving the clock to it.
+            let now = self.clock.now();
+            if deadline > now {
+                self.clock.advance(deadline - now);
+            }
+        } else {
+            let late = self.clock.now().saturating_duration_since(deadline);
             if late >= self.period {
                 // The last step overran by a whole period or more: skip what was missed and
                 // start again from now, one full period after that step ended.
                 missed = 1 + (late.as_nanos() / self.period.as_nanos().max(1)) as u32;
-                self.start = Instant::now() + self.period;
+                self.start = self.clock.now() + self.period;
                 self.ticks = 0;
                 deadline = self.start;
             }
@@ -76,16 +99,13 @@ impl Ticker {
             if estop.is_pressed() {
                 return Wake::EmergencyStop;
             }
-            let now = Instant::now();
-            if self.pace == Pace::AsFastAsPossible || now >= deadline {
+            let now = self.clock.now();
+            if simulated || now >= deadline {
                 if let Ok(c) = commands.try_recv() {
                     return Wake::Command(c);
                 }
                 self.ticks += 1;
-                let jitter_us = match self.pace {
-                    Pace::RealTime => now.duration_since(deadline).as_micros() as u64,
-                    Pace::AsFastAsPossible => 0,
-                };
+                let jitter_us = now.saturating_duration_since(deadline).as_micros() as u64;
                 return Wake::Tick { jitter_us, missed };
             }
             match commands.recv_timeout((deadline - now).min(ESTOP_POLL)) {
@@ -101,7 +121,7 @@ impl Ticker {
 
     /// Re-anchors the deadlines at now (after a pause, so the loop does not rush to catch up).
     pub fn restart(&mut self) {
-        self.start = Instant::now();
+        self.start = self.clock.now();
         self.ticks = 0;
     }
 }
@@ -115,7 +135,7 @@ mod tests {
         let (_tx, rx) = crossbeam_channel::unbounded::<()>();
         let estop =
             crate::safety::SafetyGate::new(crate::profile::Profile::demo()).emergency_stop();
-        let mut ticker = Ticker::new(Pace::RealTime, 0.02);
+        let mut ticker = Ticker::new(Clock::Wall, 0.02);
         let t0 = Instant::now();
         for _ in 0..11 {
             assert!(matches!(ticker.wait(&rx, &estop), Wake::Tick { .. }));
@@ -133,7 +153,7 @@ mod tests {
     fn missed_deadlines_are_skipped_and_counted_never_caught_up() {
         let (_tx, rx) = crossbeam_channel::unbounded::<()>();
         let estop = EmergencyStop::new();
-        let mut ticker = Ticker::new(Pace::RealTime, 0.05);
+        let mut ticker = Ticker::new(Clock::Wall, 0.05);
         assert!(matches!(
             ticker.wait(&rx, &estop),
             Wake::Tick { missed: 0, .. }
@@ -170,7 +190,7 @@ mod tests {
         let (tx, rx) = crossbeam_channel::unbounded();
         let estop =
             crate::safety::SafetyGate::new(crate::profile::Profile::demo()).emergency_stop();
-        let mut ticker = Ticker::new(Pace::RealTime, 10.0);
+        let mut ticker = Ticker::new(Clock::Wall, 10.0);
         assert!(matches!(ticker.wait(&rx, &estop), Wake::Tick { .. }));
         tx.send(7).unwrap();
         let t0 = Instant::now();

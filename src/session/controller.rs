@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::control::Controller;
+use crate::closed_loop::Controller;
 use crate::control::pid::{Pid, PidGains};
 use crate::control::rl::agent::{Agent, AgentController, PolicyError};
 use crate::control::rl::fatigue_probe::FatigueProbe;
@@ -100,14 +100,30 @@ pub enum EpisodeController<'a> {
     },
 }
 
-impl EpisodeController<'_> {
-    pub fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+impl Controller for EpisodeController<'_> {
+    fn name(&self) -> &str {
+        match self {
+            Self::Pid(pid) => pid.name(),
+            Self::Rl { controller, .. } => controller.name(),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            Self::Pid(pid) => pid.reset(),
+            Self::Rl { controller, .. } => controller.reset(),
+        }
+    }
+
+    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
         match self {
             Self::Pid(pid) => pid.act(observation, target_rad),
             Self::Rl { controller, .. } => controller.act(observation, target_rad),
         }
     }
+}
 
+impl EpisodeController<'_> {
     /// The GRU's hidden state after the last step (learning controller only).
     pub fn hidden(&self) -> Option<Vec<f32>> {
         match self {

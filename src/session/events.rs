@@ -5,9 +5,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyEvent};
+use crate::task::episode::{CsvStep, StepRecord};
 use crate::task::metrics::Metrics;
-use crate::units::Intensity;
-use crate::units::{MuscleGroup, Plant};
+use crate::units::{Intensity, Level, MuscleGroup, Plant, Stimulus};
 
 /// How a session was started: written once, at its start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,6 +59,84 @@ pub struct StepSample {
     pub sensor_age_us: u64,
     /// Deviation of this step's start from its scheduled time, us (0 in simulated time).
     pub jitter_us: u64,
+}
+
+/// What a session adds to a step's record: the learning controller's state and the timing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepExtras {
+    pub estimated_fatigue: Option<Vec<f64>>,
+    pub hidden: Option<Vec<f32>>,
+    pub latency_us: u64,
+    pub sensor_age_us: u64,
+    pub jitter_us: u64,
+}
+
+impl StepSample {
+    /// The published form of a step's record, at session time `time_s`.
+    pub fn new(time_s: f64, episode: usize, record: &StepRecord, extras: StepExtras) -> Self {
+        Self {
+            time_s,
+            episode,
+            angle_deg: record.angle_deg,
+            velocity_deg_s: record.velocity_deg_s,
+            target_deg: record.target_deg,
+            action: record.action.clone(),
+            levels: record.stimulus.iter().map(|s| s.level().get()).collect(),
+            intensities: record.stimulus.iter().map(|s| s.intensity()).collect(),
+            estimated_fatigue: extras.estimated_fatigue,
+            true_fatigue: record.true_fatigue.clone(),
+            hidden: extras.hidden,
+            latency_us: extras.latency_us,
+            sensor_age_us: extras.sensor_age_us,
+            jitter_us: extras.jitter_us,
+        }
+    }
+
+    /// The record this sample publishes, as step `step` of its episode (a session sends only
+    /// a profile's levels: a level with its pulse, or off).
+    pub fn record(&self, step: usize) -> StepRecord {
+        let stimulus = self
+            .levels
+            .iter()
+            .zip(self.intensities.iter().chain(std::iter::repeat(&None)))
+            .map(|(&level, intensity)| match (Level::new(level), intensity) {
+                (Some(level), Some(intensity)) if !level.is_off() => Stimulus::Pulse {
+                    level,
+                    intensity: *intensity,
+                },
+                _ => Stimulus::Off,
+            })
+            .collect();
+        StepRecord {
+            step,
+            target_deg: self.target_deg,
+            angle_deg: self.angle_deg,
+            velocity_deg_s: self.velocity_deg_s,
+            action: self.action.clone(),
+            stimulus,
+            true_fatigue: self.true_fatigue.clone(),
+        }
+    }
+
+    /// A row of the step CSV.
+    pub fn csv_row<'a>(&'a self, record: &'a StepRecord) -> CsvStep<'a> {
+        CsvStep {
+            time_s: self.time_s,
+            episode: self.episode,
+            record,
+            estimated_fatigue: self.estimated_fatigue.as_deref(),
+            timing: Some((self.latency_us, self.jitter_us)),
+        }
+    }
+}
+
+/// The records of consecutive samples of one episode, numbered from step 0.
+pub fn records_of(samples: &[&StepSample]) -> Vec<StepRecord> {
+    samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| s.record(k))
+        .collect()
 }
 
 /// Why a session ended.

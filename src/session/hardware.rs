@@ -7,7 +7,7 @@ use crate::hw::rig::HardwareRig;
 use crate::hw::sensor_port::SensorPort;
 use crate::profile::Profile;
 
-use super::rig::Rig;
+use crate::closed_loop::rig::Rig;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {

@@ -12,7 +12,5 @@ pub mod format;
 pub mod hardware;
 pub mod recorder;
 pub mod review;
-pub mod rig;
 pub mod runner;
-pub mod simulated;
 pub mod timing;

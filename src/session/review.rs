@@ -4,16 +4,16 @@
 //! into a complete MCAP holding every whole message.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use mcap::records::{self, MessageHeader, Metadata, Record, op};
 use serde::Serialize;
 
-use super::events::{EndReason, FinalStop, SessionEvent, SessionInfo, StepSample};
+use super::events::{EndReason, FinalStop, SessionEvent, SessionInfo, StepSample, records_of};
 use super::format::{self, FORMAT_VERSION, StepAssembler, Topic};
 use super::recorder::Attachment;
 use crate::safety::{LimitCounts, SafetyEvent};
+use crate::task::episode::write_steps_csv;
 use crate::task::metrics::Metrics;
 
 /// The MCAP magic; byte 5 is the format's major version.
@@ -104,23 +104,10 @@ pub struct EpisodeReview {
     pub recorded: Option<Metrics>,
 }
 
-/// Metrics of consecutive steps of one episode with [`Metrics::compute`]: the error of period k is
-/// the angle seen at the start of step k+1 (the end of period k) against the target asked in step
-/// k, so n steps give n - 1 errors; stimulation is the level sent (level / 20) per channel.
+/// Metrics of consecutive steps of one episode: [`Metrics::of_steps`] of their records, the one
+/// definition the session summary, the app and `stimloop eval` use too.
 pub fn metrics_of_steps(steps: &[&StepSample]) -> Metrics {
-    let n = steps.len().saturating_sub(1);
-    let targets: Vec<f64> = steps[..n].iter().map(|s| s.target_deg).collect();
-    let angles: Vec<f64> = steps.iter().skip(1).map(|s| s.angle_deg).collect();
-    let stimulation: Vec<Vec<f64>> = steps
-        .iter()
-        .map(|s| {
-            s.levels
-                .iter()
-                .map(|l| f64::from(*l) / crate::units::LEVELS as f64)
-                .collect()
-        })
-        .collect();
-    Metrics::compute(&targets, &angles, &stimulation)
+    Metrics::of_steps(&records_of(steps))
 }
 
 impl Recording {
@@ -264,69 +251,25 @@ impl Recording {
     /// `true_fatigue_<group>` where the recording has them (empty in steps without), then
     /// `latency_us, jitter_us`. The hidden state is left out (it is in the MCAP file).
     pub fn write_csv(&self, path: &Path) -> Result<(), ReviewError> {
-        let io = |source| ReviewError::Io {
+        let mut records = Vec::new();
+        let mut last: Option<(usize, usize)> = None;
+        for s in self.steps() {
+            let k = match last {
+                Some((episode, k)) if episode == s.episode => k + 1,
+                _ => 0,
+            };
+            last = Some((s.episode, k));
+            records.push(s.record(k));
+        }
+        let rows: Vec<_> = self
+            .steps()
+            .zip(&records)
+            .map(|(s, r)| s.csv_row(r))
+            .collect();
+        write_steps_csv(path, &self.info.channels, &rows).map_err(|source| ReviewError::Io {
             path: path.to_owned(),
             source,
-        };
-        let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-        let groups: Vec<&str> = self.info.channels.iter().map(|g| g.name()).collect();
-        let estimated = self.steps().any(|s| s.estimated_fatigue.is_some());
-        let true_fatigue = self.steps().any(|s| s.true_fatigue.is_some());
-        let mut header: Vec<String> = [
-            "time_s",
-            "episode",
-            "angle_deg",
-            "velocity_deg_s",
-            "target_deg",
-            "error_deg",
-        ]
-        .map(String::from)
-        .into();
-        for prefix in ["action", "level", "current_ma", "pulse_width_us"] {
-            header.extend(groups.iter().map(|g| format!("{prefix}_{g}")));
-        }
-        if estimated {
-            header.extend(groups.iter().map(|g| format!("estimated_fatigue_{g}")));
-        }
-        if true_fatigue {
-            header.extend(groups.iter().map(|g| format!("true_fatigue_{g}")));
-        }
-        header.extend(["latency_us".into(), "jitter_us".into()]);
-        writeln!(out, "{}", header.join(",")).map_err(io)?;
-        let n = groups.len();
-        let cell = |v: Option<String>| v.unwrap_or_default();
-        for s in self.steps() {
-            let mut row = vec![
-                s.time_s.to_string(),
-                s.episode.to_string(),
-                s.angle_deg.to_string(),
-                s.velocity_deg_s.to_string(),
-                s.target_deg.to_string(),
-                (s.angle_deg - s.target_deg).to_string(),
-            ];
-            row.extend((0..n).map(|c| cell(s.action.get(c).map(f64::to_string))));
-            row.extend((0..n).map(|c| cell(s.levels.get(c).map(u8::to_string))));
-            let pulse = |c: usize, field: fn(crate::units::Intensity) -> String| {
-                cell(s.intensities.get(c).copied().flatten().map(field))
-            };
-            row.extend((0..n).map(|c| pulse(c, |i| i.current_ma.to_string())));
-            row.extend((0..n).map(|c| pulse(c, |i| i.pulse_width_us.to_string())));
-            for (present, values) in [
-                (estimated, &s.estimated_fatigue),
-                (true_fatigue, &s.true_fatigue),
-            ] {
-                if present {
-                    row.extend(
-                        (0..n).map(|c| {
-                            cell(values.as_ref().and_then(|v| v.get(c)).map(f64::to_string))
-                        }),
-                    );
-                }
-            }
-            row.extend([s.latency_us.to_string(), s.jitter_us.to_string()]);
-            writeln!(out, "{}", row.join(",")).map_err(io)?;
-        }
-        out.flush().map_err(io)
+        })
     }
 }
 

@@ -27,21 +27,24 @@ use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, LimitCounts, SafetyGate, StopReason};
 use crate::task::builtin::TaskName;
-use crate::task::episode::{EpisodeLog, StepRecord};
+use crate::task::episode::{ElbowState, EpisodeLog};
 use crate::task::metrics::Metrics;
 use crate::task::trajectory::Trajectory;
-use crate::units::{CONTROL_PERIOD_S, Observation};
 use crate::units::{MuscleGroup, Plant};
 
 use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
 use super::events::{
-    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepExtras, StepSample, Timing,
 };
 use super::recorder::{Attachment, RecordError, RecordSummary, Recorder};
-use super::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
-use super::simulated::SimulatedRig;
 use super::timing::TimingStats;
+use crate::closed_loop::Clock;
+use crate::closed_loop::episode::{start_episode, target_of_step};
+use crate::closed_loop::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
+use crate::closed_loop::simulated::SimulatedRig;
+use crate::closed_loop::step::{StepEnd, StepInput, step};
+use crate::units::CONTROL_PERIOD_S;
 
 /// How long a session waits for the sensor's first sample before it gives up.
 const SENSOR_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
@@ -128,19 +131,25 @@ pub enum RigChoice {
 impl RigChoice {
     /// Opens the rig, checks that it drives the profile's plant, and hands it the emergency
     /// stop of whoever drives it (a rig on a wire watches it with its watchdog).
-    pub fn open(self, profile: &Profile, estop: &EmergencyStop) -> Result<Box<dyn Rig>, String> {
+    /// A simulated patient's samples are stamped with `clock`.
+    pub fn open(
+        self,
+        profile: &Profile,
+        estop: &EmergencyStop,
+        clock: &Clock,
+    ) -> Result<Box<dyn Rig>, String> {
         let plant = profile.plant;
-        let mut rig: Box<dyn Rig> =
-            match self {
-                RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
-                    SimulatedPatient::new(plant, patient, rest_angle(plant), true),
-                )),
-                RigChoice::Hardware { stimulator, sensor } => {
-                    super::hardware::open_rig(profile, &stimulator, &sensor)
-                        .map_err(|e| e.to_string())?
-                }
-                RigChoice::Other(rig) => rig,
-            };
+        let mut rig: Box<dyn Rig> = match self {
+            RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
+                SimulatedPatient::new(plant, patient, rest_angle(plant), true),
+                clock.clone(),
+            )),
+            RigChoice::Hardware { stimulator, sensor } => {
+                super::hardware::open_rig(profile, &stimulator, &sensor)
+                    .map_err(|e| e.to_string())?
+            }
+            RigChoice::Other(rig) => rig,
+        };
         let needed = plant.channels();
         if rig.channels() != needed {
             return Err(format!(
@@ -149,6 +158,7 @@ impl RigChoice {
             ));
         }
         rig.watch_emergency_stop(estop);
+        rig.use_clock(clock);
         Ok(rig)
     }
 }
@@ -216,11 +226,12 @@ impl SessionHandle {
         };
         let gate = SafetyGate::new(config.profile.clone());
         let estop = gate.emergency_stop();
+        let clock = config.pace.clock();
         // Rigs already at hand are checked here; ports are opened on the session thread.
         let rig = match rig {
             RigChoice::Hardware { .. } => Err(rig),
             other => Ok(other
-                .open(&config.profile, &estop)
+                .open(&config.profile, &estop, &clock)
                 .map_err(SessionError::Profile)?),
         };
         let thread_estop = estop.clone();
@@ -230,19 +241,20 @@ impl SessionHandle {
         let thread = std::thread::Builder::new()
             .name("session".into())
             .spawn(move || {
-                let rig = match rig.or_else(|ports| ports.open(&config.profile, &thread_estop)) {
-                    Ok(rig) => rig,
-                    Err(why) => {
-                        // Nothing was stimulated: the session ends before it starts.
-                        publisher.send(SessionEvent::Ended {
-                            time_s: 0.0,
-                            reason: EndReason::Fault(why.clone()),
-                            timing: Timing::default(),
-                            stop: FinalStop::Confirmed,
-                        });
-                        return Err(SessionError::Rig(why));
-                    }
-                };
+                let rig =
+                    match rig.or_else(|ports| ports.open(&config.profile, &thread_estop, &clock)) {
+                        Ok(rig) => rig,
+                        Err(why) => {
+                            // Nothing was stimulated: the session ends before it starts.
+                            publisher.send(SessionEvent::Ended {
+                                time_s: 0.0,
+                                reason: EndReason::Fault(why.clone()),
+                                timing: Timing::default(),
+                                stop: FinalStop::Confirmed,
+                            });
+                            return Err(SessionError::Rig(why));
+                        }
+                    };
                 let session = Session {
                     config,
                     trajectory,
@@ -250,8 +262,8 @@ impl SessionHandle {
                     rig: StopOnDrop(rig),
                     commands: command_rx,
                     out: publisher,
-                    clock_start: Instant::now(),
-                    simulated_s: 0.0,
+                    clock_start: clock.now(),
+                    clock,
                 };
                 session.run()
             })
@@ -365,8 +377,8 @@ struct Session {
     rig: StopOnDrop,
     commands: Receiver<SessionCommand>,
     out: Publisher,
+    clock: Clock,
     clock_start: Instant,
-    simulated_s: f64,
 }
 
 /// How an episode or a rest ended, when not by running its course.
@@ -375,12 +387,12 @@ enum Interrupt {
 }
 
 impl Session {
-    /// Session time: the wall clock in real time, the periods simulated otherwise.
+    /// Session time on the session's clock (wall or simulated), s.
     fn now_s(&self) -> f64 {
-        match self.config.pace {
-            Pace::RealTime => self.clock_start.elapsed().as_secs_f64(),
-            Pace::AsFastAsPossible => self.simulated_s,
-        }
+        self.clock
+            .now()
+            .saturating_duration_since(self.clock_start)
+            .as_secs_f64()
     }
 
     fn run(mut self) -> Result<SessionOutcome, SessionError> {
@@ -408,7 +420,7 @@ impl Session {
             }
         };
         self.out.send(SessionEvent::Started(Box::new(info)));
-        let mut ticker = Ticker::new(self.config.pace, CONTROL_PERIOD_S);
+        let mut ticker = Ticker::new(self.clock.clone(), CONTROL_PERIOD_S);
         let mut timing = TimingStats::default();
         let mut episodes = Vec::new();
         let reason = match controller.as_mut() {
@@ -547,11 +559,6 @@ impl Session {
     ) -> Result<EndReason, Interrupt> {
         for episode in 0..self.config.episodes {
             self.await_sensor()?;
-            if let Err(e) = self.rig.0.start() {
-                return Err(self.fault(e));
-            }
-            // A new episode ramps from 0, whatever the last one ended on.
-            self.gate.delivered_off();
             ticker.restart();
             let (log, limits) = self.run_episode(episode, controller, ticker, timing)?;
             let metrics = log.metrics();
@@ -582,11 +589,11 @@ impl Session {
         let fresh = std::time::Duration::from_millis(u64::from(
             self.config.profile.limits.sensor_timeout_ms,
         ));
-        let sample = await_fresh_sample(self.rig.0.as_mut(), fresh, SENSOR_WAIT)
+        let sample = await_fresh_sample(self.rig.0.as_mut(), &self.clock, fresh, SENSOR_WAIT)
             .map_err(|e| self.fault(e))?;
         match self
             .gate
-            .sensor_problem(Some(sample.reading(Instant::now())))
+            .sensor_problem(Some(sample.reading(self.clock.now())))
         {
             None => Ok(()),
             Some(reason) => {
@@ -657,15 +664,13 @@ impl Session {
     ) -> Result<(EpisodeLog, LimitCounts), Interrupt> {
         let trajectory = self.trajectory(episode);
         let steps = (self.config.episode_s / CONTROL_PERIOD_S).round() as usize;
-        let channels = self.rig.0.channels().to_vec();
         let mut control = controller.episode();
-        let first = self.rig.0.sample();
-        let mut log = EpisodeLog {
-            channels: channels.clone(),
-            initial_angle_rad: first.map_or(0.0, |s| s.angle_deg.to_radians()),
-            initial_velocity_rad_s: first.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
-            records: Vec::with_capacity(steps),
-        };
+        // A new episode ramps from 0, whatever the last one ended on.
+        if let Err(e) = start_episode(self.rig.0.as_mut(), &mut control, &mut self.gate) {
+            return Err(self.fault(e));
+        }
+        let mut log = EpisodeLog::new(self.rig.0.channels().to_vec());
+        log.records.reserve(steps);
         let mut limits = LimitCounts::default();
         self.out.send(SessionEvent::EpisodeStarted {
             time_s: self.now_s(),
@@ -694,91 +699,83 @@ impl Session {
                     continue;
                 }
             };
-            self.simulated_s += CONTROL_PERIOD_S;
             if paused {
                 self.gate.delivered_off();
                 self.rig.0.idle(CONTROL_PERIOD_S);
                 continue;
             }
             timing.missed(missed);
-            let taken = Instant::now();
-            let sample = self.rig.0.sample();
-            let t = k as f64 * CONTROL_PERIOD_S;
-            let target = trajectory.target_at(t % trajectory.duration().max(CONTROL_PERIOD_S));
-            let observation = Observation {
-                time_s: t,
-                angle_rad: sample.map_or(0.0, |s| s.angle_deg.to_radians()),
-                velocity_rad_s: sample.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
-            };
-            let action = control.act(&observation, target);
-            let sensor_age_us = sample.map_or(u64::MAX, |s| {
-                taken.saturating_duration_since(s.received).as_micros() as u64
-            });
+            let taken = self.clock.now();
             // The gate's timers count the time since the last step was sent: longer after a
             // late step (the stimulator kept the last pulses meanwhile).
-            let dt_s = match (self.config.pace, last_sent) {
-                (Pace::RealTime, Some(at)) => taken.duration_since(at).as_secs_f64(),
-                _ => CONTROL_PERIOD_S,
-            };
-            let decision = self
-                .gate
-                .step(&action, sample.map(|s| s.reading(taken)), dt_s);
-            limits.add(decision.limited);
+            let dt_s = last_sent.map_or(CONTROL_PERIOD_S, |at| {
+                taken.saturating_duration_since(at).as_secs_f64()
+            });
             let time_s = self.now_s();
-            for event in decision.events.iter().cloned() {
-                self.out.send(SessionEvent::Safety { time_s, event });
-            }
-            if decision.stopped {
-                let why = self
-                    .gate
-                    .stop_reason()
-                    .map_or_else(|| "stopped".to_string(), ToString::to_string);
-                return Err(Interrupt::End(EndReason::Safety(why)));
-            }
-            if let Err(e) = self.rig.0.apply(&decision.intensities, CONTROL_PERIOD_S) {
-                return Err(self.fault(e));
-            }
-            last_sent = Some(Instant::now());
-            let latency_us = taken.elapsed().as_micros() as u64;
-            timing.add(latency_us, jitter_us, sensor_age_us);
-            let after = self.rig.0.sample();
-            let true_fatigue = self.rig.0.true_fatigue();
-            // The simulated rig's sample after `apply` is the end of this period; the next
-            // step's sample is the same on hardware (the newest one).
-            if let Some(a) = after {
-                log.records.push(StepRecord {
-                    time_s: t + CONTROL_PERIOD_S,
-                    target_rad: target,
-                    angle_rad: a.angle_deg.to_radians(),
-                    velocity_rad_s: a.velocity_deg_s.to_radians(),
-                    // The controller's output, as in training through the levels (the gate
-                    // and the table are part of the plant the state model learns): the same
-                    // input the controller's GRU saw. The levels sent are in the Step event.
-                    stimulation: action.clone(),
-                    capacity: true_fatigue
-                        .as_ref()
-                        .map(|f| f.iter().map(|f| 1.0 - f).collect()),
-                });
-            }
-            self.out.send(SessionEvent::Step(StepSample {
+            let input = StepInput {
+                step: k,
+                target_rad: target_of_step(&trajectory, k),
+                dt_s,
+                now: taken,
+            };
+            let done = match step(self.rig.0.as_mut(), &mut control, &mut self.gate, input) {
+                Ok(done) => done,
+                Err(StepEnd::Stopped { reason, events }) => {
+                    for event in events {
+                        self.out.send(SessionEvent::Safety { time_s, event });
+                    }
+                    return Err(Interrupt::End(EndReason::Safety(reason.to_string())));
+                }
+                Err(StepEnd::Fault(e)) => return Err(self.fault(e)),
+            };
+            last_sent = Some(self.clock.now());
+            let latency_us = self
+                .clock
+                .now()
+                .saturating_duration_since(taken)
+                .as_micros() as u64;
+            timing.add(latency_us, jitter_us, done.sensor_age_us);
+            limits.add(done.limited);
+            self.out.send(SessionEvent::Step(StepSample::new(
                 time_s,
                 episode,
-                angle_deg: observation.angle_rad.to_degrees(),
-                velocity_deg_s: observation.velocity_rad_s.to_degrees(),
-                target_deg: target.to_degrees(),
-                action,
-                levels: decision.levels,
-                intensities: decision.intensities,
-                estimated_fatigue: control.estimated_fatigue(),
-                true_fatigue,
-                hidden: control.hidden(),
-                latency_us,
-                sensor_age_us,
-                jitter_us,
-            }));
+                &done.record,
+                StepExtras {
+                    estimated_fatigue: control.estimated_fatigue(),
+                    hidden: control.hidden(),
+                    latency_us,
+                    sensor_age_us: done.sensor_age_us,
+                    jitter_us,
+                },
+            )));
+            log.records.push(done.record);
             k += 1;
         }
+        // The last step's pulses last a whole period: the episode ends at the next deadline,
+        // where the elbow's end closes the learner's last transition.
+        if let Some(end) = self.await_period_end(ticker) {
+            return Err(Interrupt::End(end));
+        }
+        log.end = self.rig.0.sample().map(|s| ElbowState {
+            angle_deg: s.angle_deg,
+            velocity_deg_s: s.velocity_deg_s,
+        });
         Ok((log, limits))
+    }
+
+    /// Waits for the end of the current period (the next tick): an episode or a rest lasts
+    /// whole periods. Only the emergency stop and Stop end it early; a pause asked for in this
+    /// last period has nothing left to pause.
+    fn await_period_end(&mut self, ticker: &mut Ticker) -> Option<EndReason> {
+        loop {
+            match ticker.wait(&self.commands, &self.gate.emergency_stop()) {
+                Wake::Tick { .. } => return None,
+                wake @ (Wake::EmergencyStop | Wake::Command(SessionCommand::Stop)) => {
+                    return self.command(wake, &mut false);
+                }
+                Wake::Command(_) => {}
+            }
+        }
     }
 
     /// A rest: stimulation off for `rest_s`, the learner fine-tuning meanwhile.
@@ -815,13 +812,15 @@ impl Session {
             while k < steps && interrupted.is_none() {
                 match ticker.wait(&self.commands, &self.gate.emergency_stop()) {
                     Wake::Tick { missed, .. } => {
-                        self.simulated_s += CONTROL_PERIOD_S;
                         self.gate.delivered_off();
                         self.rig.0.idle(CONTROL_PERIOD_S);
                         k += 1 + missed as usize;
                     }
                     other => interrupted = self.command(other, &mut paused).map(Interrupt::End),
                 }
+            }
+            if interrupted.is_none() && steps > 0 {
+                interrupted = self.await_period_end(ticker).map(Interrupt::End);
             }
             // The learner finishes its round even when the session ends (it cannot be cut short).
             match learning {

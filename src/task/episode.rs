@@ -1,139 +1,211 @@
-//! One closed-loop run of a controller on a limb along a trajectory, and its time series.
+//! What a loop records: one [`StepRecord`] per control step, the same in training, evaluation,
+//! calibration and sessions (the one step in `closed_loop` makes them), and an episode's
+//! [`EpisodeLog`]. Its metrics and its CSV are defined here once.
 
 use std::io::Write;
 use std::path::Path;
 
 use super::metrics::Metrics;
-use super::trajectory::Trajectory;
-use crate::control::Controller;
-use crate::limb::{Limb, LimbFault};
-use crate::units::CONTROL_PERIOD_S;
-use crate::units::MuscleGroup;
+use crate::units::{CONTROL_PERIOD_S, Level, MuscleGroup, Stimulus};
 
-/// One control period, recorded at its end.
+/// One control step: the sample the controller saw, the target it was asked for, its output and
+/// what the safety gate let through to the rig.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepRecord {
-    /// End of the period, s.
-    pub time_s: f64,
-    /// Target requested for the period, rad.
-    pub target_rad: f64,
-    /// Angle and velocity reached at the end of the period.
-    pub angle_rad: f64,
-    pub velocity_rad_s: f64,
-    /// Stimulation applied during the period, 0..1 per channel.
-    pub stimulation: Vec<f64>,
-    /// True force capacity per channel group at the end (0..1), where known.
-    pub capacity: Option<Vec<f64>>,
+    /// Index of the step in its episode (its start is `step * CONTROL_PERIOD_S`).
+    pub step: usize,
+    pub target_deg: f64,
+    /// The elbow sample the step started from (what the controller saw).
+    pub angle_deg: f64,
+    pub velocity_deg_s: f64,
+    /// The controller's output per channel, 0..1, before the gate.
+    pub action: Vec<f64>,
+    /// What the gate sent per channel.
+    pub stimulus: Vec<Stimulus>,
+    /// True fatigue per channel (1 - force capacity) at the sample, where known (simulation).
+    pub true_fatigue: Option<Vec<f64>>,
 }
 
 impl StepRecord {
-    /// The paper's reward: minus the absolute tracking error in rad.
-    pub fn reward(&self) -> f64 {
-        -(self.target_rad - self.angle_rad).abs()
+    /// Start of the step in its episode, s.
+    pub fn time_s(&self) -> f64 {
+        self.step as f64 * CONTROL_PERIOD_S
+    }
+
+    /// Stimulation sent per channel as a fraction of the most there is (level / 20, or the
+    /// continuous value): the stimulation every metric and plot means.
+    pub fn delivered(&self) -> Vec<f64> {
+        self.stimulus.iter().map(|s| s.fraction()).collect()
+    }
+
+    pub fn levels(&self) -> Vec<Level> {
+        self.stimulus.iter().map(|s| s.level()).collect()
     }
 }
 
-/// The time series of a run.
+/// The elbow at the end of an episode's last step (what the learner needs to close its last
+/// transition).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ElbowState {
+    pub angle_deg: f64,
+    pub velocity_deg_s: f64,
+}
+
+/// An episode's steps, in order from step 0.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeLog {
     pub channels: Vec<MuscleGroup>,
-    pub initial_angle_rad: f64,
-    pub initial_velocity_rad_s: f64,
     pub records: Vec<StepRecord>,
+    /// The elbow after the last step, where it was observed.
+    pub end: Option<ElbowState>,
+    /// Why the safety gate stopped the episode early, if it did.
+    pub stopped: Option<String>,
 }
 
 impl EpisodeLog {
-    pub fn targets_deg(&self) -> Vec<f64> {
-        self.records
-            .iter()
-            .map(|r| r.target_rad.to_degrees())
-            .collect()
-    }
-
-    pub fn angles_deg(&self) -> Vec<f64> {
-        self.records
-            .iter()
-            .map(|r| r.angle_rad.to_degrees())
-            .collect()
+    pub fn new(channels: Vec<MuscleGroup>) -> Self {
+        Self {
+            channels,
+            records: Vec::new(),
+            end: None,
+            stopped: None,
+        }
     }
 
     pub fn metrics(&self) -> Metrics {
-        let stimulation: Vec<Vec<f64>> =
-            self.records.iter().map(|r| r.stimulation.clone()).collect();
-        Metrics::compute(&self.targets_deg(), &self.angles_deg(), &stimulation)
+        Metrics::of_steps(&self.records)
     }
 
-    /// Writes the series as CSV: `t,target_deg,angle_deg,velocity_deg_s,reward`, then
-    /// `stim_<group>` and, in simulation, `max_force_pct_<group>` per channel.
-    pub fn write_csv(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-        let mut header = vec![
-            "t".to_owned(),
-            "target_deg".into(),
-            "angle_deg".into(),
-            "velocity_deg_s".into(),
-            "reward".into(),
-        ];
-        header.extend(self.channels.iter().map(|g| format!("stim_{}", g.name())));
-        let has_capacity = self.records.first().is_some_and(|r| r.capacity.is_some());
-        if has_capacity {
-            header.extend(
-                self.channels
-                    .iter()
-                    .map(|g| format!("max_force_pct_{}", g.name())),
-            );
-        }
-        writeln!(out, "{}", header.join(","))?;
-        for r in &self.records {
-            write!(
-                out,
-                "{:.1},{:.4},{:.4},{:.4},{:.6}",
-                r.time_s,
-                r.target_rad.to_degrees(),
-                r.angle_rad.to_degrees(),
-                r.velocity_rad_s.to_degrees(),
-                r.reward()
-            )?;
-            for s in &r.stimulation {
-                write!(out, ",{s:.5}")?;
-            }
-            for c in r.capacity.iter().flatten() {
-                write!(out, ",{:.3}", 100.0 * c)?;
-            }
-            writeln!(out)?;
-        }
-        out.flush()
+    /// Angles seen at each step, then the end (s_0..s_T), rad, with velocities, rad/s.
+    pub fn states_rad(&self) -> Vec<(f64, f64)> {
+        self.records
+            .iter()
+            .map(|r| (r.angle_deg, r.velocity_deg_s))
+            .chain(self.end.map(|e| (e.angle_deg, e.velocity_deg_s)))
+            .map(|(a, v)| (a.to_radians(), v.to_radians()))
+            .collect()
     }
 }
 
-/// Runs `controller` on `limb` for the length of `trajectory`.
-pub fn run(
-    limb: &mut dyn Limb,
-    controller: &mut dyn Controller,
-    trajectory: &Trajectory,
-) -> Result<EpisodeLog, LimbFault> {
-    let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
-    controller.reset();
-    let mut observation = limb.observe();
-    let start = observation.time_s;
-    let mut log = EpisodeLog {
-        channels: limb.channels().to_vec(),
-        initial_angle_rad: observation.angle_rad,
-        initial_velocity_rad_s: observation.velocity_rad_s,
-        records: Vec::with_capacity(steps),
-    };
-    for k in 0..steps {
-        let target = trajectory.target_at(k as f64 * CONTROL_PERIOD_S);
-        let stimulation = controller.act(&observation, target);
-        observation = limb.step(&stimulation)?;
-        log.records.push(StepRecord {
-            time_s: observation.time_s - start,
-            target_rad: target,
-            angle_rad: observation.angle_rad,
-            velocity_rad_s: observation.velocity_rad_s,
-            stimulation,
-            capacity: limb.true_capacity(),
-        });
+/// One row of the step CSV: a record and what a session adds to it.
+pub struct CsvStep<'a> {
+    /// Session time (rests included) where a session recorded it, else the episode time, s.
+    pub time_s: f64,
+    pub episode: usize,
+    pub record: &'a StepRecord,
+    pub estimated_fatigue: Option<&'a [f64]>,
+    /// Latency and jitter, us, where a session measured them.
+    pub timing: Option<(u64, u64)>,
+}
+
+/// The one step CSV (`stimloop review --csv`, `stimloop eval --out`, the app's Export CSV):
+/// `time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg`, then per channel
+/// `action_<g>` (controller output), `stimulation_<g>` (sent, 0..1), `level_<g>`,
+/// `current_ma_<g>`, `pulse_width_us_<g>`, then `estimated_fatigue_<g>` and `true_fatigue_<g>`
+/// where any step has them, then `latency_us,jitter_us` where a session measured them. The
+/// error is the angle seen at this step against the target: the tracking error of a period is
+/// the next row's angle against this row's target (what the metrics take).
+pub fn write_steps_csv(
+    path: &Path,
+    channels: &[MuscleGroup],
+    rows: &[CsvStep],
+) -> std::io::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
     }
-    Ok(log)
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let groups: Vec<&str> = channels.iter().map(|g| g.name()).collect();
+    let estimated = rows.iter().any(|r| r.estimated_fatigue.is_some());
+    let true_fatigue = rows.iter().any(|r| r.record.true_fatigue.is_some());
+    let timing = rows.iter().any(|r| r.timing.is_some());
+    let mut header: Vec<String> = [
+        "time_s",
+        "episode",
+        "angle_deg",
+        "velocity_deg_s",
+        "target_deg",
+        "error_deg",
+    ]
+    .map(String::from)
+    .into();
+    let mut per_channel = vec![
+        "action",
+        "stimulation",
+        "level",
+        "current_ma",
+        "pulse_width_us",
+    ];
+    if estimated {
+        per_channel.push("estimated_fatigue");
+    }
+    if true_fatigue {
+        per_channel.push("true_fatigue");
+    }
+    for prefix in per_channel {
+        header.extend(groups.iter().map(|g| format!("{prefix}_{g}")));
+    }
+    if timing {
+        header.extend(["latency_us".into(), "jitter_us".into()]);
+    }
+    writeln!(out, "{}", header.join(","))?;
+    let n = groups.len();
+    let cell = |v: Option<String>| v.unwrap_or_default();
+    for row in rows {
+        let r = row.record;
+        let mut cells = vec![
+            row.time_s.to_string(),
+            row.episode.to_string(),
+            r.angle_deg.to_string(),
+            r.velocity_deg_s.to_string(),
+            r.target_deg.to_string(),
+            (r.angle_deg - r.target_deg).to_string(),
+        ];
+        let stimulus = |c: usize| r.stimulus.get(c).copied();
+        cells.extend((0..n).map(|c| cell(r.action.get(c).map(f64::to_string))));
+        cells.extend((0..n).map(|c| cell(stimulus(c).map(|s| s.fraction().to_string()))));
+        cells.extend((0..n).map(|c| {
+            cell(stimulus(c).and_then(|s| match s {
+                Stimulus::Continuous(_) => None,
+                s => Some(s.level().to_string()),
+            }))
+        }));
+        let pulse = |c: usize| stimulus(c).and_then(Stimulus::intensity);
+        cells.extend((0..n).map(|c| cell(pulse(c).map(|i| i.current_ma.to_string()))));
+        cells.extend((0..n).map(|c| cell(pulse(c).map(|i| i.pulse_width_us.to_string()))));
+        for (present, values) in [
+            (estimated, row.estimated_fatigue),
+            (true_fatigue, r.true_fatigue.as_deref()),
+        ] {
+            if present {
+                cells.extend(
+                    (0..n).map(|c| cell(values.and_then(|v| v.get(c)).map(f64::to_string))),
+                );
+            }
+        }
+        if timing {
+            let (latency, jitter) = row.timing.map_or((None, None), |(l, j)| (Some(l), Some(j)));
+            cells.push(cell(latency.map(|v| v.to_string())));
+            cells.push(cell(jitter.map(|v| v.to_string())));
+        }
+        writeln!(out, "{}", cells.join(","))?;
+    }
+    out.flush()
+}
+
+impl EpisodeLog {
+    /// This episode as the step CSV (episode 0, episode time).
+    pub fn write_csv(&self, path: &Path) -> std::io::Result<()> {
+        let rows: Vec<CsvStep> = self
+            .records
+            .iter()
+            .map(|record| CsvStep {
+                time_s: record.time_s(),
+                episode: 0,
+                record,
+                estimated_fatigue: None,
+                timing: None,
+            })
+            .collect();
+        write_steps_csv(path, &self.channels, &rows)
+    }
 }

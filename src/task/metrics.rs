@@ -1,7 +1,10 @@
-//! Tracking metrics of a run.
+//! Tracking metrics of a run: one definition, used by the session summary, the app's Run and
+//! Review pages, `stimloop review`, `stimloop eval` and the PNG report ([`Metrics::of_steps`]).
 //!
-//! Errors are taken once per control period: the angle reached at the end of a period against the
-//! target requested for it (the same error the reward uses).
+//! Errors are taken once per control period: the angle reached at the end of a period (the sample
+//! the next step starts from) against the target requested for it (the same error the reward
+//! uses); n steps give n - 1 errors. Stimulation is what was sent (the level's fraction of the
+//! table, level / 20, or the continuous value), not the controller's output.
 //!
 //! Overshoot: with a tolerance band of ±2 deg around the target, the error is "significant" on the
 //! side it lies outside the band. An overshoot is an excursion to the side opposite to the last
@@ -12,11 +15,14 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::episode::StepRecord;
+
 /// Half-width of the band around the target inside which nothing counts as an overshoot, deg.
 pub const OVERSHOOT_BAND_DEG: f64 = 2.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
+    /// Control steps (errors are one fewer per episode).
     pub steps: usize,
     pub rmse_deg: f64,
     pub mae_deg: f64,
@@ -26,9 +32,10 @@ pub struct Metrics {
     /// Mean peak overshoot, deg (0 when there is none).
     pub overshoot_mean_deg: f64,
     pub overshoot_max_deg: f64,
-    /// Mean stimulation over channels and steps, 0..1 (effort: fatigue and discomfort).
+    /// Mean stimulation sent over channels and steps, 0..1 of the table (effort: fatigue and
+    /// discomfort).
     pub mean_stimulation: f64,
-    /// Mean absolute change of stimulation from one step to the next, 0..1 (chatter).
+    /// Mean absolute change of the stimulation sent from one step to the next, 0..1 (chatter).
     pub mean_stimulation_change: f64,
 }
 
@@ -82,6 +89,35 @@ pub fn overshoots(targets_deg: &[f64], angles_deg: &[f64]) -> Vec<f64> {
 }
 
 impl Metrics {
+    /// Metrics of consecutive steps of one episode: the error of step k is the angle seen at
+    /// step k + 1 against the target of step k; stimulation is what was sent.
+    pub fn of_steps(steps: &[StepRecord]) -> Self {
+        let n = steps.len().saturating_sub(1);
+        let targets: Vec<f64> = steps[..n].iter().map(|s| s.target_deg).collect();
+        let angles: Vec<f64> = steps.iter().skip(1).map(|s| s.angle_deg).collect();
+        let stimulation: Vec<Vec<f64>> = steps.iter().map(StepRecord::delivered).collect();
+        Self {
+            steps: steps.len(),
+            ..Self::compute(&targets, &angles, &stimulation)
+        }
+    }
+
+    /// Metrics over several episodes' steps together: each episode's errors as in
+    /// [`Metrics::of_steps`] (no error spans two episodes), stimulation over all steps.
+    pub fn of_episodes(episodes: &[&[StepRecord]]) -> Self {
+        let (mut targets, mut angles, mut stimulation) = (Vec::new(), Vec::new(), Vec::new());
+        for steps in episodes {
+            let n = steps.len().saturating_sub(1);
+            targets.extend(steps[..n].iter().map(|s| s.target_deg));
+            angles.extend(steps.iter().skip(1).map(|s| s.angle_deg));
+            stimulation.extend(steps.iter().map(StepRecord::delivered));
+        }
+        Self {
+            steps: stimulation.len(),
+            ..Self::compute(&targets, &angles, &stimulation)
+        }
+    }
+
     /// Metrics of a run from its targets and angles (deg), one pair per control period, and the
     /// stimulation applied in each period (one value per channel).
     pub fn compute(targets_deg: &[f64], angles_deg: &[f64], stimulation: &[Vec<f64>]) -> Self {

@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::hw::rehastim::{RehaStim, Timeouts};
 use crate::hw::sensor_port::SensorPort;
-use crate::limb::Limb;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::units::CONTROL_PERIOD_S;
 use crate::units::Plant;
@@ -115,7 +114,9 @@ fn run(
                     let result = Err(SIMULATED_ALWAYS_CALIBRATED.to_owned());
                     send(CheckMsg::Command { command, result });
                 }
-                let Ok(o) = patient.step(&off) else { break };
+                let Ok(o) = patient.advance(&off, CONTROL_PERIOD_S) else {
+                    break;
+                };
                 let sample = CheckMsg::Sensor {
                     angle_deg: o.angle_rad.to_degrees(),
                     velocity_deg_s: o.velocity_rad_s.to_degrees(),

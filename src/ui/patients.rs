@@ -16,7 +16,7 @@ use crate::session::runner::RigChoice;
 use crate::units::CONTROL_PERIOD_S;
 use crate::units::ControllerKind;
 use crate::units::Plant;
-use crate::units::{Intensity, LEVELS};
+use crate::units::{Intensity, LEVELS, Level};
 
 pub enum Action {
     Refresh,
@@ -157,7 +157,11 @@ impl ChannelCalibration {
 fn burst_reach(limits: &SafetyLimits, level: u8) -> u8 {
     let steps = (calibration::BURST_S / CONTROL_PERIOD_S).round() as usize;
     let u = f64::from(level) / LEVELS as f64;
-    (0..steps).fold(0, |sent, _| deliverable_level(u, sent, limits).0)
+    (0..steps).fold(0, |sent, _| {
+        deliverable_level(u, Level::new(sent).unwrap_or(Level::OFF), limits)
+            .0
+            .get()
+    })
 }
 
 const MARK_BOTH: &str = "mark the first visible contraction and the maximum tolerated first";

@@ -13,7 +13,7 @@ use super::app::{Command, Shared};
 use super::plots::{TimeWindow, session_plots};
 use super::session_view::SessionView;
 use super::widgets::{labelled, warn_text};
-use crate::task::episode::{EpisodeLog, StepRecord};
+use crate::task::episode::{EpisodeLog, StepRecord, write_steps_csv};
 use crate::task::metrics::Metrics;
 
 /// The two places a recording can be opened in (B is the comparison).
@@ -257,35 +257,20 @@ fn export_path(o: &Opened, recordings: &Path, extension: &str) -> PathBuf {
     }
 }
 
-/// The steps as CSV: time, episode, angle, target, then level and true fatigue per channel.
+/// The steps as the one step CSV (as `stimloop review --csv` writes it).
 fn write_csv(view: &SessionView, path: &Path) -> std::io::Result<()> {
-    use std::io::Write;
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let n = view.levels.len();
-    let mut header = "time_s,angle_deg,target_deg".to_owned();
-    for c in 1..=n {
-        header.push_str(&format!(",level_ch{c},true_fatigue_ch{c}"));
-    }
-    writeln!(out, "{header}")?;
-    for i in 0..view.angle_deg.len() {
-        let mut row = format!(
-            "{},{},{}",
-            view.angle_deg.time_s[i], view.angle_deg.value[i], view.target_deg.value[i]
-        );
-        for c in 0..n {
-            let level = view.levels[c].value.get(i).copied().unwrap_or(0.0);
-            let fatigue = view.true_fatigue[c]
-                .value
-                .get(i)
-                .map_or(String::new(), f64::to_string);
-            row.push_str(&format!(",{level},{fatigue}"));
-        }
-        writeln!(out, "{row}")?;
-    }
-    out.flush()
+    let records: Vec<StepRecord> = view
+        .records
+        .iter()
+        .flat_map(|(_, records)| records.iter().cloned())
+        .collect();
+    let rows: Vec<_> = view
+        .samples
+        .iter()
+        .zip(&records)
+        .map(|(s, r)| s.csv_row(r))
+        .collect();
+    write_steps_csv(path, view.channels(), &rows)
 }
 
 fn file_name(path: &Path) -> String {
@@ -342,9 +327,9 @@ fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<
 
 fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
     let rows: Vec<(String, Metrics)> = view
-        .episodes
-        .iter()
-        .map(|e| (format!("episode {}", e.episode + 1), e.metrics))
+        .episode_metrics()
+        .into_iter()
+        .map(|(episode, metrics)| (format!("episode {}", episode + 1), metrics))
         .chain(std::iter::once((
             "whole session".to_owned(),
             view.metrics(),
@@ -378,28 +363,15 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
         });
 }
 
-/// The recording as an episode log, for the PNG report (levels as 0..1 stimulation).
+/// The recording's steps as one log, for the PNG report.
 fn episode_log(view: &SessionView) -> EpisodeLog {
-    let levels = crate::units::LEVELS as f64;
-    let records = (0..view.angle_deg.len())
-        .map(|i| StepRecord {
-            time_s: view.angle_deg.time_s[i],
-            target_rad: view.target_deg.value[i].to_radians(),
-            angle_rad: view.angle_deg.value[i].to_radians(),
-            velocity_rad_s: 0.0,
-            stimulation: view
-                .levels
-                .iter()
-                .map(|s| s.value.get(i).map_or(0.0, |l| l / levels))
-                .collect(),
-            capacity: (!view.true_fatigue.iter().any(|s| s.len() <= i))
-                .then(|| view.true_fatigue.iter().map(|s| 1.0 - s.value[i]).collect()),
-        })
-        .collect();
-    EpisodeLog {
-        channels: view.channels().to_vec(),
-        initial_angle_rad: view.angle_deg.value.first().map_or(0.0, |a| a.to_radians()),
-        initial_velocity_rad_s: 0.0,
-        records,
+    let mut log = EpisodeLog::new(view.channels().to_vec());
+    for (_, records) in &view.records {
+        let offset = log.records.len();
+        log.records.extend(records.iter().map(|r| StepRecord {
+            step: offset + r.step,
+            ..r.clone()
+        }));
     }
+    log
 }

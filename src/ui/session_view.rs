@@ -5,8 +5,9 @@
 
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{
-    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, Timing,
+    EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
 };
+use crate::task::episode::StepRecord;
 use crate::task::metrics::Metrics;
 use crate::units::MuscleGroup;
 
@@ -137,8 +138,11 @@ pub struct SessionView {
     pub episodes: Vec<EpisodeSummary>,
     pub safety: Vec<SafetyNote>,
     pub learner: Vec<(f64, LearnerUpdate)>,
-    /// Controller output per step, for session-wide metrics.
-    actions: Vec<Vec<f64>>,
+    /// Every step's record, by episode in order: what the metrics are computed from (the same
+    /// definition as `stimloop review` and the session's summary).
+    pub records: Vec<(usize, Vec<StepRecord>)>,
+    /// Every step as published (for the step CSV).
+    pub samples: Vec<StepSample>,
     pub steps: usize,
     /// Step latency and jitter, once the session ended.
     pub timing: Option<Timing>,
@@ -201,9 +205,18 @@ impl SessionView {
         }
     }
 
-    /// Tracking metrics over every step so far (RMSE, overshoots, halves).
+    /// Tracking metrics over every episode's steps so far (RMSE, overshoots, halves).
     pub fn metrics(&self) -> Metrics {
-        Metrics::compute(&self.target_deg.value, &self.angle_deg.value, &self.actions)
+        let episodes: Vec<&[StepRecord]> = self.records.iter().map(|(_, r)| r.as_slice()).collect();
+        Metrics::of_episodes(&episodes)
+    }
+
+    /// Metrics of each episode with steps, from its steps ([`Metrics::of_steps`]).
+    pub fn episode_metrics(&self) -> Vec<(usize, Metrics)> {
+        self.records
+            .iter()
+            .map(|(episode, records)| (*episode, Metrics::of_steps(records)))
+            .collect()
     }
 
     pub fn apply(&mut self, event: &SessionEvent) {
@@ -228,7 +241,13 @@ impl SessionView {
                 self.steps += 1;
                 self.angle_deg.push(t, s.angle_deg);
                 self.target_deg.push(t, s.target_deg);
-                self.actions.push(s.action.clone());
+                match self.records.last_mut() {
+                    Some((episode, records)) if *episode == s.episode => {
+                        records.push(s.record(records.len()))
+                    }
+                    _ => self.records.push((s.episode, vec![s.record(0)])),
+                }
+                self.samples.push(s.clone());
                 push_each(&mut self.levels, t, s.levels.iter().map(|&l| f64::from(l)));
                 if let Some(f) = &s.estimated_fatigue {
                     push_each(&mut self.estimated_fatigue, t, f.iter().copied());

@@ -14,7 +14,7 @@ use super::features;
 use super::replay::observation_size;
 use super::sac::Sac;
 use super::state_model::StateModel;
-use crate::control::Controller;
+use crate::closed_loop::Controller;
 use crate::units::Observation;
 use crate::units::{MuscleGroup, Plant};
 

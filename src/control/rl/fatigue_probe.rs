@@ -8,14 +8,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::agent::Agent;
-use crate::control::Controller;
-use crate::limb::LimbFault;
-use crate::model::delivery::stimulated;
+use super::agent::{Agent, AgentController};
+use crate::closed_loop::episode::simulated_episode;
+use crate::closed_loop::{Controller, RigFault};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
-use crate::units::CONTROL_PERIOD_S;
+use crate::units::Observation;
 
 /// Hidden state and true fatigue per channel at one step.
 pub struct Sample {
@@ -42,14 +41,15 @@ pub fn time_only(samples: &[Sample]) -> Vec<Sample> {
 }
 
 /// Runs the agent (mean actions) on `episodes` sampled patients with random targets and records
-/// (hidden state, true fatigue) at every step. Patients come from `seed`; with `delivery`, they
-/// are stimulated through that profile's levels (as the policy was trained and will be used).
+/// (hidden state after each step's action, true fatigue at that step's end) at every step but
+/// the last. Patients come from `seed`; with `delivery`, they are stimulated through that
+/// profile's levels (as the policy was trained and will be used).
 pub fn collect(
     agent: &Agent,
     episodes: usize,
     seed: u64,
     delivery: Option<&Profile>,
-) -> Result<Vec<Sample>, LimbFault> {
+) -> Result<Vec<Sample>, RigFault> {
     let plant = agent.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut samples = Vec::new();
@@ -57,23 +57,47 @@ pub fn collect(
         let params = PatientParams::sample(&mut rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb = stimulated(patient, delivery).map_err(LimbFault::Device)?;
-        let mut controller = agent.controller(false);
-        let mut observation = limb.observe();
-        let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
-        for k in 0..steps {
-            let target = trajectory.target_at(k as f64 * CONTROL_PERIOD_S);
-            let stimulation = controller.act(&observation, target);
-            observation = limb.step(&stimulation)?;
-            let capacity = limb.true_capacity().unwrap_or_default();
+        let mut controller = HiddenStates {
+            controller: agent.controller(false),
+            hidden: Vec::new(),
+        };
+        let log = simulated_episode(patient, delivery, &mut controller, &trajectory)?;
+        for (hidden, next) in controller
+            .hidden
+            .into_iter()
+            .zip(log.records.iter().skip(1))
+        {
             samples.push(Sample {
-                hidden: controller.hidden(),
-                fatigue: capacity.iter().map(|c| 1.0 - c).collect(),
-                time_s: observation.time_s,
+                hidden,
+                fatigue: next.true_fatigue.clone().unwrap_or_default(),
+                time_s: next.time_s(),
             });
         }
     }
     Ok(samples)
+}
+
+/// The agent's controller, keeping its hidden state after every action.
+struct HiddenStates<'a> {
+    controller: AgentController<'a>,
+    hidden: Vec<Vec<f32>>,
+}
+
+impl Controller for HiddenStates<'_> {
+    fn name(&self) -> &str {
+        self.controller.name()
+    }
+
+    fn reset(&mut self) {
+        self.controller.reset();
+        self.hidden.clear();
+    }
+
+    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+        let action = self.controller.act(observation, target_rad);
+        self.hidden.push(self.controller.hidden());
+        action
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -74,35 +74,34 @@ pub struct SeriesTensors {
 }
 
 impl SeriesTensors {
-    pub fn from_log(log: &EpisodeLog) -> Self {
-        let t = log.records.len();
+    /// The series of an episode: each step's observation and action, and the observation after
+    /// the last one (where the log has no end, its last step is dropped). None with no
+    /// transition at all.
+    pub fn from_log(log: &EpisodeLog) -> Option<Self> {
+        let states = log.states_rad();
+        let t = states.len().checked_sub(1).filter(|&t| t > 0)?;
         let channels = log.channels.len();
         let mut observations = Vec::with_capacity(2 * (t + 1));
         let mut angles = Vec::with_capacity(t + 1);
-        observations.extend([
-            features::angle(log.initial_angle_rad),
-            features::velocity(log.initial_velocity_rad_s),
-        ]);
-        angles.push(log.initial_angle_rad as f32);
-        for r in &log.records {
-            observations.extend([
-                features::angle(r.angle_rad),
-                features::velocity(r.velocity_rad_s),
-            ]);
-            angles.push(r.angle_rad as f32);
+        for &(angle, velocity) in &states {
+            observations.extend([features::angle(angle), features::velocity(velocity)]);
+            angles.push(angle as f32);
         }
         let mut inputs = Vec::with_capacity(t * (2 + channels));
-        for (k, r) in log.records.iter().enumerate() {
+        for (k, r) in log.records[..t].iter().enumerate() {
             inputs.extend_from_slice(&observations[2 * k..2 * k + 2]);
-            inputs.extend(r.stimulation.iter().map(|&s| features::action(s)));
+            inputs.extend(r.action.iter().map(|&s| features::action(s)));
         }
-        let targets: Vec<f32> = log.records.iter().map(|r| r.target_rad as f32).collect();
-        Self {
+        let targets: Vec<f32> = log.records[..t]
+            .iter()
+            .map(|r| r.target_deg.to_radians() as f32)
+            .collect();
+        Some(Self {
             inputs: Tensor::from_slice(&inputs).view([t as i64, 2 + channels as i64]),
             observations: Tensor::from_slice(&observations).view([t as i64 + 1, 2]),
             targets: Tensor::from_slice(&targets),
             angles: Tensor::from_slice(&angles),
-        }
+        })
     }
 
     pub fn steps(&self) -> i64 {

@@ -14,12 +14,12 @@ use super::config::RlConfig;
 use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
-use crate::limb::LimbFault;
-use crate::model::delivery::{describe, stimulated};
+use crate::closed_loop::RigFault;
+use crate::closed_loop::episode::{describe, simulated_episode};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
-use crate::task::episode::{self, EpisodeLog};
+use crate::task::episode::EpisodeLog;
 use crate::units::Plant;
 
 /// What one round of learning did.
@@ -50,7 +50,7 @@ pub enum TrainError {
     #[error(transparent)]
     Torch(#[from] tch::TchError),
     #[error(transparent)]
-    Limb(#[from] LimbFault),
+    Rig(#[from] RigFault),
     #[error("delivery: {0}")]
     Delivery(String),
 }
@@ -156,13 +156,21 @@ impl Trainer {
         let params = PatientParams::sample(&mut self.rng);
         let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut limb = stimulated(patient, self.delivery.as_ref()).map_err(TrainError::Delivery)?;
         let mut controller = self.agent.controller(true);
-        Ok(episode::run(limb.as_mut(), &mut controller, &trajectory)?)
+        Ok(simulated_episode(
+            patient,
+            self.delivery.as_ref(),
+            &mut controller,
+            &trajectory,
+        )?)
     }
 
+    /// Keeps an episode's series (one the gate stopped at its first step has none).
     fn keep(&mut self, log: &EpisodeLog) {
-        self.series.push_back(SeriesTensors::from_log(log));
+        let Some(series) = SeriesTensors::from_log(log) else {
+            return;
+        };
+        self.series.push_back(series);
         while self.series.len() > self.agent.config.kept_episodes {
             self.series.pop_front();
         }

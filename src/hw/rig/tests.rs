@@ -13,7 +13,7 @@ use crate::hw::pty_device::{Device, Reply, pty};
 use crate::hw::rehastim::Timeouts;
 use crate::hw::sciencemode::Command;
 use crate::profile::ChannelProfile;
-use crate::units::Plant;
+use crate::units::{Level, Plant};
 
 const STOP: u8 = 0xC0;
 
@@ -62,8 +62,11 @@ fn bench(profile: &Profile, script: Vec<Reply>) -> Bench {
     }
 }
 
-fn level(p: &Profile, channel: usize, level: usize) -> Option<Intensity> {
-    Some(p.channels[channel].levels[level - 1])
+fn level(p: &Profile, channel: usize, level: usize) -> Stimulus {
+    Stimulus::Pulse {
+        level: Level::new(level as u8).unwrap(),
+        intensity: p.channels[channel].levels[level - 1],
+    }
 }
 
 #[test]
@@ -78,7 +81,7 @@ fn start_apply_stop_put_the_profile_on_the_wire() {
     assert!((rig.init_command().frequency_hz() - 35.09).abs() < 0.01);
     rig.start().unwrap();
     rig.apply(&[level(&p, 0, 1)], 0.1).unwrap();
-    rig.apply(&[None], 0.1).unwrap();
+    rig.apply(&[Stimulus::Off], 0.1).unwrap();
     rig.stop().unwrap();
     drop(rig);
     let expected: Vec<u8> = [
@@ -105,7 +108,7 @@ fn updates_follow_output_order_with_idle_channels_at_zero() {
     } = bench(&p, vec![]);
     rig.start().unwrap();
     // Biceps (profile channel 0, output 3) at level 5; triceps (output 1) off.
-    rig.apply(&[level(&p, 0, 5), None], 0.1).unwrap();
+    rig.apply(&[level(&p, 0, 5), Stimulus::Off], 0.1).unwrap();
     drop(rig);
     let log = device.finish();
     let Command::Init(init) = &log.frames[0].command else {
@@ -132,10 +135,13 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
         sensor: _sensor,
     } = bench(&p, vec![]);
     rig.start().unwrap();
-    let not_a_level = Some(Intensity {
-        current_ma: 30,
-        pulse_width_us: 210,
-    });
+    let not_a_level = Stimulus::Pulse {
+        level: Level::new(5).unwrap(),
+        intensity: Intensity {
+            current_ma: 30,
+            pulse_width_us: 210,
+        },
+    };
     let err = rig.apply(&[not_a_level], 0.1).unwrap_err();
     assert!(err.to_string().contains("not an allowed level"), "{err}");
     // Level 19 is in the table but above the demo's max_level of 18.
@@ -143,7 +149,7 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
     let err = rig.apply(&[level(&p, 0, 19)], 0.1).unwrap_err();
     assert!(err.to_string().contains("not an allowed level"), "{err}");
     rig.start().unwrap();
-    let err = rig.apply(&[None, None], 0.1).unwrap_err();
+    let err = rig.apply(&[Stimulus::Off, Stimulus::Off], 0.1).unwrap_err();
     assert_eq!(
         err,
         RigFault::ChannelCount {
@@ -205,7 +211,7 @@ fn a_nak_becomes_a_stimulator_fault() {
     rig.start().unwrap();
     let err = rig.apply(&[level(&p, 0, 2)], 0.1).unwrap_err();
     assert!(
-        matches!(&err, RigFault::Stimulator(why) if why.contains("NAK") && why.contains("Stop sent and acknowledged")),
+        matches!(&err, RigFault::Refused(why) if why.contains("NAK") && why.contains("Stop sent and acknowledged")),
         "{err}"
     );
     drop(rig);

@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use serialport::SerialPort;
 
 use super::*;
+use crate::closed_loop::rig::Rig;
 use crate::hw::imu::{ImuFlags, ImuSample, PACKET_LEN};
 use crate::hw::pty_device::{Device, Reply, pty};
 use crate::hw::rehastim::{RehaStim, Timeouts};
@@ -19,7 +20,16 @@ use crate::hw::sciencemode::Command;
 use crate::hw::sensor_port::SensorPort;
 use crate::profile::Profile;
 use crate::safety::SafetyGate;
-use crate::session::rig::Rig;
+use crate::units::{Level, Stimulus};
+
+/// The profile's first level on channel 1.
+fn first_level(profile: &Profile) -> Stimulus {
+    let level = Level::new(1).unwrap();
+    Stimulus::Pulse {
+        level,
+        intensity: profile.intensity(0, level).unwrap(),
+    }
+}
 
 const MODE: &str = "STIMLOOP_SHUTDOWN_CHILD";
 const PORT: &str = "STIMLOOP_SHUTDOWN_PORT";
@@ -86,7 +96,7 @@ fn child() {
         "sigterm-loop" => run_loop(gate, rig),
         // A loop that hangs after one update and never looks at the emergency stop.
         "sigterm-stuck" => {
-            rig.apply(&[profile.intensity(0, 0.05)], 0.1).unwrap();
+            rig.apply(&[first_level(&profile)], 0.1).unwrap();
             println!("CHILD:stimulating");
             loop {
                 std::thread::sleep(Duration::from_secs(1));
@@ -94,7 +104,7 @@ fn child() {
         }
         // Another thread panics while this one holds the rig, then the process exits.
         "panic" => {
-            rig.apply(&[profile.intensity(0, 0.05)], 0.1).unwrap();
+            rig.apply(&[first_level(&profile)], 0.1).unwrap();
             let estop = gate.emergency_stop();
             let crash = std::thread::spawn(|| panic!("a bug elsewhere (expected by the test)"));
             assert!(crash.join().is_err());
@@ -121,8 +131,8 @@ fn run_loop(mut gate: SafetyGate, mut rig: HardwareRig<Box<dyn SerialPort>>) {
             println!("CHILD:stopped {}", reason.unwrap_or_default());
             return;
         }
-        rig.apply(&decision.intensities, 0.02).unwrap();
-        if !announced && decision.levels[0] > 0 {
+        rig.apply(&decision.stimulus, 0.02).unwrap();
+        if !announced && !decision.stimulus[0].is_off() {
             println!("CHILD:stimulating");
             announced = true;
         }

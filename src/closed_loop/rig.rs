@@ -1,14 +1,14 @@
-//! What a session drives: a patient's limb, stimulated with the safety gate's pulses.
-//!
-//! Two kinds exist: the built-in simulated patient (pulses -> recruitment -> excitation) and the
-//! hardware rig (RehaStim 1 + IMU, real or emulated behind pseudo-terminals). The session loop
-//! never knows which it drives. Only the safety gate's decisions reach `apply`.
+//! The seam between the two worlds: what every loop drives. A rig is a patient's limb behind
+//! the safety gate's stimuli: the built-in simulated patient (pulses -> recruitment ->
+//! excitation, or the paper's continuous stimulation), or the hardware rig (RehaStim 1 + IMU,
+//! real or emulated behind pseudo-terminals). The step never knows which it drives. Only the
+//! safety gate's decisions reach `apply`.
 
 use std::time::{Duration, Instant};
 
+use super::clock::Clock;
 use crate::safety::{EmergencyStop, SensorReading};
-use crate::units::Intensity;
-use crate::units::MuscleGroup;
+use crate::units::{MuscleGroup, Stimulus};
 
 /// The newest elbow reading a rig has, with what the safety gate needs to trust it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,11 +57,18 @@ impl ElbowSample {
     }
 }
 
-/// Why a rig could not do what it was asked.
+/// Why a rig could not do what it was asked, keeping the driver's distinction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RigFault {
-    #[error("stimulator: {0}")]
-    Stimulator(String),
+    /// The link to the stimulator failed: no answer, a write that failed or blocked, the port
+    /// gone.
+    #[error("stimulator link: {0}")]
+    Link(String),
+    /// The stimulator (NAK, an ack for another command) or the rig itself (a pulse outside the
+    /// profile, an update before Init) refused.
+    #[error("stimulator refused: {0}")]
+    Refused(String),
+    /// The elbow sensor's stream ended or failed.
     #[error("sensor: {0}")]
     Sensor(String),
     #[error("pulses for {got} channels, the rig has {expected}")]
@@ -79,9 +86,10 @@ pub trait Rig: Send {
     /// The newest elbow sample, if any arrived yet.
     fn sample(&mut self) -> Option<ElbowSample>;
 
-    /// Applies one control period's pulses (None = channel off). A simulated rig advances its
-    /// model by `period_s`; hardware sends an update and returns once it is acknowledged.
-    fn apply(&mut self, pulses: &[Option<Intensity>], period_s: f64) -> Result<(), RigFault>;
+    /// Applies one control period's stimuli, one per channel. A simulated rig advances its
+    /// model by `period_s`; hardware sends an update and returns once it is acknowledged (and
+    /// refuses continuous stimulation, which no stimulator takes).
+    fn apply(&mut self, stimuli: &[Stimulus], period_s: f64) -> Result<(), RigFault>;
 
     /// Lets one period pass with no stimulation (rests, pauses). A simulated rig advances its
     /// model; on hardware time passes by itself.
@@ -100,6 +108,10 @@ pub trait Rig: Send {
     /// stimulation watchdog, which writes Stop when it is pressed even if the driving thread is
     /// stuck. Nothing to do where nothing is on a wire.
     fn watch_emergency_stop(&mut self, _estop: &EmergencyStop) {}
+
+    /// Hands the rig the loop's clock: a simulated rig stamps its samples with it (a rig on a
+    /// wire stamps them with their arrival on the wall clock).
+    fn use_clock(&mut self, _clock: &Clock) {}
 }
 
 /// Holds a rig; dropping it (on any way out, unwinding included) stops stimulation.
@@ -117,15 +129,20 @@ impl Drop for StopOnDrop {
 /// yet); nothing may be stimulated before one arrives.
 pub fn await_fresh_sample(
     rig: &mut dyn Rig,
+    clock: &Clock,
     fresh: Duration,
     wait: Duration,
 ) -> Result<ElbowSample, RigFault> {
-    let deadline = Instant::now() + wait;
+    let deadline = clock.now() + wait;
     loop {
-        if let Some(s) = rig.sample().filter(|s| s.received.elapsed() <= fresh) {
+        let now = clock.now();
+        if let Some(s) = rig
+            .sample()
+            .filter(|s| now.saturating_duration_since(s.received) <= fresh)
+        {
             return Ok(s);
         }
-        if Instant::now() >= deadline {
+        if now >= deadline {
             return Err(RigFault::Sensor(format!(
                 "no sample within {} ms of the start",
                 wait.as_millis()

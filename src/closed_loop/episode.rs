@@ -1,0 +1,126 @@
+//! An episode run unpaced, on a simulated clock (evaluation, training, PID tuning, the fatigue
+//! probe): the same start and the same [`step`] as a session's episode, without the ticker,
+//! commands and publishing a session adds around it.
+//!
+//! On a gate stop the episode ends there, as a session's would: its log keeps the steps so far
+//! and says why it stopped (training learns from those steps; evaluation reports the stop).
+
+use std::time::Duration;
+
+use super::Controller;
+use super::clock::Clock;
+use super::rig::{Rig, RigFault};
+use super::simulated::SimulatedRig;
+use super::step::{StepEnd, StepInput, step};
+use crate::model::patient::SimulatedPatient;
+use crate::profile::Profile;
+use crate::safety::SafetyGate;
+use crate::task::episode::{ElbowState, EpisodeLog};
+use crate::task::trajectory::Trajectory;
+use crate::units::CONTROL_PERIOD_S;
+
+/// The target of step `k` of an episode along `trajectory` (which repeats if the episode is
+/// longer), rad.
+pub fn target_of_step(trajectory: &Trajectory, k: usize) -> f64 {
+    let t = k as f64 * CONTROL_PERIOD_S;
+    trajectory.target_at(t % trajectory.duration().max(CONTROL_PERIOD_S))
+}
+
+/// What every episode starts with, paced or not: the rig prepared, the gate ramping from 0,
+/// the controller fresh.
+pub fn start_episode(
+    rig: &mut dyn Rig,
+    controller: &mut dyn Controller,
+    gate: &mut SafetyGate,
+) -> Result<(), RigFault> {
+    rig.start()?;
+    gate.delivered_off();
+    controller.reset();
+    Ok(())
+}
+
+/// Runs `steps` steps of `controller` on `rig` through `gate` along `trajectory`, advancing
+/// `clock` (simulated) one period per step. A rig fault is an error; a gate stop ends the log.
+pub fn run_episode(
+    rig: &mut dyn Rig,
+    controller: &mut dyn Controller,
+    gate: &mut SafetyGate,
+    trajectory: &Trajectory,
+    steps: usize,
+    clock: &Clock,
+) -> Result<EpisodeLog, RigFault> {
+    start_episode(rig, controller, gate)?;
+    let period = Duration::from_secs_f64(CONTROL_PERIOD_S);
+    let mut log = EpisodeLog::new(rig.channels().to_vec());
+    log.records.reserve(steps);
+    for k in 0..steps {
+        let input = StepInput {
+            step: k,
+            target_rad: target_of_step(trajectory, k),
+            dt_s: CONTROL_PERIOD_S,
+            now: clock.now(),
+        };
+        match step(rig, controller, gate, input) {
+            Ok(done) => log.records.push(done.record),
+            Err(StepEnd::Fault(fault)) => {
+                let _ = rig.stop();
+                return Err(fault);
+            }
+            Err(StepEnd::Stopped { reason, .. }) => {
+                let _ = rig.stop();
+                log.stopped = Some(reason.to_string());
+                break;
+            }
+        }
+        clock.advance(period);
+    }
+    log.end = rig.sample().map(|s| ElbowState {
+        angle_deg: s.angle_deg,
+        velocity_deg_s: s.velocity_deg_s,
+    });
+    Ok(log)
+}
+
+/// The gate a simulated run goes through: `delivery`'s levels and limits (what a session
+/// sends), or the paper's continuous stimulation without a profile.
+pub fn gate_for(delivery: Option<&Profile>, channels: usize) -> SafetyGate {
+    match delivery {
+        Some(profile) => SafetyGate::new(profile.clone()),
+        None => SafetyGate::continuous(channels),
+    }
+}
+
+/// One unpaced episode of `controller` on a simulated patient along `trajectory` (its whole
+/// length), through `delivery`'s gate (see [`gate_for`]). Fails when the profile does not drive
+/// the patient's channels.
+pub fn simulated_episode(
+    patient: SimulatedPatient,
+    delivery: Option<&Profile>,
+    controller: &mut dyn Controller,
+    trajectory: &Trajectory,
+) -> Result<EpisodeLog, RigFault> {
+    let channels = patient.channels().len();
+    if let Some(profile) = delivery.filter(|p| p.channels.len() != channels) {
+        return Err(RigFault::ChannelCount {
+            expected: channels,
+            got: profile.channels.len(),
+        });
+    }
+    let clock = Clock::simulated();
+    let mut rig = SimulatedRig::new(patient, clock.clone());
+    let mut gate = gate_for(delivery, channels);
+    let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
+    run_episode(&mut rig, controller, &mut gate, trajectory, steps, &clock)
+}
+
+/// What training through a profile's levels records about it (policy manifests).
+pub fn describe(profile: &Profile) -> String {
+    let l = &profile.limits;
+    format!(
+        "profile {}: levels up to {} of {}, rise {} per step",
+        profile.id,
+        l.max_level,
+        crate::units::LEVELS,
+        l.max_rise_per_step
+    )
+}

@@ -1,0 +1,30 @@
+//! The one loop of the design, everywhere: a [`Rig`] (the seam between the simulated and the
+//! real patient) driven one [`step`] at a time: newest sample -> controller -> safety gate ->
+//! the gate's stimuli applied -> a step record. Evaluation, training, PID tuning, the fatigue
+//! probe, sessions, calibration bursts and the app's synthetic data all run this step; a session
+//! only adds pacing, commands and publishing around it.
+pub mod clock;
+pub mod episode;
+pub mod rig;
+pub mod simulated;
+pub mod step;
+
+pub use clock::Clock;
+pub use rig::{ElbowSample, Rig, RigFault, StopOnDrop};
+pub use simulated::SimulatedRig;
+pub use step::{Step, StepEnd, step};
+
+use crate::units::Observation;
+
+/// A controller: observation + target -> output per channel (0..1 of the table or of full
+/// stimulation), which the safety gate turns into stimuli.
+pub trait Controller {
+    /// Short name for logs and reports.
+    fn name(&self) -> &str;
+
+    /// Forgets everything about the previous run.
+    fn reset(&mut self);
+
+    /// Output (0..1 per channel) for the coming control period.
+    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64>;
+}
