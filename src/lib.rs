@@ -11,6 +11,8 @@ pub mod model;
 pub mod profile;
 pub mod report;
 pub mod safety;
+/// The app's work that is not drawing: background training, connection checks, profile files.
+pub mod services;
 pub mod session;
 pub mod task;
 pub mod ui;

@@ -10,9 +10,9 @@ use std::time::Duration;
 use eframe::egui::{self, RichText, Ui};
 
 use super::app::{Command, Page, Shared};
-use super::link_check::{CheckMsg, LinkCheck, SIMULATED_ALWAYS_CALIBRATED, Target};
 use super::widgets::{labelled, warn_text};
 use crate::hw::imu::{ImuFlags, SensorCommand};
+use crate::services::link_check::{CheckMsg, LinkCheck, SIMULATED_ALWAYS_CALIBRATED, Target};
 
 /// The rig a session will drive.
 #[derive(Debug, Clone, PartialEq)]

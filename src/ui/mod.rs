@@ -1,17 +1,14 @@
 //! The clinician's desktop app (eframe + egui_plot): Patients, Connect, Prepare, Run, Review.
 //!
 //! The UI thread only draws and sends messages: the session, the learner, connection checks and
-//! file loading run on their own threads, report through channels and wake the UI with
-//! `request_repaint`. User actions become `app::Command`s applied after the UI pass. Nothing
+//! file loading run on their own threads (the non-drawing work lives in `crate::services`),
+//! report through channels and wake the UI with `request_repaint`. User actions become `app::Command`s applied after the UI pass. Nothing
 //! outside `ui/` imports egui.
 pub mod app;
 pub mod connect;
-pub mod learner;
-pub mod link_check;
 pub mod patients;
 pub mod plots;
 pub mod prepare;
-pub mod profile_store;
 pub mod review;
 pub mod run;
 pub mod screenshots;

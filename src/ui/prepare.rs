@@ -9,11 +9,11 @@ use eframe::egui::{self, Ui};
 use egui_plot::{Line, Plot, PlotPoints};
 
 use super::app::{Command, Page, Shared};
-use super::learner::{TrainJob, TrainMsg, Training};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
 use crate::model::arm::Plant;
+use crate::services::learner::{TrainJob, TrainMsg, Training};
 
 /// The controller sessions will use.
 #[derive(Debug, Clone, PartialEq)]
