@@ -9,10 +9,10 @@ use eframe::egui::{self, Ui};
 use egui_plot::{Line, Plot, PlotPoints};
 
 use super::app::{Command, Page, Shared};
-use super::learner::{TrainJob, TrainMsg, Training};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
+use crate::services::learner::{TrainJob, TrainMsg, Training};
 use crate::units::Plant;
 
 /// The controller sessions will use.
