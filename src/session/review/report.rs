@@ -1,0 +1,151 @@
+//! What a recording reports: its steps, episodes with metrics recomputed from the steps, the safety
+//! gate's events, how the session ended, and summary figures.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+
+use super::Recording;
+use crate::safety::{LimitCounts, SafetyEvent};
+use crate::session::events::{EndReason, FinalStop, SessionEvent, StepSample};
+use crate::session::format;
+use crate::task::metrics::Metrics;
+
+/// An episode as the recording shows it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeReview {
+    pub episode: usize,
+    pub started_s: Option<f64>,
+    pub ended_s: Option<f64>,
+    /// Control steps recorded in it.
+    pub steps: usize,
+    /// Recomputed from the steps ([`metrics_of_steps`]).
+    pub metrics: Metrics,
+    /// As the session computed them at the episode's end, if it got there.
+    pub recorded: Option<Metrics>,
+}
+
+/// Metrics of consecutive steps of one episode with [`Metrics::compute`]: the error of period k is
+/// the angle seen at the start of step k+1 (the end of period k) against the target asked in step
+/// k, so n steps give n - 1 errors; stimulation is the level sent (level / 20) per channel.
+pub fn metrics_of_steps(steps: &[&StepSample]) -> Metrics {
+    let n = steps.len().saturating_sub(1);
+    let targets: Vec<f64> = steps[..n].iter().map(|s| s.target_deg).collect();
+    let angles: Vec<f64> = steps.iter().skip(1).map(|s| s.angle_deg).collect();
+    let stimulation: Vec<Vec<f64>> = steps
+        .iter()
+        .map(|s| {
+            s.levels
+                .iter()
+                .map(|l| f64::from(*l) / crate::profile::LEVELS as f64)
+                .collect()
+        })
+        .collect();
+    Metrics::compute(&targets, &angles, &stimulation)
+}
+
+impl Recording {
+    pub fn steps(&self) -> impl Iterator<Item = &StepSample> {
+        self.events.iter().filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        })
+    }
+
+    /// The safety gate's events with their session time, s.
+    pub fn safety_events(&self) -> Vec<(f64, &SafetyEvent)> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                SessionEvent::Safety { time_s, event } => Some((*time_s, event)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// How the session ended, if the recording got there.
+    pub fn end(&self) -> Option<(f64, &EndReason)> {
+        self.events.iter().rev().find_map(|e| match e {
+            SessionEvent::Ended { time_s, reason, .. } => Some((*time_s, reason)),
+            _ => None,
+        })
+    }
+
+    /// What became of the final Stop, if the recording got to the end.
+    pub fn final_stop(&self) -> Option<&FinalStop> {
+        self.events.iter().rev().find_map(|e| match e {
+            SessionEvent::Ended { stop, .. } => Some(stop),
+            _ => None,
+        })
+    }
+
+    /// Limits applied as designed over every episode that ended.
+    pub fn limits(&self) -> LimitCounts {
+        let mut total = LimitCounts::default();
+        for e in &self.events {
+            if let SessionEvent::EpisodeEnded { limits, .. } = e {
+                total.add(*limits);
+            }
+        }
+        total
+    }
+
+    /// Session time of the last event, s.
+    pub fn duration_s(&self) -> f64 {
+        self.events
+            .iter()
+            .filter_map(format::event_time_s)
+            .filter(|t| t.is_finite())
+            .fold(0.0, f64::max)
+    }
+
+    /// Episodes in order of their first event, with metrics recomputed from their steps.
+    pub fn episodes(&self) -> Vec<EpisodeReview> {
+        #[derive(Default)]
+        struct Acc<'a> {
+            started_s: Option<f64>,
+            ended_s: Option<f64>,
+            steps: Vec<&'a StepSample>,
+            recorded: Option<Metrics>,
+        }
+        let mut order: Vec<usize> = Vec::new();
+        let mut by_episode: HashMap<usize, Acc> = HashMap::new();
+        for event in &self.events {
+            let episode = match event {
+                SessionEvent::EpisodeStarted { episode, .. }
+                | SessionEvent::EpisodeEnded { episode, .. } => *episode,
+                SessionEvent::Step(s) => s.episode,
+                _ => continue,
+            };
+            let acc = by_episode.entry(episode).or_insert_with(|| {
+                order.push(episode);
+                Acc::default()
+            });
+            match event {
+                SessionEvent::EpisodeStarted { time_s, .. } => acc.started_s = Some(*time_s),
+                SessionEvent::Step(s) => acc.steps.push(s),
+                SessionEvent::EpisodeEnded {
+                    time_s, metrics, ..
+                } => {
+                    acc.ended_s = Some(*time_s);
+                    acc.recorded = Some(*metrics);
+                }
+                _ => {}
+            }
+        }
+        order
+            .into_iter()
+            .map(|episode| {
+                let acc = &by_episode[&episode];
+                EpisodeReview {
+                    episode,
+                    started_s: acc.started_s,
+                    ended_s: acc.ended_s,
+                    steps: acc.steps.len(),
+                    metrics: metrics_of_steps(&acc.steps),
+                    recorded: acc.recorded,
+                }
+            })
+            .collect()
+    }
+}
