@@ -77,7 +77,7 @@ fn outside<T: PartialOrd + std::fmt::Display>(
 }
 
 /// One stimulation intensity: a (current, pulse width) pair.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Intensity {
     pub current_ma: u8,
@@ -91,7 +91,7 @@ impl Intensity {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ChannelProfile {
     /// Muscle group this electrode pair stimulates.
@@ -109,7 +109,7 @@ pub struct ChannelProfile {
 
 /// What the safety gate enforces for this patient. Ranges are inclusive and checked on load
 /// (`Profile::problem`, bounds above); a field without a default must be in the file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyLimits {
     /// Highest level that may be used, 1..=20 (no default).
@@ -223,7 +223,7 @@ pub enum SaveError {
     },
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Profile {
     /// Pseudonymous identifier, also the file name.
@@ -243,7 +243,7 @@ pub struct Profile {
 }
 
 /// How this patient's sessions run (the defaults of `stimloop session` and the app).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerSettings {
     /// `pid` or `rl`.

@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::profile::{Intensity, Profile, SafetyLimits};
 
 /// Why stimulation stopped.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub enum StopReason {
     EmergencyStop,
     AngleOutOfRange {
@@ -115,7 +115,7 @@ impl std::fmt::Display for StopReason {
 }
 
 /// Something the gate did.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub enum SafetyEvent {
     /// A channel's level was lowered from what the controller asked. Only in recordings made
     /// before limits were counted per episode ([`LimitCounts`]); sessions no longer publish it.
@@ -149,7 +149,17 @@ impl std::fmt::Display for SafetyEvent {
 }
 
 /// How often limits applied as designed lowered a level: channel-steps, per episode.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct LimitCounts {
     /// Lowered by `max_rise_per_step` (the ramp).
     pub rise: u32,

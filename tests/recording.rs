@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use rand::SeedableRng;
 
@@ -20,6 +20,7 @@ use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, SensorReading, Stop
 use stimloop::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample,
 };
+use stimloop::session::format;
 use stimloop::session::recorder::{Attachment, FLUSH_INTERVAL, Recorder, spawn_recorder};
 use stimloop::session::review::{self, Recording, ReviewError};
 use stimloop::task::builtin::TaskName;
@@ -245,6 +246,36 @@ fn record_all(path: &Path, events: &[SessionEvent], attachments: &[Attachment]) 
     recorder.finish().expect("finish");
 }
 
+fn unix_now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Every message's log time and publish time are the session's wall-clock start plus the session
+/// time in its payload (Started: at the start), so all lie in the session's wall-clock span.
+fn assert_log_times_are_wall_clock(path: &Path, info: &SessionInfo, duration_s: f64) {
+    let bytes = std::fs::read(path).expect("read");
+    let start = info.started_unix_ns;
+    let end = format::log_time_ns(start, duration_s);
+    let mut n = 0;
+    for m in mcap::MessageStream::new(&bytes).expect("MCAP") {
+        let m = m.expect("message");
+        assert_eq!(m.publish_time, m.log_time, "{}", m.channel.topic);
+        assert!(
+            (start..=end).contains(&m.log_time),
+            "{}: log time {} outside {start}..={end}",
+            m.channel.topic,
+            m.log_time
+        );
+        let payload: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON");
+        let time_s = payload["time_s"].as_f64().unwrap_or(0.0);
+        assert_eq!(m.log_time, format::log_time_ns(start, time_s), "{payload}");
+        n += 1;
+    }
+    assert!(n > 0);
+}
+
 #[test]
 fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -271,6 +302,7 @@ fn a_session_round_trips_exactly_with_metadata_attachments_and_metrics() {
     assert_eq!(profile, demo_profile());
     assert_eq!(r.attachments, attachments);
     assert!(r.recovered.is_none());
+    assert_log_times_are_wall_clock(&path, info, r.duration_s());
 
     // The stream is realistic: the gate limited the PID's rises (counted per episode) and
     // stopped at the end.
@@ -618,10 +650,108 @@ fn recover_reads_into_a_cut_uncompressed_chunk() {
         report.last_log_time_ns,
         Some((report.messages - 1) * 1_000_000)
     );
+    assert_eq!(
+        report.last_time_s,
+        Some((report.messages - 1) as f64 * 1e-3),
+        "no session info: log time from 0"
+    );
     // Not an MCAP file at all.
     std::fs::write(&cut, b"hello").expect("write");
     let e = review::recover(&cut, &dir.path().join("x.mcap")).expect_err("not MCAP");
     assert!(matches!(e, ReviewError::NotMcap(_)), "{e}");
+}
+
+/// A recording as written before log times were wall-clock: the same layout, with log and
+/// publish times the session time in ns from 0.
+fn record_with_log_times_from_zero(path: &Path, events: &[SessionEvent]) {
+    use std::collections::BTreeMap;
+    let SessionEvent::Started(info) = &events[0] else {
+        panic!("a session starts with Started");
+    };
+    let file = std::fs::File::create_new(path).expect("create");
+    let mut w = mcap::WriteOptions::new()
+        .create(std::io::BufWriter::new(file))
+        .expect("writer");
+    w.write_metadata(&mcap::records::Metadata {
+        name: format::METADATA_RECORDING.into(),
+        metadata: BTreeMap::from([
+            ("format_version".into(), format::FORMAT_VERSION.to_string()),
+            ("software_version".into(), info.software_version.clone()),
+            (
+                "session_info".into(),
+                serde_json::to_string(info).expect("JSON"),
+            ),
+        ]),
+    })
+    .expect("metadata");
+    let mut channels = BTreeMap::new();
+    for topic in format::Topic::ALL {
+        let schema = w
+            .add_schema(
+                topic.schema_name(),
+                format::SCHEMA_ENCODING,
+                topic.schema().as_bytes(),
+            )
+            .expect("schema");
+        let id = w
+            .add_channel(schema, topic.name(), "json", &BTreeMap::new())
+            .expect("channel");
+        channels.insert(topic, id);
+    }
+    let mut steps = 0u32;
+    for event in events {
+        let time_s = format::event_time_s(event).unwrap_or(0.0);
+        let log_time = format::log_time_ns(0, time_s);
+        let step = matches!(event, SessionEvent::Step(_));
+        for (topic, data) in format::encode(event).expect("encode") {
+            let header = mcap::records::MessageHeader {
+                channel_id: channels[&topic],
+                sequence: steps,
+                log_time,
+                publish_time: log_time,
+            };
+            w.write_to_known_channel(&header, &data).expect("message");
+        }
+        steps += u32::from(step);
+    }
+    w.finish().expect("finish");
+}
+
+/// Files written before log times were wall-clock still read, and recover with their session
+/// times.
+#[test]
+fn a_recording_with_log_times_from_zero_reads_and_recovers() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("old.mcap");
+    let (events, _) = simulate_session(1, 5.0, 0.0);
+    record_with_log_times_from_zero(&path, &events);
+    let r = Recording::open(&path).expect("open");
+    assert!(r.problems.is_empty(), "{:?}", r.problems);
+    assert_eq!(r.events, events);
+
+    let report = review::recover(&path, &dir.path().join("old.recovered.mcap")).expect("recover");
+    assert!(report.was_complete);
+    assert_eq!(report.last_log_time_ns, Some(5_000_000_000));
+    assert_eq!(report.last_time_s, Some(5.0));
+
+    let bytes = std::fs::read(&path).expect("read");
+    let cut = dir.path().join("old-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("write");
+    let out = dir.path().join("old-cut.recovered.mcap");
+    let report = review::recover(&cut, &out).expect("recover");
+    let r = Recording::open(&out).expect("the recovered file opens");
+    assert!(r.problems.len() <= 1, "{:?}", r.problems);
+    assert_eq!(&r.events[..], &events[..r.events.len()]);
+    let last = r
+        .events
+        .iter()
+        .filter_map(format::event_time_s)
+        .fold(0.0, f64::max);
+    let last_time_s = report.last_time_s.expect("messages kept");
+    assert!(
+        last_time_s > 0.0 && (last_time_s - last).abs() < 0.2,
+        "{last_time_s} vs {last}"
+    );
 }
 
 /// MCAP messages the recorder writes for these events.
@@ -700,7 +830,10 @@ fn python_mcap_reads_the_recording() {
         "{}",
         out["safety_texts"]
     );
-    assert_eq!(out["last_log_time"], 20_000_000_000u64);
+    // Log times are wall-clock Unix ns: the session's start plus its session time.
+    let started = session_info(1, 20.0, 0.0).started_unix_ns;
+    assert_eq!(out["first_log_time"], started);
+    assert_eq!(out["last_log_time"], started + 20_000_000_000);
     assert_eq!(out["format_version"], "1");
     assert_eq!(
         out["metadata"]["stimloop.recording"],
@@ -763,7 +896,10 @@ fn record_forever_child() {
     let Some(path) = std::env::var_os(CHILD_ENV) else {
         return;
     };
-    let info = session_info(1, 1e6, 0.0);
+    let info = SessionInfo {
+        started_unix_ns: unix_now_ns(),
+        ..session_info(1, 1e6, 0.0)
+    };
     let (tx, rx) = crossbeam_channel::unbounded();
     let recorder = spawn_recorder(PathBuf::from(path), info.clone(), policy_attachments(), rx);
     let mut sim = Simulation::new();
@@ -828,6 +964,7 @@ fn an_idle_recorder_flushes_on_time() {
 fn a_recording_killed_with_sigkill_is_recovered_losing_under_a_second() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("killed.mcap");
+    let spawned_ns = unix_now_ns();
     let mut child = Command::new(std::env::current_exe().expect("test binary"))
         .args([
             "--exact",
@@ -873,7 +1010,14 @@ fn a_recording_killed_with_sigkill_is_recovered_losing_under_a_second() {
         !report.was_complete && report.stopped_at.is_none(),
         "{report:?}"
     );
-    let last_kept = report.last_log_time_ns.expect("messages kept") as f64 * 1e-9;
+    let last_kept = report.last_time_s.expect("messages kept");
+    // Its log times are the wall clock of the child's session: after it was spawned, before now,
+    // and its start plus the session time.
+    let last_log_time = report.last_log_time_ns.expect("messages kept");
+    assert!(
+        spawned_ns <= last_log_time && last_log_time <= unix_now_ns(),
+        "{spawned_ns} <= {last_log_time} <= now"
+    );
     println!(
         "killed after sending {last_sent:.1} s; recovered {} messages up to {last_kept:.1} s \
          (flush interval {FLUSH_INTERVAL:?}, {} bytes dropped)",
@@ -887,6 +1031,14 @@ fn a_recording_killed_with_sigkill_is_recovered_losing_under_a_second() {
     let r = Recording::open(&out).expect("the recovered file opens with the normal reader");
     assert!(r.problems.len() <= 1, "{:?}", r.problems);
     assert!(matches!(r.events[0], SessionEvent::Started(_)));
+    assert!(
+        spawned_ns <= r.info.started_unix_ns,
+        "started after the spawn"
+    );
+    assert_eq!(
+        last_kept,
+        format::session_time_s(last_log_time, Some(r.info.started_unix_ns))
+    );
     let last_step = r.steps().last().expect("steps").time_s;
     assert!(last_sent - last_step <= 1.0 + 1e-9, "{last_step}");
     assert_eq!(r.attachments, policy_attachments());

@@ -84,8 +84,8 @@ fn recover(args: &ReviewArgs) -> Result<()> {
             String::new()
         },
         report
-            .last_log_time_ns
-            .map_or_else(|| "-".into(), |t| format!("{:.3} s", t as f64 * 1e-9)),
+            .last_time_s
+            .map_or_else(|| "-".into(), |t| format!("{t:.3} s")),
         report.attachments,
         report.metadata
     );

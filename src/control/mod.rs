@@ -15,6 +15,7 @@ use crate::limb::Observation;
     serde::Serialize,
     serde::Deserialize,
     clap::ValueEnum,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {

@@ -13,7 +13,18 @@ use super::geometry::{MUSCLE_COUNT, PathFit, arm26_paths};
 use super::muscle::{Fiber, MIN_ACTIVATION, MuscleParams, Musculotendon};
 
 /// Which limb and posture is simulated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Plant {
     /// Upper arm vertical, forearm lifted against gravity; the biceps group is stimulated.
@@ -38,7 +49,7 @@ impl std::fmt::Display for Plant {
 }
 
 /// The two muscle groups a surface electrode pair can reach.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum MuscleGroup {
     Biceps,

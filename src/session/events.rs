@@ -9,7 +9,7 @@ use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::metrics::Metrics;
 
 /// How a session was started: written once, at its start.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SessionInfo {
     pub profile: Profile,
     pub plant: Plant,
@@ -106,7 +106,7 @@ pub const UNCONFIRMED_STOP_ADVICE: &str = "The stimulator did not confirm Stop: 
      stimulating. Press the stimulator's own stop button now.";
 
 /// Step latency and jitter over a session, us (p50 and p99 over its control steps).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Timing {
     pub steps: usize,
     pub latency_p50_us: u64,

@@ -8,13 +8,18 @@
 //! `stimloop review --recover` (`review::recover`) turns it into a complete file.
 //! Metadata (profile, software version, session info) and the attachments (the policy folder's
 //! files) are written and synced first, before any message.
+//!
+//! Times: a message's log time and publish time are both the wall clock of its event, Unix ns:
+//! the session's start (`SessionInfo::started_unix_ns`) plus the event's session time
+//! ([`format::log_time_ns`]): when the event happened, not when the recorder got to it. An
+//! attachment's log time and create time are the session's start.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use mcap::records::{MessageHeader, Metadata};
@@ -127,6 +132,8 @@ pub struct Recorder {
     /// Session time of the newest event in the last flushed chunk.
     flushed_s: Option<f64>,
     last_time_s: f64,
+    /// Wall-clock start of the session, Unix ns: log time 0 of session time.
+    started_unix_ns: u64,
 }
 
 impl Recorder {
@@ -182,7 +189,7 @@ impl Recorder {
         for a in attachments {
             writer
                 .attach(&mcap::Attachment {
-                    log_time: 0,
+                    log_time: info.started_unix_ns,
                     create_time: info.started_unix_ns,
                     name: a.name.clone(),
                     media_type: a.media_type().into(),
@@ -218,6 +225,7 @@ impl Recorder {
             last_flush: Instant::now(),
             flushed_s: None,
             last_time_s: 0.0,
+            started_unix_ns: info.started_unix_ns,
         };
         recorder.flush()?;
         Ok(recorder)
@@ -230,10 +238,7 @@ impl Recorder {
     /// Writes one event; flushes when due (see the module's doc).
     pub fn record(&mut self, event: &SessionEvent) -> Result<(), RecordError> {
         let time_s = format::event_time_s(event).unwrap_or(0.0);
-        let log_time = format::log_time_ns(time_s);
-        let publish_time = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
+        let log_time = format::log_time_ns(self.started_unix_ns, time_s);
         let step = matches!(event, SessionEvent::Step(_));
         for (topic, data) in format::encode(event)? {
             let sequence = if step {
@@ -247,7 +252,7 @@ impl Recorder {
                 channel_id: self.channels[&topic],
                 sequence,
                 log_time,
-                publish_time,
+                publish_time: log_time,
             };
             self.writer
                 .write_to_known_channel(&header, &data)

@@ -422,11 +422,12 @@ impl Reader {
         else {
             return; // a topic this build does not know: not an event
         };
-        let at = |problem: String| {
+        let at = |meta: &Option<BTreeMap<String, String>>, problem: String| {
+            let started = meta.as_ref().and_then(format::started_unix_ns);
             format!(
                 "{} at {:.3} s: {problem}",
                 topic.name(),
-                header.log_time as f64 * 1e-9
+                format::session_time_s(header.log_time, started)
             )
         };
         if topic.is_step() {
@@ -441,14 +442,14 @@ impl Reader {
             if let Some(step) = self.step.as_mut()
                 && let Err(e) = step.add(topic, data)
             {
-                self.problems.push(at(e.to_string()));
+                self.problems.push(at(&self.recording_meta, e.to_string()));
             }
             return;
         }
         self.finish_step();
         match format::decode_event(topic, data) {
             Ok(event) => self.events.push(event),
-            Err(e) => self.problems.push(at(e.to_string())),
+            Err(e) => self.problems.push(at(&self.recording_meta, e.to_string())),
         }
     }
 
@@ -523,8 +524,11 @@ pub struct RecoverReport {
     pub messages: u64,
     /// Of those, read from a chunk that was cut off.
     pub from_cut_chunk: u64,
-    /// Log time of the newest message kept, ns (session time for a StimLoop recording).
+    /// Log time of the newest message kept, ns (Unix time for a StimLoop recording; session
+    /// time in one written before log times were wall-clock).
     pub last_log_time_ns: Option<u64>,
+    /// Its session time, s (the log time less the session's start).
+    pub last_time_s: Option<f64>,
     pub attachments: usize,
     pub metadata: usize,
     /// The input had its footer (it was complete already).
@@ -759,6 +763,11 @@ pub fn recover(damaged: &Path, out: &Path) -> Result<RecoverReport, ReviewError>
         .create(std::io::BufWriter::new(file))
         .map_err(mcap_err)?;
     let last_log_time_ns = s.messages.iter().map(|(h, _)| h.log_time).max();
+    let started = s
+        .metadata
+        .iter()
+        .find(|m| m.name == format::METADATA_RECORDING)
+        .and_then(|m| format::started_unix_ns(&m.metadata));
     for m in &s.metadata {
         w.write_metadata(m).map_err(mcap_err)?;
     }
@@ -800,6 +809,7 @@ pub fn recover(damaged: &Path, out: &Path) -> Result<RecoverReport, ReviewError>
         messages: s.messages.len() as u64,
         from_cut_chunk: s.from_cut_chunk,
         last_log_time_ns,
+        last_time_s: last_log_time_ns.map(|t| format::session_time_s(t, started)),
         attachments: s.attachments.len(),
         metadata: s.metadata.len(),
         was_complete: s.complete,
