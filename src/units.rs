@@ -8,7 +8,18 @@ use serde::{Deserialize, Serialize};
 pub const CONTROL_PERIOD_S: f64 = 0.1;
 
 /// Which limb and posture is simulated or stimulated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Plant {
     /// Upper arm vertical, forearm lifted against gravity; the biceps group is stimulated.
@@ -41,7 +52,7 @@ impl std::fmt::Display for Plant {
 }
 
 /// The two muscle groups a surface electrode pair can reach.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum MuscleGroup {
     Biceps,
@@ -59,7 +70,17 @@ impl MuscleGroup {
 
 /// Which controller to run.
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
@@ -176,7 +197,7 @@ impl std::fmt::Display for Level {
 }
 
 /// One stimulation intensity: a (current, pulse width) pair.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Intensity {
     pub current_ma: u8,

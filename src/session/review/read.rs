@@ -150,11 +150,12 @@ impl Reader {
         else {
             return; // a topic this build does not know: not an event
         };
-        let at = |problem: String| {
+        let at = |meta: &Option<BTreeMap<String, String>>, problem: String| {
+            let started = meta.as_ref().and_then(format::started_unix_ns);
             format!(
                 "{} at {:.3} s: {problem}",
                 topic.name(),
-                header.log_time as f64 * 1e-9
+                format::session_time_s(header.log_time, started)
             )
         };
         if topic.is_step() {
@@ -169,14 +170,14 @@ impl Reader {
             if let Some(step) = self.step.as_mut()
                 && let Err(e) = step.add(topic, data)
             {
-                self.problems.push(at(e.to_string()));
+                self.problems.push(at(&self.recording_meta, e.to_string()));
             }
             return;
         }
         self.finish_step();
         match format::decode_event(topic, data) {
             Ok(event) => self.events.push(event),
-            Err(e) => self.problems.push(at(e.to_string())),
+            Err(e) => self.problems.push(at(&self.recording_meta, e.to_string())),
         }
     }
 

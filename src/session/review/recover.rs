@@ -18,8 +18,11 @@ pub struct RecoverReport {
     pub messages: u64,
     /// Of those, read from a chunk that was cut off.
     pub from_cut_chunk: u64,
-    /// Log time of the newest message kept, ns (session time for a StimLoop recording).
+    /// Log time of the newest message kept, ns (Unix time for a StimLoop recording; session
+    /// time in one written before log times were wall-clock).
     pub last_log_time_ns: Option<u64>,
+    /// Its session time, s (the log time less the session's start).
+    pub last_time_s: Option<f64>,
     pub attachments: usize,
     pub metadata: usize,
     /// The input had its footer (it was complete already).
@@ -255,6 +258,11 @@ pub fn recover(damaged: &Path, out: &Path) -> Result<RecoverReport, ReviewError>
             .create(std::io::BufWriter::new(file))
             .map_err(mcap_err)?;
     let last_log_time_ns = s.messages.iter().map(|(h, _)| h.log_time).max();
+    let started = s
+        .metadata
+        .iter()
+        .find(|m| m.name == format::METADATA_RECORDING)
+        .and_then(|m| format::started_unix_ns(&m.metadata));
     for m in &s.metadata {
         w.write_metadata(m).map_err(mcap_err)?;
     }
@@ -296,6 +304,7 @@ pub fn recover(damaged: &Path, out: &Path) -> Result<RecoverReport, ReviewError>
         messages: s.messages.len() as u64,
         from_cut_chunk: s.from_cut_chunk,
         last_log_time_ns,
+        last_time_s: last_log_time_ns.map(|t| format::session_time_s(t, started)),
         attachments: s.attachments.len(),
         metadata: s.metadata.len(),
         was_complete: s.complete,
