@@ -1,0 +1,217 @@
+use super::*;
+
+fn demo() -> Profile {
+    Profile::demo()
+}
+
+fn refused(edit: impl FnOnce(&mut Profile), field: &str) {
+    let mut p = demo();
+    edit(&mut p);
+    let problem = p.problem().expect("refused");
+    assert!(problem.starts_with(field), "{problem}");
+}
+
+#[test]
+fn demo_profile_is_valid_and_maps_outputs_to_levels() {
+    let p = demo();
+    assert_eq!(p.channels[0].levels.len(), LEVELS);
+    assert_eq!(p.intensity(0, Level::nearest(0.0)), None, "0 is off");
+    assert_eq!(
+        p.intensity(0, Level::nearest(0.02)),
+        None,
+        "rounds to level 0"
+    );
+    assert_eq!(
+        p.intensity(0, Level::nearest(0.05)),
+        Some(p.channels[0].levels[0])
+    );
+    let top = usize::from(p.limits.max_level) - 1;
+    assert_eq!(
+        p.intensity(0, Level::nearest(1.0)),
+        Some(p.channels[0].levels[top]),
+        "capped at max_level"
+    );
+}
+
+#[test]
+fn invalid_profiles_name_the_field() {
+    refused(
+        |p| p.channels[0].levels.swap(3, 4),
+        "channels[0].levels[4] (level 5)",
+    );
+    refused(
+        |p| p.channels[0].levels[2].current_ma = 31,
+        "channels[0].levels[2] (level 3).current_ma",
+    );
+    refused(
+        |p| p.channels[0].levels[19].pulse_width_us = 600,
+        "channels[0].levels[19] (level 20).pulse_width_us",
+    );
+    refused(
+        |p| p.channels[0].levels.pop().map(drop).unwrap_or(()),
+        "channels[0].levels",
+    );
+    refused(|p| p.limits.max_current_ma = 128, "limits.max_current_ma");
+    refused(
+        |p| p.limits.elbow_min_deg = 120.0,
+        "limits.elbow_min_deg/elbow_max_deg",
+    );
+    refused(|p| p.limits.max_level = 0, "limits.max_level");
+    refused(|p| p.frequency_hz = 200.0, "frequency_hz");
+    refused(
+        |p| p.channels[0].stimulator_channel = 9,
+        "channels[0].stimulator_channel",
+    );
+    refused(|p| p.plant = Plant::HorizontalArm, "channels");
+    // A limit below the table's own values is a contradiction too.
+    refused(|p| p.limits.max_current_ma = 20, "channels[0].levels");
+}
+
+fn accepted(edit: impl FnOnce(&mut Profile)) {
+    let mut p = demo();
+    edit(&mut p);
+    assert_eq!(p.problem(), None);
+}
+
+/// Each bound at its edge: the last value inside is accepted, the first outside refused
+/// with a message naming the field.
+#[test]
+fn each_bound_accepts_its_edge_and_refuses_just_past_it() {
+    accepted(|p| p.frequency_hz = 10.0);
+    accepted(|p| p.frequency_hz = 50.0);
+    refused(
+        |p| p.frequency_hz = 9.9,
+        "frequency_hz: must be within 10..50 Hz",
+    );
+    refused(|p| p.frequency_hz = 50.1, "frequency_hz");
+    refused(|p| p.frequency_hz = f64::NAN, "frequency_hz");
+
+    accepted(|p| p.limits.max_level = 1);
+    accepted(|p| p.limits.max_level = 20);
+    refused(
+        |p| p.limits.max_level = 21,
+        "limits.max_level: must be within 1..20, got 21",
+    );
+
+    accepted(|p| p.limits.max_current_ma = 126);
+    refused(|p| p.limits.max_current_ma = 51, "limits.max_current_ma");
+
+    accepted(|p| p.limits.max_pulse_width_us = 500);
+    refused(
+        |p| p.limits.max_pulse_width_us = 501,
+        "limits.max_pulse_width_us",
+    );
+
+    accepted(|p| p.limits.max_rise_per_step = 1);
+    accepted(|p| p.limits.max_rise_per_step = 5);
+    refused(
+        |p| p.limits.max_rise_per_step = 0,
+        "limits.max_rise_per_step",
+    );
+    refused(
+        |p| p.limits.max_rise_per_step = 6,
+        "limits.max_rise_per_step: must be within 1..5 levels per step, got 6",
+    );
+
+    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (-10.0, 140.0));
+    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (20.0, 20.5));
+    let elbow = "limits.elbow_min_deg/elbow_max_deg";
+    refused(|p| p.limits.elbow_min_deg = -10.1, elbow);
+    refused(|p| p.limits.elbow_max_deg = 140.1, elbow);
+    refused(|p| p.limits.elbow_max_deg = p.limits.elbow_min_deg, elbow);
+    refused(|p| p.limits.elbow_max_deg = f64::NAN, elbow);
+
+    let continuous = "limits.max_continuous_stimulation_s";
+    accepted(|p| p.limits.max_continuous_stimulation_s = 1.0);
+    accepted(|p| p.limits.max_continuous_stimulation_s = 600.0);
+    refused(|p| p.limits.max_continuous_stimulation_s = 0.9, continuous);
+    refused(
+        |p| p.limits.max_continuous_stimulation_s = 600.1,
+        continuous,
+    );
+    refused(
+        |p| p.limits.max_continuous_stimulation_s = f64::NAN,
+        continuous,
+    );
+
+    accepted(|p| p.limits.max_saturated_s = 0.5);
+    accepted(|p| p.limits.max_saturated_s = 60.0);
+    refused(|p| p.limits.max_saturated_s = 0.4, "limits.max_saturated_s");
+    refused(
+        |p| p.limits.max_saturated_s = 60.1,
+        "limits.max_saturated_s",
+    );
+
+    accepted(|p| p.limits.sensor_timeout_ms = 50);
+    accepted(|p| p.limits.sensor_timeout_ms = 500);
+    refused(
+        |p| p.limits.sensor_timeout_ms = 49,
+        "limits.sensor_timeout_ms",
+    );
+    refused(
+        |p| p.limits.sensor_timeout_ms = 501,
+        "limits.sensor_timeout_ms: must be within 50..500 ms, got 501",
+    );
+}
+
+#[test]
+fn no_level_is_more_than_half_again_as_strong_as_the_one_below() {
+    // Level 2 is 14 mA x 210 us = 2940 nC; level 3 (16 mA x 200 us) stays above it.
+    let level = |current_ma, pulse_width_us| Intensity {
+        current_ma,
+        pulse_width_us,
+    };
+    let with_first = |first: Intensity| {
+        move |p: &mut Profile| {
+            p.channels[0].levels[0] = first;
+            p.channels[0].levels[1] = level(14, 210);
+        }
+    };
+    // 1960 nC x 1.5 = 2940 nC: exactly the largest step.
+    accepted(with_first(level(10, 196)));
+    refused(
+        with_first(level(10, 195)),
+        "channels[0].levels[1] (level 2): must be at most 1.5x the charge of level 1 \
+         (1950 nC), got 2940 nC",
+    );
+    // Any pair of adjacent levels, the top one too.
+    refused(
+        |p| p.channels[0].levels[19] = level(50, 300),
+        "channels[0].levels[19] (level 20)",
+    );
+}
+
+#[test]
+fn every_shipped_profile_is_valid() {
+    let mut checked = 0;
+    for entry in std::fs::read_dir("profiles").unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|x| x == "toml") {
+            Profile::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            checked += 1;
+        }
+    }
+    assert!(checked >= 1, "profiles/demo.toml at least");
+}
+
+#[test]
+fn saved_profiles_read_back_equal_and_invalid_ones_are_not_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("demo.toml");
+    let mut p = demo();
+    p.notes = "edited \"quoted\"\nsecond line".into();
+    p.save(&path).unwrap();
+    assert_eq!(Profile::load(&path).unwrap(), p);
+    p.limits.max_level = 0;
+    assert!(matches!(p.save(&path), Err(SaveError::Invalid(_))));
+    assert_ne!(Profile::load(&path).unwrap(), p, "the valid file is kept");
+    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(names.len(), 1, "no temporary file left behind");
+}
+
+#[test]
+fn toml_errors_have_a_line() {
+    let bad = DEMO_TOML.replacen("frequency_hz", "frequency", 1);
+    let e = Profile::from_toml(Path::new("p.toml"), &bad).expect_err("unknown key");
+    assert!(e.to_string().starts_with("p.toml:"), "{e}");
+}

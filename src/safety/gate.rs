@@ -1,0 +1,249 @@
+//! The gate itself: its state (levels sent, stimulation timers, the latched stop) and its step.
+
+use super::*;
+use crate::profile::{Profile, SafetyLimits};
+use crate::units::{LEVELS, Level, Stimulus};
+
+/// How the gate's outputs reach the muscle.
+#[derive(Debug, Clone, PartialEq)]
+enum Delivery {
+    /// Through the profile's table of levels, capped and rise-limited (every session).
+    Levels(Profile),
+    /// The paper's continuous stimulation, in simulation only: the output clamped to 0..1 with
+    /// every sensor and output check of the gate, no table, cap, ramp or stimulation timers.
+    Continuous { limits: SafetyLimits },
+}
+
+pub struct SafetyGate {
+    delivery: Delivery,
+    levels: Vec<Level>,
+    continuous_s: Vec<f64>,
+    saturated_s: Vec<f64>,
+    stopped: Option<StopReason>,
+    emergency: EmergencyStop,
+}
+
+impl SafetyGate {
+    pub fn new(profile: Profile) -> Self {
+        let channels = profile.channels.len();
+        Self::with(Delivery::Levels(profile), channels)
+    }
+
+    /// A gate for the paper's continuous stimulation of `channels` channels (simulation only:
+    /// no rig on a wire takes it): outputs are clamped to 0..1; non-finite outputs, a missing or
+    /// bad sensor and the elbow outside the joint's range (`ELBOW_DEG`) stop it, as any gate.
+    pub fn continuous(channels: usize) -> Self {
+        let range = crate::profile::ELBOW_DEG;
+        let limits = SafetyLimits {
+            max_level: LEVELS as u8,
+            max_rise_per_step: LEVELS as u8,
+            elbow_min_deg: *range.start(),
+            elbow_max_deg: *range.end(),
+            max_continuous_stimulation_s: f64::INFINITY,
+            max_saturated_s: f64::INFINITY,
+            ..Profile::demo().limits
+        };
+        Self::with(Delivery::Continuous { limits }, channels)
+    }
+
+    fn with(delivery: Delivery, channels: usize) -> Self {
+        Self {
+            delivery,
+            levels: vec![Level::OFF; channels],
+            continuous_s: vec![0.0; channels],
+            saturated_s: vec![0.0; channels],
+            stopped: None,
+            emergency: EmergencyStop::new(),
+        }
+    }
+
+    /// The profile whose levels the gate sends (None for continuous stimulation).
+    pub fn profile(&self) -> Option<&Profile> {
+        match &self.delivery {
+            Delivery::Levels(profile) => Some(profile),
+            Delivery::Continuous { .. } => None,
+        }
+    }
+
+    pub fn limits(&self) -> &SafetyLimits {
+        match &self.delivery {
+            Delivery::Levels(profile) => &profile.limits,
+            Delivery::Continuous { limits } => limits,
+        }
+    }
+
+    pub fn emergency_stop(&self) -> EmergencyStop {
+        self.emergency.clone()
+    }
+
+    /// Why the gate is stopped, if it is.
+    pub fn stop_reason(&self) -> Option<&StopReason> {
+        self.stopped.as_ref()
+    }
+
+    /// The levels last let through (off = 0), as delivered (the nearest level for
+    /// continuous stimulation).
+    pub fn levels(&self) -> &[Level] {
+        &self.levels
+    }
+
+    /// Stimulation was off (a rest or a pause passed, a Stop was sent, an episode starts): the
+    /// next pulse ramps from 0, and the continuous and saturation timers start again.
+    pub fn delivered_off(&mut self) {
+        self.levels.iter_mut().for_each(|l| *l = Level::OFF);
+        self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
+        self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
+    /// Re-arms after a stop (the clinician's decision); the emergency stop is released too.
+    pub fn rearm(&mut self) {
+        self.stopped = None;
+        self.emergency.release();
+        self.delivered_off();
+    }
+
+    /// Records a stop from outside the gate (stimulator fault, session end).
+    pub fn stop(&mut self, reason: StopReason) -> Decision {
+        let mut events = Vec::new();
+        self.latch(reason, &mut events);
+        self.off(events)
+    }
+
+    fn latch(&mut self, reason: StopReason, events: &mut Vec<SafetyEvent>) {
+        if self.stopped.is_none() {
+            events.push(SafetyEvent::Stopped(reason.clone()));
+            self.stopped = Some(reason);
+        }
+        self.delivered_off();
+    }
+
+    fn off(&self, events: Vec<SafetyEvent>) -> Decision {
+        let n = self.levels.len();
+        Decision {
+            stimulus: vec![Stimulus::Off; n],
+            events,
+            stopped: true,
+            limited: LimitCounts::default(),
+        }
+    }
+
+    /// Why the sensor cannot be trusted for the next step, if it cannot (also asked before an
+    /// episode starts, so that nothing starts on a sensor that would be refused).
+    pub fn sensor_problem(&self, sensor: Option<SensorReading>) -> Option<StopReason> {
+        let limits = self.limits();
+        let timeout = u64::from(limits.sensor_timeout_ms);
+        let Some(reading) = sensor else {
+            return Some(StopReason::SensorMissing);
+        };
+        let stimulating = self.levels.iter().any(|l| !l.is_off());
+        if reading.age_ms > timeout {
+            Some(StopReason::SensorStale {
+                age_ms: reading.age_ms,
+            })
+        } else if reading.fault {
+            Some(StopReason::SensorFault)
+        } else if !reading.calibrated {
+            Some(StopReason::SensorUncalibrated)
+        } else if !reading.angle_deg.is_finite() {
+            Some(StopReason::SensorInvalid)
+        } else if reading.degraded_ms > timeout {
+            Some(StopReason::SensorDegraded {
+                ms: reading.degraded_ms,
+            })
+        } else if stimulating && reading.unchanged_ms > timeout {
+            Some(StopReason::SensorFrozen {
+                ms: reading.unchanged_ms,
+            })
+        } else if !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&reading.angle_deg) {
+            Some(StopReason::AngleOutOfRange {
+                angle_deg: reading.angle_deg,
+            })
+        } else {
+            None
+        }
+    }
+
+    /// One control step: controller outputs (0..1 per channel), the newest sensor reading, and
+    /// the time since the previous step was delivered, s.
+    pub fn step(&mut self, outputs: &[f64], sensor: Option<SensorReading>, dt_s: f64) -> Decision {
+        let mut events = Vec::new();
+        let problem = if let Some(latched) = self.stopped.clone() {
+            Some(latched)
+        } else if self.emergency.is_pressed() {
+            Some(StopReason::EmergencyStop)
+        } else if let Some(problem) = self.sensor_problem(sensor) {
+            Some(problem)
+        } else if outputs.len() != self.levels.len() || outputs.iter().any(|u| !u.is_finite()) {
+            Some(StopReason::BadOutput(format!(
+                "{outputs:?} for {} channels",
+                self.levels.len()
+            )))
+        } else {
+            None
+        };
+        if let Some(reason) = problem {
+            self.latch(reason, &mut events);
+            return self.off(events);
+        }
+        let limits = self.limits().clone();
+        let mut limited = LimitCounts::default();
+        let mut stimulus = Vec::with_capacity(outputs.len());
+        for (c, &u) in outputs.iter().enumerate() {
+            let (level, limit) = match &self.delivery {
+                Delivery::Levels(_) => deliverable_level(u, self.levels[c], &limits),
+                Delivery::Continuous { .. } => (Level::nearest(u), None),
+            };
+            match limit {
+                Some(Limit::Rise) => limited.rise += 1,
+                Some(Limit::MaxLevel) => limited.max_level += 1,
+                None => {}
+            }
+            let on = match &self.delivery {
+                Delivery::Levels(_) => !level.is_off(),
+                Delivery::Continuous { .. } => u > 0.0,
+            };
+            self.continuous_s[c] = if on { self.continuous_s[c] + dt_s } else { 0.0 };
+            if self.continuous_s[c] > limits.max_continuous_stimulation_s {
+                let seconds = self.continuous_s[c];
+                self.latch(
+                    StopReason::ContinuousStimulation {
+                        channel: c,
+                        seconds,
+                    },
+                    &mut events,
+                );
+                return self.off(events);
+            }
+            self.saturated_s[c] = if level.get() >= limits.max_level {
+                self.saturated_s[c] + dt_s
+            } else {
+                0.0
+            };
+            if self.saturated_s[c] > limits.max_saturated_s + 1e-9 {
+                let seconds = self.saturated_s[c];
+                self.latch(
+                    StopReason::Saturated {
+                        channel: c,
+                        seconds,
+                    },
+                    &mut events,
+                );
+                return self.off(events);
+            }
+            self.levels[c] = level;
+            stimulus.push(match &self.delivery {
+                Delivery::Levels(profile) => match profile.intensity(c, level) {
+                    Some(intensity) => Stimulus::Pulse { level, intensity },
+                    None => Stimulus::Off,
+                },
+                Delivery::Continuous { .. } => Stimulus::Continuous(u.clamp(0.0, 1.0)),
+            });
+        }
+        Decision {
+            stimulus,
+            events,
+            stopped: false,
+            limited,
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! The safety gate: the only way from a controller's output to a stimulator command.
+//!
+//! Each control step the gate turns the controller's 0..1 outputs into profile levels and
+//! enforces, per the patient's profile: the maximum level, the maximum rise per step (falls are
+//! always allowed), the elbow-angle range, a sensor that is fresh, calibrated, not faulty, not
+//! degraded and not frozen, the longest continuous stimulation per channel, and the emergency
+//! stop, which any thread may press. Any stop is latched: every later step is off until the
+//! clinician re-arms the gate.
+//!
+//! The gate's state follows what was delivered: after any time with stimulation off (a rest, a
+//! pause, a Stop, a new episode) the caller says so with [`SafetyGate::delivered_off`], and the
+//! next pulse ramps from 0 again with fresh continuous-stimulation and saturation timers. Each
+//! step's `dt_s` is the time since the previous delivered step (longer when a step was late), so
+//! the timers count wall time and the rise limit holds per step actually sent.
+//!
+//! Stops are events with their reason; limits applied as designed (the rise limit, the
+//! max_level cap) are counted ([`Decision::limited`], [`LimitCounts`]), not reported one by one.
+
+mod events;
+mod gate;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::profile::SafetyLimits;
+use crate::units::{Intensity, Level, Stimulus};
+
+pub use events::{SafetyEvent, StopReason};
+pub use gate::SafetyGate;
+
+/// How often limits applied as designed lowered a level: channel-steps, per episode.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+pub struct LimitCounts {
+    /// Lowered by `max_rise_per_step` (the ramp).
+    pub rise: u32,
+    /// Capped at `max_level`.
+    pub max_level: u32,
+}
+
+impl LimitCounts {
+    pub fn add(&mut self, other: LimitCounts) {
+        self.rise += other.rise;
+        self.max_level += other.max_level;
+    }
+
+    pub fn total(&self) -> u32 {
+        self.rise + self.max_level
+    }
+}
+
+impl std::fmt::Display for LimitCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rise limit {} steps, max level {} steps",
+            self.rise, self.max_level
+        )
+    }
+}
+
+/// What one step may send: a stimulus per channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    pub stimulus: Vec<Stimulus>,
+    /// The stop this step caused, if any (a latched gate reports nothing new).
+    pub events: Vec<SafetyEvent>,
+    /// True from the step the gate stops on: the caller must send Stop.
+    pub stopped: bool,
+    /// Limits applied as designed on this step.
+    pub limited: LimitCounts,
+}
+
+impl Decision {
+    /// The level sent per channel (off for continuous stimulation).
+    pub fn levels(&self) -> Vec<Level> {
+        self.stimulus.iter().map(|s| s.level()).collect()
+    }
+
+    /// The pulse sent per channel, if any.
+    pub fn intensities(&self) -> Vec<Option<Intensity>> {
+        self.stimulus.iter().map(|s| s.intensity()).collect()
+    }
+}
+
+/// The latest sensor reading as the gate needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorReading {
+    pub angle_deg: f64,
+    /// Age of the newest sample, ms.
+    pub age_ms: u64,
+    /// How long the angle has been bit-identical, ms.
+    pub unchanged_ms: u64,
+    /// How long every sample has been flagged degraded, ms (0 when the newest is not).
+    pub degraded_ms: u64,
+    /// The sensor reports CALIBRATED.
+    pub calibrated: bool,
+    /// The sensor flags a fault of its own.
+    pub fault: bool,
+}
+
+impl SensorReading {
+    /// A calibrated, healthy sample `age_ms` old whose angle just changed (the simulated
+    /// patient's, and tests').
+    pub fn healthy(angle_deg: f64, age_ms: u64) -> Self {
+        Self {
+            angle_deg,
+            age_ms,
+            unchanged_ms: 0,
+            degraded_ms: 0,
+            calibrated: true,
+            fault: false,
+        }
+    }
+}
+
+/// Presses the emergency stop from any thread (GUI, signal handler, panic hook).
+#[derive(Debug, Clone)]
+pub struct EmergencyStop(Arc<AtomicBool>);
+
+impl EmergencyStop {
+    /// A stop of its own, not pressed (a gate makes one; the watchdog tests too).
+    pub fn new() -> Self {
+        Self(Arc::new(AtomicBool::new(false)))
+    }
+
+    pub fn press(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    pub fn is_pressed(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+
+    fn release(&self) {
+        self.0.store(false, Ordering::SeqCst);
+    }
+}
+
+impl Default for EmergencyStop {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Which limit lowered a level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Limit {
+    Rise,
+    MaxLevel,
+}
+
+/// The level the gate lets through for output `u` after `previous` on the same channel: rounded
+/// to the table, capped at `max_level`, its rise limited to `max_rise_per_step`; with the limit
+/// that lowered it, if one did. Training simulates delivery with this too (what a session sends).
+pub fn deliverable_level(u: f64, previous: Level, limits: &SafetyLimits) -> (Level, Option<Limit>) {
+    let requested = Level::nearest(u);
+    let capped = requested.min(Level::new(limits.max_level).unwrap_or(Level::MAX));
+    let ceiling = previous.raised(limits.max_rise_per_step);
+    if capped > ceiling {
+        (ceiling, Some(Limit::Rise))
+    } else if capped < requested {
+        (capped, Some(Limit::MaxLevel))
+    } else {
+        (capped, None)
+    }
+}
+
+#[cfg(test)]
+mod tests;
