@@ -330,3 +330,132 @@ fn bad_profile_file_names_the_field() {
         "bad.toml: limits.sensor_timeout_ms: must be within 50..500 ms, got 1000",
     );
 }
+
+/// Rows of a step CSV as maps from column to cell, without the columns only a session has
+/// (session time, latency, jitter, the fatigue probe's estimate).
+fn step_rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).expect("step CSV written");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    lines
+        .map(|line| {
+            header
+                .iter()
+                .zip(line.split(','))
+                .filter(|(h, _)| {
+                    !matches!(**h, "time_s" | "latency_us" | "jitter_us")
+                        && !h.starts_with("estimated_fatigue")
+                })
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+/// One loop, one truth: a simulated session and `stimloop eval --profile` on the same patient,
+/// trajectory and controller run the same steps, bit for bit (the CSV cells are shortest
+/// round-trip decimals), and the session's summary, `stimloop review` and `stimloop eval` give
+/// the same metrics.
+#[test]
+fn a_session_its_review_and_eval_tell_one_truth() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let patient = dir.path().join("patient.toml");
+    std::fs::write(
+        &patient,
+        stimloop::model::patient::PatientParams::typical().to_toml(),
+    )
+    .expect("write");
+    let trajectory = dir.path().join("t.csv");
+    std::fs::write(
+        &trajectory,
+        "t,target_deg\n0,20\n8,20\n8,60\n16,60\n16,40\n24,40\n",
+    )
+    .expect("write");
+    for (controller, policy) in [
+        ("pid", None),
+        ("rl", Some("assets/pretrained/vertical-arm-demo")),
+    ] {
+        let record = dir.path().join(format!("{controller}.mcap"));
+        let mut session = vec![
+            "session",
+            "--profile",
+            "profiles/demo.toml",
+            "--simulate",
+            "--patient",
+            s(&patient),
+            "--trajectory",
+            s(&trajectory),
+            "--controller",
+            controller,
+            "--episodes",
+            "1",
+            "--episode-s",
+            "24",
+            "--no-fine-tune",
+            "--record",
+            s(&record),
+            "--json",
+        ];
+        if let Some(policy) = policy {
+            session.extend(["--policy", policy]);
+        }
+        let summary: serde_json::Value = serde_json::from_str(&ok(&session)).expect("session JSON");
+        let reviewed: serde_json::Value =
+            serde_json::from_str(&ok(&["review", s(&record), "--json"])).expect("review JSON");
+        let review_csv = dir.path().join(format!("{controller}-review.csv"));
+        ok(&["review", s(&record), "--csv", s(&review_csv)]);
+
+        let eval_json = dir.path().join(format!("{controller}-eval.json"));
+        let eval_csv = dir.path().join(format!("{controller}-eval.csv"));
+        let mut eval = vec![
+            "eval",
+            "--plant",
+            "vertical-arm",
+            "--profile",
+            "profiles/demo.toml",
+            "--patient",
+            s(&patient),
+            "--trajectory",
+            s(&trajectory),
+            "--controller",
+            controller,
+            "--json",
+            s(&eval_json),
+            "--out",
+            s(&eval_csv),
+        ];
+        if let Some(policy) = policy {
+            eval.extend(["--policy", policy]);
+        }
+        ok(&eval);
+
+        let session_steps = step_rows(&review_csv);
+        assert_eq!(session_steps.len(), 240, "{controller}");
+        assert_eq!(
+            session_steps,
+            step_rows(&eval_csv),
+            "{controller}: the same steps"
+        );
+        let evaluated = read_json(&eval_json);
+        let from_session = &summary["episodes"][0];
+        let from_review = &reviewed["episodes"][0]["metrics"];
+        for metric in ["rmse_deg", "overshoot_count", "mean_stimulation", "steps"] {
+            assert_eq!(
+                from_session[metric], from_review[metric],
+                "{controller} {metric}"
+            );
+            assert_eq!(
+                from_session[metric], evaluated[metric],
+                "{controller} {metric}"
+            );
+        }
+        assert_eq!(from_session, &evaluated_metrics(&evaluated), "{controller}");
+    }
+}
+
+/// The metrics of an eval JSON (its settings left out).
+fn evaluated_metrics(eval: &serde_json::Value) -> serde_json::Value {
+    let mut metrics = eval.clone();
+    metrics.as_object_mut().expect("object").remove("settings");
+    metrics
+}
