@@ -181,7 +181,7 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     assert!(after.is_empty(), "pulses after the stop at steps {after:?}");
     h.get_by_label_contains("stimulation stopped: emergency stop");
     h.get_by_label("○ stimulation off");
-    h.get_by_label("ended by the safety gate: emergency stop");
+    h.get_by_label("ended: stopped by the safety gate: emergency stop");
     assert!(
         h.query_by_label(EMERGENCY_STOP).is_none(),
         "no session left to stop"
@@ -424,7 +424,10 @@ fn an_unconfirmed_final_stop_shows_the_red_banner_not_stimulation_off() {
     });
     let view = &h.state().run.live.as_ref().unwrap().view;
     assert!(
-        matches!(view.ended(), Some(EndReason::Fault(why)) if why.contains("no ack")),
+        matches!(
+            view.ended(),
+            Some(EndReason::Rig(stimloop::closed_loop::RigFault::Link(why))) if why.contains("no ack")
+        ),
         "{:?}",
         view.ended()
     );

@@ -170,6 +170,7 @@ fn assert_fault_ends_session(faults: &[&str], episode_s: f64, task: TaskName, ex
     let run = session(faults, episode_s, task);
     let why = match &run.reason {
         EndReason::Fault(why) | EndReason::Safety(why) => why.clone(),
+        EndReason::Rig(fault) => fault.to_string(),
         other => panic!("{faults:?}: ended {other:?}"),
     };
     assert!(why.contains(expect), "{faults:?}: {why}");
@@ -391,7 +392,15 @@ fn a_port_that_cannot_be_opened_ends_the_session_before_anything_is_sent() {
     // The ports are opened on the session thread: spawning returns at once.
     let session = SessionHandle::spawn(config, rig, || {}).unwrap();
     let events: Vec<SessionEvent> = session.events().iter().collect();
-    assert!(session.join().is_err());
+    // Reported once: the outcome is the Ended event's fault.
+    let outcome = session.join().expect("the session ran to its end");
+    assert_eq!(
+        events.last().and_then(|e| match e {
+            SessionEvent::Ended { reason, .. } => Some(reason),
+            _ => None,
+        }),
+        Some(&outcome.reason)
+    );
     let [SessionEvent::Ended { reason, .. }] = events.as_slice() else {
         panic!("{events:?}")
     };
@@ -540,7 +549,7 @@ fn a_step_that_stalls_500_ms_gets_stop_from_the_watchdog() {
         run.reason
     );
     assert!(
-        matches!(&run.reason, EndReason::Fault(why) if why.contains("watchdog")),
+        matches!(&run.reason, EndReason::Rig(RigFault::Refused(why)) if why.contains("watchdog")),
         "{:?}",
         run.reason
     );

@@ -45,7 +45,7 @@ fn session_info(episodes: usize, episode_s: f64, rest_s: f64) -> SessionInfo {
         profile: demo_profile(),
         plant: PLANT,
         channels: PLANT.channels().to_vec(),
-        controller: "pid".into(),
+        controller: stimloop::units::ControllerKind::Pid,
         policy: None,
         simulated: true,
         task: "periodic".into(),
@@ -332,7 +332,7 @@ fn every_event_kind_round_trips() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("all.mcap");
     let mut info = session_info(1, 1.0, 0.0);
-    info.controller = "rl".into();
+    info.controller = stimloop::units::ControllerKind::Rl;
     info.policy = Some("assets/pretrained/vertical-arm".into());
     let profile = info.profile.clone();
     let step = |t: f64, action: f64| StepSample {

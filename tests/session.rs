@@ -148,7 +148,7 @@ impl Rig for Watched {
             (s.fail_apply_at, s.panic_apply_at)
         };
         if fail == Some(self.applied) {
-            return Err(RigFault::Refused("no acknowledgement within 50 ms".into()));
+            return Err(RigFault::Link("no acknowledgement within 50 ms".into()));
         }
         if panic == Some(self.applied) {
             panic!("injected panic in the rig");
@@ -271,12 +271,15 @@ fn a_stimulator_fault_stops_and_is_reported() {
     });
     let (events, outcome) = run(config(1, 20.0, 0.0), RigChoice::Other(rig));
     let reason = outcome.unwrap();
-    assert!(matches!(&reason, EndReason::Fault(why) if why.contains("no acknowledgement")));
+    assert!(
+        matches!(&reason, EndReason::Rig(RigFault::Link(why)) if why.contains("no acknowledgement")),
+        "{reason:?}"
+    );
     assert_eq!(steps(&events).len(), 30);
     assert!(events.iter().any(|e| matches!(
         e,
         SessionEvent::Safety {
-            event: SafetyEvent::Stopped(StopReason::Stimulator(_)),
+            event: SafetyEvent::Stopped(StopReason::StimulatorLink(_)),
             ..
         }
     )));

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use stimloop::safety::{LimitCounts, SafetyEvent};
-use stimloop::session::events::{EndReason, FinalStop, UNCONFIRMED_STOP_ADVICE};
+use stimloop::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
 use stimloop::session::review::{self, EpisodeReview, Recording};
 
 #[derive(clap::Args, Debug)]
@@ -160,7 +160,7 @@ impl<'a> Summary<'a> {
             patient_name: &info.profile.name,
             plant: info.plant.name(),
             channels: info.channels.iter().map(|g| g.name()).collect(),
-            controller: &info.controller,
+            controller: info.controller.name(),
             policy: info.policy.as_ref().map(|p| p.display().to_string()),
             simulated: info.simulated,
             task: &info.task,
@@ -169,10 +169,7 @@ impl<'a> Summary<'a> {
             duration_s: r.duration_s(),
             end: match r.end() {
                 None => "not recorded".into(),
-                Some((_, EndReason::Completed)) => "completed".into(),
-                Some((_, EndReason::StoppedByUser)) => "stopped by user".into(),
-                Some((_, EndReason::Safety(why))) => format!("safety: {why}"),
-                Some((_, EndReason::Fault(why))) => format!("fault: {why}"),
+                Some((_, reason)) => reason.to_string(),
             },
             final_stop: match r.final_stop() {
                 None => "not recorded".into(),

@@ -164,8 +164,7 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     }
     match outcome.reason {
         EndReason::Completed | EndReason::StoppedByUser => Ok(()),
-        EndReason::Safety(why) => bail!("stimulation stopped: {why}"),
-        EndReason::Fault(why) => bail!("session failed: {why}"),
+        reason => bail!("session {reason}"),
     }
 }
 

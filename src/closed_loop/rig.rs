@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use super::clock::Clock;
-use crate::safety::{EmergencyStop, SensorReading};
+use crate::safety::{EmergencyStop, SensorReading, StopReason};
 use crate::units::{MuscleGroup, Stimulus};
 
 /// The newest elbow reading a rig has, with what the safety gate needs to trust it.
@@ -58,7 +58,15 @@ impl ElbowSample {
 }
 
 /// Why a rig could not do what it was asked, keeping the driver's distinction.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(
+    Debug,
+    Clone,
+    PartialEq,
+    thiserror::Error,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub enum RigFault {
     /// The link to the stimulator failed: no answer, a write that failed or blocked, the port
     /// gone.
@@ -73,6 +81,18 @@ pub enum RigFault {
     Sensor(String),
     #[error("pulses for {got} channels, the rig has {expected}")]
     ChannelCount { expected: usize, got: usize },
+}
+
+impl RigFault {
+    /// The safety stop this fault causes, of the same kind.
+    pub fn stop_reason(&self) -> StopReason {
+        match self {
+            RigFault::Link(why) => StopReason::StimulatorLink(why.clone()),
+            RigFault::Refused(why) => StopReason::StimulatorRefused(why.clone()),
+            RigFault::Sensor(why) => StopReason::SensorLost(why.clone()),
+            RigFault::ChannelCount { .. } => StopReason::StimulatorRefused(self.to_string()),
+        }
+    }
 }
 
 pub trait Rig: Send {

@@ -34,8 +34,15 @@ pub enum StopReason {
         channel: usize,
         seconds: f64,
     },
-    /// The stimulator or its link failed (NAK, timeout, write error): the reason as reported.
+    /// The stimulator or its link failed, kind unknown (recordings before the kinds below).
     Stimulator(String),
+    /// The link to the stimulator failed (no answer, a write failed or blocked, the port gone).
+    StimulatorLink(String),
+    /// The stimulator refused (NAK, an ack for another command) or the rig would not send a
+    /// pulse outside the profile.
+    StimulatorRefused(String),
+    /// The elbow sensor's stream ended or failed.
+    SensorLost(String),
     /// The controller produced something unusable (wrong channel count, not a number).
     BadOutput(String),
     /// The process was asked to end by a signal (SIGHUP, SIGTERM, ...).
@@ -86,6 +93,9 @@ impl std::fmt::Display for StopReason {
                 channel + 1
             ),
             StopReason::Stimulator(why) => write!(f, "stimulator: {why}"),
+            StopReason::StimulatorLink(why) => write!(f, "stimulator link lost: {why}"),
+            StopReason::StimulatorRefused(why) => write!(f, "stimulator refused: {why}"),
+            StopReason::SensorLost(why) => write!(f, "elbow sensor lost: {why}"),
             StopReason::BadOutput(why) => write!(f, "controller output: {why}"),
             StopReason::Signal(name) => write!(f, "the program received {name}"),
             StopReason::SessionEnded => write!(f, "session ended"),

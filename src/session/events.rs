@@ -3,11 +3,12 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::closed_loop::RigFault;
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::episode::{CsvStep, StepRecord};
 use crate::task::metrics::Metrics;
-use crate::units::{Intensity, Level, MuscleGroup, Plant, Stimulus};
+use crate::units::{ControllerKind, Intensity, Level, MuscleGroup, Plant, Stimulus};
 
 /// How a session was started: written once, at its start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -15,8 +16,8 @@ pub struct SessionInfo {
     pub profile: Profile,
     pub plant: Plant,
     pub channels: Vec<MuscleGroup>,
-    /// "pid" or "rl".
-    pub controller: String,
+    /// Which controller ran (written "pid" or "rl").
+    pub controller: ControllerKind,
     /// Folder of the policy used, for "rl".
     pub policy: Option<std::path::PathBuf>,
     /// True against the built-in simulated patient, false on a stimulator (real or emulated).
@@ -148,7 +149,10 @@ pub enum EndReason {
     StoppedByUser,
     /// The safety gate stopped stimulation; the reason as text.
     Safety(String),
-    /// The rig failed (link lost, device error).
+    /// The rig failed: its link, a refusal, or the sensor (the driver's distinction).
+    Rig(RigFault),
+    /// Something else failed (opening the rig, the recording, the controller), or the rig in a
+    /// recording from before the kinds were kept.
     Fault(String),
 }
 
@@ -158,6 +162,7 @@ impl std::fmt::Display for EndReason {
             EndReason::Completed => write!(f, "completed"),
             EndReason::StoppedByUser => write!(f, "stopped by the clinician"),
             EndReason::Safety(why) => write!(f, "stopped by the safety gate: {why}"),
+            EndReason::Rig(fault) => write!(f, "fault: {fault}"),
             EndReason::Fault(why) => write!(f, "fault: {why}"),
         }
     }

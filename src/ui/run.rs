@@ -332,8 +332,9 @@ fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
         Phase::Paused => "paused (stimulation off)".to_owned(),
         Phase::Ended(EndReason::Completed) => "ended: every episode ran".to_owned(),
         Phase::Ended(EndReason::StoppedByUser) => "ended: stopped by the clinician".to_owned(),
-        Phase::Ended(EndReason::Safety(why)) => format!("ended by the safety gate: {why}"),
-        Phase::Ended(EndReason::Fault(why)) => format!("ended by a fault: {why}"),
+        Phase::Ended(reason @ (EndReason::Safety(_) | EndReason::Rig(_) | EndReason::Fault(_))) => {
+            format!("ended: {reason}")
+        }
     };
     ui.label(RichText::new(text).strong());
     if let Some(why) = view.stop_unconfirmed() {

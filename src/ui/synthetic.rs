@@ -13,7 +13,7 @@ use crate::session::events::{
     EndReason, FinalStop, SessionEvent, SessionInfo, StepExtras, StepSample, Timing,
 };
 use crate::task::metrics::Metrics;
-use crate::units::CONTROL_PERIOD_S;
+use crate::units::{CONTROL_PERIOD_S, ControllerKind};
 
 /// Rest between episodes, s (the session time of the events leaves it out: the steps follow one
 /// another every 100 ms).
@@ -52,7 +52,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         profile: profile.clone(),
         plant,
         channels: channels.clone(),
-        controller: "pid".into(),
+        controller: ControllerKind::Pid,
         policy: None,
         simulated: true,
         task: "synthetic".into(),

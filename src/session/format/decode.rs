@@ -8,6 +8,7 @@ use super::messages::{
     ControllerMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg, SafetyMsg, SessionMsg,
     StimulationMsg, TargetMsg,
 };
+use crate::closed_loop::RigFault;
 use crate::session::events::{EndReason, FinalStop, LearnerUpdate, SessionEvent, StepSample};
 use crate::units::Intensity;
 
@@ -49,6 +50,15 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
                     EndKind::StoppedByUser => EndReason::StoppedByUser,
                     EndKind::Safety => EndReason::Safety(detail.unwrap_or_default()),
                     EndKind::Fault => EndReason::Fault(detail.unwrap_or_default()),
+                    EndKind::LinkFault => {
+                        EndReason::Rig(RigFault::Link(detail.unwrap_or_default()))
+                    }
+                    EndKind::Refused => {
+                        EndReason::Rig(RigFault::Refused(detail.unwrap_or_default()))
+                    }
+                    EndKind::SensorFault => {
+                        EndReason::Rig(RigFault::Sensor(detail.unwrap_or_default()))
+                    }
                 },
             },
         },

@@ -6,6 +6,7 @@ use super::messages::{
     ControllerMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg, SafetyKind, SafetyMsg,
     SessionMsg, StimulationMsg, TargetMsg,
 };
+use crate::closed_loop::RigFault;
 use crate::safety::SafetyEvent;
 use crate::session::events::{EndReason, FinalStop, SessionEvent, StepSample};
 
@@ -52,6 +53,12 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
                 EndReason::StoppedByUser => (EndKind::StoppedByUser, None),
                 EndReason::Safety(why) => (EndKind::Safety, Some(why.clone())),
                 EndReason::Fault(why) => (EndKind::Fault, Some(why.clone())),
+                EndReason::Rig(RigFault::Link(why)) => (EndKind::LinkFault, Some(why.clone())),
+                EndReason::Rig(RigFault::Refused(why)) => (EndKind::Refused, Some(why.clone())),
+                EndReason::Rig(RigFault::Sensor(why)) => (EndKind::SensorFault, Some(why.clone())),
+                EndReason::Rig(fault @ RigFault::ChannelCount { .. }) => {
+                    (EndKind::Refused, Some(fault.to_string()))
+                }
             };
             one(
                 Topic::Session,

@@ -117,7 +117,14 @@ pub enum EndKind {
     Completed,
     StoppedByUser,
     Safety,
+    /// A failure other than the rig's (or the rig's, in older recordings).
     Fault,
+    /// The stimulator's link failed.
+    LinkFault,
+    /// The stimulator or the rig refused.
+    Refused,
+    /// The elbow sensor failed.
+    SensorFault,
 }
 
 /// The elbow as the controller saw it at the start of the step.

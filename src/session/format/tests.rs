@@ -3,12 +3,14 @@ use std::collections::BTreeSet;
 use serde_json::Value;
 
 use super::*;
+use crate::closed_loop::RigFault;
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyEvent, StopReason};
 use crate::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
 };
 use crate::task::metrics::Metrics;
+use crate::units::ControllerKind;
 use crate::units::Intensity;
 
 #[test]
@@ -82,7 +84,7 @@ fn info(policy: Option<&str>) -> SessionInfo {
         plant: profile.plant,
         channels: profile.channels.iter().map(|c| c.group).collect(),
         profile,
-        controller: "rl".into(),
+        controller: ControllerKind::Rl,
         policy: policy.map(Into::into),
         simulated: true,
         task: "periodic".into(),
@@ -155,6 +157,9 @@ fn stop_reasons() -> Vec<StopReason> {
             seconds: 5.0,
         },
         StopReason::Stimulator("NAK".into()),
+        StopReason::StimulatorLink("no ack within 50 ms".into()),
+        StopReason::StimulatorRefused("NAK".into()),
+        StopReason::SensorLost("the port closed".into()),
         StopReason::BadOutput("2 outputs for 1 channel".into()),
         StopReason::Signal("SIGTERM".into()),
         StopReason::SessionEnded,
@@ -178,6 +183,9 @@ fn stop_reason_index(r: &StopReason) -> usize {
         StopReason::BadOutput(_) => 12,
         StopReason::Signal(_) => 13,
         StopReason::SessionEnded => 14,
+        StopReason::StimulatorLink(_) => 15,
+        StopReason::StimulatorRefused(_) => 16,
+        StopReason::SensorLost(_) => 17,
     }
 }
 
@@ -274,6 +282,9 @@ fn every_event() -> Vec<SessionEvent> {
         EndReason::StoppedByUser,
         EndReason::Safety("emergency stop".into()),
         EndReason::Fault("link lost".into()),
+        EndReason::Rig(RigFault::Link("no ack within 50 ms".into())),
+        EndReason::Rig(RigFault::Refused("NAK".into())),
+        EndReason::Rig(RigFault::Sensor("the port closed".into())),
     ] {
         for stop in [
             FinalStop::Confirmed,

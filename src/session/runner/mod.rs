@@ -30,7 +30,7 @@ use crate::task::builtin::TaskName;
 use crate::task::episode::{ElbowState, EpisodeLog};
 use crate::task::metrics::Metrics;
 use crate::task::trajectory::Trajectory;
-use crate::units::{MuscleGroup, Plant};
+use crate::units::{ControllerKind, MuscleGroup, Plant};
 
 use super::clock::{Pace, Ticker, Wake};
 use super::controller::{SessionController, fine_tune};
@@ -178,18 +178,15 @@ pub enum SessionCommand {
     Wake,
 }
 
+/// Why a session could not be started or joined. Everything that goes wrong once it runs (the
+/// rig, the recording, the controller) is its outcome's [`EndReason`], published once as its
+/// Ended event.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
     #[error("profile {0}")]
     Profile(String),
     #[error(transparent)]
     Input(#[from] crate::input::InputError),
-    #[error("controller: {0}")]
-    Controller(String),
-    #[error("recording: {0}")]
-    Recording(String),
-    #[error("rig: {0}")]
-    Rig(String),
     #[error("the session thread failed: {0}")]
     Thread(String),
 }
@@ -202,6 +199,19 @@ pub struct SessionOutcome {
     pub timing: Timing,
     /// The recording's summary, or why it failed; None when not recording.
     pub recorded: Option<Result<RecordSummary, String>>,
+}
+
+impl SessionOutcome {
+    /// A session that ended before it stimulated (a port that would not open, a recording that
+    /// could not start): the same fault its Ended event published.
+    fn not_started(why: String) -> Self {
+        Self {
+            reason: EndReason::Fault(why),
+            episodes: Vec::new(),
+            timing: Timing::default(),
+            recorded: None,
+        }
+    }
 }
 
 /// A session running on its own thread.
@@ -257,7 +267,7 @@ impl SessionHandle {
                                 timing: Timing::default(),
                                 stop: FinalStop::Confirmed,
                             });
-                            return Err(SessionError::Rig(why));
+                            return Ok(SessionOutcome::not_started(why));
                         }
                     };
                 let session = Session {

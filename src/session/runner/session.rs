@@ -35,7 +35,7 @@ impl Session {
             ControllerChoice::Pid => Ok(SessionController::pid(plant, channels.len())),
             ControllerChoice::Rl { policy } => {
                 SessionController::rl(policy, &self.config.profile, self.config.seed)
-                    .map_err(|e| SessionError::Controller(e.to_string()))
+                    .map_err(|e| format!("controller: {e}"))
             }
         };
         let info = self.info(plant, &channels);
@@ -49,7 +49,7 @@ impl Session {
                     timing: Timing::default(),
                     stop: FinalStop::Confirmed,
                 });
-                return Err(SessionError::Recording(why));
+                return Ok(SessionOutcome::not_started(why));
             }
         };
         self.out.send(SessionEvent::Started(Box::new(info)));
@@ -57,7 +57,7 @@ impl Session {
         let mut timing = TimingStats::default();
         let mut episodes = Vec::new();
         let reason = match controller.as_mut() {
-            Err(e) => EndReason::Fault(e.to_string()),
+            Err(why) => EndReason::Fault(why.clone()),
             Ok(controller) => self
                 .run_episodes(controller, &mut ticker, &mut timing, &mut episodes)
                 .unwrap_or_else(|Interrupt::End(reason)| reason),
@@ -91,7 +91,6 @@ impl Session {
                 .map_err(|_| "the recorder thread panicked".to_string())
                 .and_then(|r| r.map_err(|e| e.to_string()))
         });
-        controller?;
         Ok(SessionOutcome {
             reason,
             episodes,
@@ -123,8 +122,8 @@ impl Session {
             plant,
             channels: channels.to_vec(),
             controller: match c.controller {
-                ControllerChoice::Pid => "pid".into(),
-                ControllerChoice::Rl { .. } => "rl".into(),
+                ControllerChoice::Pid => ControllerKind::Pid,
+                ControllerChoice::Rl { .. } => ControllerKind::Rl,
             },
             policy: match &c.controller {
                 ControllerChoice::Pid => None,
@@ -244,9 +243,8 @@ impl Session {
             self.publish_stop(reason.clone());
             return Interrupt::End(EndReason::Safety(reason.to_string()));
         }
-        let why = fault.to_string();
-        self.publish_stop(StopReason::Stimulator(why.clone()));
-        Interrupt::End(EndReason::Fault(why))
+        self.publish_stop(fault.stop_reason());
+        Interrupt::End(EndReason::Rig(fault))
     }
 
     /// Why the emergency stop is pressed: a signal asking the process to end, or the clinician.
