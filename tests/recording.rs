@@ -27,8 +27,8 @@ use stimloop::task::builtin::TaskName;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
 use stimloop::units::CONTROL_PERIOD_S;
-use stimloop::units::LEVELS;
 use stimloop::units::Plant;
+use stimloop::units::{LEVELS, Level};
 
 const PLANT: Plant = Plant::VerticalArm;
 
@@ -174,7 +174,7 @@ fn simulate_session(
                 sample
                     .levels
                     .iter()
-                    .map(|l| f64::from(*l) / LEVELS as f64)
+                    .map(|l| f64::from(l.get()) / LEVELS as f64)
                     .collect::<Vec<f64>>(),
             );
             events.push(SessionEvent::Step(sample));
@@ -342,8 +342,8 @@ fn every_event_kind_round_trips() {
         velocity_deg_s: -1.0 / 3.0,
         target_deg: 70.0,
         action: vec![action],
-        levels: vec![4],
-        intensities: vec![profile.intensity(0, stimloop::units::Level::new(4).unwrap())],
+        levels: vec![Level::new(4).unwrap()],
+        intensities: vec![profile.intensity(0, Level::new(4).unwrap())],
         estimated_fatigue: Some(vec![0.125]),
         true_fatigue: Some(vec![0.1 + 0.2]),
         hidden: Some(vec![0.1, -2.5e-8, 3.0]),
@@ -365,7 +365,7 @@ fn every_event_kind_round_trips() {
             estimated_fatigue: Some(vec![]),
             true_fatigue: None,
             hidden: None,
-            levels: vec![0],
+            levels: vec![Level::OFF],
             intensities: vec![None],
             ..step(0.6, 0.0)
         }),
@@ -798,7 +798,10 @@ fn python_mcap_reads_the_recording() {
     let levels: Vec<Vec<u8>> = serde_json::from_value(out["levels"].clone()).expect("levels");
     assert_eq!(
         levels,
-        steps.iter().map(|s| s.levels.clone()).collect::<Vec<_>>()
+        steps
+            .iter()
+            .map(|s| s.levels.iter().map(|l| l.get()).collect())
+            .collect::<Vec<Vec<u8>>>()
     );
     assert_eq!(
         out["session_kinds"],

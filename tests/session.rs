@@ -19,7 +19,7 @@ use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionError, SessionHandle, TaskChoice,
 };
 use stimloop::task::builtin::TaskName;
-use stimloop::units::{Level, Stimulus};
+use stimloop::units::Stimulus;
 use stimloop::units::{MuscleGroup, Plant};
 
 fn config(episodes: usize, episode_s: f64, rest_s: f64) -> SessionConfig {
@@ -65,7 +65,7 @@ fn assert_ramps_from_zero(events: &[SessionEvent]) {
             | SessionEvent::Paused { .. }
             | SessionEvent::Resumed { .. } => previous = 0,
             SessionEvent::Step(s) => {
-                let level = s.levels[0];
+                let level = s.levels[0].get();
                 assert!(level <= limits.max_level);
                 assert!(
                     level <= previous + limits.max_rise_per_step,
@@ -218,7 +218,7 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
     let profile = Profile::demo();
     for s in &steps {
         let sent = s.intensities[0];
-        assert_eq!(sent, profile.intensity(0, Level::new(s.levels[0]).unwrap()));
+        assert_eq!(sent, profile.intensity(0, s.levels[0]));
         assert!(s.true_fatigue.is_some() && s.estimated_fatigue.is_none());
     }
     let max_angle = steps.iter().map(|s| s.angle_deg).fold(0.0, f64::max);
@@ -439,7 +439,7 @@ fn after_every_rest_the_ramp_starts_from_zero() {
     let ends: Vec<u8> = events
         .windows(2)
         .filter_map(|w| match w {
-            [SessionEvent::Step(s), SessionEvent::EpisodeEnded { .. }] => Some(s.levels[0]),
+            [SessionEvent::Step(s), SessionEvent::EpisodeEnded { .. }] => Some(s.levels[0].get()),
             _ => None,
         })
         .collect();
@@ -491,7 +491,7 @@ fn rests_restart_the_continuous_stimulation_timer() {
     // longer than the limit: a timer that survived the rest would have stopped the session.
     let (mut run, mut longest) = (0usize, 0usize);
     for s in steps(&events) {
-        run = if s.levels[0] > 0 { run + 1 } else { 0 };
+        run = if !s.levels[0].is_off() { run + 1 } else { 0 };
         longest = longest.max(run);
     }
     assert!(

@@ -13,7 +13,7 @@ use crate::closed_loop::step::{StepEnd, StepInput, step};
 use crate::closed_loop::{Clock, Controller};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, StopReason};
-use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Observation};
+use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Level, Observation};
 
 use super::clock::{Ticker, Wake};
 use super::runner::RigChoice;
@@ -121,7 +121,7 @@ fn stimulate(
     let first = await_fresh_sample(rig, clock, fresh, SENSOR_WAIT)?;
     rig.start()?;
     let mut outputs = vec![0.0; rig.channels().len()];
-    outputs[channel] = f64::from(level) / LEVELS as f64;
+    outputs[channel] = Level::new(level).map_or(0.0, Level::fraction);
     let mut hold = Hold(outputs);
     let mut burst = Burst {
         channel,

@@ -44,7 +44,7 @@ pub struct StepSample {
     /// Controller output per channel, 0..1 (before the safety gate).
     pub action: Vec<f64>,
     /// Level sent per channel (0 = off), after the safety gate.
-    pub levels: Vec<u8>,
+    pub levels: Vec<Level>,
     /// Intensity sent per channel (None = off).
     pub intensities: Vec<Option<Intensity>>,
     /// Estimated fatigue per channel, 0 (fresh) .. 1 (exhausted), where a probe exists.
@@ -82,7 +82,7 @@ impl StepSample {
             velocity_deg_s: record.velocity_deg_s,
             target_deg: record.target_deg,
             action: record.action.clone(),
-            levels: record.stimulus.iter().map(|s| s.level().get()).collect(),
+            levels: record.levels(),
             intensities: record.stimulus.iter().map(|s| s.intensity()).collect(),
             estimated_fatigue: extras.estimated_fatigue,
             true_fatigue: record.true_fatigue.clone(),
@@ -100,8 +100,8 @@ impl StepSample {
             .levels
             .iter()
             .zip(self.intensities.iter().chain(std::iter::repeat(&None)))
-            .map(|(&level, intensity)| match (Level::new(level), intensity) {
-                (Some(level), Some(intensity)) if !level.is_off() => Stimulus::Pulse {
+            .map(|(&level, intensity)| match intensity {
+                Some(intensity) if !level.is_off() => Stimulus::Pulse {
                     level,
                     intensity: *intensity,
                 },

@@ -248,7 +248,11 @@ impl SessionView {
                     _ => self.records.push((s.episode, vec![s.record(0)])),
                 }
                 self.samples.push(s.clone());
-                push_each(&mut self.levels, t, s.levels.iter().map(|&l| f64::from(l)));
+                push_each(
+                    &mut self.levels,
+                    t,
+                    s.levels.iter().map(|l| f64::from(l.get())),
+                );
                 if let Some(f) = &s.estimated_fatigue {
                     push_each(&mut self.estimated_fatigue, t, f.iter().copied());
                 }

@@ -10,7 +10,7 @@ use super::messages::{
 };
 use crate::closed_loop::RigFault;
 use crate::session::events::{EndReason, FinalStop, LearnerUpdate, SessionEvent, StepSample};
-use crate::units::Intensity;
+use crate::units::{Intensity, Level};
 
 /// Why a message could not be turned back into an event.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -198,6 +198,12 @@ impl StepAssembler {
                 _ => None,
             })
             .collect();
+        let levels = stimulation
+            .levels
+            .iter()
+            .map(|&l| Level::try_from(l))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|why| DecodeError::Step(format!("step #{}: {why}", self.sequence)))?;
         Ok(StepSample {
             time_s: elbow.time_s,
             episode: elbow.episode,
@@ -205,7 +211,7 @@ impl StepAssembler {
             velocity_deg_s: elbow.velocity_deg_s,
             target_deg: target.target_deg,
             action: controller.action,
-            levels: stimulation.levels,
+            levels,
             intensities,
             estimated_fatigue: self.estimated,
             true_fatigue: self.true_fatigue,

@@ -159,7 +159,7 @@ fn encode_step(s: &StepSample) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
         serde_json::to_vec(&StimulationMsg {
             time_s,
             episode,
-            levels: s.levels.clone(),
+            levels: s.levels.iter().map(|l| l.get()).collect(),
             current_ma: s
                 .intensities
                 .iter()

@@ -11,7 +11,7 @@ use crate::session::events::{
 };
 use crate::task::metrics::Metrics;
 use crate::units::ControllerKind;
-use crate::units::Intensity;
+use crate::units::{Intensity, Level};
 
 #[test]
 fn schemas_are_json_and_named_like_their_title() {
@@ -104,7 +104,7 @@ fn step(full: bool) -> StepSample {
         velocity_deg_s: -3.0,
         target_deg: 40.0,
         action: vec![0.25, f64::NAN],
-        levels: vec![3, 0],
+        levels: [3, 0].map(|l| Level::new(l).unwrap()).to_vec(),
         intensities: vec![
             Some(Intensity {
                 current_ma: 20,

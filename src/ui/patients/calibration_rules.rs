@@ -5,7 +5,7 @@ use crate::profile::{Profile, SafetyLimits};
 use crate::safety::deliverable_level;
 use crate::session::calibration::{self, Burst};
 use crate::units::CONTROL_PERIOD_S;
-use crate::units::{Intensity, LEVELS, Level};
+use crate::units::{Intensity, Level};
 
 /// One calibration burst as the page keeps it.
 #[derive(Debug, Clone)]
@@ -109,7 +109,7 @@ impl ChannelCalibration {
 /// channel by at most `max_rise_per_step` levels per step, the same rule it applies in the burst.
 pub(super) fn burst_reach(limits: &SafetyLimits, level: u8) -> u8 {
     let steps = (calibration::BURST_S / CONTROL_PERIOD_S).round() as usize;
-    let u = f64::from(level) / LEVELS as f64;
+    let u = Level::new(level).map_or(0.0, Level::fraction);
     (0..steps).fold(0, |sent, _| {
         deliverable_level(u, Level::new(sent).unwrap_or(Level::OFF), limits)
             .0
