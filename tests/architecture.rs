@@ -788,3 +788,32 @@ fn cycles_are_found_and_reported_with_their_edges() {
     edges.remove(&("c".into(), "a".into()));
     assert_eq!(cycle_report(&modules, &edges), "");
 }
+
+/// The foundations stay foundations: the vocabulary imports nothing of the crate, the simulator
+/// only the vocabulary and file input (no profile, no safety gate), and the profile only those.
+#[test]
+fn the_vocabulary_the_model_and_the_profile_sit_at_the_bottom() {
+    let src = src_dir();
+    let modules: BTreeSet<String> = lib_modules(&read(&src.join("lib.rs")))
+        .into_iter()
+        .collect();
+    let edges = module_edges(&src, &modules);
+    for (module, allowed) in [
+        ("units", &[][..]),
+        ("input", &[][..]),
+        ("model", &["units", "input"][..]),
+        ("profile", &["units", "input"][..]),
+        ("safety", &["units", "profile"][..]),
+    ] {
+        let outside: Vec<String> = edges
+            .iter()
+            .filter(|((from, to), _)| from == module && !allowed.contains(&to.as_str()))
+            .map(|((_, to), sites)| format!("{module} -> {to} at {}", sites[0]))
+            .collect();
+        assert!(
+            outside.is_empty(),
+            "{module} may import only {allowed:?}:\n{}",
+            outside.join("\n")
+        );
+    }
+}
