@@ -106,6 +106,38 @@ impl std::fmt::Display for ControllerKind {
     }
 }
 
+/// Gains of the PID, for angles in rad and time in s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PidGains {
+    /// Proportional gain, stimulation per rad.
+    pub kp: f64,
+    /// Integral gain, stimulation per rad s.
+    pub ki: f64,
+    /// Derivative gain, stimulation per rad/s.
+    pub kd: f64,
+}
+
+impl PidGains {
+    /// Gains tuned on the simulator with `stimloop tune-pid` on continuous stimulation: the best
+    /// mean RMSE over random-target episodes on sampled patients. A profile may hold its own,
+    /// tuned through its table (`stimloop tune-pid --profile`).
+    pub fn tuned(plant: Plant) -> Self {
+        match plant {
+            Plant::VerticalArm => Self {
+                kp: 0.8,
+                ki: 2.4,
+                kd: 0.1,
+            },
+            Plant::HorizontalArm => Self {
+                kp: 0.6,
+                ki: 1.2,
+                kd: 0.1,
+            },
+        }
+    }
+}
+
 /// What a controller sees: the elbow's angle and velocity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Observation {

@@ -3,11 +3,12 @@
 use rand::SeedableRng;
 use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::episode::simulated_episode;
-use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::pid::Pid;
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::EpisodeLog;
 use stimloop::units::Observation;
+use stimloop::units::PidGains;
 use stimloop::units::Plant;
 
 /// Stimulates nothing: the floor any controller must beat.

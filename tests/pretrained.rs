@@ -2,13 +2,14 @@
 
 use rand::SeedableRng;
 use stimloop::closed_loop::episode::simulated_episode;
-use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_probe::FatigueProbe;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::metrics::Metrics;
+use stimloop::units::PidGains;
 use stimloop::units::Plant;
 
 /// The policy and the PID on the same unseen simulated patient and `task`, stimulated through

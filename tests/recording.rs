@@ -13,7 +13,7 @@ use rand::SeedableRng;
 use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::step::{StepInput, step};
 use stimloop::closed_loop::{Clock, Rig, SimulatedRig};
-use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::pid::Pid;
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::profile::Profile;
 use stimloop::safety::{LimitCounts, SafetyEvent, SafetyGate, StopReason};
@@ -27,6 +27,7 @@ use stimloop::task::builtin::TaskName;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
 use stimloop::units::CONTROL_PERIOD_S;
+use stimloop::units::PidGains;
 use stimloop::units::Plant;
 use stimloop::units::{LEVELS, Level};
 

@@ -5,13 +5,15 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use stimloop::closed_loop::episode::{describe, simulated_episode};
-use stimloop::control::pid::{Pid, PidGains};
+use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::{Agent, Manifest};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::EpisodeLog;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
+use stimloop::units::PidGains;
 use stimloop::units::Plant;
 
 use super::patient_choice::PatientChoice;
@@ -114,12 +116,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let gains = PidGains::tuned(args.plant);
     let profile = args
         .profile
         .as_ref()
         .map(|p| stimloop::profile::Profile::load(p))
         .transpose()?;
+    // Through a profile, the PID a session of it runs: its own gains where it has them.
+    let gains = profile
+        .as_ref()
+        .map_or(PidGains::tuned(args.plant), pid_gains);
     let what = task.map_or_else(
         || {
             args.trajectory

@@ -27,4 +27,9 @@ pub trait Controller {
 
     /// Output (0..1 per channel) for the coming control period.
     fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64>;
+
+    /// What the gate sent for the step just decided, per channel (0..1: the level / 20, or the
+    /// continuous value): a controller whose output the gate cut (the profile's cap, the rise
+    /// limit) can stop integrating. Called by the step after every decision it applies.
+    fn delivered(&mut self, _stimulation: &[f64]) {}
 }

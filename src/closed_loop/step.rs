@@ -71,6 +71,8 @@ pub fn step(
             events: decision.events,
         });
     }
+    let sent: Vec<f64> = decision.stimulus.iter().map(|s| s.fraction()).collect();
+    controller.delivered(&sent);
     rig.apply(&decision.stimulus, CONTROL_PERIOD_S)
         .map_err(StepEnd::Fault)?;
     let sensor_age_us = sample.map_or(u64::MAX, |s| {

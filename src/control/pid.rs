@@ -3,51 +3,28 @@
 //! u = kp e + ki ∫e dt - kd dθ/dt, with e = target - angle. The derivative acts on the measured
 //! velocity, not on the error, so a target step gives no derivative kick. Anti-windup by
 //! conditional integration: the integral does not grow while the output is saturated in the
-//! direction the error pushes. One channel: u clamped to 0..1. Two channels (biceps, triceps):
-//! u clamped to -1..1, positive drives the biceps channel, negative the triceps channel.
-
-use serde::{Deserialize, Serialize};
+//! direction the error pushes, either at the PID's own clamp or at the gate: when the gate sent
+//! less than asked (the profile's cap, the rise limit) by more than the table's rounding, the
+//! PID is told ([`Controller::delivered`]) and stops integrating upward, and likewise downward.
+//! One channel: u clamped to 0..1. Two channels (biceps, triceps): u clamped to -1..1, positive
+//! drives the biceps channel, negative the triceps channel.
 
 use crate::closed_loop::Controller;
-use crate::units::Plant;
-use crate::units::{CONTROL_PERIOD_S, Observation};
+use crate::units::{CONTROL_PERIOD_S, LEVELS, Observation, PidGains};
 
-/// Gains of the PID, for angles in rad and time in s.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PidGains {
-    /// Proportional gain, stimulation per rad.
-    pub kp: f64,
-    /// Integral gain, stimulation per rad s.
-    pub ki: f64,
-    /// Derivative gain, stimulation per rad/s.
-    pub kd: f64,
-}
-
-impl PidGains {
-    /// Gains tuned on the simulator with `stimloop tune-pid` (docs/PID.md has the search and the
-    /// scores): the best mean RMSE over random-target episodes on sampled patients.
-    pub fn tuned(plant: Plant) -> Self {
-        match plant {
-            Plant::VerticalArm => Self {
-                kp: 0.8,
-                ki: 2.4,
-                kd: 0.1,
-            },
-            Plant::HorizontalArm => Self {
-                kp: 0.6,
-                ki: 1.2,
-                kd: 0.1,
-            },
-        }
-    }
-}
+/// How far what was sent may differ from what was asked before the PID counts it as held back:
+/// half a level (the table's rounding), and a little more for floating point.
+const ROUNDING: f64 = 0.5 / LEVELS as f64 + 1e-9;
 
 #[derive(Debug, Clone)]
 pub struct Pid {
     gains: PidGains,
     antagonist: bool,
     integral: f64,
+    /// The last output asked for (signed: biceps positive).
+    asked: f64,
+    /// Whether the gate held the last output back: +1 below what was asked, -1 above, 0 not.
+    held_back: i8,
 }
 
 impl Pid {
@@ -61,6 +38,8 @@ impl Pid {
             gains,
             antagonist: channels == 2,
             integral: 0.0,
+            asked: 0.0,
+            held_back: 0,
         }
     }
 
@@ -76,6 +55,23 @@ impl Controller for Pid {
 
     fn reset(&mut self) {
         self.integral = 0.0;
+        self.asked = 0.0;
+        self.held_back = 0;
+    }
+
+    fn delivered(&mut self, stimulation: &[f64]) {
+        let sent = match stimulation {
+            [biceps, triceps] if self.antagonist => biceps - triceps,
+            [u, ..] => *u,
+            [] => return,
+        };
+        self.held_back = if sent < self.asked - ROUNDING {
+            1
+        } else if sent > self.asked + ROUNDING {
+            -1
+        } else {
+            0
+        };
     }
 
     fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
@@ -88,11 +84,13 @@ impl Controller for Pid {
         let error = target_rad - observation.angle_rad;
         let without_integral = g.kp * error - g.kd * observation.velocity_rad_s;
         let trial = without_integral + g.ki * (self.integral + error * CONTROL_PERIOD_S);
-        let winding_up = (trial > hi && error > 0.0) || (trial < lo && error < 0.0);
+        let winding_up = ((trial > hi || self.held_back > 0) && error > 0.0)
+            || ((trial < lo || self.held_back < 0) && error < 0.0);
         if !winding_up {
             self.integral += error * CONTROL_PERIOD_S;
         }
         let u = (without_integral + g.ki * self.integral).clamp(lo, hi);
+        self.asked = u;
         if self.antagonist {
             vec![u.max(0.0), (-u).max(0.0)]
         } else {
@@ -145,6 +143,34 @@ mod tests {
         // Once the angle passes the target the output drops at once instead of unwinding for ages.
         let u = pid.act(&obs(1.2, 0.0), 1.0)[0];
         assert!(u < 0.5, "{u}");
+    }
+
+    #[test]
+    fn integral_does_not_wind_up_while_the_gate_holds_the_output_back() {
+        let gains = PidGains {
+            kp: 0.5,
+            ki: 1.0,
+            kd: 0.0,
+        };
+        let (mut told, mut blind) = (Pid::new(gains, 1), Pid::new(gains, 1));
+        for _ in 0..300 {
+            // The profile caps at 0.5 while the PID asks for more: 30 s below the target.
+            let asked = told.act(&obs(0.0, 0.0), 0.6)[0];
+            told.delivered(&[asked.min(0.5)]);
+            blind.act(&obs(0.0, 0.0), 0.6);
+        }
+        // Past the target the told PID lets go at once; the blind one, wound up against its own
+        // clamp, still asks for more than the cap and keeps pushing the arm past the target.
+        let (t, b) = (
+            told.act(&obs(0.7, 0.0), 0.6)[0],
+            blind.act(&obs(0.7, 0.0), 0.6)[0],
+        );
+        assert!(t < 0.25 && b > 0.5, "told {t}, blind {b}");
+        // The table's rounding alone does not count as held back.
+        let mut rounded = Pid::new(gains, 1);
+        let asked = rounded.act(&obs(0.0, 0.0), 0.1)[0];
+        rounded.delivered(&[asked - 0.02]);
+        assert_eq!(rounded.held_back, 0);
     }
 
     #[test]

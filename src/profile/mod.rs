@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::input::{InputError, read_text};
 use crate::units::{
-    ControllerKind, Intensity, LEVELS, Level, MuscleGroup, Plant, device_current_ok,
+    ControllerKind, Intensity, LEVELS, Level, MuscleGroup, PidGains, Plant, device_current_ok,
     device_pulse_width_ok,
 };
 
@@ -46,6 +46,9 @@ pub const MAX_CONTINUOUS_STIMULATION_S: RangeInclusive<f64> = 1.0..=600.0;
 /// `limits.sensor_timeout_ms`, ms: 50 ms is five samples of the elbow sensor (100 Hz); beyond
 /// 500 ms the gate would go on stimulating for more than five control steps on a stale angle.
 pub const SENSOR_TIMEOUT_MS: RangeInclusive<u32> = 50..=500;
+/// `controller.pid` gains (per rad, per rad s, per rad/s): a full-scale output for a 1 deg error
+/// is a gain of about 57; beyond 20 the table's levels are all a PID could reach in one step.
+pub const PID_GAIN: RangeInclusive<f64> = 0.0..=20.0;
 /// `limits.max_saturated_s`, s.
 pub const MAX_SATURATED_S: RangeInclusive<f64> = 0.5..=60.0;
 
@@ -241,10 +244,22 @@ pub struct ControllerSettings {
     /// Fine-tune the learning controller during rests. Off by default: in simulation it does not
     /// yet beat the frozen policy (docs/RL.md).
     pub fine_tune: bool,
+    /// PID gains tuned through this profile's table, cap and rise limit (`stimloop tune-pid
+    /// --profile`); without them the PID uses the gains tuned on continuous stimulation.
+    pub pid: Option<PidGains>,
 }
 
 impl ControllerSettings {
     fn problem(&self) -> Option<String> {
+        if let Some(g) = self.pid {
+            for (name, value) in [("kp", g.kp), ("ki", g.ki), ("kd", g.kd)] {
+                if let Some(problem) =
+                    outside(&format!("controller.pid.{name}"), &PID_GAIN, "", value)
+                {
+                    return Some(problem);
+                }
+            }
+        }
         if self.kind == ControllerKind::Rl && self.policy.is_none() {
             return Some("controller.policy: the rl controller needs a policy folder".into());
         }
@@ -276,6 +291,7 @@ impl Default for ControllerSettings {
             episode_s: 180.0,
             rest_s: 60.0,
             fine_tune: false,
+            pid: None,
         }
     }
 }

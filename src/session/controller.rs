@@ -4,14 +4,14 @@
 use std::path::Path;
 
 use crate::closed_loop::Controller;
-use crate::control::pid::{Pid, PidGains};
+use crate::control::pid::Pid;
 use crate::control::rl::agent::{Agent, AgentController, PolicyError};
 use crate::control::rl::fatigue_probe::FatigueProbe;
 use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
 use crate::units::Observation;
-use crate::units::Plant;
+use crate::units::PidGains;
 
 /// File of a policy folder holding its fatigue probe (written by `stimloop fatigue-probe`).
 pub const PROBE_FILE: &str = "fatigue_probe.json";
@@ -25,8 +25,10 @@ pub enum SessionController {
 }
 
 impl SessionController {
-    pub fn pid(plant: Plant, channels: usize) -> Self {
-        Self::Pid(Pid::new(PidGains::tuned(plant), channels))
+    /// The PID with the profile's own gains (tuned through its table), else those tuned on
+    /// continuous stimulation.
+    pub fn pid(profile: &Profile) -> Self {
+        Self::Pid(Pid::new(pid_gains(profile), profile.channels.len()))
     }
 
     /// Loads a policy for `profile`'s arm; its fatigue probe too, where the folder has one.
@@ -81,6 +83,15 @@ impl SessionController {
     }
 }
 
+/// The PID gains a profile's sessions and evaluations use: its own, else the plant's tuned on
+/// continuous stimulation.
+pub fn pid_gains(profile: &Profile) -> PidGains {
+    profile
+        .controller
+        .pid
+        .unwrap_or_else(|| PidGains::tuned(profile.plant))
+}
+
 /// Simulated episodes the first fine-tuning round starts from (see [`Trainer::rehearse`]).
 pub const REHEARSAL_EPISODES: usize = 8;
 
@@ -119,6 +130,13 @@ impl Controller for EpisodeController<'_> {
         match self {
             Self::Pid(pid) => pid.act(observation, target_rad),
             Self::Rl { controller, .. } => controller.act(observation, target_rad),
+        }
+    }
+
+    fn delivered(&mut self, stimulation: &[f64]) {
+        match self {
+            Self::Pid(pid) => pid.delivered(stimulation),
+            Self::Rl { controller, .. } => controller.delivered(stimulation),
         }
     }
 }

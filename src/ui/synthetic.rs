@@ -5,7 +5,7 @@
 use crate::closed_loop::episode::start_episode;
 use crate::closed_loop::step::{StepEnd, StepInput, step};
 use crate::closed_loop::{Clock, Rig, SimulatedRig};
-use crate::control::pid::{Pid, PidGains};
+use crate::control::pid::Pid;
 use crate::model::patient::{GroupCondition, PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyGate};
@@ -13,6 +13,7 @@ use crate::session::events::{
     EndReason, FinalStop, SessionEvent, SessionInfo, StepExtras, StepSample, Timing,
 };
 use crate::task::metrics::Metrics;
+use crate::units::PidGains;
 use crate::units::{CONTROL_PERIOD_S, ControllerKind};
 
 /// Rest between episodes, s (the session time of the events leaves it out: the steps follow one

@@ -32,7 +32,7 @@ impl Session {
         let plant = self.config.profile.plant;
         let channels = self.rig.0.channels().to_vec();
         let mut controller = match &self.config.controller {
-            ControllerChoice::Pid => Ok(SessionController::pid(plant, channels.len())),
+            ControllerChoice::Pid => Ok(SessionController::pid(&self.config.profile)),
             ControllerChoice::Rl { policy } => {
                 SessionController::rl(policy, &self.config.profile, self.config.seed)
                     .map_err(|e| format!("controller: {e}"))
