@@ -459,3 +459,32 @@ fn evaluated_metrics(eval: &serde_json::Value) -> serde_json::Value {
     metrics.as_object_mut().expect("object").remove("settings");
     metrics
 }
+
+/// `tune-pid --profile` searches through the profile's table and prints the `[controller.pid]`
+/// table to put in it; the profile with it loads and its sessions' PID uses it.
+#[test]
+fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
+    let out = ok(&[
+        "tune-pid",
+        "--plant",
+        "vertical-arm",
+        "--profile",
+        "profiles/demo.toml",
+        "--episodes",
+        "1",
+    ]);
+    assert!(out.contains("through profile demo"), "{out}");
+    let table = out
+        .split("for the profile:\n")
+        .nth(1)
+        .expect("the [controller.pid] table is printed");
+    let gains: toml::Value = toml::from_str(table).expect("valid TOML");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let profile = dir.path().join("tuned.toml");
+    let demo = std::fs::read_to_string("profiles/demo.toml").expect("demo profile");
+    let without = demo.split("[controller.pid]").next().unwrap();
+    std::fs::write(&profile, format!("{without}{table}")).expect("write");
+    let loaded = stimloop::profile::Profile::load(&profile).expect("the tuned profile loads");
+    let pid = loaded.controller.pid.expect("gains");
+    assert_eq!(toml::Value::Float(pid.kp), gains["controller"]["pid"]["kp"]);
+}

@@ -215,3 +215,21 @@ fn toml_errors_have_a_line() {
     let e = Profile::from_toml(Path::new("p.toml"), &bad).expect_err("unknown key");
     assert!(e.to_string().starts_with("p.toml:"), "{e}");
 }
+
+#[test]
+fn pid_gains_are_read_and_checked() {
+    let p = demo();
+    let gains = p.controller.pid.expect("the demo profile holds PID gains");
+    assert!(gains.kp > 0.0 && gains.ki > 0.0);
+    let text = toml::to_string(&p).unwrap();
+    let back: Profile = toml::from_str(&text).unwrap();
+    assert_eq!(back.controller.pid, Some(gains), "saved and read back");
+    refused(
+        |p| p.controller.pid.as_mut().unwrap().kp = -0.1,
+        "controller.pid.kp",
+    );
+    refused(
+        |p| p.controller.pid.as_mut().unwrap().kd = f64::NAN,
+        "controller.pid.kd",
+    );
+}
