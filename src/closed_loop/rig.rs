@@ -168,6 +168,11 @@ pub fn await_fresh_sample(
                 wait.as_millis()
             )));
         }
-        std::thread::sleep(Duration::from_millis(5));
+        // On a simulated clock waiting is moving it: the deadline is reached either way.
+        if clock.is_simulated() {
+            clock.advance(Duration::from_millis(5));
+        } else {
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 }

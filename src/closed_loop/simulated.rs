@@ -102,3 +102,79 @@ impl Rig for SimulatedRig {
             .map(|c| c.iter().map(|c| 1.0 - c).collect())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::closed_loop::rig::await_fresh_sample;
+    use crate::model::patient::{PatientParams, rest_angle};
+    use crate::units::{Intensity, Level, Plant};
+
+    fn rig(clock: &Clock) -> SimulatedRig {
+        let plant = Plant::VerticalArm;
+        let patient =
+            SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+        SimulatedRig::new(patient, clock.clone())
+    }
+
+    #[test]
+    fn samples_carry_the_loops_clock_and_pulses_and_continuous_stimulation_both_move_the_arm() {
+        let clock = Clock::simulated();
+        let mut pulsed = rig(&clock);
+        let mut continuous = rig(&clock);
+        clock.advance(Duration::from_secs(3));
+        assert_eq!(pulsed.sample().unwrap().received, clock.now());
+        let pulse = Stimulus::Pulse {
+            level: Level::new(20).unwrap(),
+            intensity: Intensity {
+                current_ma: 50,
+                pulse_width_us: 300,
+            },
+        };
+        for _ in 0..10 {
+            pulsed.apply(&[pulse], 0.1).unwrap();
+            continuous.apply(&[Stimulus::Continuous(0.5)], 0.1).unwrap();
+        }
+        assert!(pulsed.sample().unwrap().angle_deg > 5.0);
+        assert!(continuous.sample().unwrap().angle_deg > 5.0);
+        assert!(
+            pulsed.apply(&[pulse, pulse], 0.1).is_err(),
+            "two channels for one"
+        );
+    }
+
+    /// A rig whose sensor never answers: on a simulated clock the wait still ends.
+    struct Silent;
+
+    impl Rig for Silent {
+        fn channels(&self) -> &[MuscleGroup] {
+            &[MuscleGroup::Biceps]
+        }
+        fn start(&mut self) -> Result<(), RigFault> {
+            Ok(())
+        }
+        fn sample(&mut self) -> Option<ElbowSample> {
+            None
+        }
+        fn apply(&mut self, _: &[Stimulus], _: f64) -> Result<(), RigFault> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), RigFault> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn waiting_for_a_silent_sensor_ends_on_a_simulated_clock_too() {
+        let clock = Clock::simulated();
+        let (t0, wait) = (clock.now(), Duration::from_secs(2));
+        let err = await_fresh_sample(&mut Silent, &clock, Duration::from_millis(300), wait);
+        assert!(matches!(err, Err(RigFault::Sensor(_))), "{err:?}");
+        assert!(
+            clock.now() - t0 >= wait,
+            "gave up after the wait, in simulated time"
+        );
+    }
+}

@@ -92,3 +92,69 @@ pub fn step(
         sensor_age_us,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::closed_loop::{Clock, SimulatedRig};
+    use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+    use crate::profile::Profile;
+    use crate::units::{Plant, Stimulus};
+
+    struct Fixed(f64);
+
+    impl Controller for Fixed {
+        fn name(&self) -> &str {
+            "fixed"
+        }
+        fn reset(&mut self) {}
+        fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+            vec![self.0]
+        }
+    }
+
+    fn rig(clock: &Clock) -> SimulatedRig {
+        let plant = Plant::VerticalArm;
+        let patient =
+            SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+        SimulatedRig::new(patient, clock.clone())
+    }
+
+    fn input(clock: &Clock) -> StepInput {
+        StepInput {
+            step: 0,
+            target_rad: 0.5,
+            dt_s: CONTROL_PERIOD_S,
+            now: clock.now(),
+        }
+    }
+
+    #[test]
+    fn a_step_sends_what_the_gate_lets_through_and_records_it() {
+        let clock = Clock::simulated();
+        let mut rig = rig(&clock);
+        let mut gate = SafetyGate::new(Profile::demo());
+        let done = step(&mut rig, &mut Fixed(1.0), &mut gate, input(&clock)).unwrap();
+        // The demo profile ramps 3 levels per step: full output sends level 3.
+        assert_eq!(done.record.levels(), [3]);
+        assert_eq!(done.record.action, [1.0]);
+        assert_eq!(done.record.target_deg, 0.5f64.to_degrees());
+        let mut continuous = SafetyGate::continuous(1);
+        let done = step(&mut rig, &mut Fixed(0.3), &mut continuous, input(&clock)).unwrap();
+        assert_eq!(done.record.stimulus, [Stimulus::Continuous(0.3)]);
+    }
+
+    #[test]
+    fn a_stopped_step_sends_nothing() {
+        let clock = Clock::simulated();
+        let mut rig = rig(&clock);
+        let before = rig.patient().observe();
+        let mut gate = SafetyGate::new(Profile::demo());
+        let end = step(&mut rig, &mut Fixed(f64::NAN), &mut gate, input(&clock)).unwrap_err();
+        assert!(
+            matches!(&end, StepEnd::Stopped { reason: StopReason::BadOutput(_), events } if events.len() == 1),
+            "{end:?}"
+        );
+        assert_eq!(rig.patient().observe(), before, "the rig was not stepped");
+    }
+}
