@@ -4,10 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use stimloop::closed_loop::episode::{describe, simulated_episode};
+use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::{Agent, Manifest};
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::profile::Profile;
 use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::EpisodeLog;
@@ -119,7 +120,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let profile = args
         .profile
         .as_ref()
-        .map(|p| stimloop::profile::Profile::load(p))
+        .map(|p| Profile::load(p))
         .transpose()?;
     // Through a profile, the PID a session of it runs: its own gains where it has them.
     let gains = profile
@@ -176,7 +177,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         patient,
         q0_rad: q0,
         fatigue: !args.no_fatigue,
-        delivery: profile.as_ref().map(describe),
+        delivery: profile.as_ref().map(Profile::delivery_summary),
         software_version: env!("CARGO_PKG_VERSION"),
     };
     write_outputs(args, settings, &metrics, &runs, &what)

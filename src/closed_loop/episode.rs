@@ -112,15 +112,3 @@ pub fn simulated_episode(
     let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
     run_episode(&mut rig, controller, &mut gate, trajectory, steps, &clock)
 }
-
-/// What training through a profile's levels records about it (policy manifests).
-pub fn describe(profile: &Profile) -> String {
-    let l = &profile.limits;
-    format!(
-        "profile {}: levels up to {} of {}, rise {} per step",
-        profile.id,
-        l.max_level,
-        crate::units::LEVELS,
-        l.max_rise_per_step
-    )
-}

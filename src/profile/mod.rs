@@ -297,6 +297,15 @@ impl Default for ControllerSettings {
 }
 
 impl Profile {
+    /// What stimulating through this profile means, in a line (policy manifests record it).
+    pub fn delivery_summary(&self) -> String {
+        let l = &self.limits;
+        format!(
+            "profile {}: levels up to {} of {LEVELS}, rise {} per step",
+            self.id, l.max_level, l.max_rise_per_step
+        )
+    }
+
     /// Why the profile is unusable, naming the field, or None.
     pub fn problem(&self) -> Option<String> {
         let l = &self.limits;

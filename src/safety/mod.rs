@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::profile::SafetyLimits;
-use crate::units::{Intensity, Level, Stimulus};
+use crate::units::{Level, Stimulus};
 
 pub use events::{SafetyEvent, StopReason};
 pub use gate::SafetyGate;
@@ -78,18 +78,6 @@ pub struct Decision {
     pub stopped: bool,
     /// Limits applied as designed on this step.
     pub limited: LimitCounts,
-}
-
-impl Decision {
-    /// The level sent per channel (off for continuous stimulation).
-    pub fn levels(&self) -> Vec<Level> {
-        self.stimulus.iter().map(|s| s.level()).collect()
-    }
-
-    /// The pulse sent per channel, if any.
-    pub fn intensities(&self) -> Vec<Option<Intensity>> {
-        self.stimulus.iter().map(|s| s.intensity()).collect()
-    }
 }
 
 /// The latest sensor reading as the gate needs it.

@@ -1,6 +1,20 @@
 use super::*;
 use crate::profile::Profile;
+use crate::units::Intensity;
 use proptest::prelude::*;
+
+/// What a decision sent, as levels and pulses (what these tests check).
+impl Decision {
+    /// The level sent per channel (off for continuous stimulation).
+    pub fn levels(&self) -> Vec<Level> {
+        self.stimulus.iter().map(|s| s.level()).collect()
+    }
+
+    /// The pulse sent per channel, if any.
+    pub fn intensities(&self) -> Vec<Option<Intensity>> {
+        self.stimulus.iter().map(|s| s.intensity()).collect()
+    }
+}
 
 fn demo() -> Profile {
     Profile::demo()

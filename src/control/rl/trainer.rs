@@ -15,7 +15,7 @@ use super::replay::{Penalties, Replay};
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
-use crate::closed_loop::episode::{describe, simulated_episode};
+use crate::closed_loop::episode::simulated_episode;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
@@ -107,7 +107,7 @@ impl Trainer {
                 profile.id, profile.plant, self.agent.plant
             )));
         }
-        self.agent.training.delivery = Some(describe(&profile));
+        self.agent.training.delivery = Some(profile.delivery_summary());
         self.delivery = Some(profile);
         Ok(())
     }
