@@ -90,6 +90,8 @@ struct Script {
     stall_at: Option<(usize, Duration)>,
     /// When each apply happened.
     applied_at: Vec<Instant>,
+    /// How long preparing stimulation takes (a stimulator's Init round trip).
+    slow_start: Option<Duration>,
 }
 
 struct Watched {
@@ -119,6 +121,10 @@ impl Rig for Watched {
         self.inner.channels()
     }
     fn start(&mut self) -> Result<(), RigFault> {
+        let slow = self.script.lock().unwrap().slow_start;
+        if let Some(how_long) = slow {
+            std::thread::sleep(how_long);
+        }
         self.script.lock().unwrap().calls.push("start".into());
         self.inner.start()
     }
@@ -529,4 +535,33 @@ fn a_late_step_is_skipped_not_caught_up() {
         timing.missed_ticks
     );
     assert_ramps_from_zero(&events);
+}
+
+/// The deadlines of an episode start once the stimulator is ready: a slow Init is not counted as
+/// the first step's lateness (jitter), and the first step still comes at once after it.
+#[test]
+fn a_slow_start_is_not_the_first_steps_jitter() {
+    let (rig, script) = watched(Script {
+        slow_start: Some(Duration::from_millis(200)),
+        ..Script::default()
+    });
+    let mut config = config(1, 1.0, 0.0);
+    config.pace = Pace::RealTime;
+    let (events, outcome) = run(config, RigChoice::Other(rig));
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    let steps = steps(&events);
+    assert_eq!(steps.len(), 10);
+    assert!(
+        steps[0].jitter_us < 100_000,
+        "first step {} us late after a 200 ms start",
+        steps[0].jitter_us
+    );
+    assert!(
+        script
+            .lock()
+            .unwrap()
+            .calls
+            .first()
+            .is_some_and(|c| c == "start")
+    );
 }

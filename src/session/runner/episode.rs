@@ -25,6 +25,9 @@ impl Session {
             time_s: self.now_s(),
             episode,
         });
+        // The deadlines start once the stimulator is ready (Init acknowledged): its round trip
+        // is not the first step's lateness.
+        ticker.restart();
         let mut paused = false;
         // When the last pulses were sent (None after stimulation was off).
         let mut last_sent: Option<Instant> = None;

@@ -191,7 +191,6 @@ impl Session {
     ) -> Result<EndReason, Interrupt> {
         for episode in 0..self.config.episodes {
             self.await_sensor()?;
-            ticker.restart();
             let (log, limits) = self.run_episode(episode, controller, ticker, timing)?;
             let metrics = log.metrics();
             episodes.push(metrics);
