@@ -542,7 +542,7 @@ fn a_late_step_is_skipped_not_caught_up() {
 #[test]
 fn a_slow_start_is_not_the_first_steps_jitter() {
     let (rig, script) = watched(Script {
-        slow_start: Some(Duration::from_millis(200)),
+        slow_start: Some(Duration::from_millis(60)),
         ..Script::default()
     });
     let mut config = config(1, 1.0, 0.0);
@@ -551,11 +551,17 @@ fn a_slow_start_is_not_the_first_steps_jitter() {
     assert_eq!(outcome.unwrap(), EndReason::Completed);
     let steps = steps(&events);
     assert_eq!(steps.len(), 10);
+    // Under 30 ms: not the 60 ms start (a start longer than a period would instead be counted
+    // as a missed deadline).
     assert!(
-        steps[0].jitter_us < 100_000,
-        "first step {} us late after a 200 ms start",
+        steps[0].jitter_us < 30_000,
+        "first step {} us late after a 60 ms start",
         steps[0].jitter_us
     );
+    let Some(SessionEvent::Ended { timing, .. }) = events.last() else {
+        panic!("no end")
+    };
+    assert_eq!(timing.missed_ticks, 0);
     assert!(
         script
             .lock()
