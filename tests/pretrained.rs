@@ -12,8 +12,9 @@ use stimloop::task::metrics::Metrics;
 use stimloop::units::PidGains;
 use stimloop::units::Plant;
 
-/// The policy and the PID on the same unseen simulated patient and `task`, stimulated through
-/// `delivery`'s levels or continuously: their metrics.
+/// The policy and the PID with the gains tuned on continuous stimulation on the same unseen
+/// simulated patient and `task`, stimulated through `delivery`'s levels or continuously: their
+/// metrics.
 fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Metrics, Metrics) {
     let plant = agent.plant;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
@@ -62,7 +63,9 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
 }
 
 /// The demo profile's policy, trained through that profile's levels: on the path sessions
-/// deliver (levels, cap, ramp, the table's pulses), it beats the PID on an unseen patient.
+/// deliver (levels, cap, ramp, the table's pulses), it beats the PID with the continuous gains on
+/// an unseen patient. It does not yet beat the fair PID, tuned through the profile (docs/RL.md):
+/// that is for the retrained policy of "Controller quality".
 #[test]
 fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
