@@ -1,7 +1,9 @@
 //! StimLoop: learning FES control of the elbow, in simulation and on a RehaStim 1.
 //!
-//! `model` is the neuromuscular simulator, `task` the targets, episodes and metrics, `control` the
-//! controllers, `limb` the seam between simulated and real patients.
+//! `units` is the vocabulary, `model` the neuromuscular simulator, `profile` the patients'
+//! profiles, `safety` the gate, `task` the targets, step records and metrics, `closed_loop` the
+//! one loop (the rig seam between simulated and real patients, and the one step), `control` the
+//! controllers, `hw` the stimulator and sensor, `session` sessions, their recordings and review.
 pub mod bench;
 pub mod closed_loop;
 pub mod control;

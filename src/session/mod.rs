@@ -1,9 +1,11 @@
-//! Sessions: the one loop of the design, run against a simulated or a real patient.
+//! Sessions: the one step of `closed_loop`, paced on the wall clock (or as fast as possible),
+//! against a simulated or a real patient, with the clinician's commands.
 //!
-//! `rig` is what the loop drives (a limb behind the safety gate's pulses), `events` what it
-//! publishes (to the recorder, the GUI and the learner), `runner` the loop and its clock.
-//! `recorder` writes the events to an MCAP file (layout in `format`), `review` reads one back
-//! and recovers a file cut off by a crash.
+//! `runner` is the session thread (episodes and rests around the step), `clock` its ticker,
+//! `events` what it publishes (to the recorder, the GUI and the learner), `controller` the PID or
+//! the policy with its learner, `calibration` single test bursts. `recorder` writes the events to
+//! an MCAP file (layout in `format`), `review` reads one back and recovers a file cut off by a
+//! crash.
 pub mod calibration;
 pub mod clock;
 pub mod controller;
