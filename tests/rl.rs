@@ -7,7 +7,7 @@ use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::rl::agent::{Agent, PolicyError};
 use stimloop::control::rl::config::RlConfig;
-use stimloop::control::rl::replay::{Penalties, Replay};
+use stimloop::control::rl::replay::Replay;
 use stimloop::control::rl::state_model::{ChunkBatch, SeriesTensors, StateModel, persistence_loss};
 use stimloop::control::rl::trainer::Trainer;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
@@ -97,8 +97,15 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     let model = StateModel::new(&vs.root(), 1, 20);
     let series = [babble(4)];
     let steps = series[0].steps();
-    let plain = Replay::build(&model, &series, false, Penalties::default());
-    let with = Replay::build(&model, &series, true, Penalties::default());
+    let plain = Replay::build(
+        &model,
+        &series,
+        &RlConfig {
+            hindsight: false,
+            ..RlConfig::default()
+        },
+    );
+    let with = Replay::build(&model, &series, &RlConfig::default());
     assert_eq!(plain.len(), steps);
     assert_eq!(with.len(), 2 * steps);
     let copy_rewards = with.rewards().narrow(0, steps, steps);
@@ -129,13 +136,13 @@ fn replay_regenerates_hidden_states_after_a_state_model_update() {
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
     let model = StateModel::new(&vs.root(), 1, 20);
     let series = [babble(5)];
-    let before = Replay::build(&model, &series, true, Penalties::default());
+    let before = Replay::build(&model, &series, &RlConfig::default());
     let mut opt = tch::nn::Adam::default().build(&vs, 1e-2).expect("adam");
     let batch = ChunkBatch::new(&model, &series);
     for _ in 0..5 {
         opt.backward_step(&batch.loss(&model));
     }
-    let after = Replay::build(&model, &series, true, Penalties::default());
+    let after = Replay::build(&model, &series, &RlConfig::default());
     let hidden = |r: &Replay| r.observations().narrow(1, 0, 20).shallow_clone();
     let rest = |r: &Replay| r.observations().narrow(1, 20, 3).shallow_clone();
     assert!(
@@ -272,4 +279,42 @@ fn training_through_a_profile_records_it_and_refuses_another_arm() {
         loaded.manifest().training.delivery.as_deref(),
         Some("profile demo: levels up to 18 of 20, rise 3 per step")
     );
+}
+
+/// Train what is deployed: the observations the replay rebuilds from an episode's log are the
+/// ones the controller acted on, target rate included, so the actor's mean action on each
+/// rebuilt observation is the action the controller took there.
+#[test]
+fn the_replay_rebuilds_what_the_controller_saw() {
+    use stimloop::control::rl::replay::agent_observations;
+    use stimloop::control::rl::state_model::hidden_states;
+    tch::manual_seed(4);
+    let config = RlConfig {
+        target_rate_input: true,
+        ..RlConfig::default()
+    };
+    let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let params = PatientParams::sample(&mut rng);
+    let trajectory = TaskName::Mixed.trajectory(Plant::VerticalArm, &mut rng);
+    let patient = SimulatedPatient::new(
+        Plant::VerticalArm,
+        params,
+        rest_angle(Plant::VerticalArm),
+        true,
+    );
+    let log = simulated_episode(patient, None, &mut agent.controller(false), &trajectory)
+        .expect("simulated");
+    let series = SeriesTensors::from_log(&log).expect("series");
+    let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
+    let seen = agent_observations(&hidden[0], &series, &series.targets, true);
+    assert_eq!(seen.size()[1], agent.config.observation_size());
+    let steps = series.steps();
+    let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
+    let taken = series.inputs.narrow(1, 2, 1);
+    let worst = (rebuilt - &taken).abs().max().double_value(&[]);
+    assert!(worst < 1e-4, "largest action difference {worst}");
+    // The target moved (ramps, sinusoids, steps): the rate column is not all zero.
+    let rates = seen.narrow(1, seen.size()[1] - 1, 1);
+    assert!(rates.abs().max().double_value(&[]) > 0.1);
 }

@@ -146,11 +146,11 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
 
 fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::config::RlConfig;
-    use stimloop::control::rl::replay::{Replay, observation_size};
+    use stimloop::control::rl::replay::Replay;
     use stimloop::control::rl::sac::Sac;
     stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig::default();
-    let observation = observation_size(config.hidden_size);
+    let observation = config.observation_size();
     let mut sac = Sac::new(observation, 1, &config)?;
     let replay = Replay::random(100_000, observation, 1);
     for _ in 0..20 {

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
+use stimloop::task::builtin::TaskName;
 use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug)]
@@ -28,6 +29,21 @@ pub struct TrainArgs {
     /// Reward cost per unit of stimulation change per step (default 0).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
+    /// Targets of the training episodes: `random` (the paper's random steps) or `mixed`
+    /// (steps, ramps and sinusoids).
+    #[arg(long, value_enum)]
+    pub targets: Option<TaskName>,
+    /// The agent also observes the target's rate of change.
+    #[arg(long)]
+    pub target_rate: bool,
+    /// Weight of the actor's temporal smoothness term (its mean action's squared change from
+    /// one step to the next; default 0).
+    #[arg(long)]
+    pub temporal_smoothness: Option<f64>,
+    /// Weight of the actor's spatial smoothness term (its mean action's squared change for a
+    /// nearby state; default 0).
+    #[arg(long)]
+    pub spatial_smoothness: Option<f64>,
     /// Stimulate the training patients through this profile's levels and limits (rounded to its
     /// 20 levels, capped at max_level, ramped by max_rise_per_step, the table's pulses), as a
     /// session delivers them. Default: continuous stimulation.
@@ -48,6 +64,20 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(p) = args.chatter_penalty {
         config.chatter_penalty = p;
+    }
+    if let Some(task) = args.targets {
+        anyhow::ensure!(
+            matches!(task, TaskName::Random | TaskName::Mixed),
+            "--targets must be random or mixed (the evaluation tasks are not for training)"
+        );
+        config.training_task = task;
+    }
+    config.target_rate_input |= args.target_rate;
+    if let Some(w) = args.temporal_smoothness {
+        config.temporal_smoothness = w;
+    }
+    if let Some(w) = args.spatial_smoothness {
+        config.spatial_smoothness = w;
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -17,6 +17,9 @@ pub const TARGET_HOLD_S: f64 = 5.0;
 pub enum TaskName {
     /// Random targets held 5 s each for 3 min (training episodes; depends on the seed).
     Random,
+    /// Random steps, ramps and sinusoids for 3 min (depends on the seed): moving targets, for
+    /// training and for evaluating on trajectories no training saw.
+    Mixed,
     /// The paper's first test: an arbitrary 3-min trajectory with holds, steps and ramps.
     Ramps,
     /// The paper's second test: 70 and 20 deg alternating every 10 s for 3 min.
@@ -31,6 +34,7 @@ impl TaskName {
     pub fn name(self) -> &'static str {
         match self {
             TaskName::Random => "random",
+            TaskName::Mixed => "mixed",
             TaskName::Ramps => "ramps",
             TaskName::Periodic => "periodic",
             TaskName::Horizontal6Min => "horizontal-6min",
@@ -42,6 +46,7 @@ impl TaskName {
             TaskName::Random => {
                 Trajectory::random_steps(rng, EPISODE_S, TARGET_HOLD_S, usable_range_deg(plant))
             }
+            TaskName::Mixed => Trajectory::mixed(rng, EPISODE_S, usable_range_deg(plant)),
             TaskName::Ramps => Trajectory::from_degrees(&RAMPS),
             TaskName::Periodic => periodic(),
             TaskName::Horizontal6Min => Trajectory::from_degrees(&HORIZONTAL_6MIN),
@@ -138,6 +143,7 @@ mod tests {
             (TaskName::Ramps, Plant::VerticalArm, 180.0),
             (TaskName::Periodic, Plant::VerticalArm, 180.0),
             (TaskName::Random, Plant::VerticalArm, 180.0),
+            (TaskName::Mixed, Plant::VerticalArm, 180.0),
             (TaskName::Horizontal6Min, Plant::HorizontalArm, 360.0),
         ] {
             let t = task.trajectory(plant, &mut rng);

@@ -71,6 +71,65 @@ impl Trajectory {
         Self::from_degrees(&points)
     }
 
+    /// A mix of what a clinician asks of an arm, for `duration_s`: steps to a new target and
+    /// holds, ramps of varied speed, and sinusoids of varied period and amplitude, chosen at
+    /// random segment by segment (each a third of the time), all inside `range_deg`. Training
+    /// on this rather than on steps alone shows the policy moving targets.
+    pub fn mixed(rng: &mut impl Rng, duration_s: f64, range_deg: (f64, f64)) -> Self {
+        let (low, high) = range_deg;
+        let mut points = vec![(0.0, rng.random_range(low..high))];
+        let mut t = 0.0;
+        let mut y = points[0].1;
+        while t < duration_s - 1e-9 {
+            match rng.random_range(0..3) {
+                0 => {
+                    // Step, then hold 3..8 s.
+                    y = rng.random_range(low..high);
+                    points.push((t, y));
+                    t += rng.random_range(3.0..8.0);
+                }
+                1 => {
+                    // Ramp at 3..30 deg/s, then hold 1..5 s.
+                    let to = rng.random_range(low..high);
+                    t += (to - y).abs() / rng.random_range(3.0..30.0);
+                    y = to;
+                    points.push((t, y));
+                    t += rng.random_range(1.0..5.0);
+                }
+                _ => {
+                    // Whole cycles of a sinusoid that starts and ends at the current target and
+                    // swings up or down by 10..40 deg (kept in range), period 3..12 s.
+                    let room_up = high - y;
+                    let room_down = y - low;
+                    let swing = rng.random_range(10.0..40.0_f64);
+                    let amplitude = if room_up >= room_down {
+                        swing.min(room_up)
+                    } else {
+                        -swing.min(room_down)
+                    };
+                    let period = rng.random_range(3.0..12.0);
+                    let cycles = rng.random_range(1..=3);
+                    let samples = (period * f64::from(cycles) / 0.25).round() as u32;
+                    for k in 1..=samples {
+                        let s = f64::from(k) * 0.25;
+                        let phase = std::f64::consts::TAU * s / period;
+                        points.push((t + s, y + amplitude * (1.0 - phase.cos()) / 2.0));
+                    }
+                    t += f64::from(samples) * 0.25;
+                    points.last_mut().expect("a sample was pushed").1 = y;
+                }
+            }
+            points.push((t, y));
+        }
+        // Nothing past the end: clip the last segment at `duration_s`.
+        let end = Self::from_degrees(&points)
+            .target_at(duration_s)
+            .to_degrees();
+        points.retain(|p| p.0 < duration_s);
+        points.push((duration_s, end));
+        Self::from_degrees(&points)
+    }
+
     pub fn duration(&self) -> f64 {
         self.points[self.points.len() - 1].0
     }
@@ -124,6 +183,37 @@ mod tests {
             let block_start = (time / 5.0 + 1e-9).floor() * 5.0;
             assert!((t.target_at(block_start) - t.target_at(time)).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn mixed_targets_step_ramp_and_swing_within_range() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let t = Trajectory::mixed(&mut rng, 180.0, (10.0, 110.0));
+        assert_eq!(t.duration(), 180.0);
+        let degrees: Vec<f64> = (0..=1800)
+            .map(|k| t.target_at(f64::from(k) * 0.1).to_degrees())
+            .collect();
+        assert!(
+            degrees
+                .iter()
+                .all(|d| (10.0 - 1e-9..=110.0 + 1e-9).contains(d))
+        );
+        let rates: Vec<f64> = degrees.windows(2).map(|w| (w[1] - w[0]) / 0.1).collect();
+        let holds = rates.iter().filter(|r| r.abs() < 1e-9).count();
+        let steps = rates.iter().filter(|r| r.abs() > 40.0).count();
+        let moving = rates.len() - holds - steps;
+        assert!(
+            holds > 300 && moving > 300 && steps >= 3,
+            "{holds} {moving} {steps}"
+        );
+        // Sinusoids: the rate itself changes smoothly between steps of 0.1 s.
+        let curving = rates
+            .windows(2)
+            .filter(|w| (w[1] - w[0]).abs() > 0.05 && (w[1] - w[0]).abs() < 5.0)
+            .count();
+        assert!(curving > 100, "{curving}");
+        let other = Trajectory::mixed(&mut rng, 180.0, (10.0, 110.0));
+        assert_ne!(t, other);
     }
 
     #[test]

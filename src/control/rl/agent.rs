@@ -11,12 +11,10 @@ use tch::{Kind, Tensor, nn};
 
 use super::config::RlConfig;
 use super::features;
-use super::replay::observation_size;
 use super::sac::Sac;
 use super::state_model::StateModel;
 use crate::closed_loop::Controller;
-use crate::units::Observation;
-use crate::units::{MuscleGroup, Plant};
+use crate::units::{CONTROL_PERIOD_S, MuscleGroup, Observation, Plant};
 
 /// Version of the policy directory layout.
 const FORMAT: u32 = 1;
@@ -82,7 +80,7 @@ impl Agent {
         let channels = plant.channels().len() as i64;
         let model_vs = nn::VarStore::new(tch::Device::Cpu);
         let model = StateModel::new(&model_vs.root(), channels, config.hidden_size);
-        let sac = Sac::new(observation_size(config.hidden_size), channels, &config)?;
+        let sac = Sac::new(config.observation_size(), channels, &config)?;
         Ok(Self {
             plant,
             config,
@@ -186,6 +184,7 @@ impl Agent {
             agent: self,
             state: self.model.zero_state(),
             previous_input: None,
+            previous_target: None,
             explore,
         }
     }
@@ -197,6 +196,8 @@ pub struct AgentController<'a> {
     agent: &'a Agent,
     state: nn::GRUState,
     previous_input: Option<Vec<f32>>,
+    /// The last step's target (rad), for the target's rate of change.
+    previous_target: Option<f64>,
     explore: bool,
 }
 
@@ -215,6 +216,7 @@ impl Controller for AgentController<'_> {
     fn reset(&mut self) {
         self.state = self.agent.model.zero_state();
         self.previous_input = None;
+        self.previous_target = None;
     }
 
     fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
@@ -224,10 +226,18 @@ impl Controller for AgentController<'_> {
                 self.state = self.agent.model.step(&input, &self.state);
             }
             let obs = features::observation(observation);
+            let mut seen = vec![obs[0], obs[1], features::angle(target_rad)];
+            if self.agent.config.target_rate_input {
+                let previous = self.previous_target.unwrap_or(target_rad);
+                seen.push(features::target_rate(
+                    (target_rad - previous) / CONTROL_PERIOD_S,
+                ));
+            }
+            self.previous_target = Some(target_rad);
             let x = Tensor::cat(
                 &[
                     self.state.value().view([1, -1]),
-                    Tensor::from_slice(&[obs[0], obs[1], features::angle(target_rad)]).view([1, 3]),
+                    Tensor::from_slice(&seen).view([1, -1]),
                 ],
                 -1,
             );

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::task::builtin::TaskName;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RlConfig {
@@ -32,6 +34,25 @@ pub struct RlConfig {
     pub effort_penalty: f64,
     /// Reward cost per unit of mean stimulation change from the previous step: chatter.
     pub chatter_penalty: f64,
+    /// Targets of the training episodes: the paper's random steps, or mixed steps, ramps and
+    /// sinusoids. (Fields from here on default to the paper's setting in older manifests.)
+    #[serde(default = "paper_targets")]
+    pub training_task: TaskName,
+    /// The agent also observes the target's rate of change (over the last step).
+    #[serde(default)]
+    pub target_rate_input: bool,
+    /// Weight of the actor's temporal smoothness term: mean squared change of its mean action
+    /// (-1..1) from one step's state to the next (Mysore et al. 2021, CAPS).
+    #[serde(default)]
+    pub temporal_smoothness: f64,
+    /// Weight of the actor's spatial smoothness term: mean squared change of its mean action for
+    /// a nearby state (Gaussian noise of 0.05 on every observed feature).
+    #[serde(default)]
+    pub spatial_smoothness: f64,
+}
+
+fn paper_targets() -> TaskName {
+    TaskName::Random
 }
 
 impl Default for RlConfig {
@@ -50,6 +71,17 @@ impl Default for RlConfig {
             hindsight: true,
             effort_penalty: 0.0,
             chatter_penalty: 0.0,
+            training_task: paper_targets(),
+            target_rate_input: false,
+            temporal_smoothness: 0.0,
+            spatial_smoothness: 0.0,
         }
+    }
+}
+
+impl RlConfig {
+    /// Size of the agent's observation: hidden state, angle, velocity, target (and its rate).
+    pub fn observation_size(&self) -> i64 {
+        self.hidden_size + 3 + i64::from(self.target_rate_input)
     }
 }

@@ -29,3 +29,12 @@ pub fn observation(o: &Observation) -> [f32; 2] {
 pub fn action(stimulation: f64) -> f32 {
     (2.0 * stimulation - 1.0) as f32
 }
+
+/// Rate scale of the target, rad/s: ramps and sinusoids (up to about 0.7 rad/s) stay in the
+/// linear part, a step saturates near 1.
+pub const TARGET_RATE_SCALE: f64 = 0.5;
+
+/// The target's rate of change over the last step (rad/s) as network input, -1..1.
+pub fn target_rate(rad_s: f64) -> f32 {
+    (rad_s / TARGET_RATE_SCALE).tanh() as f32
+}

@@ -3,7 +3,8 @@
 //! Transitions are not stored: the agent's observation contains the GRU's hidden state, which
 //! changes whenever the GRU learns. So the raw series are kept, and after each GRU update their
 //! hidden states are regenerated and joined with the targets into transitions. The agent at step t
-//! sees [h_t, angle_t, velocity_t, target_t] (h_0 = 0); the reward is -|target_t - angle_{t+1}|.
+//! sees [h_t, angle_t, velocity_t, target_t] (h_0 = 0), and with `target_rate_input` the
+//! target's rate of change over the last step; the reward is -|target_t - angle_{t+1}|.
 //!
 //! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
 //! target at each step is the angle its action actually reached, angle_{t+1}, so the buffer always
@@ -11,9 +12,11 @@
 
 use tch::{Kind, Tensor};
 
+use super::config::RlConfig;
 use super::features;
 use super::sac::Batch;
 use super::state_model::{SeriesTensors, StateModel, hidden_states};
+use crate::units::CONTROL_PERIOD_S;
 
 /// All transitions of the kept series, as [N, ...] tensors.
 pub struct Replay {
@@ -23,14 +26,15 @@ pub struct Replay {
     next_observation: Tensor,
 }
 
-/// Observation size of the agent for a given hidden size: h, angle, velocity, target.
-pub fn observation_size(hidden: i64) -> i64 {
-    hidden + 3
-}
-
-/// Agent observations for every step 0..=T of a series: [T + 1, hidden + 3], with the target of
-/// step t (the last step repeats the last target).
-pub fn agent_observations(hidden: &Tensor, series: &SeriesTensors, targets_rad: &Tensor) -> Tensor {
+/// Agent observations for every step 0..=T of a series: [T + 1, observation size], with the
+/// target of step t (the last step repeats the last target) and, with `target_rate`, its change
+/// since step t - 1 per second (0 at the first step, as for a controller just reset).
+pub fn agent_observations(
+    hidden: &Tensor,
+    series: &SeriesTensors,
+    targets_rad: &Tensor,
+    target_rate: bool,
+) -> Tensor {
     let steps = series.steps();
     let h = Tensor::cat(
         &[hidden.zeros_like().narrow(0, 0, 1), hidden.shallow_clone()],
@@ -42,17 +46,20 @@ pub fn agent_observations(hidden: &Tensor, series: &SeriesTensors, targets_rad: 
         .g_sub_scalar(features::ANGLE_CENTER)
         .g_div_scalar(features::ANGLE_SCALE)
         .unsqueeze(-1);
-    Tensor::cat(
-        &[h, series.observations.shallow_clone(), target_features],
-        -1,
-    )
+    let mut columns = vec![h, series.observations.shallow_clone(), target_features];
+    if target_rate {
+        let previous = Tensor::cat(&[targets.narrow(0, 0, 1), targets.narrow(0, 0, steps)], 0);
+        let rate = (&targets - previous) / CONTROL_PERIOD_S;
+        columns.push((rate / features::TARGET_RATE_SCALE).tanh().unsqueeze(-1));
+    }
+    Tensor::cat(&columns, -1)
 }
 
 /// Costs of stimulating, per unit of mean stimulation and of its change per step.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct Penalties {
-    pub effort: f64,
-    pub chatter: f64,
+struct Penalties {
+    effort: f64,
+    chatter: f64,
 }
 
 /// Transitions of one series for one choice of targets.
@@ -61,9 +68,10 @@ fn transitions(
     series: &SeriesTensors,
     targets_rad: &Tensor,
     penalties: Penalties,
+    target_rate: bool,
 ) -> [Tensor; 4] {
     let steps = series.steps();
-    let x = agent_observations(hidden, series, targets_rad);
+    let x = agent_observations(hidden, series, targets_rad, target_rate);
     let channels = series.inputs.size()[1] - 2;
     let action = series.inputs.narrow(1, 2, channels);
     let reached = series.angles.narrow(0, 1, steps);
@@ -93,21 +101,22 @@ impl Replay {
     }
 
     /// Regenerates the hidden states of every series with the current state model and builds the
-    /// transitions (and their hindsight copies).
-    pub fn build(
-        model: &StateModel,
-        series: &[SeriesTensors],
-        hindsight: bool,
-        penalties: Penalties,
-    ) -> Self {
+    /// transitions (and, with `config.hindsight`, their hindsight copies) with the config's
+    /// observation and reward penalties.
+    pub fn build(model: &StateModel, series: &[SeriesTensors], config: &RlConfig) -> Self {
+        let penalties = Penalties {
+            effort: config.effort_penalty,
+            chatter: config.chatter_penalty,
+        };
+        let rate = config.target_rate_input;
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
         let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
-                parts.push(transitions(hidden, s, &s.targets, penalties));
-                if hindsight {
+                parts.push(transitions(hidden, s, &s.targets, penalties, rate));
+                if config.hindsight {
                     let achieved = s.angles.narrow(0, 1, s.steps());
-                    parts.push(transitions(hidden, s, &achieved, penalties));
+                    parts.push(transitions(hidden, s, &achieved, penalties, rate));
                 }
             }
         });
@@ -128,7 +137,7 @@ impl Replay {
         }
     }
 
-    /// Agent observations [N, hidden + 3] (for inspection).
+    /// Agent observations [N, observation size] (for inspection).
     pub fn observations(&self) -> &Tensor {
         &self.observation
     }

@@ -100,6 +100,8 @@ pub struct UpdateStats {
     pub critic_loss: f64,
     pub actor_loss: f64,
     pub alpha: f64,
+    /// The actor's weighted smoothness terms (0 when off).
+    pub smoothness: f64,
 }
 
 pub struct Sac {
@@ -119,7 +121,13 @@ pub struct Sac {
     target_entropy: f64,
     gamma: f64,
     tau: f64,
+    temporal_smoothness: f64,
+    spatial_smoothness: f64,
 }
+
+/// Standard deviation of the state perturbation of the spatial smoothness term (features are
+/// of order one).
+const SPATIAL_NOISE: f64 = 0.05;
 
 impl Sac {
     pub fn new(observation: i64, actions: i64, config: &RlConfig) -> Result<Self, tch::TchError> {
@@ -159,6 +167,8 @@ impl Sac {
             target_entropy: -(actions as f64),
             gamma: config.gamma,
             tau: config.tau,
+            temporal_smoothness: config.temporal_smoothness,
+            spatial_smoothness: config.spatial_smoothness,
         })
     }
 
@@ -199,7 +209,11 @@ impl Sac {
 
         let (action, log_prob) = self.actor.sample(&batch.observation);
         let (p1, p2) = self.critics.both(&batch.observation, &action);
-        let actor_loss = (&alpha * &log_prob - p1.minimum(&p2)).mean(Kind::Float);
+        let mut actor_loss = (&alpha * &log_prob - p1.minimum(&p2)).mean(Kind::Float);
+        let smoothness = self.smoothness(batch);
+        if let Some(term) = &smoothness {
+            actor_loss = actor_loss + term;
+        }
         self.actor_opt.backward_step(&actor_loss);
         // The actor step left gradients on the critics; the next critic step zeroes them first.
 
@@ -216,6 +230,29 @@ impl Sac {
             critic_loss: critic_loss.double_value(&[]),
             actor_loss: actor_loss.double_value(&[]),
             alpha: alpha.double_value(&[0]),
+            smoothness: smoothness.map_or(0.0, |t| t.double_value(&[])),
         }
+    }
+
+    /// The weighted smoothness terms of the actor (CAPS): its mean action should change little
+    /// from one step's state to the next and between nearby states, so the policy itself is
+    /// smooth rather than only penalised for chatter after the fact. None when both weights
+    /// are 0.
+    fn smoothness(&self, batch: &Batch) -> Option<Tensor> {
+        if self.temporal_smoothness <= 0.0 && self.spatial_smoothness <= 0.0 {
+            return None;
+        }
+        let now = self.actor.mean_action(&batch.observation);
+        let mut term = now.zeros_like().sum(Kind::Float);
+        if self.temporal_smoothness > 0.0 {
+            let next = self.actor.mean_action(&batch.next_observation);
+            term = term + (&next - &now).square().mean(Kind::Float) * self.temporal_smoothness;
+        }
+        if self.spatial_smoothness > 0.0 {
+            let noise = batch.observation.randn_like() * SPATIAL_NOISE;
+            let near = self.actor.mean_action(&(&batch.observation + noise));
+            term = term + (&near - &now).square().mean(Kind::Float) * self.spatial_smoothness;
+        }
+        Some(term)
     }
 }

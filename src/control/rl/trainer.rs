@@ -11,14 +11,13 @@ use tch::nn::{self, OptimizerConfig};
 
 use super::agent::{Agent, PolicyError};
 use super::config::RlConfig;
-use super::replay::{Penalties, Replay};
+use super::replay::Replay;
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
 use crate::closed_loop::episode::simulated_episode;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
-use crate::task::builtin::TaskName;
 use crate::task::episode::EpisodeLog;
 use crate::units::Plant;
 
@@ -154,7 +153,11 @@ impl Trainer {
     fn simulated_episode(&mut self) -> Result<EpisodeLog, TrainError> {
         let plant = self.agent.plant;
         let params = PatientParams::sample(&mut self.rng);
-        let trajectory = TaskName::Random.trajectory(plant, &mut self.rng);
+        let trajectory = self
+            .agent
+            .config
+            .training_task
+            .trajectory(plant, &mut self.rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
         let mut controller = self.agent.controller(true);
         Ok(simulated_episode(
@@ -183,16 +186,7 @@ impl Trainer {
         self.keep(log);
         let model_loss = self.train_state_model(config.model_steps);
         let model_s = start.elapsed().as_secs_f64();
-        let penalties = Penalties {
-            effort: config.effort_penalty,
-            chatter: config.chatter_penalty,
-        };
-        let replay = Replay::build(
-            &self.agent.model,
-            self.series.make_contiguous(),
-            config.hindsight,
-            penalties,
-        );
+        let replay = Replay::build(&self.agent.model, self.series.make_contiguous(), &config);
         let replay_s = start.elapsed().as_secs_f64() - model_s;
         let mut sac = UpdateStats::default();
         for _ in 0..config.gradient_steps {
