@@ -212,7 +212,7 @@ impl Sac {
         let mut actor_loss = (&alpha * &log_prob - p1.minimum(&p2)).mean(Kind::Float);
         let smoothness = self.smoothness(batch);
         if let Some(term) = &smoothness {
-            actor_loss = actor_loss + term;
+            actor_loss += term;
         }
         self.actor_opt.backward_step(&actor_loss);
         // The actor step left gradients on the critics; the next critic step zeroes them first.
@@ -246,12 +246,12 @@ impl Sac {
         let mut term = now.zeros_like().sum(Kind::Float);
         if self.temporal_smoothness > 0.0 {
             let next = self.actor.mean_action(&batch.next_observation);
-            term = term + (&next - &now).square().mean(Kind::Float) * self.temporal_smoothness;
+            term += (&next - &now).square().mean(Kind::Float) * self.temporal_smoothness;
         }
         if self.spatial_smoothness > 0.0 {
             let noise = batch.observation.randn_like() * SPATIAL_NOISE;
             let near = self.actor.mean_action(&(&batch.observation + noise));
-            term = term + (&near - &now).square().mean(Kind::Float) * self.spatial_smoothness;
+            term += (&near - &now).square().mean(Kind::Float) * self.spatial_smoothness;
         }
         Some(term)
     }
