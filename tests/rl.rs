@@ -102,10 +102,10 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
         &series,
         &RlConfig {
             hindsight: false,
-            ..RlConfig::default()
+            ..RlConfig::paper()
         },
     );
-    let with = Replay::build(&model, &series, &RlConfig::default());
+    let with = Replay::build(&model, &series, &RlConfig::paper());
     assert_eq!(plain.len(), steps);
     assert_eq!(with.len(), 2 * steps);
     let copy_rewards = with.rewards().narrow(0, steps, steps);

@@ -26,22 +26,22 @@ pub struct TrainArgs {
     /// Reward cost per unit of mean stimulation (default 0: the paper's reward).
     #[arg(long)]
     pub effort_penalty: Option<f64>,
-    /// Reward cost per unit of stimulation change per step (default 0).
+    /// Reward cost per unit of stimulation change per step (default 0.05; 0: the paper's reward).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
-    /// Targets of the training episodes: `random` (the paper's random steps) or `mixed`
-    /// (steps, ramps and sinusoids).
+    /// Targets of the training episodes: `mixed` (steps, ramps and sinusoids; the default) or
+    /// `random` (the paper's random steps).
     #[arg(long, value_enum)]
     pub targets: Option<TaskName>,
-    /// The agent also observes the target's rate of change.
+    /// The agent does not observe the target's rate of change (the paper's observation).
     #[arg(long)]
-    pub target_rate: bool,
+    pub no_target_rate: bool,
     /// Weight of the actor's temporal smoothness term (its mean action's squared change from
-    /// one step to the next; default 0).
+    /// one step to the next; default 1; 0: off, as in the paper).
     #[arg(long)]
     pub temporal_smoothness: Option<f64>,
     /// Weight of the actor's spatial smoothness term (its mean action's squared change for a
-    /// nearby state; default 0).
+    /// nearby state; default 0.1).
     #[arg(long)]
     pub spatial_smoothness: Option<f64>,
     /// Stimulate the training patients through this profile's levels and limits (rounded to its
@@ -72,7 +72,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         );
         config.training_task = task;
     }
-    config.target_rate_input |= args.target_rate;
+    config.target_rate_input &= !args.no_target_rate;
     if let Some(w) = args.temporal_smoothness {
         config.temporal_smoothness = w;
     }

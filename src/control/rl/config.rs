@@ -33,6 +33,7 @@ pub struct RlConfig {
     /// discomfort. 0 = the paper's reward.
     pub effort_penalty: f64,
     /// Reward cost per unit of mean stimulation change from the previous step: chatter.
+    /// (The paper's reward has 0; the default is 0.05, docs/RL.md.)
     pub chatter_penalty: f64,
     /// Targets of the training episodes: the paper's random steps, or mixed steps, ramps and
     /// sinusoids. (Fields from here on default to the paper's setting in older manifests.)
@@ -70,16 +71,29 @@ impl Default for RlConfig {
             kept_episodes: 50,
             hindsight: true,
             effort_penalty: 0.0,
-            chatter_penalty: 0.0,
-            training_task: paper_targets(),
-            target_rate_input: false,
-            temporal_smoothness: 0.0,
-            spatial_smoothness: 0.0,
+            chatter_penalty: 0.05,
+            training_task: TaskName::Mixed,
+            target_rate_input: true,
+            temporal_smoothness: 1.0,
+            spatial_smoothness: 0.1,
         }
     }
 }
 
 impl RlConfig {
+    /// The paper's setting: random steps as targets, the paper's observation and reward, no
+    /// smoothness terms.
+    pub fn paper() -> Self {
+        Self {
+            chatter_penalty: 0.0,
+            training_task: paper_targets(),
+            target_rate_input: false,
+            temporal_smoothness: 0.0,
+            spatial_smoothness: 0.0,
+            ..Self::default()
+        }
+    }
+
     /// Size of the agent's observation: hidden state, angle, velocity, target (and its rate).
     pub fn observation_size(&self) -> i64 {
         self.hidden_size + 3 + i64::from(self.target_rate_input)
