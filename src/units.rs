@@ -258,10 +258,17 @@ pub fn device_pulse_width_ok(us: u16) -> bool {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Stimulus {
     Off,
-    /// A level of the profile's table and its pulse.
+    /// A pulse of the profile's table: `level`'s own pulse, or (a profile with
+    /// `resolution = "pulse-width"`) `level`'s current with a longer pulse, whose charge lies
+    /// between `level`'s and the next level's.
     Pulse {
+        /// The level whose current the pulse has (the lower of the two around its charge).
         level: Level,
+        /// The pulse sent.
         intensity: Intensity,
+        /// Where the pulse's charge lies between `level`'s (0) and the next level's (1), by
+        /// charge: 0 for a level's own pulse, always below 1.
+        sublevel: f64,
     },
     /// The paper's continuous stimulation, 0..1 of full recruitment: simulation only (no
     /// stimulator takes it; a hardware rig refuses it).
@@ -269,13 +276,33 @@ pub enum Stimulus {
 }
 
 impl Stimulus {
-    /// Stimulation as a fraction of the most there is, 0..1: the level's fraction of the table
-    /// (level / [`LEVELS`]), or the continuous value. The "stimulation" of every metric.
+    /// A level's own pulse (no sub-level).
+    pub fn level_pulse(level: Level, intensity: Intensity) -> Self {
+        Stimulus::Pulse {
+            level,
+            intensity,
+            sublevel: 0.0,
+        }
+    }
+
+    /// Stimulation as a fraction of the most there is, 0..1: the delivered (fractional) level's
+    /// fraction of the table ((level + sublevel) / [`LEVELS`]), or the continuous value. The
+    /// "stimulation" of every metric.
     pub fn fraction(self) -> f64 {
         match self {
             Stimulus::Off => 0.0,
-            Stimulus::Pulse { level, .. } => level.fraction(),
+            Stimulus::Pulse { .. } => self.position() / LEVELS as f64,
             Stimulus::Continuous(u) => u,
+        }
+    }
+
+    /// The delivered level, fractional: level + sublevel (0 when off or continuous).
+    pub fn position(self) -> f64 {
+        match self {
+            Stimulus::Pulse {
+                level, sublevel, ..
+            } => f64::from(level.get()) + sublevel,
+            _ => 0.0,
         }
     }
 
@@ -330,12 +357,20 @@ mod tests {
             current_ma: 20,
             pulse_width_us: 200,
         };
-        let pulse = Stimulus::Pulse {
-            level: Level::new(5).unwrap(),
-            intensity,
-        };
+        let pulse = Stimulus::level_pulse(Level::new(5).unwrap(), intensity);
         assert_eq!(pulse.fraction(), 0.25);
         assert_eq!(pulse.intensity(), Some(intensity));
+        let between = Stimulus::Pulse {
+            level: Level::new(5).unwrap(),
+            intensity: Intensity {
+                current_ma: 20,
+                pulse_width_us: 210,
+            },
+            sublevel: 0.5,
+        };
+        assert_eq!(between.fraction(), 5.5 / 20.0);
+        assert_eq!(between.position(), 5.5);
+        assert_eq!(between.level(), Level::new(5).unwrap());
         assert_eq!(Stimulus::Continuous(0.3).fraction(), 0.3);
         assert!(Stimulus::Off.is_off());
         assert_eq!(Plant::HorizontalArm.channels().len(), 2);

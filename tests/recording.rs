@@ -345,6 +345,7 @@ fn every_event_kind_round_trips() {
         action: vec![action],
         levels: vec![Level::new(4).unwrap()],
         intensities: vec![profile.intensity(0, Level::new(4).unwrap())],
+        sublevels: Vec::new(),
         estimated_fatigue: Some(vec![0.125]),
         true_fatigue: Some(vec![0.1 + 0.2]),
         hidden: Some(vec![0.1, -2.5e-8, 3.0]),

@@ -132,6 +132,7 @@ mod tests {
                 current_ma: 50,
                 pulse_width_us: 300,
             },
+            sublevel: 0.0,
         };
         for _ in 0..10 {
             pulsed.apply(&[pulse], 0.1).unwrap();

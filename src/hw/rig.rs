@@ -8,7 +8,10 @@
 //!
 //! Defence in depth: the safety gate decides every pulse, and the rig still refuses (with a
 //! Stop) any pulse that is not one of the channel's first `max_level` table levels within the
-//! profile's current and pulse-width limits.
+//! profile's current and pulse-width limits, or, with `resolution = "pulse-width"`, a level's
+//! current with a pulse width between its own and the next level's charge
+//! ([`Profile::allowed_pulses`]). The pulse width goes on the wire as it is, in the protocol's
+//! 1 us resolution.
 //!
 //! Samples carry what the gate needs to trust them: the sensor's CALIBRATED and fault flags,
 //! since when the angle has been bit-identical (a frozen sensor repeats its last value), and
@@ -21,7 +24,7 @@ use crate::hw::sciencemode::{
     RangeError, TimingError, Update,
 };
 use crate::hw::sensor_port::SensorPort;
-use crate::profile::Profile;
+use crate::profile::{AllowedPulses, Profile};
 use crate::safety::EmergencyStop;
 use crate::units::{Intensity, MuscleGroup, Stimulus};
 use std::time::Instant;
@@ -41,8 +44,9 @@ pub struct HardwareRig<P: StimPort> {
     groups: Vec<MuscleGroup>,
     /// Stimulator output of each profile channel, in profile order.
     outputs: Vec<Channel>,
-    /// Intensities each channel may receive: its table up to the profile's maximum level.
-    allowed: Vec<Vec<Intensity>>,
+    /// Pulses each channel may receive: its table up to the profile's maximum level, and
+    /// between its levels with pulse-width resolution.
+    allowed: Vec<Vec<AllowedPulses>>,
     init: ChannelListInit,
     stim: RehaStim<P>,
     sensor: SensorPort,
@@ -72,22 +76,8 @@ impl<P: StimPort> HardwareRig<P> {
             .map_err(RigConfigError::Frequency)?;
         init.check_timing(PulseMode::Single)
             .map_err(RigConfigError::Timing)?;
-        let max_level = usize::from(profile.limits.max_level);
-        let (max_ma, max_us) = (
-            profile.limits.max_current_ma,
-            profile.limits.max_pulse_width_us,
-        );
-        let allowed = profile
-            .channels
-            .iter()
-            .map(|c| {
-                c.levels
-                    .iter()
-                    .take(max_level)
-                    .filter(|l| l.current_ma <= max_ma && l.pulse_width_us <= max_us)
-                    .copied()
-                    .collect()
-            })
+        let allowed = (0..profile.channels.len())
+            .map(|c| profile.allowed_pulses(c))
             .collect();
         Ok(Self {
             groups: profile.channels.iter().map(|c| c.group).collect(),
@@ -122,9 +112,9 @@ impl<P: StimPort> HardwareRig<P> {
         for (i, (pulse, (&output, allowed))) in pulses.iter().zip(channels).enumerate() {
             let (pulse_width, current) = match pulse {
                 None => (PulseWidth::ZERO, Current::ZERO),
-                Some(p) if !allowed.contains(p) => {
+                Some(p) if !allowed.iter().any(|a| a.contains(*p)) => {
                     return Err(RigFault::Refused(format!(
-                        "channel {}: {} mA / {} us is not an allowed level of the profile",
+                        "channel {}: {} mA / {} us is not an allowed pulse of the profile",
                         i + 1,
                         p.current_ma,
                         p.pulse_width_us

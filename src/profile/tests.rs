@@ -233,3 +233,51 @@ fn pid_gains_are_read_and_checked() {
         "controller.pid.kd",
     );
 }
+
+#[test]
+fn resolution_is_named_in_its_error_and_defaults_to_levels() {
+    assert_eq!(
+        demo().resolution,
+        Resolution::PulseWidth,
+        "the demo turns it on"
+    );
+    let old = DEMO_TOML.replacen("resolution = \"pulse-width\"", "", 1);
+    let p = Profile::from_toml(Path::new("p.toml"), &old).unwrap();
+    assert_eq!(
+        p.resolution,
+        Resolution::Levels,
+        "profiles without the key keep levels"
+    );
+    assert!(p.delivery_summary().ends_with("rise 3 per step"));
+    assert!(
+        demo()
+            .delivery_summary()
+            .ends_with("pulse-width resolution")
+    );
+    let bad = DEMO_TOML.replacen("\"pulse-width\"", "\"fine\"", 1);
+    let e = Profile::from_toml(Path::new("p.toml"), &bad).expect_err("bad resolution");
+    let text = e.to_string();
+    assert!(
+        text.contains("resolution: must be \"levels\" or \"pulse-width\", got \"fine\""),
+        "{text}"
+    );
+    // Written and read back as it is.
+    let text = demo().to_toml();
+    assert!(text.contains("resolution = \"pulse-width\""), "{text}");
+    assert_eq!(
+        Profile::from_toml(Path::new("p.toml"), &text).unwrap(),
+        demo()
+    );
+    // The rig's pulses: level 10 (30 mA, 200 us) up to below level 11's 6400 nC; the top
+    // level only its own pulse; levels only without the setting.
+    let allowed = demo().allowed_pulses(0);
+    assert_eq!(allowed.len(), 18);
+    assert_eq!(allowed[9].current_ma, 30);
+    assert_eq!(allowed[9].pulse_width_us, 200..=213);
+    assert_eq!(allowed[17].pulse_width_us, 200..=200);
+    assert!(
+        p.allowed_pulses(0)
+            .iter()
+            .all(|a| a.pulse_width_us == (200..=200))
+    );
+}

@@ -1,7 +1,7 @@
 //! The gate itself: its state (levels sent, stimulation timers, the latched stop) and its step.
 
 use super::*;
-use crate::profile::{Profile, SafetyLimits};
+use crate::profile::{Profile, Resolution, SafetyLimits};
 use crate::units::{LEVELS, Level, Stimulus};
 
 /// How the gate's outputs reach the muscle.
@@ -17,6 +17,9 @@ enum Delivery {
 pub struct SafetyGate {
     delivery: Delivery,
     levels: Vec<Level>,
+    /// The fractional level last let through per channel ([`Stimulus::position`]): what the
+    /// rise limit counts from with `resolution = "pulse-width"`.
+    positions: Vec<f64>,
     continuous_s: Vec<f64>,
     saturated_s: Vec<f64>,
     stopped: Option<StopReason>,
@@ -50,6 +53,7 @@ impl SafetyGate {
         Self {
             delivery,
             levels: vec![Level::OFF; channels],
+            positions: vec![0.0; channels],
             continuous_s: vec![0.0; channels],
             saturated_s: vec![0.0; channels],
             stopped: None,
@@ -91,6 +95,7 @@ impl SafetyGate {
     /// next pulse ramps from 0, and the continuous and saturation timers start again.
     pub fn delivered_off(&mut self) {
         self.levels.iter_mut().for_each(|l| *l = Level::OFF);
+        self.positions.iter_mut().for_each(|p| *p = 0.0);
         self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
         self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
     }
@@ -189,9 +194,28 @@ impl SafetyGate {
         let mut limited = LimitCounts::default();
         let mut stimulus = Vec::with_capacity(outputs.len());
         for (c, &u) in outputs.iter().enumerate() {
-            let (level, limit) = match &self.delivery {
-                Delivery::Levels(_) => deliverable_level(u, self.levels[c], &limits),
-                Delivery::Continuous { .. } => (Level::nearest(u), None),
+            let (sent, limit) = match &self.delivery {
+                Delivery::Levels(profile) if profile.resolution == Resolution::PulseWidth => {
+                    match profile.channels.get(c) {
+                        Some(channel) => {
+                            deliverable_pulse(u, self.positions[c], &channel.levels, &limits)
+                        }
+                        None => (Stimulus::Off, None),
+                    }
+                }
+                Delivery::Levels(profile) => {
+                    let (level, limit) = deliverable_level(u, self.levels[c], &limits);
+                    let sent = match profile.intensity(c, level) {
+                        Some(intensity) => Stimulus::level_pulse(level, intensity),
+                        None => Stimulus::Off,
+                    };
+                    (sent, limit)
+                }
+                Delivery::Continuous { .. } => (Stimulus::Continuous(u.clamp(0.0, 1.0)), None),
+            };
+            let level = match sent {
+                Stimulus::Continuous(_) => Level::nearest(u),
+                s => s.level(),
             };
             match limit {
                 Some(Limit::Rise) => limited.rise += 1,
@@ -231,13 +255,8 @@ impl SafetyGate {
                 return self.off(events);
             }
             self.levels[c] = level;
-            stimulus.push(match &self.delivery {
-                Delivery::Levels(profile) => match profile.intensity(c, level) {
-                    Some(intensity) => Stimulus::Pulse { level, intensity },
-                    None => Stimulus::Off,
-                },
-                Delivery::Continuous { .. } => Stimulus::Continuous(u.clamp(0.0, 1.0)),
-            });
+            self.positions[c] = sent.position();
+            stimulus.push(sent);
         }
         Decision {
             stimulus,

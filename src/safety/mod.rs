@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::profile::SafetyLimits;
-use crate::units::{Level, Stimulus};
+use crate::units::{Intensity, LEVELS, Level, Stimulus, device_current_ok, device_pulse_width_ok};
 
 pub use events::{SafetyEvent, StopReason};
 pub use gate::SafetyGate;
@@ -161,6 +161,91 @@ pub fn deliverable_level(u: f64, previous: Level, limits: &SafetyLimits) -> (Lev
     } else {
         (capped, None)
     }
+}
+
+/// What the gate sends for output `u` after the fractional level `previous` (the previous
+/// stimulus's [`Stimulus::position`]) on a channel whose table is `table`, with
+/// `resolution = "pulse-width"`; with the limit that lowered it, if one did.
+///
+/// The output asks for the fractional level x = 20 u; the cap (`max_level`, exactly) and the
+/// rise limit (`max_rise_per_step` levels above `previous`) apply to x. Below 0.5 is off and
+/// 0.5..1 is level 1, as the nearest-level rounding has it (a level's own pulse is the weakest
+/// there is). From 1 up, level k = floor(x) keeps its current and its pulse width is
+/// round(charge / current), the charge interpolated linearly between level k's and level
+/// k + 1's: never below level k's charge nor above level k + 1's, never above the rise limit.
+/// A pulse width that would break `max_pulse_width_us` or the device's range falls back to
+/// level k's own pulse.
+pub fn deliverable_pulse(
+    u: f64,
+    previous: f64,
+    table: &[Intensity],
+    limits: &SafetyLimits,
+) -> (Stimulus, Option<Limit>) {
+    let requested = if u.is_nan() {
+        0.0
+    } else {
+        u.clamp(0.0, 1.0) * LEVELS as f64
+    };
+    let cap = f64::from(limits.max_level.min(LEVELS as u8));
+    let capped = requested.min(cap);
+    let ceiling = previous + f64::from(limits.max_rise_per_step);
+    let (x, limit) = if capped > ceiling {
+        (ceiling, Some(Limit::Rise))
+    } else if capped < requested {
+        (capped, Some(Limit::MaxLevel))
+    } else {
+        (capped, None)
+    };
+    if x < 0.5 {
+        return (Stimulus::Off, limit);
+    }
+    // 1 <= k <= max_level (x >= 0.5 and x <= cap).
+    let k = (x.floor() as u8).clamp(1, LEVELS as u8);
+    let (Some(level), Some(own)) = (Level::new(k), table.get(usize::from(k) - 1).copied()) else {
+        return (Stimulus::Off, limit);
+    };
+    let own_pulse = (Stimulus::level_pulse(level, own), limit);
+    let next = match table.get(usize::from(k)) {
+        Some(next) if f64::from(k) < x && own.current_ma > 0 => *next,
+        _ => return own_pulse,
+    };
+    let (low, high) = (own.charge_nc(), next.charge_nc());
+    if high <= low {
+        return own_pulse;
+    }
+    let current = u32::from(own.current_ma);
+    let charge = f64::from(low) + (x - f64::from(k)) * f64::from(high - low);
+    // Below the next level's charge: a sub-level is always below 1.
+    let (narrowest, widest) = (u32::from(own.pulse_width_us), (high - 1) / current);
+    let sublevel = |width: u32| f64::from(current * width - low) / f64::from(high - low);
+    let mut width = ((charge / f64::from(current)).round() as u32).clamp(narrowest, widest);
+    // Rounded up past the rise limit: narrower (the floor, or below it where the limit is met
+    // only to the last bit), so that the level sent is never above the limit.
+    while width > narrowest && f64::from(k) + sublevel(width) > ceiling {
+        width -= 1;
+    }
+    let Ok(width) = u16::try_from(width) else {
+        return own_pulse;
+    };
+    let pulse = Intensity {
+        current_ma: own.current_ma,
+        pulse_width_us: width,
+    };
+    let fits = width <= limits.max_pulse_width_us
+        && device_pulse_width_ok(width)
+        && pulse.current_ma <= limits.max_current_ma
+        && device_current_ok(pulse.current_ma);
+    if !fits || width == own.pulse_width_us {
+        return own_pulse;
+    }
+    (
+        Stimulus::Pulse {
+            level,
+            intensity: pulse,
+            sublevel: sublevel(u32::from(width)),
+        },
+        limit,
+    )
 }
 
 #[cfg(test)]

@@ -269,3 +269,212 @@ proptest! {
         }
     }
 }
+
+/// The demo profile with the nearest-level delivery of profiles without `resolution`.
+fn levels_demo() -> Profile {
+    Profile {
+        resolution: crate::profile::Resolution::Levels,
+        ..demo()
+    }
+}
+
+/// What the demo's table sends for output `u` after the fractional level `previous`.
+fn pulse(u: f64, previous: f64) -> (Stimulus, Option<Limit>) {
+    let p = demo();
+    deliverable_pulse(u, previous, &p.channels[0].levels, &p.limits)
+}
+
+fn intensity(current_ma: u8, pulse_width_us: u16) -> Intensity {
+    Intensity {
+        current_ma,
+        pulse_width_us,
+    }
+}
+
+#[test]
+fn between_two_levels_the_lower_current_gets_an_interpolated_pulse_width() {
+    // Off below half a level, as the nearest-level rounding; level 1's own pulse up to 1.
+    assert_eq!(pulse(0.024, 0.0), (Stimulus::Off, None));
+    let level_1 = Stimulus::level_pulse(Level::new(1).unwrap(), intensity(12, 200));
+    assert_eq!(pulse(0.025, 0.0), (level_1, None));
+    assert_eq!(pulse(0.049, 0.0), (level_1, None));
+    assert_eq!(pulse(0.05, 0.0), (level_1, None));
+    // Level 10.5: level 10's 30 mA, the charge halfway to level 11's (6000..6400 nC): 6200 nC
+    // is 206.7 us, sent as 207 us (6210 nC, level 10.525).
+    let (s, limit) = pulse(10.5 / 20.0, 9.0);
+    assert_eq!(limit, None);
+    assert_eq!(s.level(), Level::new(10).unwrap());
+    assert_eq!(s.intensity(), Some(intensity(30, 207)));
+    assert_eq!(s.position(), 10.525);
+    assert_eq!(s.fraction(), 10.525 / 20.0);
+    // A level's own output is its own pulse; just below the next level stays below its charge.
+    assert_eq!(
+        pulse(0.5, 9.0).0,
+        Stimulus::level_pulse(Level::new(10).unwrap(), intensity(30, 200))
+    );
+    let (s, _) = pulse(10.9999 / 20.0, 10.0);
+    assert_eq!(s.intensity(), Some(intensity(30, 213)), "6390 nC < 6400 nC");
+    assert!(s.position() < 11.0);
+}
+
+#[test]
+fn the_cap_and_the_rise_limit_apply_to_the_fractional_level() {
+    // Capped at max_level 18 exactly: its own pulse.
+    let (s, limit) = pulse(0.95, 17.5);
+    assert_eq!(limit, Some(Limit::MaxLevel));
+    assert_eq!(
+        s,
+        Stimulus::level_pulse(Level::new(18).unwrap(), intensity(46, 200))
+    );
+    // Rise limited to 2.5 + 3 = level 5.5: 20 mA, 4200 nC = 210 us.
+    let (s, limit) = pulse(1.0, 2.5);
+    assert_eq!(limit, Some(Limit::Rise));
+    assert_eq!(s.intensity(), Some(intensity(20, 210)));
+    assert_eq!(s.position(), 5.5);
+    // Rise limited to 5.33 (4132 nC, 206.6 us): rounding up (207 us, 5.35) would pass the
+    // limit, so 206 us (5.3).
+    let (s, _) = pulse(1.0, 2.33);
+    assert_eq!(s.intensity(), Some(intensity(20, 206)));
+    assert!(s.position() <= 5.33);
+}
+
+#[test]
+fn a_pulse_width_beyond_the_limits_falls_back_to_the_lower_level() {
+    // max_pulse_width_us 210: level 1 (12 mA, 200 us) towards level 2 (14 mA, 200 us) needs
+    // up to 233 us; past 210 us the gate sends level 1's own pulse, never a longer one.
+    let mut p = demo();
+    p.limits.max_pulse_width_us = 210;
+    assert!(p.problem().is_none());
+    let table = &p.channels[0].levels;
+    let at = |x: f64| deliverable_pulse(x / 20.0, 1.0, table, &p.limits).0;
+    assert_eq!(
+        at(1.25).intensity(),
+        Some(intensity(12, 208)),
+        "2500 nC: 208.3 us"
+    );
+    assert_eq!(
+        at(1.6),
+        Stimulus::level_pulse(Level::new(1).unwrap(), intensity(12, 200))
+    );
+    // The rig's allowed pulses stop at the same limit.
+    assert_eq!(p.allowed_pulses(0)[0].pulse_width_us, 200..=210);
+}
+
+#[test]
+fn profiles_without_the_setting_send_the_nearest_level() {
+    let mut gate = SafetyGate::new(levels_demo());
+    let d = gate.step(&[0.1], ok_sensor(40.0), 0.1);
+    assert_eq!(d.levels(), [2]);
+    let d = gate.step(&[10.4 / 20.0], ok_sensor(40.0), 0.1);
+    assert_eq!(d.levels(), [5], "rise-limited from 2");
+    for _ in 0..3 {
+        gate.step(&[10.4 / 20.0], ok_sensor(40.0), 0.1);
+    }
+    let d = gate.step(&[10.4 / 20.0], ok_sensor(40.0), 0.1);
+    assert_eq!(d.stimulus[0].intensity(), Some(intensity(30, 200)));
+    assert_eq!(d.stimulus[0].fraction(), 0.5);
+    // The same output through pulse-width resolution: 30 mA, 6160 nC = 205.3 us -> 205 us.
+    let mut gate = SafetyGate::new(demo());
+    for _ in 0..5 {
+        gate.step(&[10.4 / 20.0], ok_sensor(40.0), 0.1);
+    }
+    let d = gate.step(&[10.4 / 20.0], ok_sensor(40.0), 0.1);
+    assert_eq!(d.stimulus[0].intensity(), Some(intensity(30, 205)));
+    assert_eq!(d.stimulus[0].fraction(), 10.375 / 20.0);
+}
+
+/// A valid table from random steps: each level changes current by -2, 0 or +2 mA and widens
+/// its pulse, within 1.5x the charge below.
+fn random_profile(
+    start: (u8, u16),
+    steps: &[(i8, u16)],
+    max_level: u8,
+    rise: u8,
+    spare_us: u16,
+) -> Option<Profile> {
+    let (mut current, mut width) = (start.0 * 2, start.1);
+    let mut levels = vec![intensity(current, width)];
+    for &(dc, dw) in steps {
+        let below = u32::from(current) * u32::from(width);
+        current = (i16::from(current) + 2 * i16::from(dc)).clamp(2, 126) as u8;
+        let least = below / u32::from(current) + 1;
+        let mut w = u32::from(width + dw).max(least);
+        if f64::from(w * u32::from(current)) > MAX_STEP * f64::from(below) {
+            w = least;
+        }
+        width = u16::try_from(w).ok()?;
+        levels.push(intensity(current, width));
+    }
+    let mut p = demo();
+    p.channels[0].levels = levels;
+    let widest = p.channels[0]
+        .levels
+        .iter()
+        .map(|l| l.pulse_width_us)
+        .max()?;
+    p.limits.max_current_ma = 126;
+    p.limits.max_pulse_width_us = (widest + spare_us).min(500);
+    p.limits.max_level = max_level;
+    p.limits.max_rise_per_step = rise;
+    p.problem().is_none().then_some(p)
+}
+
+const MAX_STEP: f64 = crate::profile::MAX_STEP_CHARGE_RATIO;
+
+proptest! {
+    #[test]
+    fn sub_level_pulses_stay_between_their_two_levels_within_every_limit(
+        start in (1u8..=20, 20u16..=300),
+        steps in prop::collection::vec((-1i8..=1, 0u16..=40), 19),
+        max_level in 1u8..=20,
+        rise in 1u8..=5,
+        spare_us in 0u16..=60,
+        outputs in prop::collection::vec((-0.2..1.2f64, 0u8..20), 1..200),
+    ) {
+        let profile = random_profile(start, &steps, max_level, rise, spare_us);
+        prop_assume!(profile.is_some());
+        let Some(profile) = profile else { return Ok(()) };
+        let limits = profile.limits.clone();
+        let table = profile.channels[0].levels.clone();
+        let allowed = profile.allowed_pulses(0);
+        let mut gate = SafetyGate::new(profile);
+        let mut previous = 0.0;
+        for (u, event) in outputs {
+            if event == 0 {
+                gate.delivered_off();
+                previous = 0.0;
+            }
+            let d = gate.step(&[u], ok_sensor(40.0), 0.1);
+            prop_assert!(!d.stopped);
+            let s = d.stimulus[0];
+            let position = s.position();
+            prop_assert!(position <= f64::from(limits.max_level));
+            prop_assert!(position <= previous + f64::from(limits.max_rise_per_step), "{previous} -> {position}");
+            prop_assert_eq!(s.fraction(), position / 20.0);
+            if let Stimulus::Pulse { level, intensity: i, sublevel } = s {
+                let k = usize::from(level.get());
+                prop_assert!((1..=usize::from(limits.max_level)).contains(&k));
+                let own = table[k - 1];
+                prop_assert_eq!(i.current_ma, own.current_ma, "the lower level's current");
+                prop_assert!(i.charge_nc() >= own.charge_nc());
+                prop_assert!((0.0..1.0).contains(&sublevel));
+                if sublevel > 0.0 {
+                    let next = table[k];
+                    prop_assert!(k < usize::from(limits.max_level));
+                    prop_assert!(i.charge_nc() < next.charge_nc());
+                    let expected = f64::from(i.charge_nc() - own.charge_nc())
+                        / f64::from(next.charge_nc() - own.charge_nc());
+                    prop_assert_eq!(sublevel, expected);
+                } else {
+                    prop_assert_eq!(i, own);
+                }
+                prop_assert!(i.current_ma <= limits.max_current_ma && i.pulse_width_us <= limits.max_pulse_width_us);
+                prop_assert!(crate::units::device_current_ok(i.current_ma) && crate::units::device_pulse_width_ok(i.pulse_width_us) && i.pulse_width_us > 0);
+                prop_assert!(allowed.iter().any(|a| a.contains(i)), "the rig takes {:?}", i);
+            } else {
+                prop_assert!(s.is_off() && u < 0.5 / 20.0);
+            }
+            previous = position;
+        }
+    }
+}

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::profile::{ChannelProfile, Profile, SafetyLimits};
+use crate::profile::{ChannelProfile, Profile, Resolution, SafetyLimits};
 use crate::units::Plant;
 use crate::units::{Intensity, LEVELS};
 
@@ -152,6 +152,8 @@ pub fn template(id: &str, plant: Plant) -> Profile {
         notes: String::new(),
         plant,
         frequency_hz: 35.0,
+        // Sub-level resolution: no flicker between two levels where the arm holds (README).
+        resolution: Resolution::PulseWidth,
         channels: plant
             .channels()
             .iter()

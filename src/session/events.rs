@@ -47,6 +47,10 @@ pub struct StepSample {
     pub levels: Vec<Level>,
     /// Intensity sent per channel (None = off).
     pub intensities: Vec<Option<Intensity>>,
+    /// Sub-level sent per channel (`Stimulus::Pulse::sublevel`: where the pulse's charge lies
+    /// between its level's and the next level's, 0..1); empty when every channel got a level's
+    /// own pulse or nothing (always, with `resolution = "levels"` and in older files).
+    pub sublevels: Vec<f64>,
     /// Estimated fatigue per channel, 0 (fresh) .. 1 (exhausted), where a probe exists.
     pub estimated_fatigue: Option<Vec<f64>>,
     /// True fatigue per channel (1 - force capacity), when the patient is simulated.
@@ -72,6 +76,23 @@ pub struct StepExtras {
     pub jitter_us: u64,
 }
 
+/// The sub-levels of a step's stimuli, as [`StepSample::sublevels`] holds them (empty when all
+/// are 0).
+pub fn sublevels(stimulus: &[Stimulus]) -> Vec<f64> {
+    let sublevels: Vec<f64> = stimulus
+        .iter()
+        .map(|s| match *s {
+            Stimulus::Pulse { sublevel, .. } => sublevel,
+            _ => 0.0,
+        })
+        .collect();
+    if sublevels.iter().all(|&s| s == 0.0) {
+        Vec::new()
+    } else {
+        sublevels
+    }
+}
+
 impl StepSample {
     /// The published form of a step's record, at session time `time_s`.
     pub fn new(time_s: f64, episode: usize, record: &StepRecord, extras: StepExtras) -> Self {
@@ -84,6 +105,7 @@ impl StepSample {
             action: record.action.clone(),
             levels: record.levels(),
             intensities: record.stimulus.iter().map(|s| s.intensity()).collect(),
+            sublevels: sublevels(&record.stimulus),
             estimated_fatigue: extras.estimated_fatigue,
             true_fatigue: record.true_fatigue.clone(),
             hidden: extras.hidden,
@@ -94,16 +116,18 @@ impl StepSample {
     }
 
     /// The record this sample publishes, as step `step` of its episode (a session sends only
-    /// a profile's levels: a level with its pulse, or off).
+    /// a profile's pulses: a level with its pulse or a sub-level's, or off).
     pub fn record(&self, step: usize) -> StepRecord {
         let stimulus = self
             .levels
             .iter()
             .zip(self.intensities.iter().chain(std::iter::repeat(&None)))
-            .map(|(&level, intensity)| match intensity {
+            .enumerate()
+            .map(|(c, (&level, intensity))| match intensity {
                 Some(intensity) if !level.is_off() => Stimulus::Pulse {
                     level,
                     intensity: *intensity,
+                    sublevel: self.sublevels.get(c).copied().unwrap_or(0.0),
                 },
                 _ => Stimulus::Off,
             })

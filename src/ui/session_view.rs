@@ -248,10 +248,14 @@ impl SessionView {
                     _ => self.records.push((s.episode, vec![s.record(0)])),
                 }
                 self.samples.push(s.clone());
+                // The delivered level, fractional with pulse-width resolution.
                 push_each(
                     &mut self.levels,
                     t,
-                    s.levels.iter().map(|l| f64::from(l.get())),
+                    s.levels
+                        .iter()
+                        .enumerate()
+                        .map(|(c, l)| f64::from(l.get()) + s.sublevels.get(c).unwrap_or(&0.0)),
                 );
                 if let Some(f) = &s.estimated_fatigue {
                     push_each(&mut self.estimated_fatigue, t, f.iter().copied());

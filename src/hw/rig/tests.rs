@@ -66,6 +66,7 @@ fn level(p: &Profile, channel: usize, level: usize) -> Stimulus {
     Stimulus::Pulse {
         level: Level::new(level as u8).unwrap(),
         intensity: p.channels[channel].levels[level - 1],
+        sublevel: 0.0,
     }
 }
 
@@ -135,19 +136,34 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
         sensor: _sensor,
     } = bench(&p, vec![]);
     rig.start().unwrap();
+    // Level 10 is 30 mA x 200 us (6000 nC), level 11 32 mA x 200 us (6400 nC): with the demo's
+    // pulse-width resolution 30 mA goes up to 213 us (6390 nC), never to 214 us (6420 nC).
+    let between = |pulse_width_us| Stimulus::Pulse {
+        level: Level::new(10).unwrap(),
+        intensity: Intensity {
+            current_ma: 30,
+            pulse_width_us,
+        },
+        sublevel: 0.5,
+    };
+    rig.apply(&[between(213)], 0.1).unwrap();
+    let err = rig.apply(&[between(214)], 0.1).unwrap_err();
+    assert!(err.to_string().contains("not an allowed pulse"), "{err}");
+    rig.start().unwrap();
     let not_a_level = Stimulus::Pulse {
         level: Level::new(5).unwrap(),
         intensity: Intensity {
-            current_ma: 30,
-            pulse_width_us: 210,
+            current_ma: 31,
+            pulse_width_us: 200,
         },
+        sublevel: 0.0,
     };
     let err = rig.apply(&[not_a_level], 0.1).unwrap_err();
-    assert!(err.to_string().contains("not an allowed level"), "{err}");
+    assert!(err.to_string().contains("not an allowed pulse"), "{err}");
     // Level 19 is in the table but above the demo's max_level of 18.
     rig.start().unwrap();
     let err = rig.apply(&[level(&p, 0, 19)], 0.1).unwrap_err();
-    assert!(err.to_string().contains("not an allowed level"), "{err}");
+    assert!(err.to_string().contains("not an allowed pulse"), "{err}");
     rig.start().unwrap();
     let err = rig.apply(&[Stimulus::Off, Stimulus::Off], 0.1).unwrap_err();
     assert_eq!(
@@ -177,13 +193,24 @@ fn pulses_outside_the_profile_never_reach_the_wire() {
     assert_eq!(
         kinds,
         [
-            &refused[..],
+            &["init", "update", "stop"][..],
+            &refused,
             &refused,
             &refused,
             &["init", "update", "stop"]
         ]
         .concat()
     );
+    // The interpolated pulse went on the wire as it is: 30 mA, 213 us.
+    let Command::Update(update) = &log.frames[1].command else {
+        panic!("{:?}", log.frames[1].command)
+    };
+    let pulses: Vec<(u8, u16)> = update
+        .entries()
+        .iter()
+        .map(|(_, u)| (u.current.milliamps(), u.pulse_width.micros()))
+        .collect();
+    assert_eq!(pulses, [(30, 213)]);
 }
 
 #[test]

@@ -28,6 +28,7 @@ fn first_level(profile: &Profile) -> Stimulus {
     Stimulus::Pulse {
         level,
         intensity: profile.intensity(0, level).unwrap(),
+        sublevel: 0.0,
     }
 }
 

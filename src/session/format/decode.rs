@@ -204,6 +204,15 @@ impl StepAssembler {
             .map(|&l| Level::try_from(l))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|why| DecodeError::Step(format!("step #{}: {why}", self.sequence)))?;
+        let sublevels = stimulation.sublevels;
+        if !(sublevels.is_empty()
+            || sublevels.len() == levels.len() && sublevels.iter().all(|s| (0.0..1.0).contains(s)))
+        {
+            return Err(DecodeError::Step(format!(
+                "step #{}: sublevels {sublevels:?} are not one 0..1 per level",
+                self.sequence
+            )));
+        }
         Ok(StepSample {
             time_s: elbow.time_s,
             episode: elbow.episode,
@@ -213,6 +222,7 @@ impl StepAssembler {
             action: controller.action,
             levels,
             intensities,
+            sublevels,
             estimated_fatigue: self.estimated,
             true_fatigue: self.true_fatigue,
             hidden: controller.hidden,

@@ -170,6 +170,7 @@ fn encode_step(s: &StepSample) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
                 .iter()
                 .map(|i| i.map(|i| i.pulse_width_us))
                 .collect(),
+            sublevels: s.sublevels.clone(),
         })?,
     ));
     for (topic, fatigue) in [

@@ -152,8 +152,10 @@ pub struct TargetMsg {
     pub target_deg: f64,
 }
 
-/// What the safety gate sent, per channel: the profile level (0 = off) and its intensity (null =
-/// no pulse).
+/// What the safety gate sent, per channel: the profile level (0 = off), the pulse (null = no
+/// pulse), and with `resolution = "pulse-width"` the sub-level (where the pulse's charge lies
+/// between the level's and the next level's, 0..1; absent when every channel got a level's own
+/// pulse, and in older files).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StimulationMsg {
     /// Session time, s.
@@ -162,6 +164,8 @@ pub struct StimulationMsg {
     pub levels: Vec<u8>,
     pub current_ma: Vec<Option<u8>>,
     pub pulse_width_us: Vec<Option<u16>>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sublevels: Vec<f64>,
 }
 
 /// Fatigue per channel, 0 (fresh) .. 1 (exhausted): /fatigue/estimated from the controller's

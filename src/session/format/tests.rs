@@ -112,6 +112,8 @@ fn step(full: bool) -> StepSample {
             }),
             None,
         ],
+        // Level 3's current with a longer pulse (a sub-level), in the full step.
+        sublevels: if full { vec![0.375, 0.0] } else { Vec::new() },
         estimated_fatigue: full.then(|| vec![0.1, f64::INFINITY]),
         true_fatigue: full.then(|| vec![0.2, 0.3]),
         hidden: full.then(|| vec![0.5, f32::NAN]),
