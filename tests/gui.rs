@@ -606,7 +606,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     assert!(dir.starts_with(&policies), "{}", dir.display());
     let manifest = std::fs::read_to_string(dir.join("manifest.json")).unwrap();
     assert!(
-        manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step\""),
+        manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution\""),
         "trained through the patient's levels: {manifest}"
     );
     h.get_by_label("Continue to Run ▶").click();

@@ -4,8 +4,6 @@
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
 
-use std::collections::HashSet;
-
 use stimloop::closed_loop::rig::{ElbowSample, Rig, RigFault};
 use stimloop::hw::emulator::{Emulator, EmulatorConfig, EmulatorHandle, Fault, ReceivedCommand};
 use stimloop::hw::sciencemode::Command;
@@ -95,17 +93,16 @@ fn commands(run: &Run) -> Vec<&Command> {
 /// Every pulse the emulator received is off or one of the profile's levels up to max_level.
 fn assert_in_profile(run: &Run) {
     let profile = Profile::demo();
-    let allowed: HashSet<(u8, u16)> = profile.channels[0].levels
-        [..usize::from(profile.limits.max_level)]
-        .iter()
-        .map(|l| (l.current_ma, l.pulse_width_us))
-        .chain([(0, 0)])
-        .collect();
+    let allowed = profile.allowed_pulses(0);
     for c in commands(run) {
         if let Command::Update(u) = c {
             for (_, p) in u.entries() {
                 let pulse = (p.current.milliamps(), p.pulse_width.micros());
-                assert!(allowed.contains(&pulse), "{pulse:?} is not in the profile");
+                let ok = pulse == (0, 0)
+                    || allowed
+                        .iter()
+                        .any(|a| a.current_ma == pulse.0 && a.pulse_width_us.contains(&pulse.1));
+                assert!(ok, "{pulse:?} is not a pulse of the profile");
             }
         }
         assert!(!matches!(c, Command::SinglePulse { .. }));

@@ -277,7 +277,7 @@ fn training_through_a_profile_records_it_and_refuses_another_arm() {
     let loaded = Agent::load(dir.path(), Some(Plant::VerticalArm)).expect("load");
     assert_eq!(
         loaded.manifest().training.delivery.as_deref(),
-        Some("profile demo: levels up to 18 of 20, rise 3 per step")
+        Some("profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution")
     );
 }
 

@@ -2,8 +2,10 @@
 //! numbers, wrong channel counts), sensor faults (stale, missing, elbow out of range),
 //! emergency stops and stimulator faults (NAK, no answer), no pulse outside the profile reaches
 //! the stimulator. Checked on what the emulated RehaStim decodes from the driver's bytes and
-//! applies: every output is off or one of the channel's table levels up to max_level, and no
-//! output rises by more than max_rise_per_step levels from one update to the next.
+//! applies: every output is off, one of the channel's table levels up to max_level, or (the demo
+//! profile has pulse-width resolution) a level's current with a wider pulse whose charge stays
+//! below the next level's; and no output rises by more than max_rise_per_step levels, counted
+//! fractionally, from one update to the next.
 //!
 //! The bytes go from the real driver (src/hw/rehastim.rs) through the real rig (src/hw/rig.rs)
 //! into the emulator's device logic (src/hw/emulator) in memory: a pseudo-terminal would make a
@@ -50,7 +52,8 @@ struct Device {
     acks: VecDeque<u8>,
     fault: Option<FaultKind>,
     /// Level in force per output (0 = off), from the table.
-    levels: Vec<u8>,
+    /// Each channel's delivered level, fractional with pulse-width resolution.
+    levels: Vec<f64>,
     updates_applied: usize,
     stops_applied: usize,
 }
@@ -121,7 +124,7 @@ fn check_applied(d: &mut Device, cmd: &Command) {
     let p = profile();
     match cmd {
         Command::Init(_) | Command::Stop => {
-            d.levels.iter_mut().for_each(|l| *l = 0);
+            d.levels.iter_mut().for_each(|l| *l = 0.0);
             d.stops_applied += usize::from(matches!(cmd, Command::Stop));
         }
         Command::Update(_) => d.updates_applied += 1,
@@ -130,31 +133,50 @@ fn check_applied(d: &mut Device, cmd: &Command) {
     for (c, channel) in p.channels.iter().enumerate() {
         let output = Channel::new(channel.stimulator_channel).unwrap();
         let level = match d.stimulator.output(output) {
-            None => 0,
-            Some(u) if u.current.milliamps() == 0 && u.pulse_width.micros() == 0 => 0,
+            None => 0.0,
+            Some(u) if u.current.milliamps() == 0 && u.pulse_width.micros() == 0 => 0.0,
             Some(u) => {
                 let pulse = (u.current.milliamps(), u.pulse_width.micros());
-                let found = channel
-                    .levels
-                    .iter()
-                    .position(|l| (l.current_ma, l.pulse_width_us) == pulse)
-                    .unwrap_or_else(|| panic!("{pulse:?} is not in the profile's table"));
-                let level = found as u8 + 1;
-                assert!(level <= p.limits.max_level, "level {level} above max_level");
                 assert!(
                     u.current.milliamps() <= p.limits.max_current_ma
-                        && u.pulse_width.micros() <= p.limits.max_pulse_width_us
+                        && u.pulse_width.micros() <= p.limits.max_pulse_width_us,
+                    "{pulse:?} breaks the limits"
                 );
-                level
+                position_in_table(&channel.levels, p.limits.max_level, pulse)
+                    .unwrap_or_else(|| panic!("{pulse:?} is not a pulse of the profile's table"))
             }
         };
         assert!(
-            level <= d.levels[c] + p.limits.max_rise_per_step,
+            level <= d.levels[c] + f64::from(p.limits.max_rise_per_step) + 1e-9,
             "output rose from level {} to {level}",
             d.levels[c]
         );
         d.levels[c] = level;
     }
+}
+
+/// Where a pulse sits in the table, in levels: a level's own pulse, or (pulse-width resolution)
+/// a level's current with a wider pulse whose charge lies below the next level's, as level +
+/// the fraction of the way to the next level's charge. None for any other pulse.
+fn position_in_table(
+    table: &[stimloop::units::Intensity],
+    max_level: u8,
+    (current, width): (u8, u16),
+) -> Option<f64> {
+    let charge = |ma: u8, us: u16| f64::from(ma) * f64::from(us);
+    let usable = &table[..usize::from(max_level)];
+    usable.iter().enumerate().find_map(|(i, l)| {
+        let own = charge(l.current_ma, l.pulse_width_us);
+        let level = i as f64 + 1.0;
+        if (l.current_ma, l.pulse_width_us) == (current, width) {
+            return Some(level);
+        }
+        let next = usable.get(i + 1)?;
+        let above = charge(next.current_ma, next.pulse_width_us);
+        let q = charge(current, width);
+        (current == l.current_ma && width > l.pulse_width_us && q < above)
+            .then(|| level + (q - own) / (above - own))
+    })
 }
 
 fn random_outputs(rng: &mut impl Rng, channels: usize) -> Vec<f64> {
@@ -207,7 +229,7 @@ fn new_device() -> Arc<Mutex<Device>> {
         stimulator: Stimulator::new(),
         acks: VecDeque::new(),
         fault: None,
-        levels: vec![0; profile().channels.len()],
+        levels: vec![0.0; profile().channels.len()],
         updates_applied: 0,
         stops_applied: 0,
     }))
