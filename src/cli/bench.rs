@@ -201,12 +201,13 @@ fn state_model_throughput() -> Result<()> {
             observations: tch::Tensor::randn([steps + 1, 2], opts),
             targets: tch::Tensor::rand([steps], opts),
             angles: tch::Tensor::rand([steps + 1], opts),
+            fatigue: Some(tch::Tensor::rand([steps, 1], opts)),
         })
         .collect();
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
     let model = StateModel::new(&vs.root(), 1, 20);
     let mut opt = tch::nn::Adam::default().build(&vs, 1e-3)?;
-    let batch = ChunkBatch::new(&model, &series);
+    let batch = ChunkBatch::new(&model, &series).with_fatigue_weight(1.0);
     let updates = 20;
     let start = Instant::now();
     for _ in 0..updates {

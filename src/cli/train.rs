@@ -28,6 +28,10 @@ pub struct TrainArgs {
     /// Reward cost per unit of stimulation change per step (default 0).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
+    /// Weight of the fatigue head's loss beside the next-state prediction's (default: the
+    /// config's 1; 0: no fatigue estimate).
+    #[arg(long)]
+    pub fatigue_weight: Option<f64>,
     /// Stimulate the training patients through this profile's levels and limits (rounded to its
     /// 20 levels, capped at max_level, ramped by max_rise_per_step, the table's pulses), as a
     /// session delivers them. Default: continuous stimulation.
@@ -48,6 +52,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(p) = args.chatter_penalty {
         config.chatter_penalty = p;
+    }
+    if let Some(w) = args.fatigue_weight {
+        config.fatigue_weight = w;
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

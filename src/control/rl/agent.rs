@@ -1,8 +1,9 @@
 //! The learning controller: state model (GRU) + SAC agent, its saved form, and its Controller.
 //!
 //! A saved policy is a directory: `manifest.json` (plant, channels, sizes, training settings,
-//! software version), `state_model.safetensors`, `actor.safetensors` and `critics.safetensors`
-//! (kept so the policy can be fine-tuned later).
+//! software version), `state_model.safetensors` (with the fatigue head, where the policy has
+//! one), `actor.safetensors` and `critics.safetensors` (kept so the policy can be fine-tuned
+//! later).
 
 use std::path::{Path, PathBuf};
 
@@ -13,7 +14,7 @@ use super::config::RlConfig;
 use super::features;
 use super::replay::observation_size;
 use super::sac::Sac;
-use super::state_model::StateModel;
+use super::state_model::{FATIGUE_HEAD, StateModel};
 use crate::closed_loop::Controller;
 use crate::units::Observation;
 use crate::units::{MuscleGroup, Plant};
@@ -75,6 +76,9 @@ pub struct Agent {
     model_vs: nn::VarStore,
     pub model: StateModel,
     pub sac: Sac,
+    /// Whether the state model's fatigue head is trained: false for a policy saved before the
+    /// head existed (its weights lack it) or trained with `fatigue_weight` 0.
+    fatigue_head: bool,
 }
 
 impl Agent {
@@ -83,6 +87,7 @@ impl Agent {
         let model_vs = nn::VarStore::new(tch::Device::Cpu);
         let model = StateModel::new(&model_vs.root(), channels, config.hidden_size);
         let sac = Sac::new(observation_size(config.hidden_size), channels, &config)?;
+        let fatigue_head = config.fatigue_weight > 0.0;
         Ok(Self {
             plant,
             config,
@@ -90,7 +95,13 @@ impl Agent {
             model_vs,
             model,
             sac,
+            fatigue_head,
         })
+    }
+
+    /// Whether the policy estimates fatigue (its state model has a trained fatigue head).
+    pub fn has_fatigue_head(&self) -> bool {
+        self.fatigue_head
     }
 
     pub fn channels(&self) -> &'static [MuscleGroup] {
@@ -173,7 +184,23 @@ impl Agent {
             vs.load(&path)
                 .map_err(|source| PolicyError::Weights { path, source })
         };
-        weights(&mut agent.model_vs, "state_model.safetensors")?;
+        // The fatigue head may be missing (policies saved before it existed): no estimate then.
+        let path = dir.join("state_model.safetensors");
+        let missing =
+            agent
+                .model_vs
+                .load_partial(&path)
+                .map_err(|source| PolicyError::Weights {
+                    path: path.clone(),
+                    source,
+                })?;
+        if let Some(name) = missing.iter().find(|n| !n.starts_with(FATIGUE_HEAD)) {
+            return Err(PolicyError::Weights {
+                path,
+                source: tch::TchError::TensorNameNotFound(name.clone(), "the file".into()),
+            });
+        }
+        agent.fatigue_head &= missing.is_empty();
         weights(&mut agent.sac.actor_vs, "actor.safetensors")?;
         weights(agent.sac.critic_vs_mut(), "critics.safetensors")?;
         agent.sac.sync_target();
@@ -204,6 +231,17 @@ impl AgentController<'_> {
     /// The GRU's current hidden state.
     pub fn hidden(&self) -> Vec<f32> {
         Vec::<f32>::try_from(&self.state.value().view([-1])).unwrap_or_default()
+    }
+
+    /// The fatigue head's estimate (0..1 per channel) for the current hidden state: the fatigue
+    /// at the observation the last `act` saw. None where the policy has no trained head.
+    pub fn estimated_fatigue(&self) -> Option<Vec<f64>> {
+        if !self.agent.fatigue_head {
+            return None;
+        }
+        let estimate = tch::no_grad(|| self.agent.model.fatigue(&self.state.value().view([-1])));
+        let estimate = Vec::<f32>::try_from(&estimate.to_kind(Kind::Float)).ok()?;
+        Some(estimate.into_iter().map(f64::from).collect())
     }
 }
 

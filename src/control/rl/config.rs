@@ -32,6 +32,12 @@ pub struct RlConfig {
     pub effort_penalty: f64,
     /// Reward cost per unit of mean stimulation change from the previous step: chatter.
     pub chatter_penalty: f64,
+    /// Weight of the fatigue head's loss (mean squared error of the estimated against the true
+    /// fatigue, 0..1 per channel, on series where simulation knows it) beside the next-state
+    /// prediction's in the state model's training. 0: the head is not trained and the policy gives
+    /// no fatigue estimate. Manifests written before the head existed read the default, but their
+    /// weights lack the head: no estimate either.
+    pub fatigue_weight: f64,
 }
 
 impl Default for RlConfig {
@@ -50,6 +56,7 @@ impl Default for RlConfig {
             hindsight: true,
             effort_penalty: 0.0,
             chatter_penalty: 0.0,
+            fatigue_weight: 1.0,
         }
     }
 }

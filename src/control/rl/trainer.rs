@@ -25,7 +25,7 @@ use crate::units::Plant;
 /// What one round of learning did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LearnReport {
-    /// State-model loss (scaled units) after its updates.
+    /// State-model loss after its updates: prediction (scaled units) + weighted fatigue loss.
     pub model_loss: f64,
     /// Losses and temperature of the last SAC update.
     pub sac: UpdateStats,
@@ -219,14 +219,16 @@ impl Trainer {
         })
     }
 
-    /// Supervised steps of the state model over all kept series (truncated BPTT in chunks).
-    /// Returns the last loss.
+    /// Supervised steps of the state model over all kept series (truncated BPTT in chunks): the
+    /// next-state prediction and, on series that know their true fatigue, the fatigue head (so
+    /// the estimate is refitted whenever the state model changes). Returns the last loss.
     fn train_state_model(&mut self, steps: usize) -> f64 {
         let series = self.series.make_contiguous();
         if series.iter().all(|s| s.steps() < CHUNK_STEPS) {
             return f64::NAN;
         }
-        let batch = ChunkBatch::new(&self.agent.model, series);
+        let batch = ChunkBatch::new(&self.agent.model, series)
+            .with_fatigue_weight(self.agent.config.fatigue_weight);
         let mut last = f64::NAN;
         for _ in 0..steps {
             let loss = batch.minibatch_loss(&self.agent.model, MODEL_BATCH_CHUNKS);
