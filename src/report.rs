@@ -224,3 +224,99 @@ fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String
     legend(&mut chart)?;
     root.present().map_err(|e| e.to_string())
 }
+
+/// One point of a fatigue calibration plot: the estimate, the truth, and whether a session
+/// would have shown it (trusted) or withheld it.
+#[derive(Debug, Clone, Copy)]
+pub struct CalibrationPoint {
+    pub truth: f64,
+    pub estimate: f64,
+    pub trusted: bool,
+}
+
+/// Calibration plot of a fatigue estimate: estimate against truth, the diagonal and its
+/// +-`tolerance` band; withheld points grey, shown ones blue.
+pub fn plot_fatigue_calibration(
+    path: &Path,
+    title: &str,
+    points: &[CalibrationPoint],
+    tolerance: f64,
+) -> Result<(), PlotError> {
+    draw_calibration(path, title, points, tolerance).map_err(|message| PlotError {
+        path: path.display().to_string(),
+        message,
+    })
+}
+
+fn draw_calibration(
+    path: &Path,
+    title: &str,
+    points: &[CalibrationPoint],
+    tolerance: f64,
+) -> Result<(), String> {
+    register_font();
+    if points.is_empty() {
+        return Err("no estimates to draw".into());
+    }
+    let top = points
+        .iter()
+        .map(|p| p.truth.max(p.estimate))
+        .fold(0.1, f64::max)
+        .min(1.0)
+        * 1.05;
+    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..top, 0.0..top)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .light_line_style(TRANSPARENT)
+        .x_desc("true fatigue")
+        .y_desc("estimated fatigue")
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let band = vec![
+        (0.0, tolerance),
+        (top, top + tolerance),
+        (top, top - tolerance),
+        (0.0, -tolerance),
+    ];
+    chart
+        .draw_series(std::iter::once(Polygon::new(
+            band,
+            GREEN.mix(0.12).filled(),
+        )))
+        .map_err(|e| e.to_string())?
+        .label(format!("within {tolerance} of the truth"))
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.3).filled()));
+    line(
+        &mut chart,
+        [(0.0, 0.0), (top, top)],
+        BLACK,
+        1,
+        "estimate = truth",
+    )?;
+    let grey = RGBColor(150, 150, 150);
+    for (trusted, colour, label) in [
+        (false, grey, "withheld (\"estimating...\")"),
+        (true, BLUE, "shown"),
+    ] {
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|p| p.trusted == trusted)
+                    .map(|p| Circle::new((p.truth, p.estimate), 1, colour.mix(0.4).filled())),
+            )
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+    }
+    legend(&mut chart)?;
+    root.present().map_err(|e| e.to_string())
+}

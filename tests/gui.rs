@@ -624,9 +624,17 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     // point is that the session ran the new policy, which stimulated.
     assert!(view.ended().is_some());
     assert!(view.steps > 0 && view.levels[0].value.iter().any(|&l| l > 0.0));
+    // The fatigue estimate is calibrated after training; the session shows it from the time
+    // the calibration trusts it (two tiny episodes: most likely never).
+    let calibration = stimloop::control::rl::fatigue_estimate::Calibration::load(&dir)
+        .unwrap()
+        .expect("the fatigue estimate is calibrated");
+    let info = view.info.as_ref().unwrap();
+    assert_eq!(info.fatigue_estimate_after_s, calibration.trusted_after_s);
     assert!(
-        dir.join("fatigue_probe.json").exists() && !view.estimated_fatigue[0].is_empty(),
-        "the fatigue estimate is fitted and shown"
+        view.samples
+            .iter()
+            .all(|s| s.estimated_fatigue.is_none() || calibration.trusted(s.time_s))
     );
     assert_eq!(
         view.info.as_ref().unwrap().policy.as_ref(),

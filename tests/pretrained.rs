@@ -4,7 +4,6 @@ use rand::SeedableRng;
 use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::Agent;
-use stimloop::control::rl::fatigue_probe::FatigueProbe;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
@@ -54,12 +53,9 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
         pid.rmse_deg
     );
 
-    let probe: FatigueProbe = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("fatigue_probe.json")).expect("probe file"),
-    )
-    .expect("probe JSON");
-    assert_eq!(probe.weights.len(), 1);
-    assert_eq!(probe.weights[0].len(), 21, "20 hidden units and a bias");
+    // Saved before the fatigue head existed: it loads, and estimates no fatigue.
+    assert!(!agent.has_fatigue_head());
+    assert_eq!(agent.controller(false).estimated_fatigue(), None);
 }
 
 /// The demo profile's policy, trained through that profile's levels: on the path sessions
@@ -89,5 +85,5 @@ fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
         rl.rmse_deg,
         pid.rmse_deg
     );
-    assert!(dir.join("fatigue_probe.json").exists());
+    assert!(!agent.has_fatigue_head(), "to be retrained with one");
 }

@@ -55,6 +55,7 @@ fn session_info(episodes: usize, episode_s: f64, rest_s: f64) -> SessionInfo {
         rest_s,
         software_version: env!("CARGO_PKG_VERSION").into(),
         started_unix_ns: 1_765_000_000_123_456_789,
+        fatigue_estimate_after_s: None,
     }
 }
 

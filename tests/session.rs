@@ -399,15 +399,72 @@ fn the_learning_controller_fine_tunes_between_episodes() {
         a[100..].iter().map(|s| &s.action).collect::<Vec<_>>(),
         b[100..].iter().map(|s| &s.action).collect::<Vec<_>>()
     );
-    // The policy's fatigue probe gives a live estimate, and the hidden state is published.
-    assert!(
-        a.iter()
-            .all(|s| s.estimated_fatigue.as_ref().is_some_and(|f| f.len() == 1))
-    );
+    // The shipped policy predates the fatigue head: no estimate. The hidden state is published.
+    assert!(a.iter().all(|s| s.estimated_fatigue.is_none()));
     assert!(
         a.iter()
             .all(|s| s.hidden.as_ref().is_some_and(|h| h.len() == 20))
     );
+}
+
+/// A policy with a fatigue head and a calibration: the session withholds the estimate until the
+/// episode time the calibration trusts it from, in every episode (the GRU starts each one
+/// afresh), and says so in its info.
+#[test]
+fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
+    use stimloop::control::rl::agent::Agent;
+    use stimloop::control::rl::config::RlConfig;
+    use stimloop::control::rl::fatigue_estimate::Calibration;
+    let dir = tempfile::tempdir().unwrap();
+    let agent = Agent::new(Plant::VerticalArm, RlConfig::default()).unwrap();
+    agent.save(dir.path()).unwrap();
+    assert!(
+        Agent::load(dir.path(), None).unwrap().has_fatigue_head(),
+        "the head is saved and loaded"
+    );
+    Calibration {
+        trusted_after_s: Some(2.0),
+        tolerance: 0.05,
+        measured_s: 180.0,
+        mae: 0.05,
+        mae_fresh: 0.05,
+        mae_trusted: 0.03,
+        r_squared: vec![0.9],
+        patients: 2,
+        seed: 0,
+        delivery: None,
+        bins: vec![],
+    }
+    .save(dir.path())
+    .unwrap();
+    let mut c = config(2, 5.0, 1.0);
+    c.controller = ControllerChoice::Rl {
+        policy: dir.path().to_owned(),
+    };
+    let (events, _) = run(
+        c,
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+    );
+    let Some(SessionEvent::Started(info)) = events.first() else {
+        panic!("{events:?}")
+    };
+    assert_eq!(info.fatigue_estimate_after_s, Some(2.0));
+    let mut started_s = 0.0;
+    let mut shown = 0;
+    for e in &events {
+        match e {
+            SessionEvent::EpisodeStarted { time_s, .. } => started_s = *time_s,
+            SessionEvent::Step(s) => {
+                let trusted = s.time_s - started_s >= 2.0 - 1e-9;
+                assert_eq!(s.estimated_fatigue.is_some(), trusted, "at {}", s.time_s);
+                shown += usize::from(trusted);
+            }
+            _ => {}
+        }
+    }
+    assert!(shown > 0, "the estimate was shown once trusted");
 }
 
 #[test]

@@ -1,82 +1,122 @@
-//! `stimloop fatigue-probe`: fits the fatigue estimate of a policy and scores it on new patients.
+//! `stimloop fatigue-probe`: scores the fatigue estimate of a policy (its state model's fatigue
+//! head) on new simulated patients, half of them fresh, and stores when to trust it.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use stimloop::control::rl::agent::Agent;
-use stimloop::control::rl::fatigue_probe::{self, FatigueProbe};
+use stimloop::control::rl::fatigue_estimate::{
+    self, CALIBRATION_FILE, Calibration, DEFAULT_TOLERANCE,
+};
+use stimloop::report::{CalibrationPoint, plot_fatigue_calibration};
 
 #[derive(clap::Args, Debug)]
 pub struct ProbeArgs {
-    /// Policy directory; the probe is saved there as fatigue_probe.json.
+    /// Policy directory; the calibration is saved there as fatigue_estimate.json.
     #[arg(long, value_name = "DIR")]
     pub policy: PathBuf,
-    /// Random-target episodes (sampled patients) to fit on.
+    /// Random-target episodes on unseen simulated patients (every other one fresh: no initial
+    /// fatigue) to score on.
     #[arg(long, default_value_t = 10)]
-    pub fit_episodes: usize,
-    /// Episodes on other patients to score on.
-    #[arg(long, default_value_t = 5)]
     pub test_episodes: usize,
-    /// Seed of the fitting patients; the test patients use seed + 1000.
-    #[arg(long, default_value_t = 5000)]
+    /// Seed of the test patients.
+    #[arg(long, default_value_t = 6000)]
     pub seed: u64,
     /// Stimulate through this profile's levels and limits (for a policy trained with
     /// `train --profile`, the same profile).
     #[arg(long, value_name = "PROFILE.toml")]
     pub profile: Option<PathBuf>,
-    /// Ridge penalty.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lambda: f64,
+    /// Mean absolute error (fatigue 0..1) a shown estimate must keep to, in every 10 s of
+    /// episode time, on fresh and on other patients alike.
+    #[arg(long, default_value_t = DEFAULT_TOLERANCE)]
+    pub tolerance: f64,
+    /// Writes a calibration plot (estimate against truth) here.
+    #[arg(long, value_name = "OUT.png")]
+    pub plot: Option<PathBuf>,
 }
 
 pub fn run(args: &ProbeArgs) -> Result<()> {
     let agent = Agent::load(&args.policy, None)?;
+    if !agent.has_fatigue_head() {
+        bail!(
+            "{}: the policy has no trained fatigue head (saved before it existed, or trained \
+             with fatigue_weight 0): retrain it to estimate fatigue",
+            args.policy.display()
+        );
+    }
     let profile = args
         .profile
         .as_ref()
         .map(|p| stimloop::profile::Profile::load(p))
         .transpose()?;
-    let fit = fatigue_probe::collect(&agent, args.fit_episodes, args.seed, profile.as_ref())?;
-    let test = fatigue_probe::collect(
-        &agent,
+    let samples =
+        fatigue_estimate::collect(&agent, args.test_episodes, args.seed, profile.as_ref())?;
+    let Some(calibration) = Calibration::measure(
+        &samples,
+        args.tolerance,
         args.test_episodes,
-        args.seed + 1000,
-        profile.as_ref(),
-    )?;
-    let Some(probe) = FatigueProbe::fit(&fit, args.lambda) else {
-        bail!("the probe could not be fitted (no samples, or a singular system)");
+        args.seed,
+        profile.as_ref().map(|p| p.delivery_summary()),
+    ) else {
+        bail!("no samples: no test episode ran");
     };
-    for (group, (fit_r2, test_r2)) in agent.channels().iter().zip(
-        probe
-            .r_squared(&fit)
-            .into_iter()
-            .zip(probe.r_squared(&test)),
-    ) {
-        println!(
-            "{}: R^2 {fit_r2:.3} on the {} fitting patients, {test_r2:.3} on {} unseen patients",
-            group.name(),
-            args.fit_episodes,
-            args.test_episodes
-        );
-    }
-    let (fit_t, test_t) = (
-        fatigue_probe::time_only(&fit),
-        fatigue_probe::time_only(&test),
+    let c = &calibration;
+    println!(
+        "{} unseen patients ({} fresh), seed {}: mean |estimate - true| {:.3} overall, {:.3} on \
+         the fresh patients",
+        args.test_episodes,
+        args.test_episodes.div_ceil(2),
+        args.seed,
+        c.mae,
+        c.mae_fresh
     );
-    if let Some(baseline) = FatigueProbe::fit(&fit_t, args.lambda) {
-        let r2: Vec<String> = baseline
-            .r_squared(&test_t)
-            .iter()
-            .map(|r| format!("{r:.3}"))
-            .collect();
-        println!(
-            "baseline from elapsed time alone: R^2 {} on the unseen patients",
-            r2.join(", ")
-        );
+    for (group, r2) in agent.channels().iter().zip(&c.r_squared) {
+        println!("{}: R^2 {r2:.3}", group.name());
     }
-    let path = args.policy.join("fatigue_probe.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&probe)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))?;
-    println!("wrote {}", path.display());
+    match c.trusted_after_s {
+        Some(t) => println!(
+            "trusted after {t:.0} s of an episode (within {} in every 10 s from then on, fresh \
+             and other patients alike; {:.3} from then on): sessions show \"estimating...\" \
+             before",
+            c.tolerance, c.mae_trusted
+        ),
+        None => println!(
+            "never within {} by the end of the {:.0} s episodes: sessions withhold the estimate",
+            c.tolerance, c.measured_s
+        ),
+    }
+    let worst: Vec<String> = c
+        .bins
+        .iter()
+        .map(|b| format!("{:.0}:{:.3}", b.start_s, b.worst()))
+        .collect();
+    println!(
+        "worse group's error per 10 s (start s:error): {}",
+        worst.join(" ")
+    );
+    if let Some(path) = &args.plot {
+        let points: Vec<CalibrationPoint> = samples
+            .iter()
+            .flat_map(|s| {
+                let trusted = c.trusted(s.time_s);
+                s.truth
+                    .iter()
+                    .zip(&s.estimate)
+                    .map(move |(&truth, &estimate)| CalibrationPoint {
+                        truth,
+                        estimate,
+                        trusted,
+                    })
+            })
+            .collect();
+        let title = format!(
+            "fatigue estimate, {} unseen patients: MAE {:.3} (fresh {:.3})",
+            args.test_episodes, c.mae, c.mae_fresh
+        );
+        plot_fatigue_calibration(path, &title, &points, c.tolerance)?;
+        println!("wrote {}", path.display());
+    }
+    calibration.save(&args.policy)?;
+    println!("wrote {}", args.policy.join(CALIBRATION_FILE).display());
     Ok(())
 }

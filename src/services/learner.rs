@@ -7,13 +7,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::control::rl::config::RlConfig;
-use crate::control::rl::fatigue_probe::{self, FatigueProbe};
+use crate::control::rl::fatigue_estimate::{self, Calibration, DEFAULT_TOLERANCE};
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::profile::Profile;
 use crate::units::Plant;
-
-/// Ridge penalty of the fatigue estimate (as `stimloop fatigue-probe`'s default).
-const PROBE_RIDGE: f64 = 1e-3;
 
 /// What to train.
 #[derive(Debug, Clone)]
@@ -27,8 +24,9 @@ pub struct TrainJob {
     /// The patient's profile: training stimulates through its levels and limits, as the
     /// sessions will.
     pub profile: Profile,
-    /// Random-target episodes (new simulated patients) the fatigue estimate is fitted on after
-    /// training; 0: no estimate.
+    /// Random-target episodes (new simulated patients, every other one fresh) the fatigue
+    /// estimate is calibrated on after training (when sessions may show it, as `stimloop
+    /// fatigue-probe` measures it); 0: no calibration, hence no estimate shown.
     pub probe_episodes: usize,
 }
 
@@ -116,19 +114,21 @@ fn train(
     let agent = trainer.into_agent();
     agent.save(&job.out_dir).map_err(|e| e.to_string())?;
     if job.probe_episodes > 0 {
-        // The live fatigue estimate: fitted where the true fatigue is known.
-        let samples = fatigue_probe::collect(
-            &agent,
+        // When the live fatigue estimate may be shown: measured where the true fatigue is known.
+        let seed = job.seed.wrapping_add(1);
+        let samples =
+            fatigue_estimate::collect(&agent, job.probe_episodes, seed, Some(&job.profile))
+                .map_err(|e| e.to_string())?;
+        let delivery = Some(job.profile.delivery_summary());
+        if let Some(calibration) = Calibration::measure(
+            &samples,
+            DEFAULT_TOLERANCE,
             job.probe_episodes,
-            job.seed.wrapping_add(1),
-            Some(&job.profile),
-        )
-        .map_err(|e| e.to_string())?;
-        let probe = FatigueProbe::fit(&samples, PROBE_RIDGE)
-            .ok_or("the fatigue estimate could not be fitted")?;
-        let text = serde_json::to_string_pretty(&probe).map_err(|e| e.to_string())?;
-        let path = job.out_dir.join("fatigue_probe.json");
-        std::fs::write(&path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+            seed,
+            delivery,
+        ) {
+            calibration.save(&job.out_dir).map_err(|e| e.to_string())?;
+        }
     }
     Ok(Some(job.out_dir.clone()))
 }

@@ -1,26 +1,25 @@
 //! The controller a session runs: PID, or the learning controller with its trainer (for
-//! fine-tuning between episodes) and its fatigue probe (for the live fatigue estimate).
+//! fine-tuning between episodes) and its fatigue calibration (when its live fatigue estimate may
+//! be shown).
 
 use std::path::Path;
 
 use crate::closed_loop::Controller;
 use crate::control::pid::Pid;
-use crate::control::rl::agent::{Agent, AgentController, PolicyError};
-use crate::control::rl::fatigue_probe::FatigueProbe;
+use crate::control::rl::agent::{Agent, AgentController};
+use crate::control::rl::fatigue_estimate::Calibration;
 use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
+use crate::units::CONTROL_PERIOD_S;
 use crate::units::Observation;
 use crate::units::PidGains;
-
-/// File of a policy folder holding its fatigue probe (written by `stimloop fatigue-probe`).
-pub const PROBE_FILE: &str = "fatigue_probe.json";
 
 pub enum SessionController {
     Pid(Pid),
     Rl {
         trainer: Box<Trainer>,
-        probe: Option<FatigueProbe>,
+        calibration: Option<Calibration>,
     },
 }
 
@@ -31,26 +30,33 @@ impl SessionController {
         Self::Pid(Pid::new(pid_gains(profile), profile.channels.len()))
     }
 
-    /// Loads a policy for `profile`'s arm; its fatigue probe too, where the folder has one.
-    /// Fine-tuning rehearses on simulated patients stimulated through `profile`.
+    /// Loads a policy for `profile`'s arm; its fatigue calibration too, where the folder has
+    /// one (without it the estimate is never shown). Fine-tuning rehearses on simulated patients
+    /// stimulated through `profile`.
     pub fn rl(policy: &Path, profile: &Profile, seed: u64) -> Result<Self, TrainError> {
         let agent = Agent::load(policy, Some(profile.plant))?;
-        let path = policy.join(PROBE_FILE);
-        let probe = match std::fs::read_to_string(&path) {
-            Ok(text) => Some(
-                serde_json::from_str(&text).map_err(|e| PolicyError::Manifest {
-                    path,
-                    message: e.to_string(),
-                })?,
-            ),
-            Err(_) => None,
-        };
+        let calibration = Calibration::load(policy)?;
         let mut trainer = Trainer::from_agent(agent, seed)?;
         trainer.deliver_through(profile.clone())?;
         Ok(Self::Rl {
             trainer: Box::new(trainer),
-            probe,
+            calibration,
         })
+    }
+
+    /// Episode time from which the fatigue estimate is shown; None where it never is (PID, a
+    /// policy without a trained fatigue head, without a calibration, or never found trustworthy).
+    pub fn fatigue_estimate_after_s(&self) -> Option<f64> {
+        match self {
+            Self::Pid(_) => None,
+            Self::Rl {
+                trainer,
+                calibration,
+            } => calibration
+                .as_ref()
+                .and_then(|c| c.trusted_after_s)
+                .filter(|_| trainer.agent().has_fatigue_head()),
+        }
     }
 
     pub fn name(&self) -> &'static str {
@@ -67,9 +73,13 @@ impl SessionController {
                 pid.reset();
                 EpisodeController::Pid(pid)
             }
-            Self::Rl { trainer, probe } => EpisodeController::Rl {
+            Self::Rl {
+                trainer,
+                calibration,
+            } => EpisodeController::Rl {
                 controller: trainer.agent().controller(false),
-                probe: probe.as_ref(),
+                calibration: calibration.as_ref(),
+                steps: 0,
             },
         }
     }
@@ -107,7 +117,9 @@ pub enum EpisodeController<'a> {
     Pid(&'a mut Pid),
     Rl {
         controller: AgentController<'a>,
-        probe: Option<&'a FatigueProbe>,
+        calibration: Option<&'a Calibration>,
+        /// Steps acted since the GRU's state was reset.
+        steps: usize,
     },
 }
 
@@ -122,14 +134,24 @@ impl Controller for EpisodeController<'_> {
     fn reset(&mut self) {
         match self {
             Self::Pid(pid) => pid.reset(),
-            Self::Rl { controller, .. } => controller.reset(),
+            Self::Rl {
+                controller, steps, ..
+            } => {
+                controller.reset();
+                *steps = 0;
+            }
         }
     }
 
     fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
         match self {
             Self::Pid(pid) => pid.act(observation, target_rad),
-            Self::Rl { controller, .. } => controller.act(observation, target_rad),
+            Self::Rl {
+                controller, steps, ..
+            } => {
+                *steps += 1;
+                controller.act(observation, target_rad)
+            }
         }
     }
 
@@ -150,11 +172,23 @@ impl EpisodeController<'_> {
         }
     }
 
-    /// Estimated fatigue per channel, 0..1, where the policy has a probe.
+    /// Estimated fatigue per channel, 0..1, at the observation the last step acted on: None
+    /// for PID, for a policy without a trained fatigue head or a calibration, and while the
+    /// estimate is withheld (before the episode time the calibration measured it trustworthy
+    /// from; the Run page shows "estimating...").
     pub fn estimated_fatigue(&self) -> Option<Vec<f64>> {
         match self {
             Self::Pid(_) => None,
-            Self::Rl { controller, probe } => probe.map(|p| p.estimate(&controller.hidden())),
+            Self::Rl {
+                controller,
+                calibration,
+                steps,
+            } => {
+                let elapsed_s = steps.saturating_sub(1) as f64 * CONTROL_PERIOD_S;
+                calibration
+                    .filter(|c| c.trusted(elapsed_s))
+                    .and_then(|_| controller.estimated_fatigue())
+            }
         }
     }
 }

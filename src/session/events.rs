@@ -30,6 +30,10 @@ pub struct SessionInfo {
     pub software_version: String,
     /// Wall-clock start, Unix time in ns.
     pub started_unix_ns: u64,
+    /// Episode time from which the learning controller's fatigue estimate is shown (measured by
+    /// the policy's calibration, `fatigue_estimate.json`); None: the session gives no estimate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fatigue_estimate_after_s: Option<f64>,
 }
 
 /// One control step: what was seen, asked and sent.
@@ -47,7 +51,8 @@ pub struct StepSample {
     pub levels: Vec<Level>,
     /// Intensity sent per channel (None = off).
     pub intensities: Vec<Option<Intensity>>,
-    /// Estimated fatigue per channel, 0 (fresh) .. 1 (exhausted), where a probe exists.
+    /// Estimated fatigue per channel, 0 (fresh) .. 1 (exhausted): the policy's fatigue head, once
+    /// trusted (see [`SessionInfo::fatigue_estimate_after_s`]); None before and without one.
     pub estimated_fatigue: Option<Vec<f64>>,
     /// True fatigue per channel (1 - force capacity), when the patient is simulated.
     pub true_fatigue: Option<Vec<f64>>,

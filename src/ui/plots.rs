@@ -129,7 +129,11 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
         .iter()
         .chain(&view.true_fatigue)
         .any(|s| !s.is_empty());
-    if any_fatigue {
+    let estimate = view.fatigue_estimate_text();
+    if let Some(text) = &estimate {
+        ui.label(text);
+    }
+    if any_fatigue || estimate.is_some() {
         plot("fatigue", "fatigue, 0..1")
             .include_y(0.0)
             .include_y(1.0)

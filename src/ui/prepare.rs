@@ -57,7 +57,7 @@ pub struct PreparePage {
     pub episodes: usize,
     /// Learning settings of a pre-training (tests shorten them).
     pub config: RlConfig,
-    /// Episodes the fatigue estimate is fitted on after a pre-training.
+    /// Episodes the fatigue estimate is calibrated on after a pre-training.
     pub probe_episodes: usize,
     pub message: Option<String>,
 }

@@ -162,6 +162,29 @@ impl SessionView {
         self.info.as_ref().map_or(&[], |i| i.channels.as_slice())
     }
 
+    /// The Run page's line for the learning controller's fatigue estimate: "estimating..." while
+    /// the session withholds it (before the episode time its calibration trusts it from), then
+    /// the newest estimate per channel; None where the session gives no estimate.
+    pub fn fatigue_estimate_text(&self) -> Option<String> {
+        self.info.as_ref()?.fatigue_estimate_after_s?;
+        let values = self
+            .samples
+            .last()
+            .and_then(|s| s.estimated_fatigue.as_ref());
+        Some(match values {
+            None => "estimated fatigue: estimating...".to_owned(),
+            Some(values) => {
+                let each: Vec<String> = self
+                    .channels()
+                    .iter()
+                    .zip(values)
+                    .map(|(g, f)| format!("{g:?} {f:.2}"))
+                    .collect();
+                format!("estimated fatigue: {}", each.join(", "))
+            }
+        })
+    }
+
     /// The session ended but the stimulator never acknowledged its Stop: it may be stimulating.
     pub fn stop_unconfirmed(&self) -> Option<&str> {
         match &self.final_stop {
@@ -356,6 +379,23 @@ mod tests {
         assert_eq!(part.len(), 21 + 2);
         assert!(part[0][0] < 10.0 && part.last().unwrap()[0] > 12.0);
         assert!(s.window(5_000.0, 6_000.0, 100).len() <= 1);
+    }
+
+    #[test]
+    fn the_run_page_says_estimating_until_the_estimate_is_trusted() {
+        let events = crate::ui::synthetic::pid_session(&demo(), 20, 300);
+        let mut view = SessionView::from_events(&events);
+        assert_eq!(view.fatigue_estimate_text(), None, "PID: no estimate");
+        view.info.as_mut().unwrap().fatigue_estimate_after_s = Some(30.0);
+        assert_eq!(
+            view.fatigue_estimate_text().as_deref(),
+            Some("estimated fatigue: estimating...")
+        );
+        view.samples.last_mut().unwrap().estimated_fatigue = Some(vec![0.123]);
+        assert_eq!(
+            view.fatigue_estimate_text().as_deref(),
+            Some("estimated fatigue: Biceps 0.12")
+        );
     }
 
     #[test]

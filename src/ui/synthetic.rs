@@ -62,6 +62,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         rest_s: REST_S,
         software_version: env!("CARGO_PKG_VERSION").into(),
         started_unix_ns: 0,
+        fatigue_estimate_after_s: None,
     }))];
     let mut records = Vec::new();
     let mut ended = EndReason::Completed;

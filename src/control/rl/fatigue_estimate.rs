@@ -1,14 +1,20 @@
-//! Fatigue estimate: a linear probe from the GRU's hidden state to the stimulated pool's fatigue
-//! (1 - force capacity) of each channel, fitted by ridge regression in simulation, where the
-//! true fatigue is known. The GUI shows its estimate live; R^2 on patients not used to fit it says
-//! how much of the hidden state is fatigue.
+//! Fatigue estimate: the state model's fatigue head (trained with the GRU where simulation knows
+//! the true fatigue, see `state_model.rs`) read live, and how far to trust it, measured on
+//! simulated patients the policy has not seen, half of them fresh (no initial fatigue).
+//!
+//! The GRU starts every episode from a zero state, so at first it knows nothing of the patient:
+//! its estimate is about the mean over training patients. A session withholds the estimate
+//! ("estimating...") until the episode time after which it was measured to be within a
+//! tolerance of the truth ([`Calibration::trusted_after_s`], stored in the policy directory as
+//! [`CALIBRATION_FILE`] by `stimloop fatigue-probe` and by pre-training in the app).
 
-use nalgebra::{DMatrix, DVector};
+use std::path::Path;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{Agent, AgentController};
+use super::agent::{Agent, AgentController, PolicyError};
 use crate::closed_loop::episode::simulated_episode;
 use crate::closed_loop::{Controller, RigFault};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
@@ -16,34 +22,31 @@ use crate::profile::Profile;
 use crate::task::builtin::TaskName;
 use crate::units::Observation;
 
-/// Hidden state and true fatigue per channel at one step.
+/// File of a policy directory holding its fatigue calibration.
+pub const CALIBRATION_FILE: &str = "fatigue_estimate.json";
+
+/// Default tolerance of a trusted estimate: mean absolute error, fatigue 0..1.
+pub const DEFAULT_TOLERANCE: f64 = 0.05;
+
+/// Width of the episode-time bins the error is measured over, s.
+pub const BIN_S: f64 = 10.0;
+
+/// Estimate and true fatigue per channel at one step.
+#[derive(Debug, Clone)]
 pub struct Sample {
-    pub hidden: Vec<f32>,
-    pub fatigue: Vec<f64>,
-    /// Time since the episode started, s (for the time-only baseline).
+    /// Episode time of the step (since the GRU's state was reset), s.
     pub time_s: f64,
+    pub estimate: Vec<f64>,
+    pub truth: Vec<f64>,
+    /// The patient started the episode without fatigue.
+    pub fresh: bool,
 }
 
-/// The same samples with the elapsed time (and its square) in place of the hidden state: a
-/// baseline that knows only how long the patient has been stimulated.
-pub fn time_only(samples: &[Sample]) -> Vec<Sample> {
-    samples
-        .iter()
-        .map(|s| {
-            let t = (s.time_s / 180.0) as f32;
-            Sample {
-                hidden: vec![t, t * t],
-                fatigue: s.fatigue.clone(),
-                time_s: s.time_s,
-            }
-        })
-        .collect()
-}
-
-/// Runs the agent (mean actions) on `episodes` sampled patients with random targets and records
-/// (hidden state after each step's action, true fatigue at that step's end) at every step but
-/// the last. Patients come from `seed`; with `delivery`, they are stimulated through that
-/// profile's levels (as the policy was trained and will be used).
+/// Runs the agent (mean actions) on `episodes` simulated patients with random targets, every
+/// other one fresh (initial fatigue 0 on every group; the others as `PatientParams::sample`
+/// draws them, 0..30 %), and records its estimate and the true fatigue at every step. Patients
+/// come from `seed`; with `delivery`, they are stimulated through that profile's levels (as the
+/// policy was trained and will be used). Empty where the policy has no fatigue head.
 pub fn collect(
     agent: &Agent,
     episodes: usize,
@@ -53,115 +56,297 @@ pub fn collect(
     let plant = agent.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut samples = Vec::new();
-    for _ in 0..episodes {
-        let params = PatientParams::sample(&mut rng);
+    if !agent.has_fatigue_head() {
+        return Ok(samples);
+    }
+    for episode in 0..episodes {
+        let mut params = PatientParams::sample(&mut rng);
+        let fresh = episode % 2 == 0;
+        if fresh {
+            params.biceps.initial_fatigue = 0.0;
+            params.triceps.initial_fatigue = 0.0;
+        }
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
         let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut controller = HiddenStates {
+        let mut controller = Estimates {
             controller: agent.controller(false),
-            hidden: Vec::new(),
+            estimates: Vec::new(),
         };
         let log = simulated_episode(patient, delivery, &mut controller, &trajectory)?;
-        for (hidden, next) in controller
-            .hidden
-            .into_iter()
-            .zip(log.records.iter().skip(1))
-        {
-            samples.push(Sample {
-                hidden,
-                fatigue: next.true_fatigue.clone().unwrap_or_default(),
-                time_s: next.time_s(),
-            });
+        for (estimate, record) in controller.estimates.into_iter().zip(&log.records) {
+            if let (Some(estimate), Some(truth)) = (estimate, record.true_fatigue.clone()) {
+                samples.push(Sample {
+                    time_s: record.time_s(),
+                    estimate,
+                    truth,
+                    fresh,
+                });
+            }
         }
     }
     Ok(samples)
 }
 
-/// The agent's controller, keeping its hidden state after every action.
-struct HiddenStates<'a> {
+/// The agent's controller, keeping its estimate after every action (of the fatigue at the
+/// observation that action answered).
+struct Estimates<'a> {
     controller: AgentController<'a>,
-    hidden: Vec<Vec<f32>>,
+    estimates: Vec<Option<Vec<f64>>>,
 }
 
-impl Controller for HiddenStates<'_> {
+impl Controller for Estimates<'_> {
     fn name(&self) -> &str {
         self.controller.name()
     }
 
     fn reset(&mut self) {
         self.controller.reset();
-        self.hidden.clear();
+        self.estimates.clear();
     }
 
     fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
         let action = self.controller.act(observation, target_rad);
-        self.hidden.push(self.controller.hidden());
+        self.estimates.push(self.controller.estimated_fatigue());
         action
     }
+
+    fn delivered(&mut self, stimulation: &[f64]) {
+        self.controller.delivered(stimulation);
+    }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FatigueProbe {
-    /// Per channel: weights of the hidden state, then the bias.
-    pub weights: Vec<Vec<f64>>,
+/// Mean absolute error over every channel of `samples` (NaN for none).
+pub fn mean_abs_error(samples: &[&Sample]) -> f64 {
+    let (sum, n) = samples
+        .iter()
+        .flat_map(|s| s.estimate.iter().zip(&s.truth))
+        .fold((0.0, 0usize), |(sum, n), (e, t)| {
+            (sum + (e - t).abs(), n + 1)
+        });
+    sum / n as f64
 }
 
-fn design(samples: &[Sample]) -> DMatrix<f64> {
-    let width = samples.first().map_or(0, |s| s.hidden.len()) + 1;
-    DMatrix::from_fn(samples.len(), width, |i, j| {
-        samples[i].hidden.get(j).map_or(1.0, |&h| f64::from(h))
-    })
+/// Coefficient of determination per channel.
+pub fn r_squared(samples: &[Sample]) -> Vec<f64> {
+    let channels = samples.first().map_or(0, |s| s.truth.len());
+    (0..channels)
+        .map(|c| {
+            let mean = samples.iter().map(|s| s.truth[c]).sum::<f64>() / samples.len() as f64;
+            let total: f64 = samples.iter().map(|s| (s.truth[c] - mean).powi(2)).sum();
+            let residual: f64 = samples
+                .iter()
+                .map(|s| (s.estimate[c] - s.truth[c]).powi(2))
+                .sum();
+            1.0 - residual / total
+        })
+        .collect()
 }
 
-impl FatigueProbe {
-    /// Ridge regression with penalty `lambda` (bias not penalised).
-    pub fn fit(samples: &[Sample], lambda: f64) -> Option<Self> {
-        let x = design(samples);
-        let channels = samples.first()?.fatigue.len();
-        let mut gram = x.transpose() * &x;
-        for j in 0..gram.ncols() - 1 {
-            gram[(j, j)] += lambda;
-        }
-        let cholesky = gram.cholesky()?;
-        let weights = (0..channels)
-            .map(|c| {
-                let y = DVector::from_iterator(samples.len(), samples.iter().map(|s| s.fatigue[c]));
-                cholesky
-                    .solve(&(x.transpose() * y))
+/// The error in one bin of episode time, for fresh and for other patients apart.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bin {
+    pub start_s: f64,
+    pub mae_fresh: f64,
+    pub mae_fatigued: f64,
+}
+
+impl Bin {
+    /// The worse of the two groups (a group with no samples does not count).
+    pub fn worst(&self) -> f64 {
+        [self.mae_fresh, self.mae_fatigued]
+            .into_iter()
+            .filter(|e| e.is_finite())
+            .fold(f64::NAN, f64::max)
+    }
+}
+
+/// Error per [`BIN_S`] of episode time.
+pub fn bins(samples: &[Sample]) -> Vec<Bin> {
+    let count = samples
+        .iter()
+        .map(|s| (s.time_s / BIN_S) as usize + 1)
+        .max()
+        .unwrap_or(0);
+    (0..count)
+        .map(|b| {
+            let in_bin = |fresh: bool| -> Vec<&Sample> {
+                samples
                     .iter()
-                    .copied()
+                    .filter(|s| (s.time_s / BIN_S) as usize == b && s.fresh == fresh)
                     .collect()
+            };
+            Bin {
+                start_s: b as f64 * BIN_S,
+                mae_fresh: mean_abs_error(&in_bin(true)),
+                mae_fatigued: mean_abs_error(&in_bin(false)),
+            }
+        })
+        .collect()
+}
+
+/// The withholding rule: the start of the first bin from which on every bin's error (the worse
+/// of fresh and other patients) is within `tolerance`; None where the last bin is not.
+pub fn trusted_after(bins: &[Bin], tolerance: f64) -> Option<f64> {
+    let untrusted = bins.iter().rposition(|b| {
+        let error = b.worst();
+        error.is_nan() || error > tolerance
+    });
+    match untrusted {
+        None => bins.first().map(|b| b.start_s),
+        Some(i) => bins.get(i + 1).map(|b| b.start_s),
+    }
+}
+
+/// How well a policy's fatigue estimate did on unseen simulated patients, and when to trust it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Episode time (s since the GRU's state was reset) from which on the estimate was within
+    /// `tolerance` of the truth; None: never (the estimate is always withheld).
+    pub trusted_after_s: Option<f64>,
+    /// Mean absolute error a trusted estimate kept to, per time bin, fresh and other patients.
+    pub tolerance: f64,
+    /// Longest episode time measured, s.
+    pub measured_s: f64,
+    /// Mean absolute error over every step of every test patient.
+    pub mae: f64,
+    /// The same over the fresh patients.
+    pub mae_fresh: f64,
+    /// The same over the steps from `trusted_after_s` on.
+    pub mae_trusted: f64,
+    /// R^2 per channel.
+    pub r_squared: Vec<f64>,
+    /// Test patients (every other one fresh) and their seed.
+    pub patients: usize,
+    pub seed: u64,
+    /// How the test patients were stimulated (a profile's summary, None: continuously).
+    pub delivery: Option<String>,
+    pub bins: Vec<Bin>,
+}
+
+impl Calibration {
+    /// Scores `samples` (from [`collect`]); None with none.
+    pub fn measure(
+        samples: &[Sample],
+        tolerance: f64,
+        patients: usize,
+        seed: u64,
+        delivery: Option<String>,
+    ) -> Option<Self> {
+        if samples.is_empty() {
+            return None;
+        }
+        let bins = bins(samples);
+        let trusted_after_s = trusted_after(&bins, tolerance);
+        let all: Vec<&Sample> = samples.iter().collect();
+        let fresh: Vec<&Sample> = samples.iter().filter(|s| s.fresh).collect();
+        let trusted: Vec<&Sample> = samples
+            .iter()
+            .filter(|s| trusted_after_s.is_some_and(|t| s.time_s >= t))
+            .collect();
+        Some(Self {
+            trusted_after_s,
+            tolerance,
+            measured_s: samples.iter().map(|s| s.time_s).fold(0.0, f64::max),
+            mae: mean_abs_error(&all),
+            mae_fresh: mean_abs_error(&fresh),
+            mae_trusted: mean_abs_error(&trusted),
+            r_squared: r_squared(samples),
+            patients,
+            seed,
+            delivery,
+            bins,
+        })
+    }
+
+    /// Whether the estimate may be shown `elapsed_s` into an episode.
+    pub fn trusted(&self, elapsed_s: f64) -> bool {
+        self.trusted_after_s.is_some_and(|t| elapsed_s >= t)
+    }
+
+    /// The policy directory's calibration; None where it has none.
+    pub fn load(dir: &Path) -> Result<Option<Self>, PolicyError> {
+        let path = dir.join(CALIBRATION_FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| PolicyError::Manifest {
+                    path,
+                    message: e.to_string(),
+                }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(source) => Err(PolicyError::Io { path, source }),
+        }
+    }
+
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        let path = dir.join(CALIBRATION_FILE);
+        let text = serde_json::to_string_pretty(self).expect("calibration serializes");
+        std::fs::write(&path, text + "\n").map_err(|source| PolicyError::Io { path, source })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bin(start_s: f64, mae_fresh: f64, mae_fatigued: f64) -> Bin {
+        Bin {
+            start_s,
+            mae_fresh,
+            mae_fatigued,
+        }
+    }
+
+    #[test]
+    fn the_estimate_is_trusted_from_the_bin_after_the_last_one_out_of_tolerance() {
+        let bins = [
+            bin(0.0, 0.15, 0.02),
+            bin(10.0, 0.04, 0.03),
+            bin(20.0, 0.06, 0.03),
+            bin(30.0, 0.03, 0.04),
+            bin(40.0, 0.02, 0.05),
+        ];
+        assert_eq!(trusted_after(&bins, 0.05), Some(30.0));
+        // Fresh and other patients both count.
+        assert_eq!(trusted_after(&bins, 0.02), None);
+        assert_eq!(trusted_after(&bins, 0.2), Some(0.0));
+        // A group without samples does not count; a bin without any is not trusted.
+        assert_eq!(
+            trusted_after(&[bin(0.0, 0.1, 0.1), bin(10.0, f64::NAN, 0.01)], 0.05),
+            Some(10.0)
+        );
+        assert_eq!(trusted_after(&[bin(0.0, f64::NAN, f64::NAN)], 0.05), None);
+        assert_eq!(trusted_after(&[], 0.05), None);
+    }
+
+    #[test]
+    fn the_calibration_withholds_until_the_measured_time() {
+        let sample = |time_s: f64, estimate: f64, fresh: bool| Sample {
+            time_s,
+            estimate: vec![estimate],
+            truth: vec![if fresh { 0.0 } else { 0.2 }],
+            fresh,
+        };
+        // Fresh patients read 0.15 for the first 10 s, then the truth to within 0.01.
+        let samples: Vec<Sample> = (0..300)
+            .flat_map(|k| {
+                let t = k as f64 * 0.1;
+                [
+                    sample(t, if t < 10.0 { 0.15 } else { 0.01 }, true),
+                    sample(t, 0.21, false),
+                ]
             })
             .collect();
-        Some(Self { weights })
-    }
-
-    /// Estimated fatigue (0..1) per channel.
-    pub fn estimate(&self, hidden: &[f32]) -> Vec<f64> {
-        self.weights
-            .iter()
-            .map(|w| {
-                let bias = w.last().copied().unwrap_or(0.0);
-                let dot: f64 = w.iter().zip(hidden).map(|(w, &h)| w * f64::from(h)).sum();
-                (dot + bias).clamp(0.0, 1.0)
-            })
-            .collect()
-    }
-
-    /// Coefficient of determination per channel on `samples`.
-    pub fn r_squared(&self, samples: &[Sample]) -> Vec<f64> {
-        (0..self.weights.len())
-            .map(|c| {
-                let truth: Vec<f64> = samples.iter().map(|s| s.fatigue[c]).collect();
-                let mean = truth.iter().sum::<f64>() / truth.len() as f64;
-                let total: f64 = truth.iter().map(|t| (t - mean).powi(2)).sum();
-                let residual: f64 = samples
-                    .iter()
-                    .zip(&truth)
-                    .map(|(s, t)| (self.estimate(&s.hidden)[c] - t).powi(2))
-                    .sum();
-                1.0 - residual / total
-            })
-            .collect()
+        let c = Calibration::measure(&samples, 0.05, 2, 0, None).unwrap();
+        assert_eq!(c.trusted_after_s, Some(10.0));
+        assert!(!c.trusted(0.0) && !c.trusted(9.9) && c.trusted(10.0) && c.trusted(500.0));
+        assert!((c.mae_trusted - 0.01).abs() < 1e-9, "{}", c.mae_trusted);
+        assert!((c.mae_fresh - (0.15 + 2.0 * 0.01) / 3.0).abs() < 1e-9);
+        let never = Calibration {
+            trusted_after_s: None,
+            ..c
+        };
+        assert!(!never.trusted(1e6));
+        assert!(Calibration::measure(&[], 0.05, 0, 0, None).is_none());
     }
 }

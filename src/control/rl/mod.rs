@@ -3,7 +3,7 @@
 //! the target; hindsight copies of every series speed learning.
 pub mod agent;
 pub mod config;
-pub mod fatigue_probe;
+pub mod fatigue_estimate;
 pub mod features;
 pub mod replay;
 pub mod sac;

@@ -93,6 +93,7 @@ fn info(policy: Option<&str>) -> SessionInfo {
         rest_s: 5.0,
         software_version: "0.1.0".into(),
         started_unix_ns: 1_765_000_000_123_456_789,
+        fatigue_estimate_after_s: None,
     }
 }
 

@@ -38,7 +38,11 @@ impl Session {
                     .map_err(|e| format!("controller: {e}"))
             }
         };
-        let info = self.info(plant, &channels);
+        let mut info = self.info(plant, &channels);
+        info.fatigue_estimate_after_s = controller
+            .as_ref()
+            .ok()
+            .and_then(SessionController::fatigue_estimate_after_s);
         let recorder = match self.start_recorder(&info) {
             Ok(recorder) => recorder,
             Err(why) => {
@@ -138,6 +142,7 @@ impl Session {
             started_unix_ns: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64),
+            fatigue_estimate_after_s: None,
         }
     }
 
