@@ -423,7 +423,7 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
         "the head is saved and loaded"
     );
     Calibration {
-        trusted_after_s: Some(2.0),
+        trusted_after_s: Some(0.5),
         tolerance: 0.05,
         measured_s: 180.0,
         mae: 0.05,
@@ -450,21 +450,27 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
     let Some(SessionEvent::Started(info)) = events.first() else {
         panic!("{events:?}")
     };
-    assert_eq!(info.fatigue_estimate_after_s, Some(2.0));
+    assert_eq!(info.fatigue_estimate_after_s, Some(0.5));
     let mut started_s = 0.0;
-    let mut shown = 0;
+    let (mut shown, mut withheld) = (0, 0);
     for e in &events {
         match e {
             SessionEvent::EpisodeStarted { time_s, .. } => started_s = *time_s,
             SessionEvent::Step(s) => {
-                let trusted = s.time_s - started_s >= 2.0 - 1e-9;
+                let trusted = s.time_s - started_s >= 0.5 - 1e-9;
                 assert_eq!(s.estimated_fatigue.is_some(), trusted, "at {}", s.time_s);
                 shown += usize::from(trusted);
+                withheld += usize::from(!trusted);
             }
             _ => {}
         }
     }
-    assert!(shown > 0, "the estimate was shown once trusted");
+    // An untrained policy: the gate may stop it early, but not within 0.5 s.
+    assert!(
+        shown > 0 && withheld >= 5,
+        "shown {shown}, withheld {withheld}: {:?}",
+        events.last()
+    );
 }
 
 #[test]
