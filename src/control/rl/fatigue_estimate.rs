@@ -146,7 +146,9 @@ pub fn r_squared(samples: &[Sample]) -> Vec<f64> {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Bin {
     pub start_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub mae_fresh: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub mae_fatigued: f64,
 }
 
@@ -197,6 +199,11 @@ pub fn trusted_after(bins: &[Bin], tolerance: f64) -> Option<f64> {
     }
 }
 
+/// JSON writes NaN (no samples) as null: read it back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// How well a policy's fatigue estimate did on unseen simulated patients, and when to trust it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
@@ -208,10 +215,13 @@ pub struct Calibration {
     /// Longest episode time measured, s.
     pub measured_s: f64,
     /// Mean absolute error over every step of every test patient.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mae: f64,
     /// The same over the fresh patients.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mae_fresh: f64,
     /// The same over the steps from `trusted_after_s` on.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mae_trusted: f64,
     /// R^2 per channel.
     pub r_squared: Vec<f64>,
