@@ -35,6 +35,12 @@ pub struct RlConfig {
     /// Reward cost per unit of mean stimulation change from the previous step: chatter.
     /// (The paper's reward has 0; the default is 0.05, docs/RL.md.)
     pub chatter_penalty: f64,
+    /// Weight of the fatigue head's loss (mean squared error of the estimated against the true
+    /// fatigue, 0..1 per channel, on series where simulation knows it) beside the next-state
+    /// prediction's in the state model's training. 0: the head is not trained and the policy gives
+    /// no fatigue estimate. Manifests written before the head existed read the default, but their
+    /// weights lack the head: no estimate either.
+    pub fatigue_weight: f64,
     /// Targets of the training episodes: the paper's random steps, or mixed steps, ramps and
     /// sinusoids. (Fields from here on default to the paper's setting in older manifests.)
     #[serde(default = "paper_targets")]
@@ -76,6 +82,7 @@ impl Default for RlConfig {
             target_rate_input: true,
             temporal_smoothness: 1.0,
             spatial_smoothness: 0.1,
+            fatigue_weight: 1.0,
         }
     }
 }
