@@ -61,7 +61,7 @@ bench: setup
 DEMO_POLICY := assets/pretrained/vertical-arm-demo
 pretrained-demo: setup
 	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 2 \
-	  --profile profiles/demo.toml --chatter-penalty 0.05 --out $(DEMO_POLICY)
+	  --profile profiles/demo.toml --out $(DEMO_POLICY)
 	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
 
 # Optional Python tools for developers: OpenSim (reference data), MuJoCo (speed peer).

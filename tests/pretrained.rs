@@ -6,14 +6,16 @@ use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::Agent;
 use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::profile::Profile;
+use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::metrics::Metrics;
 use stimloop::units::PidGains;
 use stimloop::units::Plant;
 
-/// The policy and the PID with the gains tuned on continuous stimulation on the same unseen
-/// simulated patient and `task`, stimulated through `delivery`'s levels or continuously: their
-/// metrics.
+/// The policy and the PID on the same unseen simulated patient and `task`, stimulated through
+/// `delivery`'s levels or continuously: their metrics. The PID has the profile's gains (tuned
+/// through its table) or, continuously, the gains tuned on continuous stimulation: each the fair
+/// baseline of its path.
 fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Metrics, Metrics) {
     let plant = agent.plant;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
@@ -26,15 +28,15 @@ fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Met
             .metrics()
     };
     let rl = run(&mut agent.controller(false));
-    let pid = run(&mut Pid::new(
-        PidGains::tuned(plant),
-        agent.channels().len(),
-    ));
+    let gains = delivery.map_or(PidGains::tuned(plant), pid_gains);
+    let pid = run(&mut Pid::new(gains, agent.channels().len()));
     println!(
-        "{}, unseen patient: rl RMSE {:.2} deg, pid {:.2} deg",
+        "{}, unseen patient: rl RMSE {:.2} deg, change {:.4} per step; pid {:.2} deg, {:.4}",
         task.name(),
         rl.rmse_deg,
-        pid.rmse_deg
+        rl.mean_stimulation_change,
+        pid.rmse_deg,
+        pid.mean_stimulation_change
     );
     (rl, pid)
 }
@@ -53,17 +55,37 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
         pid.rmse_deg
     );
 
-    // Saved before the fatigue head existed: it loads, and estimates no fatigue.
-    assert!(!agent.has_fatigue_head());
-    assert_eq!(agent.controller(false).estimated_fatigue(), None);
+    // Smooth: it changes its output less per step than the PID.
+    assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
+    assert_fatigue_head(&agent, &dir);
 }
 
-/// The demo profile's policy, trained through that profile's levels: on the path sessions
-/// deliver (levels, cap, ramp, the table's pulses), it beats the PID with the continuous gains on
-/// an unseen patient. It does not yet beat the fair PID, tuned through the profile (docs/RL.md):
-/// that is for the retrained policy of "Controller quality".
+/// The policy has a trained fatigue head and its calibration: an estimate per channel, 0..1.
+fn assert_fatigue_head(agent: &Agent, dir: &std::path::Path) {
+    assert!(agent.has_fatigue_head());
+    let mut controller = agent.controller(false);
+    let o = stimloop::units::Observation {
+        time_s: 0.0,
+        angle_rad: 0.5,
+        velocity_rad_s: 0.0,
+    };
+    use stimloop::closed_loop::Controller;
+    controller.act(&o, 0.6);
+    let estimate = controller.estimated_fatigue().expect("an estimate");
+    assert_eq!(estimate.len(), agent.channels().len());
+    assert!(
+        estimate.iter().all(|f| (0.0..=1.0).contains(f)),
+        "{estimate:?}"
+    );
+    assert!(dir.join("fatigue_estimate.json").exists());
+}
+
+/// The demo profile's policy, trained through that profile's delivery: on the path sessions
+/// deliver (levels and pulse widths, cap, ramp), it tracks about as well as the PID tuned through
+/// the same profile on an unseen patient (it does not beat it by the 0.8x yet,
+/// docs/RL.md), and is as smooth: under 0.03 stimulation change per step.
 #[test]
-fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
+fn shipped_demo_policy_tracks_as_well_as_the_fair_pid_and_smoothly() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let profile = Profile::load(&root.join("profiles/demo.toml")).expect("demo profile");
     let dir = root.join(
@@ -76,14 +98,15 @@ fn shipped_demo_policy_beats_the_pid_through_the_demo_profile() {
     let agent = Agent::load(&dir, Some(Plant::VerticalArm)).expect("the demo policy loads");
     assert_eq!(
         agent.training.delivery.as_deref(),
-        Some("profile demo: levels up to 18 of 20, rise 3 per step")
+        Some("profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution")
     );
-    let (rl, pid) = rl_and_pid(&agent, TaskName::Ramps, Some(&profile));
+    let (rl, pid) = rl_and_pid(&agent, TaskName::Mixed, Some(&profile));
     assert!(
-        rl.rmse_deg < 0.8 * pid.rmse_deg,
+        rl.rmse_deg < 1.1 * pid.rmse_deg,
         "rl {} vs pid {}",
         rl.rmse_deg,
         pid.rmse_deg
     );
-    assert!(!agent.has_fatigue_head(), "to be retrained with one");
+    assert!(rl.mean_stimulation_change < 0.03);
+    assert_fatigue_head(&agent, &dir);
 }
