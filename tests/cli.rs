@@ -488,3 +488,57 @@ fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
     let pid = loaded.controller.pid.expect("gains");
     assert_eq!(toml::Value::Float(pid.kp), gains["controller"]["pid"]["kp"]);
 }
+
+/// `curves` draws runs whose first episode was too short to train the GRU on (its loss NaN, as
+/// `train` writes it), and refuses a run whose error column is not a number, naming the line.
+#[test]
+fn curves_take_runs_with_an_untrained_first_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = "episode,mean_abs_error_deg,gru_loss,critic_loss,alpha,learning_s\n";
+    for (name, rows) in [
+        (
+            "a",
+            "1,30.1,NaN,0.003,0.04,4.4\n2,12.0,0.01,0.01,0.02,4.1\n",
+        ),
+        (
+            "b",
+            "1,25.0,0.02,0.003,0.04,4.4\n2,9.5,0.01,0.01,0.02,4.1\n",
+        ),
+    ] {
+        std::fs::create_dir(dir.path().join(name)).unwrap();
+        std::fs::write(
+            dir.path().join(name).join("learning_curve.csv"),
+            format!("{header}{rows}"),
+        )
+        .unwrap();
+    }
+    let out = dir.path().join("curves.png");
+    let printed = ok(&[
+        "curves",
+        "--runs",
+        s(&dir.path().join("a")),
+        s(&dir.path().join("b")),
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        printed.contains("final mean abs error per run (deg): 12.00, 9.50"),
+        "{printed}"
+    );
+    assert!(std::fs::metadata(&out).unwrap().len() > 1000);
+    std::fs::write(
+        dir.path().join("b").join("learning_curve.csv"),
+        format!("{header}1,NaN,0.02,0,0,0\n"),
+    )
+    .unwrap();
+    fails_with(
+        &[
+            "curves",
+            "--runs",
+            s(&dir.path().join("b")),
+            "--out",
+            s(&out),
+        ],
+        "learning_curve.csv:2: column `mean_abs_error_deg`: expected a finite number, found `NaN`",
+    );
+}

@@ -2,8 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
-use stimloop::input::read_numeric_csv;
+use anyhow::{Context, Result, bail};
 
 #[derive(clap::Args, Debug)]
 pub struct CurvesArgs {
@@ -19,18 +18,9 @@ pub struct CurvesArgs {
 }
 
 pub fn run(args: &CurvesArgs) -> Result<()> {
-    let header = [
-        "episode",
-        "mean_abs_error_deg",
-        "gru_loss",
-        "critic_loss",
-        "alpha",
-        "learning_s",
-    ];
     let mut runs = Vec::new();
     for dir in &args.runs {
-        let rows = read_numeric_csv(&dir.join("learning_curve.csv"), &header)?;
-        runs.push(rows.iter().map(|(_, r)| r[1]).collect::<Vec<f64>>());
+        runs.push(read_errors(&dir.join("learning_curve.csv"))?);
     }
     if runs.iter().any(Vec::is_empty) {
         bail!("a learning curve has no episodes");
@@ -43,4 +33,34 @@ pub fn run(args: &CurvesArgs) -> Result<()> {
     println!("final mean abs error per run (deg): {}", last.join(", "));
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// The `mean_abs_error_deg` column of a `learning_curve.csv`. Only that column must be a number:
+/// the GRU loss is NaN after an episode too short to train the state model on (one the gate
+/// stopped early).
+fn read_errors(path: &std::path::Path) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines().enumerate();
+    let header = lines.next().map(|(_, h)| h).unwrap_or_default();
+    if !header.starts_with("episode,mean_abs_error_deg,") {
+        bail!(
+            "{}: not a learning curve (header `{header}`, expected `episode,mean_abs_error_deg,...`)",
+            path.display()
+        );
+    }
+    lines
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, line)| {
+            let field = line.split(',').nth(1).unwrap_or_default();
+            match field.trim().parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => bail!(
+                    "{}:{}: column `mean_abs_error_deg`: expected a finite number, found `{field}`",
+                    path.display(),
+                    i + 1
+                ),
+            }
+        })
+        .collect()
 }
