@@ -172,11 +172,16 @@ fn simulate_session(
             }
             targets.push(sample.target_deg);
             reached.push(angle_after);
+            // What was sent: the level and, with pulse-width resolution, the way to the next.
             stimulation.push(
                 sample
                     .levels
                     .iter()
-                    .map(|l| f64::from(l.get()) / LEVELS as f64)
+                    .enumerate()
+                    .map(|(c, l)| {
+                        let sublevel = sample.sublevels.get(c).copied().unwrap_or(0.0);
+                        (f64::from(l.get()) + sublevel) / LEVELS as f64
+                    })
                     .collect::<Vec<f64>>(),
             );
             events.push(SessionEvent::Step(sample));

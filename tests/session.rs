@@ -222,11 +222,28 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
     );
     assert_ramps_from_zero(&events);
     let profile = Profile::demo();
+    let allowed = profile.allowed_pulses(0);
     for s in &steps {
         let sent = s.intensities[0];
-        assert_eq!(sent, profile.intensity(0, s.levels[0]));
+        let own = profile.intensity(0, s.levels[0]);
+        match s.sublevels.first().copied().unwrap_or(0.0) {
+            // A level's own pulse (or off).
+            0.0 => assert_eq!(sent, own),
+            // Pulse-width resolution: the level's current, a wider pulse the profile allows.
+            _ => {
+                let (sent, own) = (sent.expect("a pulse"), own.expect("a level"));
+                assert_eq!(sent.current_ma, own.current_ma);
+                assert!(sent.pulse_width_us > own.pulse_width_us);
+                assert!(allowed.iter().any(|a| a.current_ma == sent.current_ma
+                    && a.pulse_width_us.contains(&sent.pulse_width_us)));
+            }
+        }
         assert!(s.true_fatigue.is_some() && s.estimated_fatigue.is_none());
     }
+    assert!(
+        steps.iter().any(|s| s.sublevels.iter().any(|&f| f > 0.0)),
+        "the demo profile delivers between levels"
+    );
     let max_angle = steps.iter().map(|s| s.angle_deg).fold(0.0, f64::max);
     assert!(max_angle > 40.0, "the arm hardly moved: {max_angle}");
     let metrics: Vec<f64> = events
@@ -534,10 +551,10 @@ fn after_every_rest_the_ramp_starts_from_zero() {
 
 #[test]
 fn rests_restart_the_continuous_stimulation_timer() {
-    // The demo policy holds stimulation on from the last 70 deg hold of one episode into the first
-    // of the next: 20 s with only a 2 s rest between, against a 15 s limit that no episode reaches
-    // by itself. (The same as five 180 s episodes against the demo's 190 s, only shorter.)
-    let mut c = config(2, 30.0, 2.0);
+    // The demo policy holds the arm up (stimulation on) through two 10 s episodes with only a 2 s
+    // rest between: 20 s against a 15 s limit that no episode reaches by itself. (The same as
+    // two 180 s episodes against the demo's 190 s, only shorter.)
+    let mut c = config(2, 10.0, 2.0);
     c.controller = ControllerChoice::Rl {
         policy: std::path::PathBuf::from("assets/pretrained/vertical-arm-demo"),
     };
