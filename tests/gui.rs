@@ -330,22 +330,22 @@ fn wire(
         .collect()
 }
 
-/// Every pulse on the wire is one of channel 1's levels up to the profile's max level, and a
-/// Stop follows the last update.
+/// Every pulse on the wire is one the profile allows on channel 1 (a level up to the max level,
+/// or with pulse-width resolution a level's current with a pulse below the next level's charge),
+/// and a Stop follows the last update.
 fn assert_safe_and_stopped(commands: &[stimloop::hw::sciencemode::Command]) {
     use stimloop::hw::sciencemode::Command;
     let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
-    let allowed = &profile.channels[0].levels[..usize::from(profile.limits.max_level)];
+    let allowed = profile.allowed_pulses(0);
     for c in commands {
         if let Command::Update(u) = c {
             for (_, p) in u.entries() {
                 let pulse = (p.current.milliamps(), p.pulse_width.micros());
                 assert!(
                     pulse == (0, 0)
-                        || allowed
-                            .iter()
-                            .any(|l| (l.current_ma, l.pulse_width_us) == pulse),
-                    "{pulse:?} is not in the profile"
+                        || allowed.iter().any(|a| a.current_ma == pulse.0
+                            && a.pulse_width_us.contains(&pulse.1)),
+                    "{pulse:?} is not a pulse of the profile"
                 );
             }
         }
