@@ -48,9 +48,14 @@ impl Controller for Off {
 }
 
 fn episode_with(controller: &mut dyn Controller, seed: u64) -> EpisodeLog {
+    episode_on(TaskName::Random, controller, seed)
+}
+
+/// An episode of `task` on a sampled vertical-arm patient, both drawn from `seed`.
+fn episode_on(task: TaskName, controller: &mut dyn Controller, seed: u64) -> EpisodeLog {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let params = PatientParams::sample(&mut rng);
-    let trajectory = TaskName::Random.trajectory(Plant::VerticalArm, &mut rng);
+    let trajectory = task.trajectory(Plant::VerticalArm, &mut rng);
     let patient = SimulatedPatient::new(
         Plant::VerticalArm,
         params,
@@ -294,17 +299,7 @@ fn the_replay_rebuilds_what_the_controller_saw() {
         ..RlConfig::default()
     };
     let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
-    let params = PatientParams::sample(&mut rng);
-    let trajectory = TaskName::Mixed.trajectory(Plant::VerticalArm, &mut rng);
-    let patient = SimulatedPatient::new(
-        Plant::VerticalArm,
-        params,
-        rest_angle(Plant::VerticalArm),
-        true,
-    );
-    let log = simulated_episode(patient, None, &mut agent.controller(false), &trajectory)
-        .expect("simulated");
+    let log = episode_on(TaskName::Mixed, &mut agent.controller(false), 8);
     let series = SeriesTensors::from_log(&log).expect("series");
     let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
     let seen = agent_observations(&hidden[0], &series, &series.targets, true);
