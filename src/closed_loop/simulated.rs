@@ -126,14 +126,13 @@ mod tests {
         let mut continuous = rig(&clock);
         clock.advance(Duration::from_secs(3));
         assert_eq!(pulsed.sample().unwrap().received, clock.now());
-        let pulse = Stimulus::Pulse {
-            level: Level::new(20).unwrap(),
-            intensity: Intensity {
+        let pulse = Stimulus::level_pulse(
+            Level::new(20).unwrap(),
+            Intensity {
                 current_ma: 50,
                 pulse_width_us: 300,
             },
-            sublevel: 0.0,
-        };
+        );
         for _ in 0..10 {
             pulsed.apply(&[pulse], 0.1).unwrap();
             continuous.apply(&[Stimulus::Continuous(0.5)], 0.1).unwrap();
