@@ -37,6 +37,9 @@ enum Command {
     Emulate(cli::emulate::EmulateArgs),
     /// A recorded session: summary, CSV of its steps, or recovery of a file cut off by a crash.
     Review(cli::review::ReviewArgs),
+    /// A patient profile's saved versions.
+    #[command(subcommand)]
+    Profile(cli::profile::ProfileCommand),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -72,6 +75,7 @@ fn main() -> std::process::ExitCode {
         Command::Session(a) => cli::session::run(&a),
         Command::Emulate(a) => cli::emulate::run(&a),
         Command::Review(a) => cli::review::run(&a),
+        Command::Profile(c) => cli::profile::run(&c),
         Command::Bench(c) => cli::bench::run(&c),
     };
     let signal = stimloop::hw::shutdown::termination_signal();

@@ -542,3 +542,25 @@ fn curves_take_runs_with_an_untrained_first_episode() {
         "learning_curve.csv:2: column `mean_abs_error_deg`: expected a finite number, found `NaN`",
     );
 }
+
+#[test]
+fn profile_history_prints_each_version_newest_first() {
+    use stimloop::profile::{Profile, history};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("demo.toml");
+    Profile::demo().save(&path).unwrap();
+    assert!(ok(&["profile", "history", s(&path)]).contains("no history yet"));
+    let mut changed = Profile::demo();
+    changed.limits.max_level = 16;
+    let time = std::time::SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_797_516_185);
+    history::save(&changed, &path, Some("lower cap"), time).unwrap();
+    let out = ok(&["profile", "history", s(&path)]);
+    let expected = format!(
+        "version 2  2026-12-17 14:03:05 UTC\n  reason: lower cap\n  limits: max level: 18 -> 16\n\
+         version 1  2026-12-17 14:03:05 UTC\n  reason: {}\n",
+        history::FIRST_SEEN
+    );
+    assert_eq!(out, expected);
+    std::fs::write(history::path_of(&path), "not json\n").unwrap();
+    fails_with(&["profile", "history", s(&path)], "line 1");
+}

@@ -769,3 +769,75 @@ fn only_a_level_stimulated_to_the_end_of_its_burst_can_be_marked_as_tolerated() 
     );
     assert_eq!(allowed.last(), Some(&tolerated));
 }
+
+/// The audit trail: a change saved with its reason shows in the history with the old and new
+/// values, an older version is restored as a new version (the file as it was, the history
+/// grown), and a history that does not read stops saving and is left byte for byte.
+#[test]
+fn a_saved_change_shows_in_the_history_and_an_older_version_is_restored() {
+    use stimloop::profile::history::{self, History};
+    use stimloop::ui::patients::PROFILE_HISTORY;
+    let (_dir, paths) = workspace();
+    let path = paths.profiles.join("demo.toml");
+    let original = read_profile(&path);
+    let mut h = app(paths);
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label_contains(&format!("{PROFILE_HISTORY} (none saved yet)"));
+    set_number(&mut h, "Max level", 16.0);
+    set_number(&mut h, "Channel 1 level 20 pulse width", 210.0);
+    h.get_by_label("Reason for the change (optional)")
+        .set_text_value_accesskit("skin redness at level 18");
+    h.run();
+    h.get_by_label("Save").click();
+    h.run();
+    assert_eq!(read_profile(&path).limits.max_level, 16);
+    h.get_by_label_contains("(version 2)");
+
+    h.get_by_label_contains(&format!("{PROFILE_HISTORY} (2 versions)"))
+        .click();
+    h.run();
+    h.get_by_label_contains("Version 2 · ");
+    h.get_by_label("Reason: skin redness at level 18");
+    h.get_by_label("• limits: max level: 18 -> 16");
+    h.get_by_label("• biceps: level 20 pulse width: 200 us -> 210 us");
+    h.get_by_label(&format!("Reason: {}", history::FIRST_SEEN));
+    h.get_by_label("Restore version 1").click_accesskit();
+    h.run();
+    assert_eq!(read_profile(&path), original, "the file is version 1 again");
+    let trail = History::load(&path).unwrap();
+    assert_eq!(trail.versions.len(), 3, "restoring added a version");
+    let restored = trail.latest().unwrap();
+    assert_eq!(restored.reason.as_deref(), Some("restored version 1"));
+    assert_eq!(restored.profile, original);
+    h.get_by_label_contains(&format!("{PROFILE_HISTORY} (3 versions)"));
+    h.get_by_label("Reason: restored version 1");
+    h.get_by_label("• limits: max level: 16 -> 18");
+    assert!(
+        h.get_by_label("Restore version 1")
+            .accesskit_node()
+            .is_disabled(),
+        "version 1 is what is saved now"
+    );
+
+    // A history that does not read: shown, saving refused, both files left as they were.
+    let trail_path = history::path_of(&path);
+    let mut spoiled = std::fs::read(&trail_path).unwrap();
+    spoiled.extend_from_slice(b"{\"version\": 4, cut off");
+    std::fs::write(&trail_path, &spoiled).unwrap();
+    let profile_bytes = std::fs::read(&path).unwrap();
+    h.get_by_label("Refresh list").click();
+    h.run();
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    // Shown in the history section and where Save says why it cannot.
+    assert_eq!(
+        h.get_all_by_label_contains("demo.history.jsonl: line 4")
+            .count(),
+        2
+    );
+    set_number(&mut h, "Max level", 15.0);
+    assert!(h.get_by_label("Save").accesskit_node().is_disabled());
+    assert_eq!(std::fs::read(&trail_path).unwrap(), spoiled);
+    assert_eq!(std::fs::read(&path).unwrap(), profile_bytes);
+}

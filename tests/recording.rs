@@ -56,6 +56,7 @@ fn session_info(episodes: usize, episode_s: f64, rest_s: f64) -> SessionInfo {
         software_version: env!("CARGO_PKG_VERSION").into(),
         started_unix_ns: 1_765_000_000_123_456_789,
         fatigue_estimate_after_s: None,
+        profile_version: Some(4),
     }
 }
 
@@ -1065,6 +1066,7 @@ fn review_command_summarises_exports_and_recovers() {
     let text = String::from_utf8_lossy(&out.stdout);
     for expected in [
         "patient    demo (Demo patient), vertical-arm, channels biceps",
+        "profile    version 4",
         "controller pid, task periodic, simulated patient",
         "ended: completed",
         "episodes   2",

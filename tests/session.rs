@@ -651,3 +651,56 @@ fn a_slow_start_is_not_the_first_steps_jitter() {
             .is_some_and(|c| c == "start")
     );
 }
+
+/// A session records the version of its profile that the history beside it holds; session
+/// info written before versions were kept (no `profile_version` key) still reads, as None.
+#[test]
+fn a_recorded_session_carries_its_profile_version() {
+    use stimloop::profile::history;
+    use stimloop::session::events::SessionInfo;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("demo.toml");
+    Profile::demo().save(&path).unwrap();
+    assert_eq!(history::version_of(&path, &Profile::demo()).unwrap(), None);
+    let mut changed = Profile::demo();
+    changed.limits.max_level = 16;
+    let saved = history::save(
+        &changed,
+        &path,
+        Some("lower cap"),
+        std::time::SystemTime::now(),
+    );
+    assert_eq!(saved.unwrap(), 2, "version 1 is the profile as found");
+
+    let mut c = config(1, 2.0, 0.0);
+    c.profile = changed.clone();
+    c.profile_version = history::version_of(&path, &changed).unwrap();
+    c.record = Some(dir.path().join("s.mcap"));
+    let (events, outcome) = run(
+        c,
+        RigChoice::Simulated {
+            patient: PatientParams::typical(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), EndReason::Completed);
+    let Some(SessionEvent::Started(published)) = events.first() else {
+        panic!("{events:?}")
+    };
+    assert_eq!(published.profile_version, Some(2));
+    let recorded = Recording::open(&dir.path().join("s.mcap")).unwrap();
+    assert_eq!(recorded.info.profile_version, Some(2));
+    assert_eq!(recorded.info.profile, changed);
+
+    let mut before = serde_json::to_value(&recorded.info).unwrap();
+    assert!(before["profile_version"] == 2);
+    before.as_object_mut().unwrap().remove("profile_version");
+    let before: SessionInfo = serde_json::from_value(before).unwrap();
+    assert_eq!(before.profile_version, None);
+    assert_eq!(
+        SessionInfo {
+            profile_version: Some(2),
+            ..before
+        },
+        recorded.info
+    );
+}

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod gui;
 pub mod patient_choice;
 pub mod probe;
+pub mod profile;
 pub mod review;
 pub mod session;
 pub mod sim;

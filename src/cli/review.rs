@@ -119,6 +119,8 @@ struct Summary<'a> {
     file: String,
     patient_id: &'a str,
     patient_name: &'a str,
+    /// The profile's version in its history; null when not recorded.
+    profile_version: Option<u32>,
     plant: &'a str,
     channels: Vec<&'static str>,
     controller: &'a str,
@@ -158,6 +160,7 @@ impl<'a> Summary<'a> {
             file: r.path.display().to_string(),
             patient_id: &info.profile.id,
             patient_name: &info.profile.name,
+            profile_version: info.profile_version,
             plant: info.plant.name(),
             channels: info.channels.iter().map(|g| g.name()).collect(),
             controller: info.controller.name(),
@@ -224,6 +227,14 @@ impl<'a> Summary<'a> {
             self.patient_id,
             self.plant,
             self.channels.join(", ")
+        );
+        let _ = writeln!(
+            t,
+            "profile    {}",
+            self.profile_version.map_or_else(
+                || "version not recorded (no history, or a recording from before)".into(),
+                |v| format!("version {v}")
+            )
         );
         let _ = writeln!(
             t,

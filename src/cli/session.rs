@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use std::io::Write;
 use stimloop::hw::shutdown;
-use stimloop::profile::Profile;
+use stimloop::profile::{Profile, history};
 use stimloop::session::clock::Pace;
 
 use stimloop::session::events::{EndReason, FinalStop, SessionEvent, UNCONFIRMED_STOP_ADVICE};
@@ -98,7 +98,13 @@ pub fn run(args: &SessionArgs) -> Result<()> {
         bail!("--episodes, --episode-s must be > 0 and --rest-s >= 0");
     }
     let hardware = args.stimulator.is_some();
+    // Recorded with the session: the version of the profile its history holds.
+    let profile_version = history::version_of(&args.profile, &profile).unwrap_or_else(|e| {
+        eprintln!("warning: {e}; the session records no profile version");
+        None
+    });
     let mut config = SessionConfig::new(profile, controller, task);
+    config.profile_version = profile_version;
     config.episodes = episodes;
     config.episode_s = episode_s;
     config.rest_s = rest_s;

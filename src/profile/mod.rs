@@ -13,6 +13,8 @@ use crate::units::{
     device_pulse_width_ok,
 };
 
+pub mod diff;
+pub mod history;
 mod resolution;
 pub use resolution::{AllowedPulses, Resolution};
 
@@ -206,6 +208,12 @@ fn default_frequency() -> f64 {
 pub enum SaveError {
     #[error("not saved: {0}")]
     Invalid(String),
+    /// The history beside the profile does not read (or cannot be written): nothing was saved.
+    #[error("not saved: {0}")]
+    History(#[from] history::HistoryError),
+    /// The profile file on disk does not read, so its history could not keep it: left as it is.
+    #[error("not saved: the profile on disk does not read, and is left as it is: {0}")]
+    Unreadable(String),
     #[error("{}: cannot write: {source}", path.display())]
     Io {
         path: std::path::PathBuf,
@@ -426,6 +434,8 @@ impl Profile {
 
     /// Writes the profile atomically: a valid profile only, to a temporary file in the same
     /// folder, then renamed over `path`, so a crash mid-save never leaves a half-written profile.
+    /// This writes the file alone; a clinician's saves go through [`history::save`], which
+    /// records each version beside it.
     pub fn save(&self, path: &Path) -> Result<(), SaveError> {
         if let Some(problem) = self.problem() {
             return Err(SaveError::Invalid(problem));

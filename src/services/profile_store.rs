@@ -1,10 +1,13 @@
 //! The profiles folder as the Patients page sees it: every `*.toml` profile (broken files listed
-//! with their error, not hidden), new profiles from a template, duplicates, and archiving (a move
-//! into `archive/`, never a delete). File work only, no egui.
+//! with their error, not hidden), saving with the profile's history, new profiles from a
+//! template, duplicates, renames and archiving (a move into `archive/`, never a delete); a
+//! profile's history (`ID.history.jsonl`) goes wherever its profile goes. File work only, no egui.
 
 use std::path::{Path, PathBuf};
+use std::time::SystemTime;
 
-use crate::profile::{ChannelProfile, Profile, Resolution, SafetyLimits};
+use crate::profile::history::{self, History};
+use crate::profile::{ChannelProfile, Profile, Resolution, SafetyLimits, SaveError};
 use crate::units::Plant;
 use crate::units::{Intensity, LEVELS};
 
@@ -43,6 +46,13 @@ pub enum StoreError {
     },
     #[error("a profile named {0:?} exists already")]
     Exists(String),
+    #[error(
+        "{}: a history without its profile is in the way; move it away first",
+        .0.display()
+    )]
+    HistoryInTheWay(PathBuf),
+    #[error("{0}")]
+    Save(#[from] SaveError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
@@ -90,26 +100,90 @@ impl ProfileStore {
                 1 => base.to_owned(),
                 n => format!("{base}-{n}"),
             })
-            .find(|id| !self.path_of(id).exists())
+            .find(|id| {
+                let path = self.path_of(id);
+                !path.exists() && !history::path_of(&path).exists()
+            })
             .unwrap_or_else(|| base.to_owned())
     }
 
-    /// Writes a new profile; refuses to overwrite another patient's file.
-    pub fn create(&self, profile: &Profile) -> Result<PathBuf, StoreError> {
-        let path = self.path_of(&profile.id);
-        if path.exists() {
-            return Err(StoreError::Exists(profile.id.clone()));
-        }
-        save(profile, &path)?;
-        Ok(path)
+    /// Writes a new profile, its version 1; refuses to overwrite another patient's file.
+    pub fn create(
+        &self,
+        profile: &Profile,
+        reason: &str,
+        time: SystemTime,
+    ) -> Result<PathBuf, StoreError> {
+        Ok(self.save(profile, None, reason, time)?.0)
     }
 
-    /// A copy of `profile` under a new id.
-    pub fn duplicate(&self, profile: &Profile) -> Result<(PathBuf, Profile), StoreError> {
+    /// A copy of `profile` under a new id (a history of its own, from version 1).
+    pub fn duplicate(
+        &self,
+        profile: &Profile,
+        time: SystemTime,
+    ) -> Result<(PathBuf, Profile), StoreError> {
         let mut copy = profile.clone();
         copy.id = self.free_id(&format!("{}-copy", profile.id));
-        let path = self.create(&copy)?;
+        let path = self.create(&copy, &format!("duplicated from {}", profile.id), time)?;
         Ok((path, copy))
+    }
+
+    /// Saves `profile` as `ID.toml` with its history (`history::save`), returning its path and
+    /// version. `from` is where it was saved before (None: a new profile): a changed id moves
+    /// the file and its history to the new name first, and back if the save fails. Another
+    /// patient's file, or a history left without its profile, is never written over.
+    pub fn save(
+        &self,
+        profile: &Profile,
+        from: Option<&Path>,
+        reason: &str,
+        time: SystemTime,
+    ) -> Result<(PathBuf, u32), StoreError> {
+        if let Some(problem) = profile.problem() {
+            return Err(SaveError::Invalid(problem).into());
+        }
+        let path = self.path_of(&profile.id);
+        let moved = from.filter(|from| *from != path);
+        if from.is_none() || moved.is_some() {
+            if path.exists() {
+                return Err(StoreError::Exists(profile.id.clone()));
+            }
+            let trail = history::path_of(&path);
+            if trail.exists() {
+                return Err(StoreError::HistoryInTheWay(trail));
+            }
+        }
+        if let Some(from) = moved {
+            move_with_history(from, &path)?;
+        }
+        let reason = Some(reason.trim()).filter(|r| !r.is_empty());
+        match history::save(profile, &path, reason, time) {
+            Ok(version) => Ok((path, version)),
+            Err(e) => {
+                if let Some(from) = moved
+                    && let Err(back) = move_with_history(&path, from)
+                {
+                    tracing::error!("moving {} back: {back}", path.display());
+                }
+                Err(e.into())
+            }
+        }
+    }
+
+    /// The version of `profile` that its history holds (None: never recorded as it is, or the
+    /// history does not read: the Patients page says why).
+    pub fn version_of(&self, profile: &Profile) -> Option<u32> {
+        let path = self.path_of(&profile.id);
+        history::version_of(&path, profile)
+            .map_err(|e| tracing::warn!("{e}"))
+            .ok()
+            .flatten()
+    }
+
+    /// The history of the profile at `path`.
+    pub fn history(&self, path: &Path) -> Result<History, String> {
+        History::load(path).map_err(|e| e.to_string())
     }
 
     /// Moves a profile file into `archive/` (kept, out of the list).
@@ -119,22 +193,34 @@ impl ProfileStore {
         let name = path.file_name().unwrap_or_default();
         let mut target = archive.join(name);
         let mut n = 2;
-        while target.exists() {
+        while target.exists() || history::path_of(&target).exists() {
             target = archive.join(format!(
                 "{}-{n}.toml",
                 path.file_stem().unwrap_or_default().to_string_lossy()
             ));
             n += 1;
         }
-        std::fs::rename(path, &target).map_err(io(path))?;
+        move_with_history(path, &target)?;
         Ok(target)
     }
 }
 
-fn save(profile: &Profile, path: &Path) -> Result<(), StoreError> {
-    profile.save(path).map_err(|e| StoreError::Io {
-        path: path.to_owned(),
-        source: std::io::Error::other(e.to_string()),
+/// Moves a profile file and, when it has one, its history beside the new name.
+fn move_with_history(from: &Path, to: &Path) -> Result<(), StoreError> {
+    let (trail_from, trail_to) = (history::path_of(from), history::path_of(to));
+    let with_trail = trail_from.exists();
+    if with_trail {
+        std::fs::rename(&trail_from, &trail_to).map_err(io(&trail_from))?;
+    }
+    std::fs::rename(from, to).map_err(|e| {
+        // Keep the pair together.
+        if with_trail {
+            let _ = std::fs::rename(&trail_to, &trail_from);
+        }
+        StoreError::Io {
+            path: from.to_owned(),
+            source: e,
+        }
     })
 }
 
@@ -185,6 +271,10 @@ pub fn template(id: &str, plant: Plant) -> Profile {
 mod tests {
     use super::*;
 
+    fn now() -> SystemTime {
+        SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_797_516_185)
+    }
+
     #[test]
     fn create_duplicate_archive_and_list() {
         let dir = tempfile::tempdir().unwrap();
@@ -193,11 +283,20 @@ mod tests {
             assert_eq!(template("x", plant).problem(), None, "{plant}");
         }
         let p = template("p1", Plant::VerticalArm);
-        let path = store.create(&p).unwrap();
-        assert!(matches!(store.create(&p), Err(StoreError::Exists(_))));
-        let (_, copy) = store.duplicate(&p).unwrap();
+        let path = store.create(&p, "created", now()).unwrap();
+        assert!(matches!(
+            store.create(&p, "", now()),
+            Err(StoreError::Exists(_))
+        ));
+        let (copy_path, copy) = store.duplicate(&p, now()).unwrap();
         assert_eq!(copy.id, "p1-copy");
-        assert_eq!(store.duplicate(&p).unwrap().1.id, "p1-copy-2");
+        let copied = store.history(&copy_path).unwrap();
+        assert_eq!(copied.versions.len(), 1);
+        assert_eq!(
+            copied.versions[0].reason.as_deref(),
+            Some("duplicated from p1")
+        );
+        assert_eq!(store.duplicate(&p, now()).unwrap().1.id, "p1-copy-2");
         std::fs::write(dir.path().join("broken.toml"), "id = 3").unwrap();
         let entries = store.list().unwrap();
         let titles: Vec<String> = entries.iter().map(Entry::title).collect();
@@ -206,7 +305,45 @@ mod tests {
         assert_eq!(entries[1].profile.as_ref().unwrap(), &p);
         let archived = store.archive(&path).unwrap();
         assert_eq!(Profile::load(&archived).unwrap(), p);
+        assert_eq!(store.history(&archived).unwrap().versions.len(), 1);
+        assert!(!history::path_of(&path).exists(), "the history went along");
         assert_eq!(store.list().unwrap().len(), 3);
         assert!(entries[1].matches("P1") && !entries[1].matches("demo"));
+        // A new patient with the archived id starts a history of its own.
+        assert_eq!(store.free_id("p1"), "p1");
+        let (_, version) = store.save(&p, None, "", now()).unwrap();
+        assert_eq!(version, 1);
+    }
+
+    #[test]
+    fn a_renamed_profile_keeps_its_history_and_a_stray_history_is_not_adopted() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = ProfileStore::new(dir.path());
+        let mut p = template("p1", Plant::VerticalArm);
+        let old = store.create(&p, "created", now()).unwrap();
+        p.id = "p2".into();
+        p.limits.max_level = 10;
+        let (path, version) = store
+            .save(&p, Some(old.as_path()), "renamed", now())
+            .unwrap();
+        assert_eq!((path.clone(), version), (store.path_of("p2"), 2));
+        assert!(!old.exists() && !history::path_of(&old).exists());
+        let trail = store.history(&path).unwrap();
+        let fields: Vec<&str> = trail.versions[1]
+            .changes
+            .iter()
+            .map(|c| c.field.as_str())
+            .collect();
+        assert_eq!(fields, ["pseudonymous id", "limits: max level"]);
+        assert_eq!(store.version_of(&p), Some(2));
+
+        // A history left without its profile (moved by hand) is never taken over.
+        std::fs::rename(&path, dir.path().join("elsewhere.toml")).unwrap();
+        assert_eq!(store.free_id("p2"), "p2-2");
+        assert!(matches!(
+            store.save(&p, None, "", now()),
+            Err(StoreError::HistoryInTheWay(_))
+        ));
+        assert!(!path.exists());
     }
 }

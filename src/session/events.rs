@@ -34,6 +34,12 @@ pub struct SessionInfo {
     /// the policy's calibration, `fatigue_estimate.json`); None: the session gives no estimate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fatigue_estimate_after_s: Option<f64>,
+    /// The version of `profile` in its history (`profiles/ID.history.jsonl`) that the session
+    /// ran with; None for a profile never recorded as it is (no history yet, or edited outside
+    /// StimLoop since) and in recordings made before versions were kept. `profile` holds the
+    /// profile itself either way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile_version: Option<u32>,
 }
 
 /// One control step: what was seen, asked and sent.

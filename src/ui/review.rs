@@ -294,8 +294,11 @@ fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<
         }
     });
     if let Some(info) = &o.view.info {
+        let version = info
+            .profile_version
+            .map_or_else(|| "version not recorded".into(), |v| format!("version {v}"));
         ui.label(format!(
-            "patient {} · {} · {} · task {} · {} episodes{}",
+            "patient {} · profile {version} · {} · {} · task {} · {} episodes{}",
             info.profile.id,
             info.plant,
             info.controller,

@@ -16,6 +16,7 @@ use super::session_view::{Phase, SessionView};
 use super::widgets::{labelled, number_field, warn_text};
 use crate::model::patient::PatientParams;
 use crate::safety::EmergencyStop;
+use crate::services::profile_store::ProfileStore;
 use crate::session::clock::Pace;
 use crate::session::events::{EndReason, UNCONFIRMED_STOP_ADVICE};
 use crate::session::runner::{
@@ -141,8 +142,11 @@ impl RunPage {
         if let Some(dir) = recording.as_ref().and_then(|r| r.parent()) {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
+        // The version its history holds, recorded with the session.
+        let profile_version = ProfileStore::new(&shared.paths.profiles).version_of(&profile);
         let config = SessionConfig {
             profile,
+            profile_version,
             fine_tune: s.fine_tune && matches!(controller, ControllerChoice::Rl { .. }),
             controller,
             task: TaskChoice::Builtin(s.task),

@@ -63,6 +63,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         software_version: env!("CARGO_PKG_VERSION").into(),
         started_unix_ns: 0,
         fatigue_estimate_after_s: None,
+        profile_version: None,
     }))];
     let mut records = Vec::new();
     let mut ended = EndReason::Completed;

@@ -94,6 +94,7 @@ fn info(policy: Option<&str>) -> SessionInfo {
         software_version: "0.1.0".into(),
         started_unix_ns: 1_765_000_000_123_456_789,
         fatigue_estimate_after_s: None,
+        profile_version: Some(3),
     }
 }
 

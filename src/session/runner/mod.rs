@@ -86,6 +86,9 @@ impl TaskChoice {
 #[derive(Debug, Clone)]
 pub struct SessionConfig {
     pub profile: Profile,
+    /// `profile`'s version in its history (`profile::history::version_of`), recorded with the
+    /// session.
+    pub profile_version: Option<u32>,
     pub controller: ControllerChoice,
     pub task: TaskChoice,
     pub episodes: usize,
@@ -106,6 +109,7 @@ impl SessionConfig {
     pub fn new(profile: Profile, controller: ControllerChoice, task: TaskChoice) -> Self {
         Self {
             profile,
+            profile_version: None,
             controller,
             task,
             episodes: 1,

@@ -143,6 +143,7 @@ impl Session {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64),
             fatigue_estimate_after_s: None,
+            profile_version: c.profile_version,
         }
     }
 

@@ -5,10 +5,15 @@ use std::path::PathBuf;
 
 use eframe::egui::{self, RichText, Ui};
 
+use std::time::SystemTime;
+
 use super::calibration::{Channel, calibration_ui};
 use super::calibration_rules::ChannelCalibration;
+use super::history::history_ui;
 use super::{Action, PatientsPage, act};
+use crate::profile::history::History;
 use crate::profile::{self, Profile};
+use crate::services::profile_store::ProfileStore;
 use crate::ui::app::{Command, Shared};
 use crate::ui::connect::Connection;
 use crate::ui::widgets::{field_error, labelled, number_field, text_field, warn_text};
@@ -20,16 +25,41 @@ pub struct Editor {
     /// As saved (None: new, not saved yet).
     pub saved: Option<Profile>,
     pub draft: Profile,
+    /// Why the clinician changes it (the history keeps it with the next save).
+    pub reason: String,
+    /// The saved versions (an error when the history file does not read).
+    pub history: Result<History, String>,
 }
 
 impl Editor {
+    /// The profile at `path` (`saved`: as on disk, None for a new one) with its history.
+    pub fn new(
+        store: &ProfileStore,
+        path: PathBuf,
+        saved: Option<Profile>,
+        draft: Profile,
+    ) -> Self {
+        let history = match saved {
+            Some(_) => store.history(&path),
+            None => Ok(History::default()),
+        };
+        Self {
+            path,
+            saved,
+            draft,
+            reason: String::new(),
+            history,
+        }
+    }
+
     pub fn dirty(&self) -> bool {
         self.saved.as_ref() != Some(&self.draft)
     }
 }
 
 impl PatientsPage {
-    /// Saves the draft; the file is named after the id (a renamed id moves the file).
+    /// Saves the draft with its reason, recording a new version in the profile's history; the
+    /// file is named after the id (a renamed id moves the file and its history).
     pub(super) fn save(&mut self, shared: &mut Shared) -> bool {
         let Some(editor) = &mut self.editor else {
             return false;
@@ -38,23 +68,21 @@ impl PatientsPage {
             self.message = Some(format!("not saved: {problem}"));
             return false;
         }
-        let path = self.store.path_of(&editor.draft.id);
-        if path != editor.path && path.exists() {
-            self.message = Some(format!(
-                "not saved: a profile {:?} exists already",
-                editor.draft.id
-            ));
-            return false;
-        }
-        if let Err(e) = editor.draft.save(&path) {
-            self.message = Some(e.to_string());
-            return false;
-        }
-        if path != editor.path && editor.saved.is_some() {
-            let _ = std::fs::remove_file(&editor.path);
-        }
+        let from = editor.saved.is_some().then_some(editor.path.as_path());
+        let saved = self
+            .store
+            .save(&editor.draft, from, &editor.reason, SystemTime::now());
+        let (path, version) = match saved {
+            Ok(saved) => saved,
+            Err(e) => {
+                self.message = Some(e.to_string());
+                return false;
+            }
+        };
         editor.path = path.clone();
         editor.saved = Some(editor.draft.clone());
+        editor.reason.clear();
+        editor.history = self.store.history(&path);
         if shared
             .profile
             .as_ref()
@@ -62,9 +90,35 @@ impl PatientsPage {
         {
             shared.profile = Some(editor.draft.clone());
         }
-        self.message = Some(format!("saved {}", path.display()));
+        self.message = Some(format!("saved {} (version {version})", path.display()));
         self.refresh();
         true
+    }
+
+    /// Saves an older version again as the newest, through the same checks as any save.
+    pub(super) fn restore(&mut self, version: u32, shared: &mut Shared) {
+        let Some(editor) = &mut self.editor else {
+            return;
+        };
+        if editor.dirty() {
+            self.message = Some("save or discard the changes first, then restore".into());
+            return;
+        }
+        let Some(old) = editor
+            .history
+            .as_ref()
+            .ok()
+            .and_then(|h| h.version(version))
+        else {
+            return;
+        };
+        editor.draft = old.profile.clone();
+        let typed = editor.reason.trim();
+        editor.reason = match typed.is_empty() {
+            true => format!("restored version {version}"),
+            false => format!("restored version {version}: {typed}"),
+        };
+        self.save(shared);
     }
 
     /// Back to the saved profile; a new one not saved yet is dropped.
@@ -87,8 +141,9 @@ impl PatientsPage {
             return;
         };
         let problem = editor.draft.problem();
+        let history_reads = editor.history.is_ok();
         ui.horizontal(|ui| {
-            let can_save = editor.dirty() && problem.is_none();
+            let can_save = editor.dirty() && problem.is_none() && history_reads;
             if ui
                 .add_enabled(can_save, egui::Button::new("Save"))
                 .clicked()
@@ -121,13 +176,16 @@ impl PatientsPage {
                 act(out, Action::Use);
             }
         });
-        match &problem {
-            Some(p) => warn_text(ui, format!("Cannot be saved: {p}")),
-            None if editor.dirty() => warn_text(ui, "Unsaved changes"),
-            None => {
+        text_field(ui, "Reason for the change (optional)", &mut editor.reason);
+        match (&problem, &editor.history) {
+            (Some(p), _) => warn_text(ui, format!("Cannot be saved: {p}")),
+            (None, Err(e)) => warn_text(ui, format!("Cannot be saved: {e}")),
+            (None, Ok(_)) if editor.dirty() => warn_text(ui, "Unsaved changes"),
+            (None, Ok(_)) => {
                 ui.label("Saved");
             }
         }
+        history_ui(ui, editor, out);
         ui.separator();
         let target = match &shared.connection {
             Some(c @ Connection::Hardware { .. }) => format!("Bursts go to the {c}."),

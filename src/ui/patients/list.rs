@@ -28,11 +28,7 @@ impl PatientsPage {
         self.forget_calibration();
         match profile {
             Ok(p) => {
-                self.editor = Some(Editor {
-                    path,
-                    saved: Some(p.clone()),
-                    draft: p,
-                });
+                self.editor = Some(Editor::new(&self.store, path, Some(p.clone()), p));
                 self.message = None;
             }
             Err(e) => {
@@ -45,17 +41,14 @@ impl PatientsPage {
     pub(super) fn new_profile(&mut self, plant: Plant) {
         let id = self.store.free_id("new-patient");
         self.forget_calibration();
-        self.editor = Some(Editor {
-            path: self.store.path_of(&id),
-            saved: None,
-            draft: template(&id, plant),
-        });
+        let path = self.store.path_of(&id);
+        self.editor = Some(Editor::new(&self.store, path, None, template(&id, plant)));
     }
 
     /// A copy of the open profile under a new id, opened.
     pub(super) fn duplicate(&mut self) {
         let Some(e) = &self.editor else { return };
-        match self.store.duplicate(&e.draft) {
+        match self.store.duplicate(&e.draft, std::time::SystemTime::now()) {
             Ok((path, _)) => {
                 self.refresh();
                 self.open(path);

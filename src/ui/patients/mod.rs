@@ -1,12 +1,14 @@
 //! Patients: list, search, create, edit, duplicate and archive profiles. The editor works on a
 //! draft; saving is atomic and only of a valid profile; leaving with unsaved edits asks first.
 //!
-//! `list` is the patient list and the folder's files, `editor` the profile editor, `calibration`
-//! the guided calibration's bursts and section, `calibration_rules` what they may mark and apply.
+//! `list` is the patient list and the folder's files, `editor` the profile editor, `history` its
+//! saved versions, `calibration` the guided calibration's bursts and section, `calibration_rules`
+//! what they may mark and apply.
 
 mod calibration;
 mod calibration_rules;
 mod editor;
+mod history;
 mod list;
 
 use std::path::PathBuf;
@@ -20,6 +22,7 @@ use calibration::Running;
 
 pub use calibration_rules::{ChannelCalibration, Tried, apply_calibration};
 pub use editor::Editor;
+pub use history::PROFILE_HISTORY;
 
 pub enum Action {
     Refresh,
@@ -29,6 +32,8 @@ pub enum Action {
     Archive,
     Save,
     Discard,
+    /// Save this older version of the open profile again, as its newest version.
+    Restore(u32),
     /// Sessions run for this patient: on to Connect.
     Use,
     /// Answer to the unsaved-changes question.
@@ -149,6 +154,7 @@ impl PatientsPage {
                 self.save(shared);
             }
             Action::Discard => self.discard(),
+            Action::Restore(version) => self.restore(version, shared),
             Action::Duplicate => self.duplicate(),
             Action::Archive => self.archive(shared),
             Action::Use => self.use_patient(shared),
