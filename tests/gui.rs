@@ -130,6 +130,11 @@ fn create_and_edit_a_profile_with_a_validation_error() {
 fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     let (dir, paths) = workspace();
     let recordings = paths.recordings.clone();
+    // Its history holds the demo profile as version 1: the session records that version.
+    let demo = paths.profiles.join("demo.toml");
+    let now = std::time::SystemTime::now();
+    let version = stimloop::profile::history::save(&read_profile(&demo), &demo, None, now);
+    assert_eq!(version.unwrap(), 1);
     let mut h = app(paths);
     h.get_by_label("demo — Demo patient").click();
     h.run();
@@ -231,6 +236,8 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     wait_until(&mut h, "the recording to load", |a| a.review.a.is_some());
     let opened = h.state().review.a.as_ref().unwrap();
     assert_eq!(opened.view.steps, steps);
+    assert_eq!(opened.view.info.as_ref().unwrap().profile_version, Some(1));
+    h.get_by_label_contains("patient demo · profile version 1 · ");
     assert_eq!(opened.view.angle_deg.value, live);
     assert_eq!(
         opened.view.ended(),
