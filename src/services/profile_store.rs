@@ -155,6 +155,8 @@ impl ProfileStore {
             }
         }
         if let Some(from) = moved {
+            // A history that does not read stays where it is, under the name it reports.
+            History::load(from).map_err(SaveError::from)?;
             move_with_history(from, &path)?;
         }
         let reason = Some(reason.trim()).filter(|r| !r.is_empty());
@@ -345,5 +347,18 @@ mod tests {
             Err(StoreError::HistoryInTheWay(_))
         ));
         assert!(!path.exists());
+
+        // Renaming a profile whose history does not read: refused, nothing moved.
+        let mut q = template("q1", Plant::VerticalArm);
+        let q_path = store.create(&q, "created", now()).unwrap();
+        std::fs::write(history::path_of(&q_path), "not json\n").unwrap();
+        q.id = "q2".into();
+        let refused = store.save(&q, Some(q_path.as_path()), "", now());
+        assert!(matches!(
+            refused,
+            Err(StoreError::Save(SaveError::History(_)))
+        ));
+        assert!(q_path.exists() && history::path_of(&q_path).exists());
+        assert!(!store.path_of("q2").exists());
     }
 }
