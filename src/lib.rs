@@ -10,6 +10,8 @@ pub mod control;
 pub mod hw;
 pub mod input;
 pub mod model;
+/// Writing files a user keeps atomically (the counterpart of `input`).
+pub mod output;
 pub mod profile;
 pub mod report;
 pub mod safety;

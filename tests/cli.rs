@@ -542,3 +542,124 @@ fn curves_take_runs_with_an_untrained_first_episode() {
         "learning_curve.csv:2: column `mean_abs_error_deg`: expected a finite number, found `NaN`",
     );
 }
+
+/// A recorded session named for people (`--record DIR`), its notes in the review summary and
+/// beside the CSV, an unreadable notes file reported and left alone, and `--anonymise`.
+#[test]
+fn review_shows_the_notes_and_anonymise_writes_a_copy_without_the_name() {
+    use stimloop::session::notes::{Comfort, SessionNotes, SkinCheck};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let recordings = dir.path().join("recordings");
+    std::fs::create_dir(&recordings).expect("mkdir");
+    let session = [
+        "session",
+        "--profile",
+        "profiles/demo.toml",
+        "--simulate",
+        "--controller",
+        "pid",
+        "--episodes",
+        "1",
+        "--episode-s",
+        "5",
+        "--record",
+        s(&recordings),
+    ];
+    ok(&session);
+    ok(&session);
+    let mut names: Vec<String> = std::fs::read_dir(&recordings)
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    // `demo YYYY-MM-DD HH-MM.mcap`, and ` (2)` when both fell in the same minute.
+    let stem = names[0].strip_suffix(".mcap").expect("an MCAP file");
+    let (id, time) = stem.split_at(5);
+    assert_eq!(id, "demo ", "{names:?}");
+    assert!(
+        chrono::NaiveDateTime::parse_from_str(&time[..16], "%Y-%m-%d %H-%M").is_ok(),
+        "{names:?}"
+    );
+    assert_eq!(names.len(), 2, "two recordings, neither overwritten");
+    let file = recordings.join(&names[0]);
+
+    let review = |extra: &[&str]| ok(&[&["review", s(&file)][..], extra].concat());
+    assert!(review(&[]).contains("notes      none"));
+    let notes = SessionNotes {
+        comfort: Comfort::new(8),
+        skin: SkinCheck::Redness,
+        skin_detail: "faint, proximal electrode".into(),
+        comment: "Good session.\nAsked for a longer rest next time.".into(),
+        ..SessionNotes::default()
+    };
+    notes.save(&file).expect("save notes");
+    let text = review(&[]);
+    for line in [
+        "  comfort      8 of 10",
+        "  skin         redness: faint, proximal electrode",
+        "  comment      Good session.",
+        "               Asked for a longer rest next time.",
+    ] {
+        assert!(text.lines().any(|l| l == line), "{line:?} in\n{text}");
+    }
+    let json: serde_json::Value = serde_json::from_str(&review(&["--json"])).expect("JSON summary");
+    assert_eq!(json["notes"]["comfort"], 8);
+    assert_eq!(json["notes"]["skin"], "redness");
+    // The CSV exported elsewhere takes the notes along.
+    let csv = dir.path().join("export/s.csv");
+    std::fs::create_dir_all(csv.parent().expect("dir")).expect("mkdir");
+    review(&["--csv", s(&csv)]);
+    assert_eq!(
+        std::fs::read(dir.path().join("export/s.notes.toml")).expect("notes beside the CSV"),
+        std::fs::read(SessionNotes::path_for(&file)).expect("notes")
+    );
+
+    // Anonymised: the copy reads, without the demo profile's name and free text.
+    let out = dir.path().join("research.mcap");
+    let printed = ok(&["review", s(&file), "--anonymise", s(&out)]);
+    assert!(printed.contains("removed: profile name"), "{printed}");
+    assert!(
+        printed.contains("the session notes were not copied"),
+        "{printed}"
+    );
+    let copy = review_of(&out);
+    assert!(copy.contains("patient    demo, vertical-arm"), "{copy}");
+    assert!(copy.contains("notes      none"), "{copy}");
+    let info = stimloop::session::review::Recording::open(&out)
+        .expect("the copy reads")
+        .info;
+    assert_eq!(
+        (info.profile.name.as_str(), info.profile.notes.as_str()),
+        ("", "")
+    );
+    assert!(
+        info.profile
+            .channels
+            .iter()
+            .all(|c| c.electrodes.is_empty())
+    );
+    fails_with(
+        &["review", s(&file), "--anonymise", s(&out)],
+        "exists already",
+    );
+    fails_with(
+        &["review", s(&file), "--anonymise", s(&file)],
+        "the recording itself",
+    );
+
+    // A notes file that does not read: reported, never rewritten.
+    let broken = b"comment = \"no end\ncomfort = 99\n";
+    std::fs::write(SessionNotes::path_for(&file), broken).expect("write");
+    let text = review(&[]);
+    assert!(text.contains("notes      NOT READ:"), "{text}");
+    assert!(text.contains("left as it is"), "{text}");
+    assert!(notes.save(&file).is_err());
+    assert_eq!(
+        std::fs::read(SessionNotes::path_for(&file)).expect("read"),
+        broken
+    );
+}
+
+fn review_of(file: &Path) -> String {
+    ok(&["review", s(file)])
+}

@@ -11,8 +11,11 @@ use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use stimloop::profile::Profile;
 use stimloop::session::events::EndReason;
+use stimloop::session::notes::{Comfort, SessionNotes, SkinCheck};
 use stimloop::session::review::Recording;
+use stimloop::ui::anonymise_panel::{ANONYMISE, OUTPUT, WRITE, default_output};
 use stimloop::ui::app::Page;
+use stimloop::ui::notes_form::{COMFORT, SAVE_NOTES};
 use stimloop::ui::widgets::EMERGENCY_STOP;
 use stimloop::ui::{AppPaths, StimLoopApp};
 
@@ -604,6 +607,15 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         panic!("{:?}", h.state().prepare.message)
     };
     assert!(dir.starts_with(&policies), "{}", dir.display());
+    // Named for people: `demo YYYY-MM-DD HH-MM (2 episodes)`.
+    let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+    let time = name
+        .strip_prefix("demo ")
+        .and_then(|n| n.strip_suffix(" (2 episodes)"));
+    assert!(
+        time.is_some_and(|t| chrono::NaiveDateTime::parse_from_str(t, "%Y-%m-%d %H-%M").is_ok()),
+        "{name}"
+    );
     let manifest = std::fs::read_to_string(dir.join("manifest.json")).unwrap();
     assert!(
         manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution\""),
@@ -768,4 +780,182 @@ fn only_a_level_stimulated_to_the_end_of_its_burst_can_be_marked_as_tolerated() 
         "{allowed:?} above {tolerated:?}"
     );
     assert_eq!(allowed.last(), Some(&tolerated));
+}
+
+/// Chooses the demo patient and the simulated patient, and runs a short session as fast as the
+/// computer can; returns its recording.
+fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
+    h.get_by_label("demo — Demo patient").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    h.get_by_label("Check connection").click();
+    h.run();
+    wait_until(h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    set_number(h, "Episodes", 1.0);
+    set_number(h, "Episode length", 10.0);
+    h.get_by_label("Simulated patient: run faster than real time")
+        .click();
+    h.run();
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    wait_until(h, "the session to end", |a| !a.run.session_live());
+    recording_path(h)
+}
+
+/// Chooses `option` in the combo box labelled `label`.
+fn choose(h: &mut Harness<'_, StimLoopApp>, label: &str, option: &str) {
+    h.get_by_label(label).click();
+    h.run();
+    h.get_by_label(option).click();
+    h.run();
+}
+
+fn open_in_review(h: &mut Harness<'_, StimLoopApp>, recording: &Path) {
+    h.state_mut().review.a = None;
+    h.state_mut().review.path_text = recording.display().to_string();
+    h.get_by_label("Open").click();
+    h.step();
+    wait_until(h, "the recording to load", |a| a.review.a.is_some());
+}
+
+fn shown_notes(h: &Harness<'_, StimLoopApp>) -> SessionNotes {
+    let a = h.state().review.a.as_ref().unwrap();
+    a.notes.as_ref().expect("a notes form").notes.clone()
+}
+
+/// The notes form after a session: filled in as a clinician would, saved beside the recording
+/// (named for people), shown in Review, edited there, shown again after reopening the file.
+#[test]
+fn session_notes_are_written_after_a_session_and_kept_in_review() {
+    let (_dir, paths) = workspace();
+    let recordings = paths.recordings.clone();
+    let mut h = app(paths);
+    let recording = run_a_short_session(&mut h);
+    // `demo YYYY-MM-DD HH-MM.mcap` in the recordings folder.
+    assert_eq!(recording.parent(), Some(recordings.as_path()));
+    let name = recording
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    let time = name
+        .strip_prefix("demo ")
+        .and_then(|n| n.strip_suffix(".mcap"));
+    assert!(
+        time.is_some_and(|t| chrono::NaiveDateTime::parse_from_str(t, "%Y-%m-%d %H-%M").is_ok()),
+        "{name}"
+    );
+
+    h.get_by_label("Session notes");
+    choose(&mut h, COMFORT, "7 of 10");
+    choose(&mut h, "Skin check", "redness");
+    h.get_by_label("Skin: where, how much")
+        .set_text_value_accesskit("faint, under the distal electrode");
+    h.get_by_label("Electrode changes")
+        .set_text_value_accesskit("new electrodes");
+    h.get_by_label("Comment")
+        .set_text_value_accesskit("Tired at the end.");
+    h.run();
+    h.get_by_label("unsaved changes");
+    h.get_by_label(SAVE_NOTES).click();
+    h.run();
+    h.get_by_label_contains("notes saved at");
+    let saved = SessionNotes::load(&recording)
+        .unwrap()
+        .expect("saved beside it");
+    assert_eq!(saved.comfort, Comfort::new(7));
+    assert_eq!(saved.skin, SkinCheck::Redness);
+    assert_eq!(saved.skin_detail, "faint, under the distal electrode");
+    assert_eq!(saved.electrode_changes, "new electrodes");
+    assert_eq!(saved.comment, "Tired at the end.");
+    assert!(saved.saved_at.is_some());
+    assert!(
+        Recording::open(&recording).is_ok(),
+        "the recording is as recorded"
+    );
+
+    // Review this session: the same notes; edited there and saved.
+    h.get_by_label("Review this session").click();
+    h.run();
+    assert_eq!(h.state().shared.page, Page::Review);
+    assert_eq!(shown_notes(&h), saved);
+    h.get_by_label("Comment")
+        .set_text_value_accesskit("Tired at the end. Skin fine the next day.");
+    h.run();
+    h.get_by_label(SAVE_NOTES).click();
+    h.run();
+    let edited = SessionNotes::load(&recording).unwrap().unwrap();
+    assert_eq!(edited.comment, "Tired at the end. Skin fine the next day.");
+    assert_eq!(edited.comfort, Comfort::new(7));
+
+    // Opened again from the file: the notes as saved.
+    open_in_review(&mut h, &recording);
+    assert_eq!(shown_notes(&h), edited);
+    h.get_by_label("Session notes");
+    assert_eq!(
+        h.get_by_label("Comment")
+            .accesskit_node()
+            .value()
+            .as_deref(),
+        Some("Tired at the end. Skin fine the next day.")
+    );
+}
+
+/// A notes file that does not read: reported in Review, saving over it refused with the reason,
+/// the file left byte for byte; and the anonymised copy written from Review.
+#[test]
+fn review_reports_unreadable_notes_and_writes_the_anonymised_copy() {
+    let (_dir, paths) = workspace();
+    let mut h = app(paths);
+    let recording = run_a_short_session(&mut h);
+    let notes = SessionNotes::path_for(&recording);
+    let broken = b"comment = \"Tired\ncomfort = 7\n".to_vec();
+    std::fs::write(&notes, &broken).unwrap();
+    h.get_by_label("Review this session").click();
+    h.run();
+    h.get_by_label_contains("the notes do not read");
+    h.get_by_label("Comment")
+        .set_text_value_accesskit("new text");
+    h.run();
+    h.get_by_label(SAVE_NOTES).click();
+    h.run();
+    h.get_by_label_contains("never overwritten");
+    assert_eq!(std::fs::read(&notes).unwrap(), broken);
+    open_in_review(&mut h, &recording);
+    h.get_by_label_contains("the notes do not read");
+    assert_eq!(std::fs::read(&notes).unwrap(), broken);
+
+    h.get_by_label(ANONYMISE).click();
+    h.run();
+    let out = default_output(&recording);
+    assert_eq!(
+        h.get_by_label(OUTPUT).accesskit_node().value().as_deref(),
+        Some(out.display().to_string().as_str())
+    );
+    h.get_by_label(WRITE).click();
+    h.step();
+    wait_until(&mut h, "the copy to be written", |a| {
+        !a.review.a.as_ref().unwrap().share.running()
+    });
+    h.get_by_label_contains("wrote ");
+    let copy = Recording::open(&out).expect("the copy reads");
+    let original = Recording::open(&recording).unwrap();
+    assert_eq!(copy.info.profile.id, "demo");
+    assert_eq!(copy.info.profile.name, "");
+    assert_eq!(copy.events.len(), original.events.len());
+    assert_eq!(copy.events[1..], original.events[1..]);
+    // Again: the copy is there, so nothing is written and the page says why.
+    h.get_by_label(WRITE).click();
+    h.step();
+    wait_until(&mut h, "the refusal", |a| {
+        !a.review.a.as_ref().unwrap().share.running()
+    });
+    h.get_by_label_contains("exists already");
 }

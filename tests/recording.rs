@@ -863,10 +863,15 @@ fn setup_python() -> PathBuf {
 }
 
 fn python_read(path: &Path) -> serde_json::Value {
+    python_read_with(path, &[])
+}
+
+fn python_read_with(path: &Path, flags: &[&str]) -> serde_json::Value {
     let python = setup_python();
     let out = Command::new(&python)
         .arg(repo("tests/reference/read_mcap.py"))
         .arg(path)
+        .args(flags)
         .output()
         .unwrap_or_else(|e| panic!("{}: {e} (run `make setup`)", python.display()));
     assert!(
@@ -1173,4 +1178,221 @@ fn size_per_minute_and_cost_per_step() {
         total / steps as f64
     );
     assert!(bytes < 2_000_000, "{bytes} bytes per minute");
+}
+
+// ---- Anonymised copies for research -------------------------------------------------------------
+
+/// Free text that identifies the patient, in the three fields the copy must empty.
+const NAME: &str = "Ann Example-Marker";
+const NOTES: &str = "Lives at 12 Marker Street; daughter drives her";
+const ELECTRODES: &str = "Marker: left biceps, scar 2 cm above the crease";
+
+/// A recording of a session of a patient with a name and free text, by the project's recorder.
+fn identifiable_recording(path: &Path) -> Vec<SessionEvent> {
+    let (mut events, _) = simulate_session(2, 10.0, 2.0);
+    let SessionEvent::Started(info) = &mut events[0] else {
+        panic!("a session starts with Started");
+    };
+    info.profile.name = NAME.into();
+    info.profile.notes = NOTES.into();
+    info.profile.channels[0].electrodes = ELECTRODES.into();
+    record_all(path, &events, &policy_attachments());
+    events
+}
+
+/// Every byte a reader can get out of an MCAP file: the file itself (metadata and attachments
+/// are stored uncompressed) and every record inside its compressed chunks.
+fn every_byte_inside(path: &Path) -> Vec<u8> {
+    use mcap::records::Record;
+    let bytes = std::fs::read(path).expect("read");
+    let mut all = bytes.clone();
+    for record in mcap::read::ChunkFlattener::new(&bytes).expect("MCAP") {
+        match record.expect("record") {
+            Record::Message { data, .. } | Record::Attachment { data, .. } => {
+                all.extend_from_slice(&data);
+            }
+            Record::Schema { data, .. } => all.extend_from_slice(&data),
+            Record::Metadata(m) => {
+                for (k, v) in m.metadata {
+                    all.extend(k.bytes().chain(v.bytes()));
+                }
+            }
+            Record::Channel(c) => all.extend(c.topic.bytes()),
+            _ => {}
+        }
+    }
+    all
+}
+
+fn contains(haystack: &[u8], needle: &str) -> bool {
+    haystack
+        .windows(needle.len())
+        .any(|w| w == needle.as_bytes())
+}
+
+/// (topic, schema name and data, sequence, log time, publish time, data) of every message.
+type MessageBytes = (String, String, Vec<u8>, u32, u64, u64, Vec<u8>);
+
+fn messages_of(path: &Path) -> Vec<MessageBytes> {
+    let bytes = std::fs::read(path).expect("read");
+    mcap::MessageStream::new(&bytes)
+        .expect("MCAP")
+        .map(|m| {
+            let m = m.expect("message");
+            let schema = m.channel.schema.as_ref().expect("schema");
+            (
+                m.channel.topic.clone(),
+                schema.name.clone(),
+                schema.data.to_vec(),
+                m.sequence,
+                m.log_time,
+                m.publish_time,
+                m.data.to_vec(),
+            )
+        })
+        .collect()
+}
+
+/// The copy for research: read back by the project's reader with the same events, the profile
+/// without name, notes and electrode placement, every other message byte for byte as recorded,
+/// and none of the free text anywhere in the file, compressed chunks included.
+#[test]
+fn an_anonymised_copy_keeps_every_message_but_no_name_or_free_text() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("demo 2026-12-15 15-15.mcap");
+    let events = identifiable_recording(&path);
+    let before = std::fs::read(&path).expect("read");
+    let inside = every_byte_inside(&path);
+    for text in [NAME, NOTES, ELECTRODES] {
+        assert!(contains(&inside, text), "the recording holds {text:?}");
+    }
+
+    let out = dir.path().join("research.mcap");
+    let report = review::anonymise(&path, &out).expect("anonymise");
+    assert_eq!(report.out, out);
+    assert_eq!(report.attachments, policy_attachments().len());
+    assert_eq!(
+        std::fs::read(&path).expect("read"),
+        before,
+        "input untouched"
+    );
+
+    let original = Recording::open(&path).expect("open");
+    let copy = Recording::open(&out).expect("the copy reads");
+    let SessionEvent::Started(info) = &events[0] else {
+        panic!("Started");
+    };
+    let mut expected = (**info).clone();
+    expected.profile.name.clear();
+    expected.profile.notes.clear();
+    expected.profile.channels[0].electrodes.clear();
+    assert_eq!(copy.info, expected, "only the three fields differ");
+    assert_eq!(copy.info, review::anonymised_info(&original.info));
+    assert_eq!(copy.info.profile.id, "demo", "the pseudonymous id stays");
+    assert_eq!(
+        copy.events[0],
+        SessionEvent::Started(Box::new(expected.clone()))
+    );
+    assert_eq!(copy.events[1..], original.events[1..]);
+    assert_eq!(copy.attachments, original.attachments);
+    assert_eq!(
+        Profile::from_toml(Path::new("p.toml"), &copy.profile_toml).expect("valid"),
+        expected.profile
+    );
+    assert_eq!(copy.software_version, original.software_version);
+
+    // Byte for byte: every message but the session's start, with its schema, sequence and times.
+    let (a, b) = (messages_of(&path), messages_of(&out));
+    assert_eq!(a.len(), b.len());
+    assert_eq!(report.messages as usize, a.len());
+    let mut differing = Vec::new();
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.0, y.0);
+        assert_eq!(
+            (&x.1, &x.2, x.3, x.4, x.5),
+            (&y.1, &y.2, y.3, y.4, y.5),
+            "{}",
+            x.0
+        );
+        if x.6 != y.6 {
+            differing.push((i, x.0.clone()));
+        }
+    }
+    assert_eq!(differing, [(0, "/session".to_owned())], "only the start");
+
+    let inside = every_byte_inside(&out);
+    for text in [NAME, NOTES, ELECTRODES] {
+        assert!(!contains(&inside, text), "{text:?} left in the copy");
+    }
+    assert!(contains(&inside, "stimloop.anonymised"));
+
+    // The reference reader (Python `mcap`) sees the same messages, but the start, in both.
+    let (pa, pb) = (python_read_digests(&path), python_read_digests(&out));
+    let (ma, mb) = (
+        pa["messages"].as_array().expect("a"),
+        pb["messages"].as_array().expect("b"),
+    );
+    assert_eq!(ma.len(), a.len());
+    assert_eq!(ma.len(), mb.len());
+    let differ: Vec<usize> = (0..ma.len()).filter(|&i| ma[i] != mb[i]).collect();
+    assert_eq!(differ, [0], "{:?}", ma.first());
+    assert_eq!(pa["attachments"], pb["attachments"]);
+    let meta = pb["metadata"].as_object().expect("metadata");
+    assert_eq!(
+        meta["stimloop.anonymised"],
+        serde_json::json!(["removed", "software_version"])
+    );
+    for field in ["profile_toml", "session_info", "started"] {
+        let text = pb[field].to_string();
+        assert!(text.contains("demo"), "{field}: {text}");
+        for secret in [NAME, NOTES, ELECTRODES] {
+            assert!(!text.contains(secret), "{field}: {text}");
+            assert!(
+                pa[field].to_string().contains(secret),
+                "{field} in the input"
+            );
+        }
+    }
+}
+
+/// No file over the input or any other; nothing left behind when the input does not read.
+#[test]
+fn anonymise_refuses_to_overwrite_and_leaves_nothing_on_error() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("s.mcap");
+    identifiable_recording(&path);
+    let before = std::fs::read(&path).expect("read");
+    let e = review::anonymise(&path, &path).expect_err("over the input");
+    assert!(matches!(e, ReviewError::OutputIsInput(_)), "{e}");
+    assert!(e.to_string().contains("the recording itself"), "{e}");
+    let other = dir.path().join("taken.mcap");
+    std::fs::write(&other, "someone's file").expect("write");
+    let e = review::anonymise(&path, &other).expect_err("over another file");
+    assert!(matches!(e, ReviewError::OutputExists(_)), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(&other).expect("read"),
+        "someone's file"
+    );
+    assert_eq!(std::fs::read(&path).expect("read"), before);
+
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &before[..before.len() / 2]).expect("write");
+    let e = review::anonymise(&cut, &dir.path().join("cut-copy.mcap")).expect_err("cut off");
+    assert!(e.to_string().contains("--recover"), "{e}");
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["cut.mcap", "s.mcap", "taken.mcap"],
+        "no output, no temporary file"
+    );
+}
+
+/// `read_mcap.py --digests`: the reference reader's digest of every message, and the texts
+/// that hold the profile.
+fn python_read_digests(path: &Path) -> serde_json::Value {
+    python_read_with(path, &["--digests"])
 }

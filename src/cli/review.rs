@@ -1,5 +1,5 @@
-//! `stimloop review`: a recorded session's summary, its steps as CSV, or the recovery of a file
-//! cut off by a crash.
+//! `stimloop review`: a recorded session's summary with its notes, its steps as CSV (the notes
+//! beside it), an anonymised copy for research, or the recovery of a file cut off by a crash.
 
 use std::path::{Path, PathBuf};
 
@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use stimloop::safety::{LimitCounts, SafetyEvent};
 use stimloop::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
+use stimloop::session::notes::{NotesError, SessionNotes};
 use stimloop::session::review::{self, EpisodeReview, Recording};
 
 #[derive(clap::Args, Debug)]
@@ -26,17 +27,27 @@ pub struct ReviewArgs {
     /// With --recover: where to write (default FILE.recovered.mcap; never overwritten).
     #[arg(long, value_name = "FIXED.mcap", requires = "recover")]
     pub out: Option<PathBuf>,
+    /// Write a copy for research without the patient's name, notes and free text (never over an
+    /// existing file).
+    #[arg(long, value_name = "OUT.mcap", conflicts_with_all = ["recover", "csv"])]
+    pub anonymise: Option<PathBuf>,
 }
 
 pub fn run(args: &ReviewArgs) -> Result<()> {
     if args.recover {
         return recover(args);
     }
+    if let Some(out) = &args.anonymise {
+        return anonymise(args, out);
+    }
     let recording = Recording::open(&args.file)?;
+    let mut notes_copy = None;
     if let Some(csv) = &args.csv {
         recording.write_csv(csv)?;
+        notes_copy = SessionNotes::copy_beside(&args.file, csv)?;
     }
-    let summary = Summary::of(&recording);
+    let notes = SessionNotes::load(&args.file);
+    let summary = Summary::of(&recording, &notes);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -44,6 +55,28 @@ pub fn run(args: &ReviewArgs) -> Result<()> {
     }
     if let Some(csv) = &args.csv {
         eprintln!("wrote {}", csv.display());
+    }
+    if let Some(notes) = notes_copy {
+        eprintln!("notes beside it: {}", notes.display());
+    }
+    Ok(())
+}
+
+fn anonymise(args: &ReviewArgs, out: &Path) -> Result<()> {
+    let report = review::anonymise(&args.file, out)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "wrote {}: {} messages and {} attachments as recorded; removed: {}",
+        out.display(),
+        report.messages,
+        report.attachments,
+        report.removed
+    );
+    if SessionNotes::path_for(&args.file).exists() {
+        println!("the session notes were not copied");
     }
     Ok(())
 }
@@ -142,6 +175,10 @@ struct Summary<'a> {
     attachments: Vec<String>,
     recovered: Option<&'a review::RecoveredFrom>,
     problems: &'a [String],
+    /// The clinician's notes (the file beside the recording), if any.
+    notes: Option<&'a SessionNotes>,
+    /// Why the notes file does not read (it is left as it is).
+    notes_problem: Option<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -152,7 +189,7 @@ struct SafetyLine {
 }
 
 impl<'a> Summary<'a> {
-    fn of(r: &'a Recording) -> Self {
+    fn of(r: &'a Recording, notes: &'a Result<Option<SessionNotes>, NotesError>) -> Self {
         let info = &r.info;
         Summary {
             file: r.path.display().to_string(),
@@ -199,6 +236,8 @@ impl<'a> Summary<'a> {
                 .collect(),
             recovered: r.recovered.as_ref(),
             problems: &r.problems,
+            notes: notes.as_ref().ok().and_then(Option::as_ref),
+            notes_problem: notes.as_ref().err().map(ToString::to_string),
         }
     }
 
@@ -299,7 +338,27 @@ impl<'a> Summary<'a> {
                 let _ = writeln!(t, "  {p}");
             }
         }
+        self.notes_text(&mut t);
         t
+    }
+
+    fn notes_text(&self, t: &mut String) {
+        use std::fmt::Write;
+        if let Some(why) = &self.notes_problem {
+            let _ = writeln!(t, "notes      NOT READ: {why}");
+            return;
+        }
+        let lines = self.notes.map(SessionNotes::lines).unwrap_or_default();
+        if lines.is_empty() {
+            let _ = writeln!(t, "notes      none");
+            return;
+        }
+        let _ = writeln!(t, "notes");
+        for (label, value) in lines {
+            // Several lines of a comment stay under one another.
+            let value = value.replace('\n', &format!("\n  {:12} ", ""));
+            let _ = writeln!(t, "  {label:<12} {value}");
+        }
     }
 }
 

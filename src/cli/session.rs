@@ -11,6 +11,7 @@ use stimloop::session::clock::Pace;
 
 use stimloop::session::events::{EndReason, FinalStop, SessionEvent, UNCONFIRMED_STOP_ADVICE};
 use stimloop::session::hardware::open_rig;
+use stimloop::session::naming;
 use stimloop::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
@@ -68,8 +69,9 @@ pub struct SessionArgs {
     /// Run a simulated session in wall-clock time (hardware sessions always are).
     #[arg(long)]
     pub realtime: bool,
-    /// Record the session to this MCAP file.
-    #[arg(long, value_name = "FILE.mcap")]
+    /// Record the session to this MCAP file (never overwritten), or into this existing folder as
+    /// `<profile id> YYYY-MM-DD HH-MM.mcap` (local time).
+    #[arg(long, value_name = "FILE.mcap|DIR")]
     pub record: Option<PathBuf>,
     /// Print the outcome as JSON.
     #[arg(long)]
@@ -108,7 +110,13 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     } else {
         Pace::AsFastAsPossible
     };
-    config.record = args.record.clone();
+    config.record = args.record.as_ref().map(|r| {
+        if r.is_dir() {
+            naming::new_recording(r, &config.profile.id, &chrono::Local::now())
+        } else {
+            r.clone()
+        }
+    });
     config.seed = args.patient.seed;
     let rig = match (&args.stimulator, &args.sensor) {
         (Some(stimulator), Some(sensor)) => {

@@ -5,13 +5,16 @@
 //! `events` what it publishes (to the recorder, the GUI and the learner), `controller` the PID or
 //! the policy with its learner, `calibration` single test bursts. `recorder` writes the events to
 //! an MCAP file (layout in `format`), `review` reads one back and recovers a file cut off by a
-//! crash.
+//! crash, or writes an anonymised copy for research. `naming` gives recordings names a person can
+//! read; `notes` are the clinician's notes kept in a file beside a recording.
 pub mod calibration;
 pub mod clock;
 pub mod controller;
 pub mod events;
 pub mod format;
 pub mod hardware;
+pub mod naming;
+pub mod notes;
 pub mod recorder;
 pub mod review;
 pub mod runner;

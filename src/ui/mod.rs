@@ -4,8 +4,10 @@
 //! file loading run on their own threads (the non-drawing work lives in `crate::services`),
 //! report through channels and wake the UI with `request_repaint`. User actions become `app::Command`s applied after the UI pass. Nothing
 //! outside `ui/` imports egui.
+pub mod anonymise_panel;
 pub mod app;
 pub mod connect;
+pub mod notes_form;
 pub mod patients;
 pub mod plots;
 pub mod prepare;

@@ -181,10 +181,12 @@ impl PreparePage {
                     config: self.config.clone(),
                     episodes: self.episodes,
                     seed: stamp,
-                    out_dir: shared
-                        .paths
-                        .policies
-                        .join(format!("{}-{stamp}", profile.id)),
+                    out_dir: crate::session::naming::new_policy_folder(
+                        &shared.paths.policies,
+                        &profile.id,
+                        self.episodes,
+                        &chrono::Local::now(),
+                    ),
                     profile: profile.clone(),
                     probe_episodes: self.probe_episodes,
                 };

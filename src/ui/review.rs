@@ -1,15 +1,18 @@
 //! Review: a finished session (the one just run, or a recording opened from a path, the recent
 //! list or the recordings folder), the same plots as Run with zoom and linked axes, the metrics,
-//! a second session side by side, and export to CSV and a PNG report. Recordings are read on a
-//! background thread; until the MCAP reader (`session::review`) is merged, `read_recording`
-//! says so and the session just run is reviewed from memory.
+//! a second session side by side, the session notes (`notes_form`), export to CSV and a PNG
+//! report (the notes file copied beside an export made elsewhere), and an anonymised copy for
+//! research (`anonymise_panel`). Recordings are read on a background thread; the session just run
+//! is reviewed from memory.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, channel};
 
 use eframe::egui::{self, Ui};
 
+use super::anonymise_panel::AnonymisePanel;
 use super::app::{Command, Shared};
+use super::notes_form::NotesForm;
 use super::plots::{TimeWindow, session_plots};
 use super::session_view::SessionView;
 use super::widgets::{labelled, warn_text};
@@ -30,6 +33,9 @@ pub enum Action {
     Close(Slot),
     ExportCsv(Slot),
     ExportPng(Slot),
+    SaveNotes(Slot),
+    /// Write the anonymised copy to the path in the slot's panel.
+    Anonymise(Slot),
     RefreshFolder,
 }
 
@@ -39,6 +45,22 @@ pub struct Opened {
     pub path: Option<PathBuf>,
     pub name: String,
     pub view: SessionView,
+    /// The notes of its recording (None: a session without a recording).
+    pub notes: Option<NotesForm>,
+    pub share: AnonymisePanel,
+}
+
+impl Opened {
+    /// `path`'s session, its notes read from disk.
+    fn new(path: Option<PathBuf>, name: String, view: SessionView) -> Self {
+        Self {
+            notes: path.as_deref().map(NotesForm::open),
+            path,
+            name,
+            view,
+            share: AnonymisePanel::default(),
+        }
+    }
 }
 
 /// The events of a recording, read back.
@@ -97,7 +119,17 @@ impl ReviewPage {
         }
     }
 
+    pub fn slot_mut(&mut self, slot: Slot) -> Option<&mut Opened> {
+        match slot {
+            Slot::A => self.a.as_mut(),
+            Slot::B => self.b.as_mut(),
+        }
+    }
+
     pub fn poll(&mut self, shared: &mut Shared) {
+        for o in self.a.iter_mut().chain(self.b.iter_mut()) {
+            o.share.poll();
+        }
         let mut done = Vec::new();
         self.loading.retain(|(slot, rx)| match rx.try_recv() {
             Ok(r) => {
@@ -130,11 +162,8 @@ impl ReviewPage {
                 let (tx, rx) = channel();
                 let ctx = shared.ctx.clone();
                 std::thread::spawn(move || {
-                    let r = read_recording(&path).map(|view| Opened {
-                        name: file_name(&path),
-                        view,
-                        path: Some(path.clone()),
-                    });
+                    let r = read_recording(&path)
+                        .map(|view| Opened::new(Some(path.clone()), file_name(&path), view));
                     let _ = tx.send(r);
                     ctx.request_repaint();
                 });
@@ -147,11 +176,7 @@ impl ReviewPage {
                 if let Some(p) = &path {
                     shared.settings.remember_recording(p.clone());
                 }
-                let opened = Opened {
-                    path,
-                    name,
-                    view: *view,
-                };
+                let opened = Opened::new(path, name, *view);
                 match slot {
                     Slot::A => self.a = Some(opened),
                     Slot::B => self.b = Some(opened),
@@ -163,7 +188,7 @@ impl ReviewPage {
                 let Some(o) = self.slot(slot) else { return };
                 let to = export_path(o, &shared.paths.recordings, "csv");
                 self.message = Some(match write_csv(&o.view, &to) {
-                    Ok(()) => format!("wrote {}", to.display()),
+                    Ok(()) => format!("wrote {}{}", to.display(), notes_beside(o, &to)),
                     Err(e) => format!("cannot write {}: {e}", to.display()),
                 });
             }
@@ -174,10 +199,24 @@ impl ReviewPage {
                 let title = o.name.clone();
                 self.message = Some(
                     match crate::report::plot_runs(&to, &title, &[("session", &log)]) {
-                        Ok(()) => format!("wrote {}", to.display()),
+                        Ok(()) => format!("wrote {}{}", to.display(), notes_beside(o, &to)),
                         Err(e) => e.to_string(),
                     },
                 );
+            }
+            Action::SaveNotes(slot) => {
+                if let Some(form) = self.slot_mut(slot).and_then(|o| o.notes.as_mut()) {
+                    // The outcome is shown in the form.
+                    let _ = form.save();
+                }
+            }
+            Action::Anonymise(slot) => {
+                let ctx = shared.ctx.clone();
+                if let Some(o) = self.slot_mut(slot)
+                    && let Some(path) = &o.path
+                {
+                    o.share.start(path, move || ctx.request_repaint());
+                }
             }
             Action::RefreshFolder => self.refresh(shared),
         }
@@ -232,12 +271,12 @@ impl ReviewPage {
                     });
                 }
             });
-        let Some(a) = &self.a else {
+        let Some(a) = &mut self.a else {
             ui.label("Open a recording to review it.");
             return;
         };
         let height = if self.b.is_some() { 150.0 } else { 200.0 };
-        egui::ScrollArea::vertical().show(ui, |ui| match &self.b {
+        egui::ScrollArea::vertical().show(ui, |ui| match &mut self.b {
             None => recording_ui(ui, a, Slot::A, height, out),
             Some(b) => {
                 ui.columns(2, |cols| {
@@ -254,6 +293,21 @@ fn export_path(o: &Opened, recordings: &Path, extension: &str) -> PathBuf {
     match &o.path {
         Some(p) => p.with_extension(extension),
         None => recordings.join(format!("session.{extension}")),
+    }
+}
+
+/// ", notes beside it: ..." when the recording's notes were copied beside an export `to` made
+/// elsewhere (beside the recording, the export shares its notes file), or why they were not.
+fn notes_beside(o: &Opened, to: &Path) -> String {
+    let Some(recording) = &o.path else {
+        return String::new();
+    };
+    match crate::session::notes::SessionNotes::copy_beside(recording, to) {
+        Ok(Some(notes)) if notes != crate::session::notes::SessionNotes::path_for(recording) => {
+            format!("; notes beside it: {}", notes.display())
+        }
+        Ok(_) => String::new(),
+        Err(e) => format!("; {e}"),
     }
 }
 
@@ -278,11 +332,11 @@ fn file_name(path: &Path) -> String {
         .map_or(String::new(), |n| n.to_string_lossy().into_owned())
 }
 
-fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<Command>) {
+fn recording_ui(ui: &mut Ui, o: &mut Opened, slot: Slot, height: f32, out: &mut Vec<Command>) {
     let act = |out: &mut Vec<Command>, a| out.push(Command::Review(a));
     ui.horizontal(|ui| {
         ui.strong(o.name.as_str());
-        let tag = if slot == Slot::A { "" } else { " (compared)" };
+        let tag = slot_tag(slot);
         if ui.button(format!("Export CSV{tag}")).clicked() {
             act(out, Action::ExportCsv(slot));
         }
@@ -315,6 +369,21 @@ fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<
         ui.label(format!("Limits applied as designed: {limits}"));
     }
     metrics_table(ui, &o.view, slot);
+    if let Some(form) = &mut o.notes {
+        egui::CollapsingHeader::new(format!("Session notes{}", slot_tag(slot)))
+            .id_salt(("notes", slot as u8))
+            .default_open(true)
+            .show(ui, |ui| {
+                if form.ui(ui, &format!("review-notes-{slot:?}")) {
+                    act(out, Action::SaveNotes(slot));
+                }
+            });
+    }
+    if let Some(path) = &o.path
+        && o.share.ui(ui, path)
+    {
+        act(out, Action::Anonymise(slot));
+    }
     // Plots of both slots share one link group: zoom one, the others follow.
     session_plots(
         ui,
@@ -323,6 +392,11 @@ fn recording_ui(ui: &mut Ui, o: &Opened, slot: Slot, height: f32, out: &mut Vec<
         TimeWindow::Review,
         height,
     );
+}
+
+/// Tells the compared session's buttons apart.
+fn slot_tag(slot: Slot) -> &'static str {
+    if slot == Slot::A { "" } else { " (compared)" }
 }
 
 fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {

@@ -1,7 +1,8 @@
 //! Run: start, pause and stop a session; the emergency stop (button and space bar, drawn by the
 //! shell on every page while a session runs); live plots over a sliding window; episode and rest
-//! countdown, fine-tuning status, and every safety event with its reason. The session runs on its
-//! own thread (`SessionHandle`); this page only reads its events and sends it commands.
+//! countdown, fine-tuning status, and every safety event with its reason; once it has ended, the
+//! notes form for its recording. The session runs on its own thread (`SessionHandle`); this page
+//! only reads its events and sends it commands. Recordings are named by `session::naming`.
 
 use std::path::PathBuf;
 
@@ -9,6 +10,7 @@ use eframe::egui::{self, RichText, Ui};
 
 use super::app::{Command, Page, Shared};
 use super::connect::Connection;
+use super::notes_form::NotesForm;
 use super::plots::{TimeWindow, session_plots, window_picker};
 use super::prepare::ControllerPick;
 use super::review::{self, ReviewPage};
@@ -30,6 +32,8 @@ pub enum Action {
     Stop,
     /// Open the finished session's recording on the Review page.
     Review,
+    /// Save the finished session's notes.
+    SaveNotes,
 }
 
 /// How the next session runs (the clinician's choices on this page).
@@ -70,6 +74,8 @@ pub struct Live {
     pub view: SessionView,
     pub recording: Option<PathBuf>,
     pub emergency_pressed: bool,
+    /// The notes of its recording, once the session has ended.
+    pub notes: Option<NotesForm>,
 }
 
 #[derive(Default)]
@@ -98,9 +104,16 @@ impl RunPage {
     }
 
     pub fn poll(&mut self, _shared: &mut Shared) {
+        let ended = !self.session_live();
         if let Some(live) = &mut self.live {
             for event in live.handle.events().try_iter() {
                 live.view.apply(&event);
+            }
+            if ended
+                && live.notes.is_none()
+                && let Some(recording) = &live.recording
+            {
+                live.notes = Some(NotesForm::open(recording));
             }
         }
     }
@@ -130,13 +143,11 @@ impl RunPage {
         };
         let simulated = matches!(rig, RigChoice::Simulated { .. });
         let recording = s.record.then(|| {
-            let stamp = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs());
-            shared
-                .paths
-                .recordings
-                .join(format!("{}-{stamp}.mcap", profile.id))
+            crate::session::naming::new_recording(
+                &shared.paths.recordings,
+                &profile.id,
+                &chrono::Local::now(),
+            )
         });
         if let Some(dir) = recording.as_ref().and_then(|r| r.parent()) {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -169,8 +180,19 @@ impl RunPage {
             view: SessionView::default(),
             recording,
             emergency_pressed: false,
+            notes: None,
         });
         Ok(())
+    }
+
+    /// The last session's notes, saved if they were edited (a new session replaces the form).
+    fn keep_notes(&mut self) -> Result<(), String> {
+        match self.live.as_mut().and_then(|l| l.notes.as_mut()) {
+            Some(form) if form.dirty() => form
+                .save()
+                .map_err(|e| format!("the last session's notes are not saved: {e}")),
+            _ => Ok(()),
+        }
     }
 
     pub fn apply(&mut self, action: Action, shared: &mut Shared, review: &mut ReviewPage) {
@@ -179,17 +201,27 @@ impl RunPage {
                 if self.session_live() {
                     return;
                 }
-                self.message = self.start(shared).err();
+                self.message = self.keep_notes().and_then(|()| self.start(shared)).err();
             }
             Action::Pause => self.live.iter().for_each(|l| l.handle.pause()),
             Action::Resume => self.live.iter().for_each(|l| l.handle.resume()),
             Action::Stop => self.live.iter().for_each(|l| l.handle.stop()),
             Action::Review => {
-                if let Some(live) = &self.live {
+                if let Some(live) = &mut self.live {
                     let view = Box::new(live.view.clone());
                     let show = review::Action::Show(review::Slot::A, live.recording.clone(), view);
                     review.apply(show, shared);
+                    // The notes go along, edits not saved yet included (this page reads them
+                    // from disk again when it is shown next).
+                    if let (Some(form), Some(opened)) = (live.notes.take(), review.a.as_mut()) {
+                        opened.notes = Some(form);
+                    }
                     shared.page = Page::Review;
+                }
+            }
+            Action::SaveNotes => {
+                if let Some(form) = self.live.as_mut().and_then(|l| l.notes.as_mut()) {
+                    let _ = form.save(); // the outcome is shown in the form
                 }
             }
         }
@@ -254,6 +286,17 @@ impl RunPage {
             ui.separator();
             status_line(ui, view, session.emergency_pressed);
         });
+        if !live && let Some(form) = self.live.as_mut().and_then(|l| l.notes.as_mut()) {
+            egui::CollapsingHeader::new("Session notes")
+                .default_open(true)
+                .show(ui, |ui| {
+                    if form.ui(ui, "run-notes") {
+                        act(out, Action::SaveNotes);
+                    }
+                });
+        }
+        let Some(session) = &self.live else { return };
+        let view = &session.view;
         if let Some((_, u)) = view.learner.last() {
             ui.label(format!(
                 "Fine-tuned after episode {}: state-model loss {:.3}, critic loss {:.3}, {} transitions, {:.1} s",

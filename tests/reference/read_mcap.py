@@ -12,8 +12,17 @@ what tests/recording.rs compares with what it wrote, as one JSON object:
   safety_texts            the /safety messages' texts
   first_log_time, last_log_time (ns)
 
-Usage: python read_mcap.py FILE.mcap
+With --digests also (to compare a recording with its anonymised copy):
+
+  messages                [topic, sequence, log_time, publish_time, SHA-256 of the data] of
+                          every message, in file order
+  started                 the /session "started" message
+  session_info            the session info of the stimloop.recording metadata
+
+Usage: python read_mcap.py FILE.mcap [--digests]
 """
+
+import hashlib
 
 import json
 import sys
@@ -28,7 +37,7 @@ def fnv1a64(data):
     return h
 
 
-def main(path):
+def main(path, digests=False):
     out = {
         "topics": {},
         "missing_required": 0,
@@ -47,6 +56,17 @@ def main(path):
         out["library"] = header.library
         out["profile"] = header.profile
         required = {}
+        if digests:
+            out["messages"] = [
+                [
+                    channel.topic,
+                    message.sequence,
+                    message.log_time,
+                    message.publish_time,
+                    hashlib.sha256(message.data).hexdigest(),
+                ]
+                for _, channel, message in reader.iter_messages(log_time_order=False)
+            ]
         for schema, channel, message in reader.iter_messages(log_time_order=True):
             topic = out["topics"].setdefault(
                 channel.topic,
@@ -72,6 +92,8 @@ def main(path):
                 out["levels"].append(body["levels"])
             elif channel.topic == "/session":
                 out["session_kinds"].append(body["kind"])
+                if digests and body["kind"] == "started":
+                    out["started"] = body
             elif channel.topic == "/safety":
                 out["safety_texts"].append(body["text"])
         for record in reader.iter_metadata():
@@ -80,6 +102,8 @@ def main(path):
                 out["profile_toml"] = record.metadata["toml"]
             if record.name == "stimloop.recording":
                 out["format_version"] = record.metadata["format_version"]
+                if digests:
+                    out["session_info"] = json.loads(record.metadata["session_info"])
         for attachment in reader.iter_attachments():
             out["attachments"][attachment.name] = [
                 len(attachment.data),
@@ -89,4 +113,4 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], "--digests" in sys.argv[2:])

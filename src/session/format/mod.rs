@@ -28,7 +28,8 @@
 //! them back into one [`StepSample`]. Arrays are in the profile's channel order.
 //!
 //! Metadata records: `stimloop.recording` (format version, software version, the session info as
-//! JSON), `stimloop.profile` (the profile as TOML), and in a recovered file `stimloop.recovered`.
+//! JSON), `stimloop.profile` (the profile as TOML), in a recovered file `stimloop.recovered`, and
+//! in an anonymised copy `stimloop.anonymised`.
 //! Attachments: the files of the policy folder.
 //!
 //! Numbers that are not finite (a controller that output NaN) are written as JSON `null` and read
@@ -68,6 +69,9 @@ pub const METADATA_RECORDING: &str = "stimloop.recording";
 pub const METADATA_PROFILE: &str = "stimloop.profile";
 /// Metadata record of a file written by `recover`: `source`, `messages`, `last_log_time_ns`.
 pub const METADATA_RECOVERED: &str = "stimloop.recovered";
+/// Metadata record of an anonymised copy (`review::anonymise`): `removed` (what, in words) and
+/// `software_version`.
+pub const METADATA_ANONYMISED: &str = "stimloop.anonymised";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {

@@ -4,15 +4,18 @@
 //! into a complete MCAP holding every whole message.
 //!
 //! `read` turns a complete file into a [`Recording`], `report` is what a recording tells (episodes,
-//! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path.
+//! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path,
+//! `anonymise` the copy for research without the patient's name and free text.
 
 use std::path::{Path, PathBuf};
 
+mod anonymise;
 mod export;
 mod read;
 mod recover;
 mod report;
 
+pub use anonymise::{AnonymiseReport, anonymise, anonymised_info, anonymised_profile};
 pub use read::{Recording, RecoveredFrom};
 pub use recover::{RecoverReport, recover};
 pub use report::{EpisodeReview, metrics_of_steps};
@@ -58,10 +61,15 @@ pub enum ReviewError {
     #[error("{}: {why}", path.display())]
     Corrupt { path: PathBuf, why: String },
     #[error(
-        "{}: exists already; recover never overwrites a file (choose another --out)",
+        "{}: exists already; a recording is never overwritten (choose another output file)",
         .0.display()
     )]
     OutputExists(PathBuf),
+    #[error(
+        "{}: is the recording itself; the copy must go to another file",
+        .0.display()
+    )]
+    OutputIsInput(PathBuf),
 }
 
 fn check_magic(path: &Path, bytes: &[u8]) -> Result<(), ReviewError> {
