@@ -1,8 +1,8 @@
 //! Closed loop on the simulated patient: the PID tracks, fatigue shows, runs are deterministic.
 
 use rand::SeedableRng;
-use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::episode::simulated_episode;
+use stimloop::closed_loop::{Controller, Target};
 use stimloop::control::pid::Pid;
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::task::builtin::TaskName;
@@ -19,7 +19,7 @@ impl Controller for Off {
         "off"
     }
     fn reset(&mut self) {}
-    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+    fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
         vec![0.0; self.0]
     }
 }

@@ -1,6 +1,7 @@
 //! The shipped policy loads and tracks: it is what a new user runs first.
 
 use rand::SeedableRng;
+use stimloop::closed_loop::Target;
 use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::control::pid::Pid;
 use stimloop::control::rl::agent::Agent;
@@ -70,7 +71,7 @@ fn assert_fatigue_head(agent: &Agent, dir: &std::path::Path) {
         velocity_rad_s: 0.0,
     };
     use stimloop::closed_loop::Controller;
-    controller.act(&o, 0.6);
+    controller.act(&o, &Target::hold(0.6));
     let estimate = controller.estimated_fatigue().expect("an estimate");
     assert_eq!(estimate.len(), agent.channels().len());
     assert!(

@@ -12,7 +12,7 @@ use rand::SeedableRng;
 
 use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::step::{StepInput, step};
-use stimloop::closed_loop::{Clock, Rig, SimulatedRig};
+use stimloop::closed_loop::{Clock, Rig, SimulatedRig, Target};
 use stimloop::control::pid::Pid;
 use stimloop::model::patient::{PatientParams, SimulatedPatient};
 use stimloop::profile::Profile;
@@ -108,7 +108,7 @@ impl Simulation {
     fn step(&mut self, episode: usize, t_episode: f64) -> (StepSample, Vec<SafetyEvent>, f64) {
         let input = StepInput {
             step: (t_episode / CONTROL_PERIOD_S).round() as usize,
-            target_rad: self.trajectory.target_at(t_episode),
+            target: Target::hold(self.trajectory.target_at(t_episode)),
             dt_s: CONTROL_PERIOD_S,
             now: self.clock.now(),
         };

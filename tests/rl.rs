@@ -3,8 +3,8 @@
 //! nothing.
 
 use rand::SeedableRng;
-use stimloop::closed_loop::Controller;
 use stimloop::closed_loop::episode::simulated_episode;
+use stimloop::closed_loop::{Controller, PREVIEW_STEPS, Target};
 use stimloop::control::rl::agent::{Agent, PolicyError};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::replay::Replay;
@@ -25,7 +25,7 @@ impl Controller for Babble {
         "babble"
     }
     fn reset(&mut self) {}
-    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+    fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
         use rand::RngExt;
         if self.2.is_multiple_of(10) {
             self.1 = self.0.random_range(0.0..0.8);
@@ -42,7 +42,7 @@ impl Controller for Off {
         "off"
     }
     fn reset(&mut self) {}
-    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+    fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
         vec![0.0]
     }
 }
@@ -214,7 +214,8 @@ fn policies_round_trip_and_refuse_the_wrong_plant() {
     let (mut a, mut b) = (agent.controller(false), loaded.controller(false));
     for k in 0..5 {
         let target = 0.5 + 0.1 * f64::from(k);
-        assert_eq!(a.act(&o, target), b.act(&o, target));
+        let target = Target::hold(target);
+        assert_eq!(a.act(&o, &target), b.act(&o, &target));
     }
     assert_eq!(a.hidden(), b.hidden());
     let manifest: serde_json::Value = serde_json::from_str(
@@ -250,7 +251,7 @@ fn actions_stay_in_the_stimulation_range() {
             angle_rad: f64::from(k % 30) * 0.08,
             velocity_rad_s: 3.0,
         };
-        let a = c.act(&o, 1.0);
+        let a = c.act(&o, &Target::hold(1.0));
         assert_eq!(a.len(), 2);
         assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
     }
@@ -287,7 +288,7 @@ fn training_through_a_profile_records_it_and_refuses_another_arm() {
 }
 
 /// Train what is deployed: the observations the replay rebuilds from an episode's log are the
-/// ones the controller acted on, target rate included, so the actor's mean action on each
+/// ones the controller acted on, target rate and preview included, so the actor's mean action on each
 /// rebuilt observation is the action the controller took there.
 #[test]
 fn the_replay_rebuilds_what_the_controller_saw() {
@@ -296,20 +297,24 @@ fn the_replay_rebuilds_what_the_controller_saw() {
     tch::manual_seed(4);
     let config = RlConfig {
         target_rate_input: true,
+        target_preview: true,
         ..RlConfig::default()
     };
     let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
     let log = episode_on(TaskName::Mixed, &mut agent.controller(false), 8);
     let series = SeriesTensors::from_log(&log).expect("series");
     let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
-    let seen = agent_observations(&hidden[0], &series, &series.targets, true);
+    let seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
     assert_eq!(seen.size()[1], agent.config.observation_size());
     let steps = series.steps();
     let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
     let taken = series.inputs.narrow(1, 2, 1);
     let worst = (rebuilt - &taken).abs().max().double_value(&[]);
     assert!(worst < 1e-4, "largest action difference {worst}");
-    // The target moved (ramps, sinusoids, steps): the rate column is not all zero.
-    let rates = seen.narrow(1, seen.size()[1] - 1, 1);
+    // The target moved (ramps, sinusoids, steps): the rate and preview columns are not all zero.
+    let hidden_size = agent.config.hidden_size;
+    let rates = seen.narrow(1, hidden_size + 3, 1);
     assert!(rates.abs().max().double_value(&[]) > 0.1);
+    let preview = seen.narrow(1, hidden_size + 4, PREVIEW_STEPS.len() as i64);
+    assert!(preview.abs().max().double_value(&[]) > 0.05);
 }

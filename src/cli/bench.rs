@@ -225,7 +225,7 @@ fn state_model_throughput() -> Result<()> {
 
 /// Real-time inference: one control step (GRU step + actor mean), p50 and p99 over 5000 steps.
 fn control_step_latency() -> Result<()> {
-    use stimloop::closed_loop::Controller;
+    use stimloop::closed_loop::{Controller, Target};
     use stimloop::control::rl::agent::Agent;
     use stimloop::control::rl::config::RlConfig;
     use stimloop::units::Observation;
@@ -240,7 +240,7 @@ fn control_step_latency() -> Result<()> {
                 velocity_rad_s: 0.2,
             };
             let start = Instant::now();
-            std::hint::black_box(controller.act(&o, 1.2));
+            std::hint::black_box(controller.act(&o, &Target::hold(1.2)));
             start.elapsed().as_secs_f64() * 1e3
         })
         .skip(200)

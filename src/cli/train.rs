@@ -36,6 +36,9 @@ pub struct TrainArgs {
     /// The agent does not observe the target's rate of change (the paper's observation).
     #[arg(long)]
     pub no_target_rate: bool,
+    /// The agent does not see the coming targets (0.3 s and 0.6 s ahead).
+    #[arg(long)]
+    pub no_target_preview: bool,
     /// Weight of the actor's temporal smoothness term (its mean action's squared change from
     /// one step to the next; default 1; 0: off, as in the paper).
     #[arg(long)]
@@ -77,6 +80,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         config.training_task = task;
     }
     config.target_rate_input &= !args.no_target_rate;
+    config.target_preview &= !args.no_target_preview;
     if let Some(w) = args.temporal_smoothness {
         config.temporal_smoothness = w;
     }

@@ -12,6 +12,7 @@ use super::clock::Clock;
 use super::rig::{Rig, RigFault};
 use super::simulated::SimulatedRig;
 use super::step::{StepEnd, StepInput, step};
+use super::target::Target;
 use crate::model::patient::SimulatedPatient;
 use crate::profile::Profile;
 use crate::safety::SafetyGate;
@@ -56,7 +57,7 @@ pub fn run_episode(
     for k in 0..steps {
         let input = StepInput {
             step: k,
-            target_rad: target_of_step(trajectory, k),
+            target: Target::along(trajectory, k, steps),
             dt_s: CONTROL_PERIOD_S,
             now: clock.now(),
         };

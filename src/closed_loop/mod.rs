@@ -8,11 +8,13 @@ pub mod episode;
 pub mod rig;
 pub mod simulated;
 pub mod step;
+pub mod target;
 
 pub use clock::Clock;
 pub use rig::{ElbowSample, Rig, RigFault, StopOnDrop};
 pub use simulated::SimulatedRig;
 pub use step::{Step, StepEnd, step};
+pub use target::{PREVIEW_STEPS, Target};
 
 use crate::units::Observation;
 
@@ -25,8 +27,9 @@ pub trait Controller {
     /// Forgets everything about the previous run.
     fn reset(&mut self);
 
-    /// Output (0..1 per channel) for the coming control period.
-    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64>;
+    /// Output (0..1 per channel) for the coming control period, towards `target` (now and the
+    /// coming steps', which a controller may anticipate).
+    fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64>;
 
     /// What the gate sent for the step just decided, per channel (0..1: the level / 20, or the
     /// continuous value): a controller whose output the gate cut (the profile's cap, the rise

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use super::Controller;
 use super::rig::{Rig, RigFault};
+use super::target::Target;
 use crate::safety::{LimitCounts, SafetyEvent, SafetyGate, StopReason};
 use crate::task::episode::StepRecord;
 use crate::units::{CONTROL_PERIOD_S, Observation};
@@ -15,7 +16,7 @@ use crate::units::{CONTROL_PERIOD_S, Observation};
 pub struct StepInput {
     /// Index of the step in its episode.
     pub step: usize,
-    pub target_rad: f64,
+    pub target: Target,
     /// Time since the previous step's stimuli were sent, s (the gate's timers count it): one
     /// period, longer after a late step.
     pub dt_s: f64,
@@ -59,7 +60,7 @@ pub fn step(
         angle_rad: sample.map_or(0.0, |s| s.angle_deg.to_radians()),
         velocity_rad_s: sample.map_or(0.0, |s| s.velocity_deg_s.to_radians()),
     };
-    let action = controller.act(&observation, input.target_rad);
+    let action = controller.act(&observation, &input.target);
     let decision = gate.step(&action, sample.map(|s| s.reading(input.now)), input.dt_s);
     if decision.stopped {
         let reason = gate
@@ -81,7 +82,7 @@ pub fn step(
     Ok(Step {
         record: StepRecord {
             step: input.step,
-            target_deg: input.target_rad.to_degrees(),
+            target_deg: input.target.now_rad.to_degrees(),
             angle_deg: sample.map_or(0.0, |s| s.angle_deg),
             velocity_deg_s: sample.map_or(0.0, |s| s.velocity_deg_s),
             action,
@@ -108,7 +109,7 @@ mod tests {
             "fixed"
         }
         fn reset(&mut self) {}
-        fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
             vec![self.0]
         }
     }
@@ -123,7 +124,7 @@ mod tests {
     fn input(clock: &Clock) -> StepInput {
         StepInput {
             step: 0,
-            target_rad: 0.5,
+            target: Target::hold(0.5),
             dt_s: CONTROL_PERIOD_S,
             now: clock.now(),
         }

@@ -9,7 +9,7 @@
 //! One channel: u clamped to 0..1. Two channels (biceps, triceps): u clamped to -1..1, positive
 //! drives the biceps channel, negative the triceps channel.
 
-use crate::closed_loop::Controller;
+use crate::closed_loop::{Controller, Target};
 use crate::units::{CONTROL_PERIOD_S, LEVELS, Observation, PidGains};
 
 /// How far what was sent may differ from what was asked before the PID counts it as held back:
@@ -74,14 +74,14 @@ impl Controller for Pid {
         };
     }
 
-    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+    fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
         let g = &self.gains;
         let (lo, hi) = if self.antagonist {
             (-1.0, 1.0)
         } else {
             (0.0, 1.0)
         };
-        let error = target_rad - observation.angle_rad;
+        let error = target.now_rad - observation.angle_rad;
         let without_integral = g.kp * error - g.kd * observation.velocity_rad_s;
         let trial = without_integral + g.ki * (self.integral + error * CONTROL_PERIOD_S);
         let winding_up = ((trial > hi || self.held_back > 0) && error > 0.0)
@@ -121,10 +121,14 @@ mod tests {
             },
             1,
         );
-        assert_eq!(pid.act(&obs(0.0, 0.0), 0.3), vec![0.3]);
-        let u = pid.act(&obs(0.0, 1.0), 0.3)[0];
+        assert_eq!(pid.act(&obs(0.0, 0.0), &Target::hold(0.3)), vec![0.3]);
+        let u = pid.act(&obs(0.0, 1.0), &Target::hold(0.3))[0];
         assert!((u - 0.2).abs() < 1e-12);
-        assert_eq!(pid.act(&obs(1.0, 0.0), 0.3), vec![0.0], "clamped at 0");
+        assert_eq!(
+            pid.act(&obs(1.0, 0.0), &Target::hold(0.3)),
+            vec![0.0],
+            "clamped at 0"
+        );
     }
 
     #[test]
@@ -138,10 +142,10 @@ mod tests {
             1,
         );
         for _ in 0..1000 {
-            assert_eq!(pid.act(&obs(0.0, 0.0), 1.0), vec![1.0]);
+            assert_eq!(pid.act(&obs(0.0, 0.0), &Target::hold(1.0)), vec![1.0]);
         }
         // Once the angle passes the target the output drops at once instead of unwinding for ages.
-        let u = pid.act(&obs(1.2, 0.0), 1.0)[0];
+        let u = pid.act(&obs(1.2, 0.0), &Target::hold(1.0))[0];
         assert!(u < 0.5, "{u}");
     }
 
@@ -155,20 +159,20 @@ mod tests {
         let (mut told, mut blind) = (Pid::new(gains, 1), Pid::new(gains, 1));
         for _ in 0..300 {
             // The profile caps at 0.5 while the PID asks for more: 30 s below the target.
-            let asked = told.act(&obs(0.0, 0.0), 0.6)[0];
+            let asked = told.act(&obs(0.0, 0.0), &Target::hold(0.6))[0];
             told.delivered(&[asked.min(0.5)]);
-            blind.act(&obs(0.0, 0.0), 0.6);
+            blind.act(&obs(0.0, 0.0), &Target::hold(0.6));
         }
         // Past the target the told PID lets go at once; the blind one, wound up against its own
         // clamp, still asks for more than the cap and keeps pushing the arm past the target.
         let (t, b) = (
-            told.act(&obs(0.7, 0.0), 0.6)[0],
-            blind.act(&obs(0.7, 0.0), 0.6)[0],
+            told.act(&obs(0.7, 0.0), &Target::hold(0.6))[0],
+            blind.act(&obs(0.7, 0.0), &Target::hold(0.6))[0],
         );
         assert!(t < 0.25 && b > 0.5, "told {t}, blind {b}");
         // The table's rounding alone does not count as held back.
         let mut rounded = Pid::new(gains, 1);
-        let asked = rounded.act(&obs(0.0, 0.0), 0.1)[0];
+        let asked = rounded.act(&obs(0.0, 0.0), &Target::hold(0.1))[0];
         rounded.delivered(&[asked - 0.02]);
         assert_eq!(rounded.held_back, 0);
     }
@@ -183,9 +187,9 @@ mod tests {
             },
             2,
         );
-        assert_eq!(pid.act(&obs(0.0, 0.0), 0.4), vec![0.4, 0.0]);
-        assert_eq!(pid.act(&obs(0.9, 0.0), 0.4), vec![0.0, 0.5]);
-        assert_eq!(pid.act(&obs(0.0, 0.0), 3.0), vec![1.0, 0.0]);
+        assert_eq!(pid.act(&obs(0.0, 0.0), &Target::hold(0.4)), vec![0.4, 0.0]);
+        assert_eq!(pid.act(&obs(0.9, 0.0), &Target::hold(0.4)), vec![0.0, 0.5]);
+        assert_eq!(pid.act(&obs(0.0, 0.0), &Target::hold(3.0)), vec![1.0, 0.0]);
     }
 
     #[test]
@@ -198,8 +202,8 @@ mod tests {
             },
             1,
         );
-        pid.act(&obs(0.0, 0.0), 0.5);
+        pid.act(&obs(0.0, 0.0), &Target::hold(0.5));
         pid.reset();
-        assert_eq!(pid.act(&obs(0.5, 0.0), 0.5), vec![0.0]);
+        assert_eq!(pid.act(&obs(0.5, 0.0), &Target::hold(0.5)), vec![0.0]);
     }
 }

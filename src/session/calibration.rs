@@ -10,7 +10,7 @@ use crossbeam_channel::Receiver;
 
 use crate::closed_loop::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
 use crate::closed_loop::step::{StepEnd, StepInput, step};
-use crate::closed_loop::{Clock, Controller};
+use crate::closed_loop::{Clock, Controller, Target};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, StopReason};
 use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Level, Observation};
@@ -67,7 +67,7 @@ impl Controller for Hold {
 
     fn reset(&mut self) {}
 
-    fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+    fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
         self.0.clone()
     }
 }
@@ -154,7 +154,7 @@ fn stimulate(
         }
         let input = StepInput {
             step: k,
-            target_rad: first.angle_deg.to_radians(),
+            target: Target::hold(first.angle_deg.to_radians()),
             dt_s: CONTROL_PERIOD_S,
             now: clock.now(),
         };

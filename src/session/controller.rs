@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::closed_loop::Controller;
+use crate::closed_loop::{Controller, Target};
 use crate::control::pid::Pid;
 use crate::control::rl::agent::{Agent, AgentController};
 use crate::control::rl::fatigue_estimate::Calibration;
@@ -143,14 +143,14 @@ impl Controller for EpisodeController<'_> {
         }
     }
 
-    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+    fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
         match self {
-            Self::Pid(pid) => pid.act(observation, target_rad),
+            Self::Pid(pid) => pid.act(observation, target),
             Self::Rl {
                 controller, steps, ..
             } => {
                 *steps += 1;
-                controller.act(observation, target_rad)
+                controller.act(observation, target)
             }
         }
     }

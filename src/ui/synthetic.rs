@@ -4,7 +4,7 @@
 
 use crate::closed_loop::episode::start_episode;
 use crate::closed_loop::step::{StepEnd, StepInput, step};
-use crate::closed_loop::{Clock, Rig, SimulatedRig};
+use crate::closed_loop::{Clock, Rig, SimulatedRig, Target};
 use crate::control::pid::Pid;
 use crate::model::patient::{GroupCondition, PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
@@ -96,7 +96,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
         };
         let input = StepInput {
             step: in_episode,
-            target_rad: target_deg.to_radians(),
+            target: Target::hold(target_deg.to_radians()),
             dt_s: CONTROL_PERIOD_S,
             now: clock.now(),
         };

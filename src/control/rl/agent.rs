@@ -14,7 +14,7 @@ use super::config::RlConfig;
 use super::features;
 use super::sac::Sac;
 use super::state_model::{FATIGUE_HEAD, StateModel};
-use crate::closed_loop::Controller;
+use crate::closed_loop::{Controller, Target};
 use crate::units::{CONTROL_PERIOD_S, MuscleGroup, Observation, Plant};
 
 /// Version of the policy directory layout.
@@ -257,7 +257,8 @@ impl Controller for AgentController<'_> {
         self.previous_target = None;
     }
 
-    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
+    fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
+        let target_rad = target.now_rad;
         tch::no_grad(|| {
             if let Some(input) = self.previous_input.take() {
                 let input = Tensor::from_slice(&input).view([1, -1]);
@@ -272,6 +273,14 @@ impl Controller for AgentController<'_> {
                 ));
             }
             self.previous_target = Some(target_rad);
+            if self.agent.config.target_preview {
+                seen.extend(
+                    target
+                        .ahead_rad
+                        .iter()
+                        .map(|&ahead| features::target_ahead(ahead, target_rad)),
+                );
+            }
             let x = Tensor::cat(
                 &[
                     self.state.value().view([1, -1]),

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::closed_loop::PREVIEW_STEPS;
 use crate::task::builtin::TaskName;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,6 +57,10 @@ pub struct RlConfig {
     /// a nearby state (Gaussian noise of 0.05 on every observed feature).
     #[serde(default)]
     pub spatial_smoothness: f64,
+    /// The agent also sees the targets of the coming steps ([`PREVIEW_STEPS`] ahead, relative
+    /// to the current one): the trajectory is known in advance, so it can move before a step.
+    #[serde(default)]
+    pub target_preview: bool,
 }
 
 fn paper_targets() -> TaskName {
@@ -83,6 +88,7 @@ impl Default for RlConfig {
             temporal_smoothness: 1.0,
             spatial_smoothness: 0.1,
             fatigue_weight: 1.0,
+            target_preview: true,
         }
     }
 }
@@ -97,12 +103,19 @@ impl RlConfig {
             target_rate_input: false,
             temporal_smoothness: 0.0,
             spatial_smoothness: 0.0,
+            target_preview: false,
             ..Self::default()
         }
     }
 
-    /// Size of the agent's observation: hidden state, angle, velocity, target (and its rate).
+    /// Size of the agent's observation: hidden state, angle, velocity, target (its rate and its
+    /// preview).
     pub fn observation_size(&self) -> i64 {
-        self.hidden_size + 3 + i64::from(self.target_rate_input)
+        let preview = if self.target_preview {
+            PREVIEW_STEPS.len() as i64
+        } else {
+            0
+        };
+        self.hidden_size + 3 + i64::from(self.target_rate_input) + preview
     }
 }

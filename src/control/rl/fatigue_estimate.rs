@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::{Agent, AgentController, PolicyError};
 use crate::closed_loop::episode::simulated_episode;
-use crate::closed_loop::{Controller, RigFault};
+use crate::closed_loop::{Controller, RigFault, Target};
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
@@ -104,8 +104,8 @@ impl Controller for Estimates<'_> {
         self.estimates.clear();
     }
 
-    fn act(&mut self, observation: &Observation, target_rad: f64) -> Vec<f64> {
-        let action = self.controller.act(observation, target_rad);
+    fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
+        let action = self.controller.act(observation, target);
         self.estimates.push(self.controller.estimated_fatigue());
         action
     }

@@ -38,3 +38,8 @@ pub const TARGET_RATE_SCALE: f64 = 0.5;
 pub fn target_rate(rad_s: f64) -> f32 {
     (rad_s / TARGET_RATE_SCALE).tanh() as f32
 }
+
+/// A target ahead as network input: its offset from the current target, on the angle's scale.
+pub fn target_ahead(ahead_rad: f64, now_rad: f64) -> f32 {
+    ((ahead_rad - now_rad) / ANGLE_SCALE) as f32
+}

@@ -4,7 +4,7 @@
 //! changes whenever the GRU learns. So the raw series are kept, and after each GRU update their
 //! hidden states are regenerated and joined with the targets into transitions. The agent at step t
 //! sees [h_t, angle_t, velocity_t, target_t] (h_0 = 0), and with `target_rate_input` the
-//! target's rate of change over the last step; the reward is -|target_t - angle_{t+1}|.
+//! target's rate of change over the last step, and with `target_preview` the coming targets; the reward is -|target_t - angle_{t+1}|.
 //!
 //! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
 //! target at each step is the angle its action actually reached, angle_{t+1}, so the buffer always
@@ -16,6 +16,7 @@ use super::config::RlConfig;
 use super::features;
 use super::sac::Batch;
 use super::state_model::{SeriesTensors, StateModel, hidden_states};
+use crate::closed_loop::PREVIEW_STEPS;
 use crate::units::CONTROL_PERIOD_S;
 
 /// All transitions of the kept series, as [N, ...] tensors.
@@ -27,13 +28,15 @@ pub struct Replay {
 }
 
 /// Agent observations for every step 0..=T of a series: [T + 1, observation size], with the
-/// target of step t (the last step repeats the last target) and, with `target_rate`, its change
-/// since step t - 1 per second (0 at the first step, as for a controller just reset).
+/// target of step t (the last step repeats the last target); with `target_rate_input` its change
+/// since step t - 1 per second (0 at the first step, as for a controller just reset); with
+/// `target_preview` the targets [`PREVIEW_STEPS`] ahead, the last one where the series ends
+/// sooner (as [`crate::closed_loop::Target::along`] gives them for an episode of that length).
 pub fn agent_observations(
     hidden: &Tensor,
     series: &SeriesTensors,
     targets_rad: &Tensor,
-    target_rate: bool,
+    config: &RlConfig,
 ) -> Tensor {
     let steps = series.steps();
     let h = Tensor::cat(
@@ -47,10 +50,23 @@ pub fn agent_observations(
         .g_div_scalar(features::ANGLE_SCALE)
         .unsqueeze(-1);
     let mut columns = vec![h, series.observations.shallow_clone(), target_features];
-    if target_rate {
+    if config.target_rate_input {
         let previous = Tensor::cat(&[targets.narrow(0, 0, 1), targets.narrow(0, 0, steps)], 0);
         let rate = (&targets - previous) / CONTROL_PERIOD_S;
         columns.push((rate / features::TARGET_RATE_SCALE).tanh().unsqueeze(-1));
+    }
+    if config.target_preview {
+        for p in PREVIEW_STEPS {
+            let shift = (p as i64).min(steps);
+            let ahead = Tensor::cat(
+                &[
+                    targets.narrow(0, shift, steps + 1 - shift),
+                    targets.narrow(0, steps, 1).repeat([shift]),
+                ],
+                0,
+            );
+            columns.push(((ahead - &targets) / features::ANGLE_SCALE).unsqueeze(-1));
+        }
     }
     Tensor::cat(&columns, -1)
 }
@@ -68,10 +84,10 @@ fn transitions(
     series: &SeriesTensors,
     targets_rad: &Tensor,
     penalties: Penalties,
-    target_rate: bool,
+    config: &RlConfig,
 ) -> [Tensor; 4] {
     let steps = series.steps();
-    let x = agent_observations(hidden, series, targets_rad, target_rate);
+    let x = agent_observations(hidden, series, targets_rad, config);
     let channels = series.inputs.size()[1] - 2;
     let action = series.inputs.narrow(1, 2, channels);
     let reached = series.angles.narrow(0, 1, steps);
@@ -108,15 +124,14 @@ impl Replay {
             effort: config.effort_penalty,
             chatter: config.chatter_penalty,
         };
-        let rate = config.target_rate_input;
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
         let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
-                parts.push(transitions(hidden, s, &s.targets, penalties, rate));
+                parts.push(transitions(hidden, s, &s.targets, penalties, config));
                 if config.hindsight {
                     let achieved = s.angles.narrow(0, 1, s.steps());
-                    parts.push(transitions(hidden, s, &achieved, penalties, rate));
+                    parts.push(transitions(hidden, s, &achieved, penalties, config));
                 }
             }
         });

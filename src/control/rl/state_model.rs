@@ -325,8 +325,8 @@ mod tests {
     use tch::nn::OptimizerConfig;
 
     use super::*;
-    use crate::closed_loop::Controller;
     use crate::closed_loop::episode::simulated_episode;
+    use crate::closed_loop::{Controller, Target};
     use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
     use crate::task::trajectory::Trajectory;
     use crate::units::{Observation, Plant};
@@ -339,7 +339,7 @@ mod tests {
             "babble"
         }
         fn reset(&mut self) {}
-        fn act(&mut self, _: &Observation, _: f64) -> Vec<f64> {
+        fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
             if self.2.is_multiple_of(10) {
                 self.1 = self.0.random_range(0.3..1.0);
             }

@@ -66,7 +66,7 @@ impl Session {
             let time_s = self.now_s();
             let input = StepInput {
                 step: k,
-                target_rad: target_of_step(&trajectory, k),
+                target: Target::along(&trajectory, k, steps),
                 dt_s,
                 now: taken,
             };

@@ -44,7 +44,8 @@ mod episode;
 mod session;
 
 use crate::closed_loop::Clock;
-use crate::closed_loop::episode::{start_episode, target_of_step};
+use crate::closed_loop::Target;
+use crate::closed_loop::episode::start_episode;
 use crate::closed_loop::rig::{Rig, RigFault, StopOnDrop, await_fresh_sample};
 use crate::closed_loop::simulated::SimulatedRig;
 use crate::closed_loop::step::{StepEnd, StepInput, step};
