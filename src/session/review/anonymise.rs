@@ -100,6 +100,7 @@ pub fn anonymised_info(info: &SessionInfo) -> SessionInfo {
         software_version,
         started_unix_ns,
         fatigue_estimate_after_s,
+        profile_version,
     } = info.clone();
     SessionInfo {
         profile: anonymised_profile(&profile),
@@ -115,6 +116,7 @@ pub fn anonymised_info(info: &SessionInfo) -> SessionInfo {
         software_version,
         started_unix_ns,
         fatigue_estimate_after_s,
+        profile_version,
     }
 }
 
