@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use stimloop::safety::{LimitCounts, SafetyEvent};
 use stimloop::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
+use stimloop::session::format::utc;
 use stimloop::session::review::{self, EpisodeReview, Recording};
 
 #[derive(clap::Args, Debug)]
@@ -303,38 +304,9 @@ impl<'a> Summary<'a> {
     }
 }
 
-/// Unix ns as `YYYY-MM-DD hh:mm:ss UTC`.
-fn utc(unix_ns: u64) -> String {
-    let secs = unix_ns / 1_000_000_000;
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Days to civil date (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn utc_dates() {
-        assert_eq!(utc(0), "1970-01-01 00:00:00 UTC");
-        // 2024-02-29 12:34:56 UTC
-        assert_eq!(utc(1_709_210_096_000_000_000), "2024-02-29 12:34:56 UTC");
-    }
 
     #[test]
     fn recovered_name_sits_beside_the_input() {

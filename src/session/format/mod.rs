@@ -42,8 +42,6 @@ mod decode;
 mod encode;
 mod messages;
 mod schemas;
-#[cfg(test)]
-mod tests;
 
 use std::collections::BTreeMap;
 
@@ -175,3 +173,28 @@ pub fn started_unix_ns(recording_metadata: &BTreeMap<String, String>) -> Option<
         serde_json::from_str(recording_metadata.get("session_info")?).ok()?;
     info.get("started_unix_ns")?.as_u64()
 }
+
+/// Unix ns as `YYYY-MM-DD hh:mm:ss UTC`.
+pub fn utc(unix_ns: u64) -> String {
+    let secs = unix_ns / 1_000_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Days to civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests;

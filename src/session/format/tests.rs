@@ -429,3 +429,10 @@ fn the_checks_catch_a_schema_that_drifted() {
     undeclared(&schema, &started, "", &mut keys);
     assert_eq!(keys, ["/info/extra"]);
 }
+
+#[test]
+fn utc_dates() {
+    assert_eq!(utc(0), "1970-01-01 00:00:00 UTC");
+    // 2024-02-29 12:34:56 UTC
+    assert_eq!(utc(1_709_210_096_000_000_000), "2024-02-29 12:34:56 UTC");
+}

@@ -4,14 +4,18 @@
 //! into a complete MCAP holding every whole message.
 //!
 //! `read` turns a complete file into a [`Recording`], `report` is what a recording tells (episodes,
-//! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path.
+//! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path,
+//! `summary` a recording in one line of the therapy course and `index` the recordings folder as
+//! those lines, cached.
 
 use std::path::{Path, PathBuf};
 
 mod export;
+pub mod index;
 mod read;
 mod recover;
 mod report;
+pub mod summary;
 
 pub use read::{Recording, RecoveredFrom};
 pub use recover::{RecoverReport, recover};

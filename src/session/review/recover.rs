@@ -223,6 +223,17 @@ fn scan(bytes: &[u8]) -> Salvage {
     s
 }
 
+/// The session info of a file cut off anywhere, if its metadata arrived (the recorder writes it
+/// first, before any message): whose session a cut-off file was, for the course.
+pub(super) fn salvaged_info(bytes: &[u8]) -> Option<crate::session::events::SessionInfo> {
+    let s = scan(bytes);
+    let meta = s
+        .metadata
+        .iter()
+        .find(|m| m.name == format::METADATA_RECORDING)?;
+    serde_json::from_str(meta.metadata.get("session_info")?).ok()
+}
+
 /// Reads `damaged` (a recording cut off anywhere, or any MCAP file) and writes `out`, a complete
 /// MCAP with every whole message, attachment and metadata record found, in their order, and a
 /// `stimloop.recovered` metadata record. Never overwrites a file.

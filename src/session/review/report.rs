@@ -136,3 +136,20 @@ impl Recording {
             .collect()
     }
 }
+
+impl Recording {
+    /// Metrics over every episode's steps together ([`Metrics::of_episodes`]): Review's "whole
+    /// session" row, and the course's RMSE of a session.
+    pub fn session_metrics(&self) -> Metrics {
+        let mut episodes: Vec<(usize, Vec<&StepSample>)> = Vec::new();
+        for s in self.steps() {
+            match episodes.last_mut() {
+                Some((episode, steps)) if *episode == s.episode => steps.push(s),
+                _ => episodes.push((s.episode, vec![s])),
+            }
+        }
+        let records: Vec<_> = episodes.iter().map(|(_, s)| records_of(s)).collect();
+        let slices: Vec<&[_]> = records.iter().map(Vec::as_slice).collect();
+        Metrics::of_episodes(&slices)
+    }
+}

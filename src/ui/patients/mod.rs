@@ -2,10 +2,13 @@
 //! draft; saving is atomic and only of a valid profile; leaving with unsaved edits asks first.
 //!
 //! `list` is the patient list and the folder's files, `editor` the profile editor, `calibration`
-//! the guided calibration's bursts and section, `calibration_rules` what they may mark and apply.
+//! the guided calibration's bursts and section, `calibration_rules` what they may mark and apply,
+//! `course` the patient's therapy course (their recordings) and `course_trends` its plots.
 
 mod calibration;
 mod calibration_rules;
+mod course;
+mod course_trends;
 mod editor;
 mod list;
 
@@ -19,6 +22,8 @@ use crate::units::Plant;
 use calibration::Running;
 
 pub use calibration_rules::{ChannelCalibration, Tried, apply_calibration};
+pub use course::{Action as CourseAction, Course};
+pub use course_trends::Trends;
 pub use editor::Editor;
 
 pub enum Action {
@@ -55,6 +60,8 @@ pub enum Action {
     ClearCalibration {
         channel: usize,
     },
+    /// The therapy course of the open patient.
+    Course(CourseAction),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,6 +90,7 @@ pub struct PatientsPage {
     pub calibration: Vec<ChannelCalibration>,
     /// The burst under way, for the patient open in the editor.
     burst: Option<Running>,
+    pub course: Course,
 }
 
 impl PatientsPage {
@@ -97,6 +105,7 @@ impl PatientsPage {
             message: None,
             calibration: Vec::new(),
             burst: None,
+            course: Course::default(),
         };
         page.refresh();
         // Reopen the last patient (or the only one).
@@ -162,6 +171,7 @@ impl PatientsPage {
             Action::ClearCalibration { channel } => {
                 *self.calibration_of(channel) = ChannelCalibration::new()
             }
+            Action::Course(a) => self.course.apply(a, shared),
         }
     }
 
@@ -213,7 +223,31 @@ impl PatientsPage {
             .resizable(true)
             .default_size(260.0)
             .show(ui, |ui| self.list_ui(ui, out));
-        egui::CentralPanel::default().show(ui, |ui| self.editor_ui(ui, shared, out));
+        egui::CentralPanel::default().show(ui, |ui| {
+            // The saved id: the one the patient's recordings carry.
+            let patient = self
+                .editor
+                .as_ref()
+                .map(|e| e.saved.as_ref().unwrap_or(&e.draft).id.clone());
+            let Some(patient) = patient else {
+                return self.editor_ui(ui, shared, out);
+            };
+            ui.horizontal(|ui| {
+                let course = self.course.shown;
+                if ui.selectable_label(!course, "Profile").clicked() && course {
+                    act(out, Action::Course(CourseAction::Hide));
+                }
+                if ui.selectable_label(course, "Therapy course").clicked() && !course {
+                    act(out, Action::Course(CourseAction::Show));
+                }
+            });
+            ui.separator();
+            if self.course.shown {
+                self.course.ui(ui, &patient, out);
+            } else {
+                self.editor_ui(ui, shared, out);
+            }
+        });
     }
 }
 
