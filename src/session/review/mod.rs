@@ -6,14 +6,18 @@
 //! `read` turns a complete file into a [`Recording`], `report` is what a recording tells (episodes,
 //! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path,
 //! `anonymise` the copy for research without the patient's name and free text.
+//! `summary` a recording in one line of the therapy course and `index` the recordings folder as
+//! those lines, cached.
 
 use std::path::{Path, PathBuf};
 
 mod anonymise;
 mod export;
+pub mod index;
 mod read;
 mod recover;
 mod report;
+pub mod summary;
 
 pub use anonymise::{AnonymiseReport, anonymise, anonymised_info, anonymised_profile};
 pub use read::{Recording, RecoveredFrom};
