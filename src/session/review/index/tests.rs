@@ -39,6 +39,7 @@ fn session(patient: &str, day: u64, episodes: &[&[Step]], estimate: bool) -> Vec
         software_version: env!("CARGO_PKG_VERSION").into(),
         started_unix_ns: DAY0_NS + day * DAY_NS,
         fatigue_estimate_after_s: None,
+        profile_version: None,
     };
     let mut events = vec![SessionEvent::Started(Box::new(info))];
     let mut k = 0;
