@@ -918,9 +918,8 @@ fn review_reports_unreadable_notes_and_writes_the_anonymised_copy() {
     let notes = SessionNotes::path_for(&recording);
     let broken = b"comment = \"Tired\ncomfort = 7\n".to_vec();
     std::fs::write(&notes, &broken).unwrap();
-    h.get_by_label("Review this session").click();
-    h.run();
-    h.get_by_label_contains("the notes do not read");
+    // The Run page's form read the notes before the file was spoiled: saving there is refused
+    // all the same, since the file on disk does not read.
     h.get_by_label("Comment")
         .set_text_value_accesskit("new text");
     h.run();
@@ -928,8 +927,17 @@ fn review_reports_unreadable_notes_and_writes_the_anonymised_copy() {
     h.run();
     h.get_by_label_contains("never overwritten");
     assert_eq!(std::fs::read(&notes).unwrap(), broken);
+    // Opened in Review: reported above the form; saving refused with the reason.
+    h.get_by_label("Review").click();
+    h.run();
     open_in_review(&mut h, &recording);
     h.get_by_label_contains("the notes do not read");
+    h.get_by_label("Comment")
+        .set_text_value_accesskit("newer text");
+    h.run();
+    h.get_by_label(SAVE_NOTES).click();
+    h.run();
+    h.get_by_label_contains("never overwritten");
     assert_eq!(std::fs::read(&notes).unwrap(), broken);
 
     h.get_by_label(ANONYMISE).click();
