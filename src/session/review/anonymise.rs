@@ -225,24 +225,20 @@ fn copy<W: std::io::Write + std::io::Seek>(
             .as_mut()
             .ok_or_else(|| corrupt("no MCAP header before its records"))?;
         match record {
-            Record::Schema { header, data } => {
-                if schemas.insert(header.id) {
-                    w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
-                        .map_err(mcap_out)?;
-                }
-            }
-            Record::Channel(c) => {
-                if !channels.contains_key(&c.id) {
-                    w.add_channel_with_id(
-                        c.id,
-                        c.schema_id,
-                        &c.topic,
-                        &c.message_encoding,
-                        &c.metadata,
-                    )
+            Record::Schema { header, data } if schemas.insert(header.id) => {
+                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
                     .map_err(mcap_out)?;
-                    channels.insert(c.id, c.topic);
-                }
+            }
+            Record::Channel(c) if !channels.contains_key(&c.id) => {
+                w.add_channel_with_id(
+                    c.id,
+                    c.schema_id,
+                    &c.topic,
+                    &c.message_encoding,
+                    &c.metadata,
+                )
+                .map_err(mcap_out)?;
+                channels.insert(c.id, c.topic);
             }
             Record::Message { header, data } => {
                 let session = channels
