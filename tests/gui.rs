@@ -34,7 +34,7 @@ fn workspace() -> (tempfile::TempDir, AppPaths) {
 /// own, whose repaint would otherwise land inside a test's `run` on a loaded machine.
 fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
     let mut h = Harness::builder()
-        .with_size([1280.0, 900.0])
+        .with_size([1280.0, 1200.0])
         .build_eframe(move |cc| StimLoopApp::new(cc, paths));
     wait_until(&mut h, "the serial ports to be listed", |a| {
         !a.connect.listing_ports()
