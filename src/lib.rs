@@ -12,6 +12,7 @@ pub mod input;
 pub mod model;
 /// Writing files a user keeps atomically (the counterpart of `input`).
 pub mod output;
+pub mod pdf;
 pub mod profile;
 pub mod report;
 pub mod safety;

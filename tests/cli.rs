@@ -685,3 +685,143 @@ fn review_shows_the_notes_and_anonymise_writes_a_copy_without_the_name() {
 fn review_of(file: &Path) -> String {
     ok(&["review", s(file)])
 }
+
+/// `review --report`: a PDF whose pages, rendered by poppler (`pdftoppm`, `pdftotext`; CI
+/// installs poppler-utils), hold the session's facts as `review --json` gives them, the notes,
+/// not the patient's name, and the plots drawn in their colours.
+#[test]
+fn review_report_is_a_pdf_with_the_facts_the_notes_and_the_plots() {
+    use stimloop::session::notes::{Comfort, SessionNotes};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join("s.mcap");
+    ok(&[
+        "session",
+        "--profile",
+        "profiles/demo.toml",
+        "--simulate",
+        "--controller",
+        "pid",
+        "--episodes",
+        "2",
+        "--episode-s",
+        "20",
+        "--rest-s",
+        "5",
+        "--record",
+        s(&file),
+    ]);
+    let notes = SessionNotes {
+        comfort: Comfort::new(7),
+        comment: "Tolerated well; proximal electrode moved 1 cm.".into(),
+        ..SessionNotes::default()
+    };
+    notes.save(&file).expect("save notes");
+    let pdf = dir.path().join("report.pdf");
+    let summary: serde_json::Value =
+        serde_json::from_str(&ok(&["review", s(&file), "--json", "--report", s(&pdf)]))
+            .expect("JSON summary");
+
+    let poppler = |tool: &str, args: &[&str]| {
+        let out = Command::new(tool).args(args).output().unwrap_or_else(|e| {
+            panic!("{tool} (Debian's poppler-utils, which .ci/run installs) does not run: {e}")
+        });
+        assert!(out.status.success(), "{tool} {args:?}: {out:?}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let info = poppler("pdfinfo", &[s(&pdf)]);
+    assert!(info.lines().any(|l| l == "Pages:           2"), "{info}");
+    assert!(info.contains("595 x 842 pts (A4)"), "{info}");
+    let text = poppler("pdftotext", &["-layout", s(&pdf), "-"]);
+    let pages: Vec<&str> = text.split('\u{c}').collect();
+    let on_page = |page: usize, expected: &[&str]| {
+        for e in expected {
+            assert!(
+                pages[page].contains(e),
+                "{e:?} on page {}:\n{}",
+                page + 1,
+                pages[page]
+            );
+        }
+    };
+    on_page(
+        0,
+        &[
+            "Session report",
+            "demo (pseudonymous id)",
+            "Profile limits",
+            "18 of 20",
+            "-5 to 120 deg",
+            "Metrics per episode",
+            "Safety events (1)",
+            "stimulation stopped: session ended",
+            "Tolerated well; proximal electrode moved 1 cm.",
+            "7 of 10",
+            "page 1 of 2",
+        ],
+    );
+    assert!(
+        !text.contains("Demo patient"),
+        "the name is left out:\n{text}"
+    );
+    // Each episode's row: its RMSE and halves as `review` computes them.
+    let episodes = summary["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 2);
+    for e in episodes {
+        let m = &e["metrics"];
+        let row = format!(
+            "{:.2} {:.2} {:.2}",
+            m["rmse_deg"].as_f64().expect("rmse"),
+            m["rmse_first_half_deg"].as_f64().expect("first"),
+            m["rmse_second_half_deg"].as_f64().expect("second")
+        );
+        let squeezed: Vec<String> = pages[0]
+            .lines()
+            .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" "))
+            .collect();
+        assert!(
+            squeezed.iter().any(|l| l.contains(&row)),
+            "{row:?} in\n{}",
+            pages[0]
+        );
+    }
+    on_page(
+        1,
+        &[
+            "Plots",
+            "elbow, deg",
+            "level",
+            "fatigue",
+            "time, s",
+            "page 2 of 2",
+        ],
+    );
+    assert_eq!(
+        pages[1].matches("time, s").count(),
+        3,
+        "every time axis labelled"
+    );
+
+    // The plot page drawn: the elbow angle's blue and the biceps level's red, in the plots' area.
+    let prefix = dir.path().join("page");
+    poppler("pdftoppm", &["-r", "60", "-png", s(&pdf), s(&prefix)]);
+    let image = image::open(dir.path().join("page-2.png"))
+        .expect("page 2 rendered")
+        .to_rgb8();
+    let count = |want: [u8; 3]| {
+        image
+            .pixels()
+            .filter(|p| p.0.iter().zip(want).all(|(a, b)| a.abs_diff(b) < 40))
+            .count()
+    };
+    let (blue, red) = (count([41, 110, 219]), count([219, 61, 61]));
+    assert!(
+        blue > 150 && red > 150,
+        "angle {blue} and level {red} pixels"
+    );
+    // The report is rewritten in place, and never over the recording.
+    ok(&["review", s(&file), "--report", s(&pdf)]);
+    fails_with(
+        &["review", s(&file), "--report", s(&file)],
+        "the recording itself",
+    );
+}

@@ -17,8 +17,8 @@ use stimloop::session::format::utc;
 use stimloop::session::recorder::Recorder;
 use stimloop::session::review::Recording;
 use stimloop::session::review::index::RecordingsIndex;
+use stimloop::session::synthetic::pid_session;
 use stimloop::ui::app::Page;
-use stimloop::ui::synthetic::pid_session;
 use stimloop::ui::{AppPaths, StimLoopApp};
 
 /// 2026-12-01 09:00 UTC, Unix ns; sessions are days apart.

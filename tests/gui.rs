@@ -233,7 +233,7 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
         .value
         .clone();
     h.state_mut().review.a = None;
-    h.state_mut().review.path_text = recording_path(&h).display().to_string();
+    h.state_mut().review.open_field.text = recording_path(&h).display().to_string();
     h.get_by_label("Open").click();
     h.step();
     wait_until(&mut h, "the recording to load", |a| a.review.a.is_some());
@@ -287,10 +287,10 @@ fn recording_path(h: &Harness<'_, StimLoopApp>) -> PathBuf {
 /// few thousand vertices). Printed for the README; asserted with room for a loaded CI machine.
 #[test]
 fn plots_of_a_30_minute_session_draw_within_a_frame() {
+    use stimloop::session::view::SessionView;
     use stimloop::ui::plots::{TimeWindow, session_plots};
-    use stimloop::ui::session_view::SessionView;
     let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
-    let events = stimloop::ui::synthetic::pid_session(&profile, 18_000, 1_800);
+    let events = stimloop::session::synthetic::pid_session(&profile, 18_000, 1_800);
     let view = SessionView::from_events(&events);
     assert_eq!(view.steps, 18_000);
     for (name, window) in [
@@ -301,7 +301,9 @@ fn plots_of_a_30_minute_session_draw_within_a_frame() {
         let mut h = Harness::builder()
             .with_size([1280.0, 860.0])
             .build_ui_state(
-                move |ui, view: &mut SessionView| session_plots(ui, view, "bench", window, 240.0),
+                move |ui, view: &mut SessionView| {
+                    session_plots(ui, view, "bench", window, 240.0);
+                },
                 view.clone(),
             );
         h.run_steps(5);
@@ -898,7 +900,7 @@ fn choose(h: &mut Harness<'_, StimLoopApp>, label: &str, option: &str) {
 
 fn open_in_review(h: &mut Harness<'_, StimLoopApp>, recording: &Path) {
     h.state_mut().review.a = None;
-    h.state_mut().review.path_text = recording.display().to_string();
+    h.state_mut().review.open_field.text = recording.display().to_string();
     h.get_by_label("Open").click();
     h.step();
     wait_until(h, "the recording to load", |a| a.review.a.is_some());
@@ -1045,4 +1047,98 @@ fn review_reports_unreadable_notes_and_writes_the_anonymised_copy() {
         !a.review.a.as_ref().unwrap().share.running()
     });
     h.get_by_label_contains("exists already");
+}
+
+/// The stacked plots (angle, levels, fatigue) share their time axis to the pixel, live and in
+/// review: the value axes, whatever their ticks, take one width.
+#[test]
+fn stacked_plots_line_up_their_time_axes_to_the_pixel() {
+    use stimloop::session::view::SessionView;
+    use stimloop::ui::plots::{TimeWindow, session_plots};
+    let profile = Profile::load(Path::new("profiles/demo.toml")).unwrap();
+    let view = SessionView::from_events(&stimloop::session::synthetic::pid_session(
+        &profile, 600, 300,
+    ));
+    for window in [TimeWindow::Live { seconds: 30.0 }, TimeWindow::Review] {
+        let mut h = Harness::builder()
+            .with_size([1000.0, 900.0])
+            .build_ui_state(
+                move |ui, (view, frames): &mut (SessionView, Vec<eframe::egui::Rect>)| {
+                    *frames = session_plots(ui, view, "align", window, 200.0);
+                },
+                (view.clone(), Vec::new()),
+            );
+        h.run_steps(3);
+        let frames = &h.state().1;
+        assert_eq!(frames.len(), 3, "angle, levels and fatigue");
+        for f in frames {
+            assert_eq!(
+                (f.left(), f.right()),
+                (frames[0].left(), frames[0].right()),
+                "{window:?}: {frames:?}"
+            );
+        }
+    }
+}
+
+/// Without a desktop dialog (as under Xvfb) every "Browse..." is off and says why, and the path
+/// fields do the work: a recording opened by typing its path, the report exported into a folder
+/// typed in. The theme follows the desktop until the clinician picks light or dark.
+#[test]
+fn path_fields_without_desktop_dialogs_and_the_theme_toggle() {
+    use eframe::egui::Theme as EguiTheme;
+    use stimloop::ui::file_dialog::{BROWSE, NO_DIALOG};
+    use stimloop::ui::review::{EXPORT_FOLDER, EXPORT_REPORT, RECORDING_PATH};
+    use stimloop::ui::settings::Theme;
+    let (dir, paths) = workspace();
+    let mut h = app(paths);
+    h.state_mut().shared.native_dialogs = false;
+    assert_eq!(h.state().shared.settings.theme, Theme::FollowDesktop);
+    for (label, theme, egui_theme) in [
+        ("Light", Theme::Light, Some(EguiTheme::Light)),
+        ("Dark", Theme::Dark, Some(EguiTheme::Dark)),
+        ("Follow desktop", Theme::FollowDesktop, None),
+    ] {
+        h.get_by_label(label).click();
+        h.run();
+        assert_eq!(h.state().shared.settings.theme, theme);
+        if let Some(t) = egui_theme {
+            assert_eq!(h.ctx.theme(), t);
+        }
+    }
+    let recording = run_a_short_session(&mut h);
+    h.get_by_label("Review").click();
+    h.run();
+    let field = h.get_by_label(RECORDING_PATH);
+    field.focus();
+    h.run();
+    h.get_by_label(RECORDING_PATH)
+        .type_text(&recording.display().to_string());
+    h.run();
+    h.get_by_label("Open").click();
+    h.step();
+    wait_until(&mut h, "the recording to load", |a| {
+        a.review
+            .a
+            .as_ref()
+            .is_some_and(|o| o.path.as_deref() == Some(recording.as_path()))
+    });
+    let browse: Vec<_> = h.query_all_by_label(BROWSE).collect();
+    assert_eq!(browse.len(), 2, "the recording's and the export folder's");
+    for b in browse {
+        let node = b.accesskit_node();
+        assert!(node.is_disabled());
+        assert_eq!(node.description().as_deref(), Some(NO_DIALOG));
+    }
+    let exports = dir.path().join("for the GP");
+    std::fs::create_dir(&exports).unwrap();
+    h.get_by_label(EXPORT_FOLDER)
+        .set_text_value_accesskit(&exports.display().to_string());
+    h.run();
+    h.get_by_label(EXPORT_REPORT).click();
+    h.run();
+    let pdf = exports.join(recording.with_extension("pdf").file_name().unwrap());
+    let bytes = std::fs::read(&pdf).expect("the report in the folder typed in");
+    assert!(bytes.starts_with(b"%PDF-") && String::from_utf8_lossy(&bytes).contains("/Count 2"));
+    h.get_by_label_contains("(2 pages)");
 }

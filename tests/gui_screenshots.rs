@@ -64,6 +64,13 @@ fn start_xvfb(xvfb: &Path) -> (Xvfb, u32) {
     panic!("no free X display number in 90..120");
 }
 
+/// Mean brightness of the screenshot, 0 (black) .. 255 (white).
+fn mean_brightness(path: &Path) -> f64 {
+    let image = image::open(path).unwrap().to_luma8();
+    let sum: u64 = image.pixels().map(|p| u64::from(p.0[0])).sum();
+    sum as f64 / f64::from(image.width() * image.height())
+}
+
 fn distinct_colours(path: &Path) -> usize {
     let image = image::open(path).unwrap().to_rgba8();
     let (w, h) = image.dimensions();
@@ -103,10 +110,17 @@ fn run_and_review_screenshots_in_a_real_window() {
     for dir in ["target/screenshots", "docs/screenshots"] {
         std::fs::create_dir_all(dir).unwrap();
     }
-    for name in ["run.png", "review.png"] {
+    for name in ["run.png", "review.png", "course.png"] {
         let shot = shots.join(name);
         let colours = distinct_colours(&shot);
         assert!(colours > 200, "{name}: only {colours} distinct colours");
+        if name == "course.png" {
+            let light = mean_brightness(&shot);
+            assert!(
+                light > 170.0,
+                "the course is shot in the light theme: {light:.0}"
+            );
+        }
         for dir in ["target/screenshots", "docs/screenshots"] {
             std::fs::copy(&shot, Path::new(dir).join(name)).unwrap();
         }

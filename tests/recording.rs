@@ -1398,3 +1398,58 @@ fn anonymise_refuses_to_overwrite_and_leaves_nothing_on_error() {
 fn python_read_digests(path: &Path) -> serde_json::Value {
     python_read_with(path, &["--digests"])
 }
+
+/// The Foxglove layout shipped in assets/ plots what recordings hold: every plotted path names a
+/// topic and a field of its schema, and on a recorded session (read with the `mcap` crate, not
+/// StimLoop's reader) the first channel's value there is a number.
+#[test]
+fn the_foxglove_layout_plots_fields_of_the_recording() {
+    use std::collections::BTreeMap;
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo("assets/foxglove/stimloop-session.json")).expect("layout"),
+    )
+    .expect("the layout is JSON");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("session.mcap");
+    let (events, _) = simulate_session(1, 5.0, 0.0);
+    record_all(&path, &events, &[]);
+    let bytes = std::fs::read(&path).expect("read");
+    let mut first: BTreeMap<String, serde_json::Value> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).expect("MCAP") {
+        let m = message.expect("message");
+        first
+            .entry(m.channel.topic.clone())
+            .or_insert_with(|| serde_json::from_slice(&m.data).expect("JSON message"));
+    }
+    let mut plotted = 0;
+    for (id, panel) in layout["configById"].as_object().expect("panels") {
+        if let Some(topic) = panel["topicPath"].as_str() {
+            assert!(format::Topic::from_name(topic).is_some(), "{id}: {topic}");
+        }
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let value = p["value"].as_str().expect("a path");
+            let (topic, field) = value.split_once('.').expect("topic.field");
+            let (field, index) = match field.split_once('[') {
+                Some((f, i)) => (f, i.trim_end_matches(']').parse::<usize>().expect("index")),
+                None => (field, 0),
+            };
+            let t = format::Topic::from_name(topic).unwrap_or_else(|| panic!("{id}: {topic}"));
+            let schema: serde_json::Value = serde_json::from_str(t.schema()).expect("schema");
+            assert!(
+                schema["properties"].get(field).is_some(),
+                "{id}: {value}: no field {field} in {topic}'s schema"
+            );
+            if let Some(m) = first.get(topic).filter(|_| index == 0) {
+                let v = if m[field].is_array() {
+                    &m[field][index]
+                } else {
+                    &m[field]
+                };
+                assert!(v.is_number(), "{id}: {value} is {v} in {m}");
+                plotted += 1;
+            }
+        }
+    }
+    // Angle, target, the level and the true fatigue of the first channel.
+    assert_eq!(plotted, 4, "{first:?}");
+}

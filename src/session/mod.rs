@@ -6,7 +6,9 @@
 //! the policy with its learner, `calibration` single test bursts. `recorder` writes the events to
 //! an MCAP file (layout in `format`), `review` reads one back and recovers a file cut off by a
 //! crash, or writes an anonymised copy for research. `naming` gives recordings names a person can
-//! read; `notes` are the clinician's notes kept in a file beside a recording.
+//! read; `notes` are the clinician's notes kept in a file beside a recording. `view` folds the
+//! events into plottable series (the app's Run and Review pages, the PDF report); `synthetic`
+//! makes such events in one call, as fixtures.
 pub mod calibration;
 pub mod clock;
 pub mod controller;
@@ -18,4 +20,6 @@ pub mod notes;
 pub mod recorder;
 pub mod review;
 pub mod runner;
+pub mod synthetic;
 pub mod timing;
+pub mod view;

@@ -7,7 +7,7 @@ use std::sync::mpsc::{Receiver, channel};
 
 use eframe::egui::{self, Ui};
 
-use super::widgets::text_field;
+use super::file_dialog::{PathField, Pick};
 
 pub const ANONYMISE: &str = "Anonymise for research...";
 pub const OUTPUT: &str = "Anonymised copy";
@@ -17,7 +17,7 @@ pub const WRITE: &str = "Write anonymised copy";
 #[derive(Default)]
 pub struct AnonymisePanel {
     /// The output path field; None while the panel is closed.
-    pub out_text: Option<String>,
+    pub out: Option<PathField>,
     running: Option<Receiver<Result<String, String>>>,
     pub message: Option<String>,
 }
@@ -51,13 +51,13 @@ impl AnonymisePanel {
 
     /// Writes the copy of `recording` to the path in the field, on a thread; `wake` repaints.
     pub fn start(&mut self, recording: &Path, wake: impl FnOnce() + Send + 'static) {
-        let Some(out) = self.out_text.as_deref().map(str::trim) else {
+        let Some(out) = self.out.as_ref().map(PathField::path) else {
             return;
         };
-        if out.is_empty() || self.running() {
+        if out.as_os_str().is_empty() || self.running() {
             return;
         }
-        let (input, out) = (recording.to_owned(), PathBuf::from(out));
+        let input = recording.to_owned();
         let (tx, rx) = channel();
         std::thread::spawn(move || {
             let r = crate::session::review::anonymise(&input, &out)
@@ -77,25 +77,32 @@ impl AnonymisePanel {
         self.running = Some(rx);
     }
 
-    /// Draws the button or the open panel; true when the copy should be written.
-    pub fn ui(&mut self, ui: &mut Ui, recording: &Path) -> bool {
+    /// Draws the button or the open panel (`native`: desktop dialogs exist); true when the copy
+    /// should be written.
+    pub fn ui(&mut self, ui: &mut Ui, recording: &Path, native: bool) -> bool {
         let (mut write, mut cancel) = (false, false);
-        match &mut self.out_text {
+        match &mut self.out {
             None => {
                 if ui.button(ANONYMISE).clicked() {
-                    self.out_text = Some(default_output(recording).display().to_string());
+                    let default = default_output(recording).display().to_string();
+                    let pick = Pick::Save {
+                        what: "MCAP recording",
+                        extensions: &["mcap"],
+                    };
+                    self.out = Some(PathField::new(OUTPUT, pick, default));
                     self.message = None;
                 }
             }
-            Some(text) => {
+            Some(field) => {
                 ui.label(
                     "A copy without the patient's name, the profile's notes and the electrode \
                      placement, for sharing with researchers. Everything else stays as recorded \
                      (the pseudonymous id, dates and times included); the session notes are \
                      not copied.",
                 );
+                let start = field.path();
+                field.ui(ui, native, &start);
                 ui.horizontal(|ui| {
-                    text_field(ui, OUTPUT, text);
                     write = ui
                         .add_enabled(self.running.is_none(), egui::Button::new(WRITE))
                         .clicked();
@@ -107,7 +114,7 @@ impl AnonymisePanel {
             }
         }
         if cancel {
-            self.out_text = None;
+            self.out = None;
         }
         if let Some(m) = &self.message {
             ui.label(m.as_str());

@@ -10,7 +10,7 @@ use super::patients::{self, PatientsPage};
 use super::prepare::{self, PreparePage};
 use super::review::{self, ReviewPage};
 use super::run::{self, RunPage};
-use super::settings::Settings;
+use super::settings::{Settings, Theme};
 use super::widgets;
 use crate::profile::Profile;
 
@@ -83,6 +83,8 @@ pub struct Shared {
     pub defaults_changed: bool,
     /// Wakes the UI from other threads.
     pub ctx: egui::Context,
+    /// The desktop's file dialogs can open here (else the path fields are the way in).
+    pub native_dialogs: bool,
 }
 
 /// A user action, applied after the UI pass.
@@ -118,10 +120,12 @@ impl StimLoopApp {
 
     pub fn with_settings(ctx: egui::Context, paths: AppPaths, settings: Settings) -> Self {
         add_fallback_font(&ctx);
+        ctx.set_theme(settings.theme.preference());
         let mut shared = Shared {
             paths,
             settings,
             profile: None,
+            native_dialogs: super::file_dialog::native_dialogs_available(),
             connection: None,
             controller: prepare::ControllerPick::Pid,
             page: Page::Patients,
@@ -213,6 +217,17 @@ impl StimLoopApp {
                 ui.label(format!("· {c}"));
             }
             ui.label(format!("· {}", self.shared.controller));
+            ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                // Right to left: the last choice first.
+                for theme in Theme::ALL.into_iter().rev() {
+                    let chosen = self.shared.settings.theme == theme;
+                    if ui.selectable_label(chosen, theme.label()).clicked() && !chosen {
+                        self.shared.settings.theme = theme;
+                        ui.ctx().set_theme(theme.preference());
+                    }
+                }
+                ui.label("Theme:");
+            });
         });
     }
 

@@ -7,16 +7,16 @@
 pub mod anonymise_panel;
 pub mod app;
 pub mod connect;
+pub mod file_dialog;
 pub mod notes_form;
 pub mod patients;
 pub mod plots;
 pub mod prepare;
 pub mod review;
+pub mod review_exports;
 pub mod run;
 pub mod screenshots;
-pub mod session_view;
 pub mod settings;
-pub mod synthetic;
 pub mod widgets;
 
 pub use app::{AppPaths, StimLoopApp};

@@ -1,11 +1,13 @@
 //! The session plots, shared by Run (a sliding time window that follows the session) and Review
 //! (zoom and pan, x axes and cursors linked across the plots). Each series is decimated to the
-//! plot's width, so a 30-minute session draws as fast as a 30-second one.
+//! plot's width, so a 30-minute session draws as fast as a 30-second one. Every plot labels its
+//! time axis, and the value axes take one fixed width, so the stacked time axes line up to the
+//! pixel.
 
 use eframe::egui::{self, Color32, Id, Ui};
 use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints, VLine};
 
-use super::session_view::{Series, SessionView};
+use crate::session::view::{Series, SessionView};
 
 /// Which part of the session the plots show.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,8 +34,22 @@ fn colour(channel: usize) -> Color32 {
     CHANNEL_COLOURS[channel % CHANNEL_COLOURS.len()]
 }
 
+/// The label of every time axis.
+pub const TIME_AXIS: &str = "time, s";
+
+/// Width of the value axis (tick labels and axis label) of every stacked plot, px: wide enough for
+/// "120" or "0.25" beside the axis label (49 px), so no plot's axis grows past the others'.
+const VALUE_AXIS_WIDTH: f32 = 60.0;
+
 /// Angle with target, stimulation levels and fatigue, stacked; `id` keeps each view's zoom apart.
-pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWindow, height: f32) {
+/// Returns the plots' frames (their data areas), top to bottom.
+pub fn session_plots(
+    ui: &mut Ui,
+    view: &SessionView,
+    id: &str,
+    window: TimeWindow,
+    height: f32,
+) -> Vec<egui::Rect> {
     // Review plots share one group across recordings, so compared sessions zoom together.
     let link = match window {
         TimeWindow::Live { .. } => Id::unique(("plots", id)),
@@ -41,19 +57,15 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
     };
     let channels: Vec<String> = view.channels().iter().map(|g| format!("{g:?}")).collect();
     let n = max_points(ui);
-    let stops: Vec<f64> = view
-        .safety
-        .iter()
-        .filter(|s| s.stop)
-        .map(|s| s.time_s)
-        .collect();
+    let stops = view.stop_times();
     let plot = |name: &str, y_label: &str| {
         let mut p = Plot::new((id, name))
             .height(height)
             .legend(Legend::default())
+            .x_axis_label(TIME_AXIS)
             .y_axis_label(y_label.to_owned())
             // One width for every plot's axis, so their time axes line up.
-            .y_axis_min_width(36.0)
+            .y_axis_min_width(VALUE_AXIS_WIDTH)
             .link_cursor(link, [true, false]);
         match window {
             TimeWindow::Live { .. } => {
@@ -89,7 +101,8 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
         Line::new(name.to_owned(), PlotPoints::new(s.window(from, to, n)))
     };
 
-    plot("angle", "elbow, deg")
+    let mut frames = Vec::new();
+    let angle = plot("angle", "elbow, deg")
         .include_y(0.0)
         .include_y(120.0)
         .show(ui, |p| {
@@ -109,7 +122,8 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
                 p.vline(VLine::new("safety stop", t).color(Color32::RED));
             }
         });
-    plot("levels", "level")
+    frames.push(*angle.transform.frame());
+    let levels = plot("levels", "level")
         .include_y(0.0)
         .include_y(20.0)
         .show(ui, |p| {
@@ -124,6 +138,7 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
                 p.line(line(s, r, &name).color(colour(c)));
             }
         });
+    frames.push(*levels.transform.frame());
     let any_fatigue = view
         .estimated_fatigue
         .iter()
@@ -134,7 +149,7 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
         ui.label(text);
     }
     if any_fatigue || estimate.is_some() {
-        plot("fatigue", "fatigue, 0..1")
+        let fatigue = plot("fatigue", "fatigue, 0..1")
             .include_y(0.0)
             .include_y(1.0)
             .show(ui, |p| {
@@ -151,7 +166,9 @@ pub fn session_plots(ui: &mut Ui, view: &SessionView, id: &str, window: TimeWind
                     );
                 }
             });
+        frames.push(*fatigue.transform.frame());
     }
+    frames
 }
 
 /// The window lengths the Run page offers, s.

@@ -9,6 +9,7 @@ use eframe::egui::{self, Ui};
 use egui_plot::{Line, Plot, PlotPoints};
 
 use super::app::{Command, Page, Shared};
+use super::file_dialog::{PathField, Pick};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
@@ -60,7 +61,11 @@ pub struct PreparePage {
     /// Episodes the fatigue estimate is calibrated on after a pre-training.
     pub probe_episodes: usize,
     pub message: Option<String>,
+    /// A policy folder elsewhere (another computer's training, a colleague's).
+    pub other: PathField,
 }
+
+pub const OTHER_POLICY: &str = "Policy folder";
 
 impl PreparePage {
     pub fn new(shared: &Shared) -> Self {
@@ -73,6 +78,7 @@ impl PreparePage {
             config: RlConfig::default(),
             probe_episodes: 10,
             message: None,
+            other: PathField::new(OTHER_POLICY, Pick::Folder, ""),
         };
         page.refresh(shared);
         page
@@ -241,6 +247,20 @@ impl PreparePage {
                 ui.label("loading policy…");
             });
         }
+        ui.horizontal(|ui| {
+            let (_, picked) = self
+                .other
+                .ui(ui, shared.native_dialogs, &shared.paths.policies);
+            let path = self.other.path();
+            let usable = !path.as_os_str().is_empty() && !self.busy();
+            if ui
+                .add_enabled(usable, egui::Button::new("Use this policy"))
+                .clicked()
+                || (picked && usable)
+            {
+                act(out, Action::Load(path));
+            }
+        });
         if ui.button("Refresh policies").clicked() {
             act(out, Action::Refresh);
         }

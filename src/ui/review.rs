@@ -1,9 +1,10 @@
 //! Review: a finished session (the one just run, or a recording opened from a path, the recent
 //! list or the recordings folder), the same plots as Run with zoom and linked axes, the metrics,
-//! a second session side by side, the session notes (`notes_form`), export to CSV and a PNG
-//! report (the notes file copied beside an export made elsewhere), and an anonymised copy for
-//! research (`anonymise_panel`). Recordings are read on a background thread; the session just run
-//! is reviewed from memory.
+//! a second session side by side, the session notes (`notes_form`), export to CSV, a PNG plot and
+//! the PDF report into a folder of the clinician's choice (the notes file copied beside an export
+//! made elsewhere), and an anonymised copy for research (`anonymise_panel`). Paths are typed or
+//! picked with the desktop's dialogs (`file_dialog`). Recordings are read on a background thread;
+//! the session just run is reviewed from memory.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, channel};
@@ -12,11 +13,12 @@ use eframe::egui::{self, Ui};
 
 use super::anonymise_panel::AnonymisePanel;
 use super::app::{Command, Shared};
+use super::file_dialog::{PathField, Pick};
 use super::notes_form::NotesForm;
 use super::plots::{TimeWindow, session_plots};
-use super::session_view::SessionView;
-use super::widgets::{labelled, warn_text};
-use crate::task::episode::{EpisodeLog, StepRecord, write_steps_csv};
+use super::review_exports::{episode_log, export_path, notes_beside, write_csv, write_pdf_report};
+use super::widgets::warn_text;
+use crate::session::view::SessionView;
 use crate::task::metrics::Metrics;
 
 /// The two places a recording can be opened in (B is the comparison).
@@ -33,6 +35,7 @@ pub enum Action {
     Close(Slot),
     ExportCsv(Slot),
     ExportPng(Slot),
+    ExportReport(Slot),
     SaveNotes(Slot),
     /// Write the anonymised copy to the path in the slot's panel.
     Anonymise(Slot),
@@ -48,12 +51,20 @@ pub struct Opened {
     /// The notes of its recording (None: a session without a recording).
     pub notes: Option<NotesForm>,
     pub share: AnonymisePanel,
+    /// Where exports go: the recording's folder unless the clinician picks another.
+    pub export_to: PathField,
 }
 
 impl Opened {
     /// `path`'s session, its notes read from disk.
-    fn new(path: Option<PathBuf>, name: String, view: SessionView) -> Self {
+    fn new(path: Option<PathBuf>, name: String, view: SessionView, recordings: &Path) -> Self {
+        let folder = path
+            .as_deref()
+            .and_then(Path::parent)
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(recordings);
         Self {
+            export_to: PathField::new(EXPORT_FOLDER, Pick::Folder, folder.display().to_string()),
             notes: path.as_deref().map(NotesForm::open),
             path,
             name,
@@ -72,11 +83,16 @@ fn read_recording(path: &Path) -> Result<SessionView, String> {
 
 type Loaded = Result<Opened, String>;
 
+/// The field for the folder exports go to.
+pub const EXPORT_FOLDER: &str = "Export folder";
+pub const RECORDING_PATH: &str = "Recording path";
+pub const EXPORT_REPORT: &str = "Export report";
+
 pub struct ReviewPage {
     pub a: Option<Opened>,
     pub b: Option<Opened>,
     loading: Vec<(Slot, Receiver<Loaded>)>,
-    pub path_text: String,
+    pub open_field: PathField,
     pub folder: Vec<PathBuf>,
     pub message: Option<String>,
 }
@@ -87,7 +103,14 @@ impl ReviewPage {
             a: None,
             b: None,
             loading: Vec::new(),
-            path_text: String::new(),
+            open_field: PathField::new(
+                RECORDING_PATH,
+                Pick::Open {
+                    what: "StimLoop recording",
+                    extensions: &["mcap"],
+                },
+                "",
+            ),
             folder: Vec::new(),
             message: None,
         };
@@ -160,10 +183,11 @@ impl ReviewPage {
         match action {
             Action::Open(slot, path) => {
                 let (tx, rx) = channel();
-                let ctx = shared.ctx.clone();
+                let (ctx, recordings) = (shared.ctx.clone(), shared.paths.recordings.clone());
                 std::thread::spawn(move || {
-                    let r = read_recording(&path)
-                        .map(|view| Opened::new(Some(path.clone()), file_name(&path), view));
+                    let r = read_recording(&path).map(|view| {
+                        Opened::new(Some(path.clone()), file_name(&path), view, &recordings)
+                    });
                     let _ = tx.send(r);
                     ctx.request_repaint();
                 });
@@ -176,7 +200,7 @@ impl ReviewPage {
                 if let Some(p) = &path {
                     shared.settings.remember_recording(p.clone());
                 }
-                let opened = Opened::new(path, name, *view);
+                let opened = Opened::new(path, name, *view, &shared.paths.recordings);
                 match slot {
                     Slot::A => self.a = Some(opened),
                     Slot::B => self.b = Some(opened),
@@ -186,7 +210,7 @@ impl ReviewPage {
             Action::Close(Slot::B) => self.b = None,
             Action::ExportCsv(slot) => {
                 let Some(o) = self.slot(slot) else { return };
-                let to = export_path(o, &shared.paths.recordings, "csv");
+                let to = export_path(o, "csv");
                 self.message = Some(match write_csv(&o.view, &to) {
                     Ok(()) => format!("wrote {}{}", to.display(), notes_beside(o, &to)),
                     Err(e) => format!("cannot write {}: {e}", to.display()),
@@ -194,7 +218,7 @@ impl ReviewPage {
             }
             Action::ExportPng(slot) => {
                 let Some(o) = self.slot(slot) else { return };
-                let to = export_path(o, &shared.paths.recordings, "png");
+                let to = export_path(o, "png");
                 let log = episode_log(&o.view);
                 let title = o.name.clone();
                 self.message = Some(
@@ -203,6 +227,19 @@ impl ReviewPage {
                         Err(e) => e.to_string(),
                     },
                 );
+            }
+            Action::ExportReport(slot) => {
+                let Some(o) = self.slot(slot) else { return };
+                let Some(recording) = &o.path else { return };
+                let to = export_path(o, "pdf");
+                self.message = Some(match write_pdf_report(recording, &to) {
+                    Ok(pages) => format!(
+                        "wrote {} ({pages} pages){}",
+                        to.display(),
+                        notes_beside(o, &to)
+                    ),
+                    Err(e) => e,
+                });
             }
             Action::SaveNotes(slot) => {
                 if let Some(form) = self.slot_mut(slot).and_then(|o| o.notes.as_mut()) {
@@ -226,11 +263,11 @@ impl ReviewPage {
         let act = |out: &mut Vec<Command>, a| out.push(Command::Review(a));
         ui.heading("Review recordings");
         ui.horizontal(|ui| {
-            labelled(ui, "Recording path", |ui| {
-                ui.text_edit_singleline(&mut self.path_text)
-            });
-            let path = PathBuf::from(self.path_text.trim());
-            if ui.button("Open").clicked() {
+            let (_, picked) =
+                self.open_field
+                    .ui(ui, shared.native_dialogs, &shared.paths.recordings);
+            let path = self.open_field.path();
+            if ui.button("Open").clicked() || picked {
                 act(out, Action::Open(Slot::A, path.clone()));
             }
             if ui
@@ -276,55 +313,17 @@ impl ReviewPage {
             return;
         };
         let height = if self.b.is_some() { 150.0 } else { 200.0 };
+        let native = shared.native_dialogs;
         egui::ScrollArea::vertical().show(ui, |ui| match &mut self.b {
-            None => recording_ui(ui, a, Slot::A, height, out),
+            None => recording_ui(ui, a, Slot::A, height, native, out),
             Some(b) => {
                 ui.columns(2, |cols| {
-                    recording_ui(&mut cols[0], a, Slot::A, height, out);
-                    recording_ui(&mut cols[1], b, Slot::B, height, out);
+                    recording_ui(&mut cols[0], a, Slot::A, height, native, out);
+                    recording_ui(&mut cols[1], b, Slot::B, height, native, out);
                 });
             }
         });
     }
-}
-
-/// Beside the recording, or in the recordings folder for a session without one.
-fn export_path(o: &Opened, recordings: &Path, extension: &str) -> PathBuf {
-    match &o.path {
-        Some(p) => p.with_extension(extension),
-        None => recordings.join(format!("session.{extension}")),
-    }
-}
-
-/// ", notes beside it: ..." when the recording's notes were copied beside an export `to` made
-/// elsewhere (beside the recording, the export shares its notes file), or why they were not.
-fn notes_beside(o: &Opened, to: &Path) -> String {
-    let Some(recording) = &o.path else {
-        return String::new();
-    };
-    match crate::session::notes::SessionNotes::copy_beside(recording, to) {
-        Ok(Some(notes)) if notes != crate::session::notes::SessionNotes::path_for(recording) => {
-            format!("; notes beside it: {}", notes.display())
-        }
-        Ok(_) => String::new(),
-        Err(e) => format!("; {e}"),
-    }
-}
-
-/// The steps as the one step CSV (as `stimloop review --csv` writes it).
-fn write_csv(view: &SessionView, path: &Path) -> std::io::Result<()> {
-    let records: Vec<StepRecord> = view
-        .records
-        .iter()
-        .flat_map(|(_, records)| records.iter().cloned())
-        .collect();
-    let rows: Vec<_> = view
-        .samples
-        .iter()
-        .zip(&records)
-        .map(|(s, r)| s.csv_row(r))
-        .collect();
-    write_steps_csv(path, view.channels(), &rows)
 }
 
 fn file_name(path: &Path) -> String {
@@ -332,21 +331,39 @@ fn file_name(path: &Path) -> String {
         .map_or(String::new(), |n| n.to_string_lossy().into_owned())
 }
 
-fn recording_ui(ui: &mut Ui, o: &mut Opened, slot: Slot, height: f32, out: &mut Vec<Command>) {
+fn recording_ui(
+    ui: &mut Ui,
+    o: &mut Opened,
+    slot: Slot,
+    height: f32,
+    native_dialogs: bool,
+    out: &mut Vec<Command>,
+) {
     let act = |out: &mut Vec<Command>, a| out.push(Command::Review(a));
+    let tag = slot_tag(slot);
     ui.horizontal(|ui| {
         ui.strong(o.name.as_str());
-        let tag = slot_tag(slot);
         if ui.button(format!("Export CSV{tag}")).clicked() {
             act(out, Action::ExportCsv(slot));
         }
-        if ui.button(format!("Export PNG report{tag}")).clicked() {
+        if ui.button(format!("Export PNG plot{tag}")).clicked() {
             act(out, Action::ExportPng(slot));
+        }
+        if ui
+            .add_enabled(o.path.is_some(), egui::Button::new(format!("{EXPORT_REPORT}{tag}")))
+            .on_hover_text("A PDF: the patient's id, the limits, the metrics, the safety events, the notes and the plots")
+            .on_disabled_hover_text("Only a recorded session has a report")
+            .clicked()
+        {
+            act(out, Action::ExportReport(slot));
         }
         if ui.button(format!("Close{tag}")).clicked() {
             act(out, Action::Close(slot));
         }
     });
+    o.export_to.label = format!("{EXPORT_FOLDER}{tag}");
+    let start = o.export_to.path();
+    o.export_to.ui(ui, native_dialogs, &start);
     if let Some(info) = &o.view.info {
         let version = info
             .profile_version
@@ -383,7 +400,7 @@ fn recording_ui(ui: &mut Ui, o: &mut Opened, slot: Slot, height: f32, out: &mut 
             });
     }
     if let Some(path) = &o.path
-        && o.share.ui(ui, path)
+        && o.share.ui(ui, path, native_dialogs)
     {
         act(out, Action::Anonymise(slot));
     }
@@ -438,17 +455,4 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
                 ui.end_row();
             }
         });
-}
-
-/// The recording's steps as one log, for the PNG report.
-fn episode_log(view: &SessionView) -> EpisodeLog {
-    let mut log = EpisodeLog::new(view.channels().to_vec());
-    for (_, records) in &view.records {
-        let offset = log.records.len();
-        log.records.extend(records.iter().map(|r| StepRecord {
-            step: offset + r.step,
-            ..r.clone()
-        }));
-    }
-    log
 }

@@ -14,7 +14,6 @@ use super::notes_form::NotesForm;
 use super::plots::{TimeWindow, session_plots, window_picker};
 use super::prepare::ControllerPick;
 use super::review::{self, ReviewPage};
-use super::session_view::{Phase, SessionView};
 use super::widgets::{labelled, number_field, warn_text};
 use crate::model::patient::PatientParams;
 use crate::safety::EmergencyStop;
@@ -24,6 +23,7 @@ use crate::session::events::{EndReason, UNCONFIRMED_STOP_ADVICE};
 use crate::session::runner::{
     ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
 };
+use crate::session::view::{Phase, SessionView};
 use crate::task::builtin::TaskName;
 
 pub enum Action {

@@ -1,6 +1,7 @@
 //! A scripted run of the real app in its real window, for the README screenshots and the
 //! screenshot test: the demo patient, the simulated patient, the shipped policy (or the PID), a
-//! live session (screenshot `run.png`), stop, the recording in Review (`review.png`), quit.
+//! live session (screenshot `run.png`), stop, the recording in Review (`review.png`), the
+//! patient's therapy course in the light theme (`course.png`), quit.
 //! It queues the same commands the buttons do. Frame times are written to `frames.txt`.
 
 use std::path::{Path, PathBuf};
@@ -32,6 +33,9 @@ enum Stage {
     OpenReview,
     WaitReview,
     ShootReview,
+    OpenCourse,
+    WaitCourse,
+    ShootCourse,
     Quit,
 }
 
@@ -216,6 +220,36 @@ impl Script {
                     return;
                 }
                 self.write_frame_times();
+                Stage::OpenCourse
+            }
+            Stage::OpenCourse => {
+                // Clinic rooms are bright: the course in the light theme (the user's own
+                // settings are not saved by a scripted run).
+                app.shared.settings.theme = super::settings::Theme::Light;
+                ctx.set_theme(egui::Theme::Light);
+                app.push(Command::Goto(Page::Patients));
+                app.push(Command::Patients(patients::Action::Course(
+                    patients::CourseAction::Show,
+                )));
+                Stage::WaitCourse
+            }
+            Stage::WaitCourse => {
+                let id = app.shared.profile.as_ref().map(|p| p.id.clone());
+                let course = &app.patients.course;
+                if course.indexing() || id.is_none_or(|id| course.recordings(&id).is_empty()) {
+                    return;
+                }
+                self.settle = 10;
+                Stage::ShootCourse
+            }
+            Stage::ShootCourse => {
+                if self.shot.is_none() {
+                    self.shoot(ctx, "course.png");
+                    return;
+                }
+                if !self.shot_done(ctx) {
+                    return;
+                }
                 Stage::Quit
             }
             Stage::Quit => {

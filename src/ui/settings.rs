@@ -1,5 +1,5 @@
 //! What the app remembers between runs (eframe storage, RON): recent recordings, the last patient
-//! and ports. Every field has a serde default, so an older or damaged file still loads.
+//! and ports, the theme. Every field has a serde default, so an older or damaged file still loads.
 
 use std::path::PathBuf;
 
@@ -17,6 +17,39 @@ pub struct Settings {
     pub sensor_port: String,
     /// The clinician acknowledged, at the first hardware connection, what software cannot catch.
     pub hardware_limits_acknowledged: bool,
+    pub theme: Theme,
+}
+
+/// Light or dark: the desktop's preference unless the clinician picks one (clinic rooms are
+/// bright).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Theme {
+    #[default]
+    FollowDesktop,
+    Light,
+    Dark,
+}
+
+impl Theme {
+    pub const ALL: [Theme; 3] = [Theme::FollowDesktop, Theme::Light, Theme::Dark];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Theme::FollowDesktop => "Follow desktop",
+            Theme::Light => "Light",
+            Theme::Dark => "Dark",
+        }
+    }
+
+    pub fn preference(self) -> eframe::egui::ThemePreference {
+        use eframe::egui::ThemePreference;
+        match self {
+            Theme::FollowDesktop => ThemePreference::System,
+            Theme::Light => ThemePreference::Light,
+            Theme::Dark => ThemePreference::Dark,
+        }
+    }
 }
 
 impl Settings {
@@ -46,5 +79,8 @@ mod tests {
         assert_eq!(names, ["3.mcap", "1.mcap", "2.mcap"]);
         let old: Settings = serde_json::from_str(r#"{"last_profile":"demo"}"#).unwrap();
         assert_eq!(old.last_profile.as_deref(), Some("demo"));
+        assert_eq!(old.theme, Theme::FollowDesktop);
+        let light: Settings = serde_json::from_str(r#"{"theme":"light"}"#).unwrap();
+        assert_eq!(light.theme, Theme::Light);
     }
 }

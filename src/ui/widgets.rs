@@ -44,6 +44,23 @@ pub fn warn_text(ui: &mut Ui, text: impl Into<String>) {
     ui.label(RichText::new(text.into()).color(ui.visuals().warn_fg_color));
 }
 
+/// A button, disabled when there is a reason not to press it: the reason is its tooltip and its
+/// accessible description (what a screen reader, and the tests, read).
+pub fn button_unless(
+    ui: &mut Ui,
+    why_not: Option<&str>,
+    text: impl Into<egui::WidgetText>,
+) -> Response {
+    let response = ui.add_enabled(why_not.is_none(), egui::Button::new(text));
+    let Some(why) = why_not else {
+        return response;
+    };
+    response
+        .ctx
+        .accesskit_node_builder(response.id, |node| node.set_description(why));
+    response.on_disabled_hover_text(why)
+}
+
 /// Label of the emergency-stop button (the tests press it by this name).
 pub const EMERGENCY_STOP: &str = "EMERGENCY STOP (space)";
 

@@ -5,21 +5,26 @@
 //!
 //! `read` turns a complete file into a [`Recording`], `report` is what a recording tells (episodes,
 //! metrics, safety events, summary), `export` its CSV, `recover` the `--recover` path,
-//! `anonymise` the copy for research without the patient's name and free text.
+//! `anonymise` the copy for research without the patient's name and free text, `digest` the facts
+//! `stimloop review` prints and `pdf_report` lays out on paper.
 //! `summary` a recording in one line of the therapy course and `index` the recordings folder as
 //! those lines, cached.
 
 use std::path::{Path, PathBuf};
 
 mod anonymise;
+mod digest;
 mod export;
 pub mod index;
+mod pdf_report;
 mod read;
 mod recover;
 mod report;
 pub mod summary;
 
 pub use anonymise::{AnonymiseReport, anonymise, anonymised_info, anonymised_profile};
+pub use digest::{Digest, SafetyLine};
+pub use pdf_report::{ReportWritten, report_pdf, write_report};
 pub use read::{Recording, RecoveredFrom};
 pub use recover::{RecoverReport, recover};
 pub use report::{EpisodeReview, metrics_of_steps};

@@ -1,7 +1,7 @@
 //! Guided calibration on the Patients page: bursts on the connected stimulator (or the simulated
 //! patient), their results, the marks, and each channel's calibration section.
 
-use eframe::egui::{self, Response, Ui};
+use eframe::egui::{self, Ui};
 
 use super::calibration_rules::{
     ChannelCalibration, MARK_BOTH, Tried, apply_calibration, burst_reach,
@@ -11,7 +11,7 @@ use crate::session::calibration::BurstHandle;
 use crate::session::runner::RigChoice;
 use crate::ui::app::{Command, Shared};
 use crate::ui::connect::Connection;
-use crate::ui::widgets::{number_field, warn_text};
+use crate::ui::widgets::{button_unless, number_field, warn_text};
 use crate::units::{Intensity, LEVELS};
 
 /// The burst under way and what the record needs of it.
@@ -171,19 +171,6 @@ fn calibration_rig(shared: &Shared) -> RigChoice {
     }
 }
 
-/// A button, disabled when there is a reason not to press it: the reason is its tooltip and its
-/// accessible description (what a screen reader, and the tests, read).
-fn button_unless(ui: &mut Ui, why_not: Option<&str>, text: String) -> Response {
-    let response = ui.add_enabled(why_not.is_none(), egui::Button::new(text));
-    let Some(why) = why_not else {
-        return response;
-    };
-    response
-        .ctx
-        .accesskit_node_builder(response.id, |node| node.set_description(why));
-    response.on_disabled_hover_text(why)
-}
-
 pub(super) fn calibration_ui(
     ui: &mut Ui,
     channel: &Channel,
@@ -281,7 +268,7 @@ pub(super) fn calibration_ui(
             _ => Some(MARK_BOTH.into()),
         };
         ui.horizontal(|ui| {
-            if button_unless(ui, cannot_apply.as_deref(), "Apply to the table".into()).clicked() {
+            if button_unless(ui, cannot_apply.as_deref(), "Apply to the table").clicked() {
                 act(out, Action::ApplyCalibration { channel: c });
             }
             if ui

@@ -158,6 +158,15 @@ impl SessionView {
         view
     }
 
+    /// Session times of the safety stops, s (the plots mark them).
+    pub fn stop_times(&self) -> Vec<f64> {
+        self.safety
+            .iter()
+            .filter(|s| s.stop)
+            .map(|s| s.time_s)
+            .collect()
+    }
+
     pub fn channels(&self) -> &[MuscleGroup] {
         self.info.as_ref().map_or(&[], |i| i.channels.as_slice())
     }
@@ -387,7 +396,7 @@ mod tests {
 
     #[test]
     fn the_run_page_says_estimating_until_the_estimate_is_trusted() {
-        let events = crate::ui::synthetic::pid_session(&demo(), 20, 300);
+        let events = crate::session::synthetic::pid_session(&demo(), 20, 300);
         let mut view = SessionView::from_events(&events);
         assert_eq!(view.fatigue_estimate_text(), None, "PID: no estimate");
         view.info.as_mut().unwrap().fatigue_estimate_after_s = Some(30.0);
@@ -404,7 +413,7 @@ mod tests {
 
     #[test]
     fn folds_a_simulated_pid_session() {
-        let events = crate::ui::synthetic::pid_session(&demo(), 600, 300);
+        let events = crate::session::synthetic::pid_session(&demo(), 600, 300);
         let view = SessionView::from_events(&events);
         assert_eq!(view.steps, 600);
         assert_eq!(view.angle_deg.len(), 600);
@@ -436,7 +445,7 @@ mod tests {
 
     #[test]
     fn pause_resume_restores_the_phase_and_stops_are_noted() {
-        let mut events = crate::ui::synthetic::pid_session(&demo(), 50, 300);
+        let mut events = crate::session::synthetic::pid_session(&demo(), 50, 300);
         events.pop(); // not ended yet
         let mut view = SessionView::from_events(&events);
         let before = view.phase.clone();
