@@ -88,6 +88,23 @@ fn run_and_review_screenshots_in_a_real_window() {
     let work = tempfile::tempdir().unwrap();
     let shots = work.path().join("shots");
     std::fs::create_dir_all(&shots).unwrap();
+    // Earlier sessions of the demo patient, so the course shows a few (the script adds one).
+    let recordings = work.path().join("recordings");
+    std::fs::create_dir_all(&recordings).unwrap();
+    for (task, episode_s) in [("ramps", "40"), ("periodic", "60"), ("mixed", "50")] {
+        let done = Command::new(env!("CARGO_BIN_EXE_stimloop"))
+            .args(["session", "--profile", "profiles/demo.toml", "--simulate"])
+            .args(["--controller", "pid", "--episodes", "1", "--task", task])
+            .args(["--episode-s", episode_s, "--record"])
+            .arg(&recordings)
+            .output()
+            .expect("a session runs");
+        assert!(
+            done.status.success(),
+            "{}",
+            String::from_utf8_lossy(&done.stderr)
+        );
+    }
     let output = Command::new(env!("CARGO_BIN_EXE_stimloop"))
         .args(["gui", "--profiles", "profiles", "--screenshots"])
         .arg(&shots)

@@ -99,7 +99,7 @@ impl Chart {
 /// Round tick values within `from..=to`, about `count` of them (steps of 1, 2 or 5 x 10^k).
 pub fn ticks(from: f64, to: f64, count: usize) -> Vec<f64> {
     let span = to - from;
-    if !(span > 0.0) || !span.is_finite() {
+    if span.is_nan() || span <= 0.0 || span.is_infinite() {
         return Vec::new();
     }
     let raw = span / count.max(1) as f64;
