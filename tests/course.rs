@@ -5,10 +5,13 @@
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use common::wait_until;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use stimloop::profile::Profile;
@@ -87,28 +90,8 @@ fn recordings(folder: &Path) {
     std::fs::write(folder.join("garbage.mcap"), b"PK\x03\x04 not a recording").unwrap();
 }
 
-/// The app, once its start-up work is done (the serial ports are listed on a thread).
 fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
-    let mut h = Harness::builder()
-        .with_size([1280.0, 900.0])
-        .build_eframe(move |cc| StimLoopApp::new(cc, paths));
-    wait_until(&mut h, "the serial ports to be listed", |a| {
-        !a.connect.listing_ports()
-    });
-    h
-}
-
-fn wait_until(h: &mut Harness<'_, StimLoopApp>, what: &str, done: impl Fn(&StimLoopApp) -> bool) {
-    let start = Instant::now();
-    while !done(h.state()) {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "timed out waiting: {what}"
-        );
-        h.step();
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    h.run_ok();
+    common::app_sized(paths, [1280.0, 900.0])
 }
 
 /// Opens `patient`'s course and waits for the index.

@@ -4,9 +4,12 @@
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] functions
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use common::wait_until;
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use stimloop::profile::Profile;
@@ -30,30 +33,8 @@ fn workspace() -> (tempfile::TempDir, AppPaths) {
     (dir, paths)
 }
 
-/// The app, once its start-up work is done: the serial ports are listed on a thread of their
-/// own, whose repaint would otherwise land inside a test's `run` on a loaded machine.
 fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
-    let mut h = Harness::builder()
-        .with_size([1280.0, 1200.0])
-        .build_eframe(move |cc| StimLoopApp::new(cc, paths));
-    wait_until(&mut h, "the serial ports to be listed", |a| {
-        !a.connect.listing_ports()
-    });
-    h
-}
-
-/// Steps the app (its background threads run meanwhile) until `done` holds.
-fn wait_until(h: &mut Harness<'_, StimLoopApp>, what: &str, done: impl Fn(&StimLoopApp) -> bool) {
-    let start = Instant::now();
-    while !done(h.state()) {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "timed out waiting: {what}"
-        );
-        h.step();
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    h.run_ok();
+    common::app_sized(paths, [1280.0, 1200.0])
 }
 
 fn set_number(h: &mut Harness<'_, StimLoopApp>, label: &str, value: f64) {

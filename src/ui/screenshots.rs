@@ -101,6 +101,15 @@ impl Script {
         }
     }
 
+    /// Asks for screenshot `name` on the first call; true once it has been written.
+    fn shot_taken(&mut self, ctx: &egui::Context, name: &str) -> bool {
+        if self.shot.is_none() {
+            self.shoot(ctx, name);
+            return false;
+        }
+        self.shot_done(ctx)
+    }
+
     pub fn step(&mut self, app: &mut StimLoopApp, ctx: &egui::Context) {
         ctx.request_repaint_after(Duration::from_millis(50));
         if self.started.elapsed() > TIMEOUT {
@@ -212,11 +221,7 @@ impl Script {
                 Stage::ShootReview
             }
             Stage::ShootReview => {
-                if self.shot.is_none() {
-                    self.shoot(ctx, "review.png");
-                    return;
-                }
-                if !self.shot_done(ctx) {
+                if !self.shot_taken(ctx, "review.png") {
                     return;
                 }
                 self.write_frame_times();
@@ -243,11 +248,7 @@ impl Script {
                 Stage::ShootCourse
             }
             Stage::ShootCourse => {
-                if self.shot.is_none() {
-                    self.shoot(ctx, "course.png");
-                    return;
-                }
-                if !self.shot_done(ctx) {
+                if !self.shot_taken(ctx, "course.png") {
                     return;
                 }
                 Stage::Quit
