@@ -20,5 +20,6 @@ pub mod safety;
 pub mod services;
 pub mod session;
 pub mod task;
+pub mod twin;
 pub mod ui;
 pub mod units;

@@ -37,6 +37,8 @@ enum Command {
     Emulate(cli::emulate::EmulateArgs),
     /// A recorded session: summary, CSV of its steps, or recovery of a file cut off by a crash.
     Review(cli::review::ReviewArgs),
+    /// Fit a patient's twin (a simulated patient) to their recordings.
+    Twin(cli::twin::TwinArgs),
     /// A patient profile's saved versions.
     #[command(subcommand)]
     Profile(cli::profile::ProfileCommand),
@@ -75,6 +77,7 @@ fn main() -> std::process::ExitCode {
         Command::Session(a) => cli::session::run(&a),
         Command::Emulate(a) => cli::emulate::run(&a),
         Command::Review(a) => cli::review::run(&a),
+        Command::Twin(a) => cli::twin::run(&a),
         Command::Profile(c) => cli::profile::run(&c),
         Command::Bench(c) => cli::bench::run(&c),
     };

@@ -12,3 +12,4 @@ pub mod session;
 pub mod sim;
 pub mod train;
 pub mod tune;
+pub mod twin;

@@ -1,0 +1,378 @@
+//! Fitting a twin: the simulated patient whose replay of the recorded pulses comes nearest the
+//! recorded angles. Per stimulated channel: the recruitment curve (threshold, midpoint, spread,
+//! reach), the group's strength, fatigue and recovery rates, and each session's initial fatigue.
+//! The search is Nelder-Mead in the box of plausible values (restarted once from its best), from
+//! the population-mean patient; the uncertainty is the Gauss-Newton estimate at the optimum
+//! (residual variance times the inverse of J'J), None where the data cannot tell a parameter from
+//! the others.
+
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use super::replay::{Replay, rmse};
+use crate::model::patient::{GroupCondition, PatientParams};
+use crate::units::MuscleGroup;
+
+/// One fitted number.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FittedParameter {
+    /// As in the patient file: `biceps.recruitment.threshold_nc`, ...
+    pub name: String,
+    pub value: f64,
+    /// One standard deviation; None: not identifiable from these data.
+    pub sd: Option<f64>,
+    pub low: f64,
+    pub high: f64,
+}
+
+/// The data: each session's replay and which of its episodes the fit sees.
+pub struct FitData<'a> {
+    pub sessions: Vec<(&'a Replay, Vec<usize>)>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TwinFit {
+    /// The twin, with the last session's initial fatigue.
+    #[serde(skip)]
+    pub params: PatientParams,
+    pub parameters: Vec<FittedParameter>,
+    /// Angle RMSE on the fitted episodes, deg: the twin's and the population-mean patient's.
+    pub fit_rmse_deg: f64,
+    pub population_fit_rmse_deg: f64,
+    pub evaluations: usize,
+    pub seconds: f64,
+}
+
+/// The middle of the population StimLoop trains on (`GroupCondition::sample`): where the search
+/// starts, and the baseline a twin must beat.
+pub fn population_mean() -> PatientParams {
+    let group = GroupCondition {
+        initial_fatigue: 0.15,
+        recruitment: crate::model::recruitment::Recruitment {
+            saturation: 0.275,
+            ..Default::default()
+        },
+        ..GroupCondition::typical()
+    };
+    PatientParams {
+        biceps: group,
+        triceps: group,
+    }
+}
+
+/// A parameter of the search: its name, its box, and where it lives in the patient.
+struct Axis {
+    name: String,
+    low: f64,
+    high: f64,
+    /// Group it belongs to, and for initial fatigue the session.
+    group: MuscleGroup,
+    kind: Kind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Threshold,
+    /// Midpoint above the threshold (the file stores the midpoint itself).
+    MidpointGap,
+    Spread,
+    Reach,
+    Strength,
+    FatigueRate,
+    RecoveryRate,
+    InitialFatigue {
+        session: usize,
+    },
+}
+
+fn axes(groups: &[MuscleGroup], sessions: usize) -> Vec<Axis> {
+    let mut axes = Vec::new();
+    for &g in groups {
+        let name = g.name();
+        let mut add = |field: &str, low, high, kind| {
+            axes.push(Axis {
+                name: format!("{name}.{field}"),
+                low,
+                high,
+                group: g,
+                kind,
+            })
+        };
+        add("recruitment.threshold_nc", 0.0, 15_000.0, Kind::Threshold);
+        add(
+            "recruitment.half_nc - threshold_nc",
+            200.0,
+            15_000.0,
+            Kind::MidpointGap,
+        );
+        add("recruitment.spread_nc", 100.0, 8_000.0, Kind::Spread);
+        add("recruitment.saturation", 0.05, 1.0, Kind::Reach);
+        add("strength", 0.3, 3.0, Kind::Strength);
+        add("fatigue_rate", 0.0, 0.1, Kind::FatigueRate);
+        add("recovery_rate", 0.0, 0.05, Kind::RecoveryRate);
+        for session in 0..sessions {
+            add(
+                &format!("initial_fatigue (session {})", session + 1),
+                0.0,
+                0.9,
+                Kind::InitialFatigue { session },
+            );
+        }
+    }
+    axes
+}
+
+fn value_of(p: &PatientParams, a: &Axis) -> f64 {
+    let g = p.group(a.group);
+    let r = &g.recruitment;
+    match a.kind {
+        Kind::Threshold => r.threshold_nc,
+        Kind::MidpointGap => r.half_nc - r.threshold_nc,
+        Kind::Spread => r.spread_nc,
+        Kind::Reach => r.saturation,
+        Kind::Strength => g.strength,
+        Kind::FatigueRate => g.fatigue_rate,
+        Kind::RecoveryRate => g.recovery_rate,
+        Kind::InitialFatigue { .. } => g.initial_fatigue,
+    }
+}
+
+/// The patient of session `session` at the point `x` (natural units).
+fn patient_at(base: &PatientParams, axes: &[Axis], x: &[f64], session: usize) -> PatientParams {
+    let mut p = *base;
+    for (a, &v) in axes.iter().zip(x) {
+        let g = match a.group {
+            MuscleGroup::Biceps => &mut p.biceps,
+            MuscleGroup::Triceps => &mut p.triceps,
+        };
+        match a.kind {
+            Kind::Threshold => g.recruitment.threshold_nc = v,
+            Kind::MidpointGap => {}
+            Kind::Spread => g.recruitment.spread_nc = v,
+            Kind::Reach => g.recruitment.saturation = v,
+            Kind::Strength => g.strength = v,
+            Kind::FatigueRate => g.fatigue_rate = v,
+            Kind::RecoveryRate => g.recovery_rate = v,
+            Kind::InitialFatigue { session: s } if s == session => g.initial_fatigue = v,
+            Kind::InitialFatigue { .. } => {}
+        }
+    }
+    // The midpoint after the threshold it sits above.
+    for (a, &v) in axes.iter().zip(x) {
+        if a.kind == Kind::MidpointGap {
+            let g = match a.group {
+                MuscleGroup::Biceps => &mut p.biceps,
+                MuscleGroup::Triceps => &mut p.triceps,
+            };
+            g.recruitment.half_nc = g.recruitment.threshold_nc + v;
+        }
+    }
+    p
+}
+
+/// Every fitted angle's residual (predicted - measured), deg, over the sessions.
+fn residuals(data: &FitData<'_>, base: &PatientParams, axes: &[Axis], x: &[f64]) -> Vec<f64> {
+    let mut r = Vec::new();
+    for (s, (replay, episodes)) in data.sessions.iter().enumerate() {
+        let p = patient_at(base, axes, x, s);
+        let predicted = replay.predict(&p, episodes);
+        let measured = replay.measured(episodes);
+        r.extend(predicted.iter().zip(&measured).map(|(a, b)| a - b));
+    }
+    r
+}
+
+fn sse(r: &[f64]) -> f64 {
+    let s: f64 = r.iter().map(|v| v * v).sum();
+    if s.is_finite() { s } else { f64::INFINITY }
+}
+
+/// Fits the twin with at most `evaluations` replays of the data.
+pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
+    let started = Instant::now();
+    let plant = data.sessions[0].0.plant;
+    let base = population_mean();
+    let axes = axes(plant.channels(), data.sessions.len());
+    let to_x = |u: &[f64]| -> Vec<f64> {
+        axes.iter()
+            .zip(u)
+            .map(|(a, &u)| a.low + u.clamp(0.0, 1.0) * (a.high - a.low))
+            .collect()
+    };
+    let start: Vec<f64> = axes
+        .iter()
+        .map(|a| (value_of(&base, a) - a.low) / (a.high - a.low))
+        .collect();
+    let mut used = 0;
+    let mut cost = |u: &[f64]| {
+        used += 1;
+        sse(&residuals(data, &base, &axes, &to_x(u)))
+    };
+    let first = nelder_mead(&mut cost, &start, 0.2, evaluations * 2 / 3);
+    let best = nelder_mead(&mut cost, &first, 0.05, evaluations / 3);
+    let x = to_x(&best);
+    let r = residuals(data, &base, &axes, &x);
+    let sd = uncertainty(data, &base, &axes, &x, &r);
+    let population = residuals(
+        data,
+        &base,
+        &axes,
+        &axes.iter().map(|a| value_of(&base, a)).collect::<Vec<_>>(),
+    );
+    let parameters = axes
+        .iter()
+        .zip(&x)
+        .zip(&sd)
+        .map(|((a, &value), &sd)| FittedParameter {
+            name: a.name.clone(),
+            value,
+            sd,
+            low: a.low,
+            high: a.high,
+        })
+        .collect();
+    let zero = vec![0.0; r.len()];
+    TwinFit {
+        params: patient_at(&base, &axes, &x, data.sessions.len() - 1),
+        parameters,
+        fit_rmse_deg: rmse(&r, &zero),
+        population_fit_rmse_deg: rmse(&population, &zero),
+        evaluations: used,
+        seconds: started.elapsed().as_secs_f64(),
+    }
+}
+
+/// One standard deviation per parameter (natural units) at `x` with residuals `r`.
+fn uncertainty(
+    data: &FitData<'_>,
+    base: &PatientParams,
+    axes: &[Axis],
+    x: &[f64],
+    r: &[f64],
+) -> Vec<Option<f64>> {
+    let (n, p) = (r.len(), axes.len());
+    if n <= p {
+        return vec![None; p];
+    }
+    let mut j = DMatrix::<f64>::zeros(n, p);
+    for (k, a) in axes.iter().enumerate() {
+        let h = 1e-3 * (a.high - a.low);
+        let (mut up, mut down) = (x.to_vec(), x.to_vec());
+        up[k] = (x[k] + h).min(a.high);
+        down[k] = (x[k] - h).max(a.low);
+        let (ru, rd) = (
+            residuals(data, base, axes, &up),
+            residuals(data, base, axes, &down),
+        );
+        let dx = up[k] - down[k];
+        for i in 0..n.min(ru.len()).min(rd.len()) {
+            j[(i, k)] = (ru[i] - rd[i]) / dx;
+        }
+    }
+    let s2 = sse(r) / (n - p) as f64;
+    let Some(inverse) = (j.transpose() * &j).try_inverse() else {
+        return vec![None; p];
+    };
+    (0..p)
+        .map(|k| {
+            let v = s2 * inverse[(k, k)];
+            (v.is_finite() && v >= 0.0).then(|| v.sqrt())
+        })
+        .collect()
+}
+
+/// Nelder-Mead minimisation of `f` from `start` with an initial simplex of `step`, within
+/// `budget` evaluations; returns the best point.
+fn nelder_mead(
+    f: &mut impl FnMut(&[f64]) -> f64,
+    start: &[f64],
+    step: f64,
+    budget: usize,
+) -> Vec<f64> {
+    let n = start.len();
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    simplex.push((start.to_vec(), f(start)));
+    for i in 0..n {
+        let mut v = start.to_vec();
+        v[i] = if v[i] + step <= 1.0 {
+            v[i] + step
+        } else {
+            v[i] - step
+        };
+        let c = f(&v);
+        simplex.push((v, c));
+    }
+    let mut used = n + 1;
+    while used < budget {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let worst = simplex[n].clone();
+        let centroid: Vec<f64> = (0..n)
+            .map(|k| simplex[..n].iter().map(|(v, _)| v[k]).sum::<f64>() / n as f64)
+            .collect();
+        let towards = |t: f64| -> Vec<f64> {
+            centroid
+                .iter()
+                .zip(&worst.0)
+                .map(|(c, w)| (c + t * (w - c)).clamp(0.0, 1.0))
+                .collect()
+        };
+        let reflected = towards(-1.0);
+        let fr = f(&reflected);
+        used += 1;
+        if fr < simplex[0].1 {
+            let expanded = towards(-2.0);
+            let fe = f(&expanded);
+            used += 1;
+            simplex[n] = if fe < fr {
+                (expanded, fe)
+            } else {
+                (reflected, fr)
+            };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (reflected, fr);
+        } else {
+            let contracted = if fr < worst.1 {
+                towards(-0.5)
+            } else {
+                towards(0.5)
+            };
+            let fc = f(&contracted);
+            used += 1;
+            if fc < worst.1.min(fr) {
+                simplex[n] = (contracted, fc);
+            } else {
+                // Shrink towards the best.
+                let best = simplex[0].0.clone();
+                for entry in simplex.iter_mut().skip(1) {
+                    let v: Vec<f64> = best
+                        .iter()
+                        .zip(&entry.0)
+                        .map(|(b, x)| b + 0.5 * (x - b))
+                        .collect();
+                    let c = f(&v);
+                    *entry = (v, c);
+                }
+                used += n;
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    simplex.swap_remove(0).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_the_minimum_of_a_bowl_in_the_box() {
+        let mut f = |u: &[f64]| (u[0] - 0.3).powi(2) + 10.0 * (u[1] - 0.7).powi(2);
+        let best = nelder_mead(&mut f, &[0.5, 0.5], 0.2, 400);
+        assert!(
+            (best[0] - 0.3).abs() < 1e-3 && (best[1] - 0.7).abs() < 1e-3,
+            "{best:?}"
+        );
+    }
+}
