@@ -50,6 +50,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "sim", "--help"],
         vec!["emulate", "--help"],
         vec!["review", "--help"],
+        vec!["twin", "--help"],
     ] {
         let text = ok(&args);
         assert!(text.contains("Usage"), "{args:?}: {text}");
