@@ -108,3 +108,40 @@ fn a_twin_fitted_on_one_episode_predicts_the_next_better_than_the_population() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
     assert!(!other.exists());
 }
+
+/// The replay is the simulator the session ran: the patient that made a recording, replayed
+/// under its recorded pulses, shows the recorded angles again (rests included).
+#[test]
+fn the_patient_that_made_a_recording_replays_its_angles() {
+    use stimloop::model::patient::PatientParams;
+    use stimloop::session::review::Recording;
+    use stimloop::twin::Replay;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let recording = dir.path().join("s.mcap");
+    let patient = "tests/data/patient_outside_population.toml";
+    let session = stimloop(&[
+        "session",
+        "--profile",
+        "profiles/demo.toml",
+        "--simulate",
+        "--patient",
+        patient,
+        "--controller",
+        "pid",
+        "--task",
+        "periodic",
+        "--episodes",
+        "2",
+        "--episode-s",
+        "30",
+        "--rest-s",
+        "15",
+        "--record",
+        s(&recording),
+    ]);
+    assert!(session.status.success(), "{session:?}");
+    let replay = Replay::of(&Recording::open(&recording).expect("reads")).expect("pulses");
+    let params = PatientParams::load(Path::new(patient)).expect("patient");
+    let rmse = replay.rmse_deg(&params, &[0, 1]);
+    assert!(rmse < 0.05, "replay RMSE {rmse} deg");
+}

@@ -1,14 +1,15 @@
 //! Fitting a twin: the simulated patient whose replay of the recorded pulses comes nearest the
 //! recorded angles. Per stimulated channel: the recruitment curve (threshold, midpoint, spread,
 //! reach), the group's strength, fatigue and recovery rates, and each session's initial fatigue.
-//! The search is Nelder-Mead in the box of plausible values (restarted once from its best), from
-//! the population-mean patient; the uncertainty is the Gauss-Newton estimate at the optimum
+//! The search runs in the box of plausible values from several starts (the population-mean
+//! patient first): Nelder-Mead, then Levenberg-Marquardt from its best; the uncertainty is the Gauss-Newton estimate at the optimum
 //! (residual variance times the inverse of J'J), None where the data cannot tell a parameter from
 //! the others.
 
 use std::time::Instant;
 
 use nalgebra::DMatrix;
+use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
 use super::replay::{Replay, rmse};
@@ -189,39 +190,164 @@ fn sse(r: &[f64]) -> f64 {
     if s.is_finite() { s } else { f64::INFINITY }
 }
 
-/// Fits the twin with at most `evaluations` replays of the data.
+/// The search in the unit box: each axis scaled to 0..1 of its range.
+struct Search<'a> {
+    data: &'a FitData<'a>,
+    base: PatientParams,
+    axes: Vec<Axis>,
+    replays: usize,
+}
+
+impl Search<'_> {
+    fn x(&self, u: &[f64]) -> Vec<f64> {
+        self.axes
+            .iter()
+            .zip(u)
+            .map(|(a, &u)| a.low + u.clamp(0.0, 1.0) * (a.high - a.low))
+            .collect()
+    }
+
+    fn residuals(&mut self, u: &[f64]) -> Vec<f64> {
+        self.replays += self.data.sessions.len();
+        residuals(self.data, &self.base, &self.axes, &self.x(u))
+    }
+
+    /// d residual / d u by central differences (one-sided at the box's edges).
+    fn jacobian(&mut self, u: &[f64], n: usize) -> DMatrix<f64> {
+        let p = u.len();
+        let mut j = DMatrix::<f64>::zeros(n, p);
+        for k in 0..p {
+            let h = 1e-4;
+            let (mut up, mut down) = (u.to_vec(), u.to_vec());
+            up[k] = (u[k] + h).min(1.0);
+            down[k] = (u[k] - h).max(0.0);
+            let (ru, rd) = (self.residuals(&up), self.residuals(&down));
+            let du = up[k] - down[k];
+            for i in 0..n.min(ru.len()).min(rd.len()) {
+                j[(i, k)] = (ru[i] - rd[i]) / du;
+            }
+        }
+        j
+    }
+
+    /// Levenberg-Marquardt from `u` within `budget` replays (each step costs 2p + 1 or more).
+    fn levenberg_marquardt(&mut self, mut u: Vec<f64>, budget: usize) -> Vec<f64> {
+        let p = u.len();
+        let mut r = self.residuals(&u);
+        let mut cost = sse(&r);
+        let mut lambda = 1e-2;
+        let start = self.replays;
+        while self.replays - start + 2 * p < budget && cost.is_finite() {
+            let j = self.jacobian(&u, r.len());
+            let jt = j.transpose();
+            let jtj = &jt * &j;
+            let g = &jt * nalgebra::DVector::from_column_slice(&r);
+            let mut improved = false;
+            while self.replays - start < budget && lambda < 1e8 {
+                let mut a = jtj.clone();
+                for k in 0..p {
+                    a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
+                }
+                let Some(step) = a.lu().solve(&(-&g)) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let trial: Vec<f64> = u
+                    .iter()
+                    .zip(step.iter())
+                    .map(|(u, d)| (u + d).clamp(0.0, 1.0))
+                    .collect();
+                let rt = self.residuals(&trial);
+                let ct = sse(&rt);
+                if ct < cost {
+                    improved = (cost - ct) > 1e-9 * cost;
+                    (u, r, cost) = (trial, rt, ct);
+                    lambda = (lambda / 3.0).max(1e-9);
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        u
+    }
+
+    /// One standard deviation per parameter (natural units) at `u`: the residual variance times
+    /// the inverse of J'J.
+    fn uncertainty(&mut self, u: &[f64], r: &[f64]) -> Vec<Option<f64>> {
+        let (n, p) = (r.len(), u.len());
+        if n <= p {
+            return vec![None; p];
+        }
+        let j = self.jacobian(u, n);
+        let s2 = sse(r) / (n - p) as f64;
+        let Some(inverse) = (j.transpose() * &j).try_inverse() else {
+            return vec![None; p];
+        };
+        self.axes
+            .iter()
+            .enumerate()
+            .map(|(k, a)| {
+                let v = s2 * inverse[(k, k)];
+                (v.is_finite() && v >= 0.0).then(|| v.sqrt() * (a.high - a.low))
+            })
+            .collect()
+    }
+}
+
+/// Starts of the search.
+const STARTS: usize = 6;
+
+/// Fits the twin with about `evaluations` replays of the data, shared by [`STARTS`] starts: a
+/// third of each for Nelder-Mead, the rest for Levenberg-Marquardt from its best.
 pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
     let started = Instant::now();
     let plant = data.sessions[0].0.plant;
     let base = population_mean();
     let axes = axes(plant.channels(), data.sessions.len());
-    let to_x = |u: &[f64]| -> Vec<f64> {
-        axes.iter()
-            .zip(u)
-            .map(|(a, &u)| a.low + u.clamp(0.0, 1.0) * (a.high - a.low))
-            .collect()
-    };
     let start: Vec<f64> = axes
         .iter()
         .map(|a| (value_of(&base, a) - a.low) / (a.high - a.low))
         .collect();
-    let mut used = 0;
-    let mut cost = |u: &[f64]| {
-        used += 1;
-        sse(&residuals(data, &base, &axes, &to_x(u)))
-    };
-    let first = nelder_mead(&mut cost, &start, 0.2, evaluations * 2 / 3);
-    let best = nelder_mead(&mut cost, &first, 0.05, evaluations / 3);
-    let x = to_x(&best);
-    let r = residuals(data, &base, &axes, &x);
-    let sd = uncertainty(data, &base, &axes, &x, &r);
-    let population = residuals(
+    let mut search = Search {
         data,
-        &base,
-        &axes,
-        &axes.iter().map(|a| value_of(&base, a)).collect::<Vec<_>>(),
-    );
-    let parameters = axes
+        base,
+        axes,
+        replays: 0,
+    };
+    // Several starts, since the recruitment curve, the reach and the strength trade off against
+    // each other: the population mean, then points spread over the box (a fixed sequence, so a
+    // fit is reproducible). Each gets a short Nelder-Mead, then Levenberg-Marquardt.
+    let per_start = (evaluations / STARTS).max(2 * start.len() + 2);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for k in 0..STARTS {
+        let from: Vec<f64> = if k == 0 {
+            start.clone()
+        } else {
+            (0..start.len())
+                .map(|_| rng.random_range(0.05..0.95))
+                .collect()
+        };
+        let near = {
+            let mut cost = |u: &[f64]| sse(&search.residuals(u));
+            nelder_mead(&mut cost, &from, 0.2, per_start / 3)
+        };
+        let u = search.levenberg_marquardt(near, per_start - per_start / 3);
+        let cost = sse(&search.residuals(&u));
+        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            best = Some((cost, u));
+        }
+    }
+    let best = best.map_or(start.clone(), |(_, u)| u);
+    let r = search.residuals(&best);
+    let sd = search.uncertainty(&best, &r);
+    let x = search.x(&best);
+    let population = search.residuals(&start);
+    let parameters = search
+        .axes
         .iter()
         .zip(&x)
         .zip(&sd)
@@ -235,52 +361,13 @@ pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
         .collect();
     let zero = vec![0.0; r.len()];
     TwinFit {
-        params: patient_at(&base, &axes, &x, data.sessions.len() - 1),
+        params: patient_at(&base, &search.axes, &x, data.sessions.len() - 1),
         parameters,
         fit_rmse_deg: rmse(&r, &zero),
         population_fit_rmse_deg: rmse(&population, &zero),
-        evaluations: used,
+        evaluations: search.replays,
         seconds: started.elapsed().as_secs_f64(),
     }
-}
-
-/// One standard deviation per parameter (natural units) at `x` with residuals `r`.
-fn uncertainty(
-    data: &FitData<'_>,
-    base: &PatientParams,
-    axes: &[Axis],
-    x: &[f64],
-    r: &[f64],
-) -> Vec<Option<f64>> {
-    let (n, p) = (r.len(), axes.len());
-    if n <= p {
-        return vec![None; p];
-    }
-    let mut j = DMatrix::<f64>::zeros(n, p);
-    for (k, a) in axes.iter().enumerate() {
-        let h = 1e-3 * (a.high - a.low);
-        let (mut up, mut down) = (x.to_vec(), x.to_vec());
-        up[k] = (x[k] + h).min(a.high);
-        down[k] = (x[k] - h).max(a.low);
-        let (ru, rd) = (
-            residuals(data, base, axes, &up),
-            residuals(data, base, axes, &down),
-        );
-        let dx = up[k] - down[k];
-        for i in 0..n.min(ru.len()).min(rd.len()) {
-            j[(i, k)] = (ru[i] - rd[i]) / dx;
-        }
-    }
-    let s2 = sse(r) / (n - p) as f64;
-    let Some(inverse) = (j.transpose() * &j).try_inverse() else {
-        return vec![None; p];
-    };
-    (0..p)
-        .map(|k| {
-            let v = s2 * inverse[(k, k)];
-            (v.is_finite() && v >= 0.0).then(|| v.sqrt())
-        })
-        .collect()
 }
 
 /// Nelder-Mead minimisation of `f` from `start` with an initial simplex of `step`, within
