@@ -195,6 +195,8 @@ struct Search<'a> {
     data: &'a FitData<'a>,
     base: PatientParams,
     axes: Vec<Axis>,
+    /// The population mean in the unit box.
+    prior: Vec<f64>,
     replays: usize,
 }
 
@@ -207,9 +209,17 @@ impl Search<'_> {
             .collect()
     }
 
+    /// The angle residuals, deg, then the prior's: each axis's distance from the population
+    /// mean in units of PRIOR_WIDTH of its box.
     fn residuals(&mut self, u: &[f64]) -> Vec<f64> {
         self.replays += self.data.sessions.len();
-        residuals(self.data, &self.base, &self.axes, &self.x(u))
+        let mut r = residuals(self.data, &self.base, &self.axes, &self.x(u));
+        r.extend(
+            u.iter()
+                .zip(&self.prior)
+                .map(|(u, p)| (u.clamp(0.0, 1.0) - p) / PRIOR_WIDTH),
+        );
+        r
     }
 
     /// d residual / d u by central differences (one-sided at the box's edges).
@@ -300,6 +310,11 @@ impl Search<'_> {
 /// Starts of the search.
 const STARTS: usize = 6;
 
+/// Where the data say nothing (the recruitment curve beyond the charges used, a reach traded
+/// against strength), the fit stays near the population mean: a prior whose one standard
+/// deviation is this share of each box, weighed as one degree of angle error.
+const PRIOR_WIDTH: f64 = 0.25;
+
 /// Fits the twin with about `evaluations` replays of the data, shared by [`STARTS`] starts: a
 /// third of each for Nelder-Mead, the rest for Levenberg-Marquardt from its best.
 pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
@@ -315,6 +330,7 @@ pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
         data,
         base,
         axes,
+        prior: start.clone(),
         replays: 0,
     };
     // Several starts, since the recruitment curve, the reach and the strength trade off against
@@ -342,10 +358,15 @@ pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
         }
     }
     let best = best.map_or(start.clone(), |(_, u)| u);
-    let r = search.residuals(&best);
+    let mut r = search.residuals(&best);
     let sd = search.uncertainty(&best, &r);
     let x = search.x(&best);
-    let population = search.residuals(&start);
+    let mut population = search.residuals(&start);
+    // The fit's figures are the angles' alone.
+    let prior = start.len();
+    for v in [&mut r, &mut population] {
+        v.truncate(v.len() - prior);
+    }
     let parameters = search
         .axes
         .iter()
