@@ -695,22 +695,7 @@ fn review_report_is_a_pdf_with_the_facts_the_notes_and_the_plots() {
     use stimloop::session::notes::{Comfort, SessionNotes};
     let dir = tempfile::tempdir().expect("temp dir");
     let file = dir.path().join("s.mcap");
-    ok(&[
-        "session",
-        "--profile",
-        "profiles/demo.toml",
-        "--simulate",
-        "--controller",
-        "pid",
-        "--episodes",
-        "2",
-        "--episode-s",
-        "20",
-        "--rest-s",
-        "5",
-        "--record",
-        s(&file),
-    ]);
+    record_pid_session(&file, None, 2, 20.0, 5.0);
     let notes = SessionNotes {
         comfort: Comfort::new(7),
         comment: "Tolerated well; proximal electrode moved 1 cm.".into(),
@@ -825,4 +810,138 @@ fn review_report_is_a_pdf_with_the_facts_the_notes_and_the_plots() {
         &["review", s(&file), "--report", s(&file)],
         "the recording itself",
     );
+}
+
+/// Records a simulated PID session of the demo profile to `record` (file or folder): `episodes`
+/// periodic episodes of `episode_s` with `rest_s` rests, on `patient` (a patient file) if given.
+fn record_pid_session(
+    record: &Path,
+    patient: Option<&str>,
+    episodes: usize,
+    episode_s: f64,
+    rest_s: f64,
+) {
+    let (episodes, episode_s, rest_s) = (
+        episodes.to_string(),
+        episode_s.to_string(),
+        rest_s.to_string(),
+    );
+    let mut args = vec![
+        "session",
+        "--profile",
+        "profiles/demo.toml",
+        "--simulate",
+        "--controller",
+        "pid",
+        "--task",
+        "periodic",
+        "--episodes",
+        &episodes,
+        "--episode-s",
+        &episode_s,
+        "--rest-s",
+        &rest_s,
+        "--record",
+        s(record),
+    ];
+    if let Some(p) = patient {
+        args.extend(["--patient", p]);
+    }
+    ok(&args);
+}
+
+// ---- stimloop twin ------------------------------------------------------------------------------
+
+/// A simulated patient outside the training population (its file says how).
+const OUTSIDE_POPULATION: &str = "tests/data/patient_outside_population.toml";
+
+/// `stimloop twin`: a session recorded from a patient outside the training population, its twin
+/// fitted on one episode and judged on the episode it did not see, against the population-mean
+/// patient; and bad input refused with nothing written.
+#[test]
+fn a_twin_fitted_on_one_episode_predicts_the_next_better_than_the_population() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let recording = dir.path().join("s.mcap");
+    record_pid_session(&recording, Some(OUTSIDE_POPULATION), 2, 40.0, 20.0);
+    let twin = dir.path().join("twin.toml");
+    let out = ok(&[
+        "twin",
+        "--recording",
+        s(&recording),
+        "--out",
+        s(&twin),
+        "--hold-out",
+        "--evaluations",
+        "500",
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let fit = report["fit_rmse_deg"].as_f64().expect("fit");
+    let population = report["population_fit_rmse_deg"]
+        .as_f64()
+        .expect("population");
+    assert!(
+        fit < 0.2 * population,
+        "fit {fit} vs population {population}"
+    );
+    let held = &report["held_out"];
+    let (twin_rmse, population_rmse) = (
+        held["twin_rmse_deg"].as_f64().expect("twin"),
+        held["population_rmse_deg"].as_f64().expect("population"),
+    );
+    assert_eq!(held["episode"], 1);
+    assert!(
+        twin_rmse < 0.5 * population_rmse,
+        "held-out episode: twin {twin_rmse} vs population {population_rmse}"
+    );
+    let names: Vec<&str> = report["parameters"]
+        .as_array()
+        .expect("parameters")
+        .iter()
+        .map(|p| p["name"].as_str().expect("name"))
+        .collect();
+    assert!(
+        names.contains(&"biceps.recruitment.threshold_nc"),
+        "{names:?}"
+    );
+    // The twin is a patient file the simulator takes.
+    ok(&[
+        "eval",
+        "--plant",
+        "vertical-arm",
+        "--controller",
+        "pid",
+        "--task",
+        "ramps",
+        "--patient",
+        s(&twin),
+        "--json",
+        s(&dir.path().join("eval.json")),
+    ]);
+
+    // Not a recording: a clear error, nothing written.
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, b"not an mcap").expect("write");
+    let other = dir.path().join("other.toml");
+    fails_with(
+        &["twin", "--recording", s(&bad), "--out", s(&other)],
+        "not an MCAP file",
+    );
+    assert!(!other.exists());
+}
+
+/// The replay is the simulator the session ran: the patient that made a recording, replayed
+/// under its recorded pulses, shows the recorded angles again (rests included).
+#[test]
+fn the_patient_that_made_a_recording_replays_its_angles() {
+    use stimloop::model::patient::PatientParams;
+    use stimloop::session::review::Recording;
+    use stimloop::twin::Replay;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let recording = dir.path().join("s.mcap");
+    record_pid_session(&recording, Some(OUTSIDE_POPULATION), 2, 30.0, 15.0);
+    let replay = Replay::of(&Recording::open(&recording).expect("reads")).expect("pulses");
+    let params = PatientParams::load(Path::new(OUTSIDE_POPULATION)).expect("patient");
+    let rmse = replay.rmse_deg(&params, &[0, 1]);
+    assert!(rmse < 0.05, "replay RMSE {rmse} deg");
 }

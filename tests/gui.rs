@@ -37,6 +37,17 @@ fn app(paths: AppPaths) -> Harness<'static, StimLoopApp> {
     common::app_sized(paths, [1280.0, 1200.0])
 }
 
+/// `name` is `demo YYYY-MM-DD HH-MM` (local time) and then `suffix`.
+fn assert_named_for_people(name: &str, suffix: &str) {
+    let time = name
+        .strip_prefix("demo ")
+        .and_then(|n| n.strip_suffix(suffix));
+    assert!(
+        time.is_some_and(|t| chrono::NaiveDateTime::parse_from_str(t, "%Y-%m-%d %H-%M").is_ok()),
+        "{name}"
+    );
+}
+
 fn set_number(h: &mut Harness<'_, StimLoopApp>, label: &str, value: f64) {
     h.get_by_label(label).set_value_accesskit(value);
     h.run();
@@ -126,7 +137,8 @@ fn a_simulated_session_runs_and_the_emergency_stop_stops_it() {
     h.run();
     assert_eq!(h.state().shared.page, Page::Connect);
     h.get_by_label("Check connection").click();
-    h.run();
+    // The check runs on its own thread, repainting: step, then wait for it.
+    h.step();
     wait_until(&mut h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
@@ -372,7 +384,8 @@ fn check_connection_to(
         .set_text_value_accesskit(&emulator.sensor_path().display().to_string());
     h.run();
     h.get_by_label("Check connection").click();
-    h.run();
+    // The check runs on its own thread, repainting: step, then wait for it.
+    h.step();
     wait_until(h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
@@ -567,7 +580,8 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     h.get_by_label("Use this patient ▶").click();
     h.run();
     h.get_by_label("Check connection").click();
-    h.run();
+    // The check runs on its own thread, repainting: step, then wait for it.
+    h.step();
     wait_until(&mut h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
@@ -599,13 +613,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     assert!(dir.starts_with(&policies), "{}", dir.display());
     // Named for people: `demo YYYY-MM-DD HH-MM (2 episodes)`.
     let name = dir.file_name().unwrap().to_string_lossy().into_owned();
-    let time = name
-        .strip_prefix("demo ")
-        .and_then(|n| n.strip_suffix(" (2 episodes)"));
-    assert!(
-        time.is_some_and(|t| chrono::NaiveDateTime::parse_from_str(t, "%Y-%m-%d %H-%M").is_ok()),
-        "{name}"
-    );
+    assert_named_for_people(&name, " (2 episodes)");
     let manifest = std::fs::read_to_string(dir.join("manifest.json")).unwrap();
     assert!(
         manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution\""),
@@ -852,7 +860,8 @@ fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
     h.get_by_label("Use this patient ▶").click();
     h.run();
     h.get_by_label("Check connection").click();
-    h.run();
+    // The check runs on its own thread, repainting: step, then wait for it.
+    h.step();
     wait_until(h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
@@ -907,13 +916,7 @@ fn session_notes_are_written_after_a_session_and_kept_in_review() {
         .unwrap()
         .to_string_lossy()
         .into_owned();
-    let time = name
-        .strip_prefix("demo ")
-        .and_then(|n| n.strip_suffix(".mcap"));
-    assert!(
-        time.is_some_and(|t| chrono::NaiveDateTime::parse_from_str(t, "%Y-%m-%d %H-%M").is_ok()),
-        "{name}"
-    );
+    assert_named_for_people(&name, ".mcap");
 
     h.get_by_label("Session notes");
     choose(&mut h, COMFORT, "7 of 10");
