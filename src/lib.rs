@@ -4,6 +4,7 @@
 //! profiles, `safety` the gate, `task` the targets, step records and metrics, `closed_loop` the
 //! one loop (the rig seam between simulated and real patients, and the one step), `control` the
 //! controllers, `hw` the stimulator and sensor, `session` sessions, their recordings and review.
+pub mod adapt;
 pub mod bench;
 pub mod closed_loop;
 pub mod control;

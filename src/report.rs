@@ -225,6 +225,70 @@ fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String
     root.present().map_err(|e| e.to_string())
 }
 
+/// One value per episode for each named series (e.g. the mean RMSE of three controllers).
+pub fn plot_episode_means(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    series: &[(&str, Vec<f64>)],
+) -> Result<(), PlotError> {
+    draw_episode_means(path, title, y_desc, series).map_err(|message| PlotError {
+        path: path.display().to_string(),
+        message,
+    })
+}
+
+fn draw_episode_means(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    series: &[(&str, Vec<f64>)],
+) -> Result<(), String> {
+    register_font();
+    let episodes = series.iter().map(|(_, v)| v.len()).max().unwrap_or(0);
+    if episodes == 0 {
+        return Err("no episodes to draw".into());
+    }
+    let top = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(1.0, f64::max)
+        * 1.1;
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.8..episodes as f64 + 0.2, 0.0..top)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .light_line_style(TRANSPARENT)
+        .x_labels(episodes)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .x_desc("episode of the session")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    const COLOURS: [RGBColor; 3] = [BLUE, RGBColor(230, 120, 0), RGBColor(90, 90, 90)];
+    for ((name, values), colour) in series.iter().zip(COLOURS.iter().cycle()) {
+        let points: Vec<(f64, f64)> = values
+            .iter()
+            .enumerate()
+            .map(|(e, v)| ((e + 1) as f64, *v))
+            .collect();
+        line(&mut chart, points.iter().copied(), *colour, 2, name)?;
+        chart
+            .draw_series(points.iter().map(|p| Circle::new(*p, 4, colour.filled())))
+            .map_err(|e| e.to_string())?;
+    }
+    legend(&mut chart)?;
+    root.present().map_err(|e| e.to_string())
+}
+
 /// One point of a fatigue calibration plot: the estimate, the truth, and whether a session
 /// would have shown it (trusted) or withheld it.
 #[derive(Debug, Clone, Copy)]

@@ -48,6 +48,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "learner", "--help"],
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
+        vec!["bench", "adapt", "--help"],
         vec!["emulate", "--help"],
         vec!["review", "--help"],
         vec!["twin", "--help"],
@@ -936,12 +937,79 @@ fn a_twin_fitted_on_one_episode_predicts_the_next_better_than_the_population() {
 fn the_patient_that_made_a_recording_replays_its_angles() {
     use stimloop::model::patient::PatientParams;
     use stimloop::session::review::Recording;
-    use stimloop::twin::Replay;
+    use stimloop::session::review::twin::replay_of;
     let dir = tempfile::tempdir().expect("temp dir");
     let recording = dir.path().join("s.mcap");
     record_pid_session(&recording, Some(OUTSIDE_POPULATION), 2, 30.0, 15.0);
-    let replay = Replay::of(&Recording::open(&recording).expect("reads")).expect("pulses");
+    let replay = replay_of(&Recording::open(&recording).expect("reads")).expect("pulses");
     let params = PatientParams::load(Path::new(OUTSIDE_POPULATION)).expect("patient");
     let rmse = replay.rmse_deg(&params, &[0, 1]);
     assert!(rmse < 0.05, "replay RMSE {rmse} deg");
+}
+
+/// The adaptation benchmark runs each patient three ways from the same start: until the
+/// learner's first round, frozen and fine-tuned are the same session to the last digit.
+#[test]
+fn bench_adapt_pairs_frozen_fine_tuned_and_pid_sessions_from_one_start() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (json, plot) = (dir.path().join("adapt.json"), dir.path().join("adapt.png"));
+    let text = ok(&[
+        "bench",
+        "adapt",
+        "--policy",
+        "assets/pretrained/vertical-arm-demo",
+        "--patients",
+        "2",
+        "--episodes",
+        "2",
+        "--episode-s",
+        "20",
+        "--rest-s",
+        "2",
+        "--seed",
+        "4",
+        "--json",
+        s(&json),
+        "--plot",
+        s(&plot),
+    ]);
+    assert!(
+        text.contains("fine-tuned / frozen, episodes 3 on"),
+        "{text}"
+    );
+    let r = read_json(&json);
+    assert_eq!(r["population"], "clinic");
+    let patients = r["patients"].as_array().expect("patients");
+    assert_eq!(patients.len(), 2);
+    let rmse = |p: &serde_json::Value, way: &str, e: usize| p[way]["rmse_deg"][e].as_f64();
+    for p in patients {
+        let first = rmse(p, "frozen", 0).expect("an episode ran");
+        assert_eq!(rmse(p, "fine_tuned", 0), Some(first), "{p}");
+        assert_ne!(rmse(p, "pid", 0), Some(first), "{p}");
+        assert!(
+            p["frozen"]["learner_s"]
+                .as_array()
+                .expect("list")
+                .is_empty()
+        );
+        if p["fine_tuned"]["rmse_deg"].as_array().expect("list").len() == 2 {
+            assert_eq!(
+                p["fine_tuned"]["learner_s"].as_array().expect("list").len(),
+                1
+            );
+        }
+    }
+    let episodes = r["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 2);
+    let d = &episodes[0]["difference_deg"];
+    assert_eq!(
+        (d["mean"].as_f64(), d["low"].as_f64()),
+        (Some(0.0), Some(0.0))
+    );
+    let png = std::fs::read(&plot).expect("plot written");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    fails_with(
+        &["bench", "adapt", "--policy", "x", "--population", "ward"],
+        "unknown population \"ward\" (training or clinic)",
+    );
 }

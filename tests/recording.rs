@@ -413,6 +413,9 @@ fn every_event_kind_round_trips() {
                 alpha: 0.2,
                 transitions: 9000,
                 learning_s: 2.25,
+                accepted: false,
+                current_twin_rmse_deg: 3.5,
+                candidate_twin_rmse_deg: 3.75,
             },
         },
         SessionEvent::RestStarted {

@@ -406,16 +406,31 @@ fn the_learning_controller_fine_tunes_between_episodes() {
     let learned = at(&|e| matches!(e, SessionEvent::Learner { .. }));
     let second = at(&|e| matches!(e, SessionEvent::EpisodeStarted { episode: 1, .. }));
     assert!(learned < second);
-    // Same patient, same targets: the first episodes match, the second ones differ.
+    // The round was judged on the twin fitted to the first episode: the candidate is kept
+    // exactly when it did better there.
+    let round = &learner[0];
+    assert!(
+        round.current_twin_rmse_deg.is_finite() && round.candidate_twin_rmse_deg.is_finite(),
+        "{round:?}"
+    );
+    assert_eq!(
+        round.accepted,
+        round.candidate_twin_rmse_deg < round.current_twin_rmse_deg
+    );
+    // Same patient, same targets: the first episodes match; the second ones differ exactly
+    // when the candidate was kept (a rejected one leaves every weight as it was).
     let (a, b) = (steps(&tuned), steps(&fixed));
     assert_eq!(
         a[..100].iter().map(|s| &s.action).collect::<Vec<_>>(),
         b[..100].iter().map(|s| &s.action).collect::<Vec<_>>()
     );
-    assert_ne!(
-        a[100..].iter().map(|s| &s.action).collect::<Vec<_>>(),
-        b[100..].iter().map(|s| &s.action).collect::<Vec<_>>()
-    );
+    let later = |s: &[&StepSample]| {
+        s[100..]
+            .iter()
+            .map(|s| s.action.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(later(&a) != later(&b), round.accepted, "{round:?}");
     // The shipped policy predates the fatigue head: no estimate. The hidden state is published.
     assert!(a.iter().all(|s| s.estimated_fatigue.is_none()));
     assert!(

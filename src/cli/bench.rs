@@ -13,6 +13,8 @@ pub enum BenchCommand {
     Sim(SimBenchArgs),
     /// SAC gradient steps per second and GRU training throughput.
     Learner(LearnerBenchArgs),
+    /// Frozen, fine-tuned and PID sessions on the same simulated patients, paired per episode.
+    Adapt(super::bench_adapt::AdaptBenchArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -48,6 +50,7 @@ pub fn run(command: &BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Sim(args) => sim(args),
         BenchCommand::Learner(args) => learner(args),
+        BenchCommand::Adapt(args) => super::bench_adapt::run(args),
     }
 }
 

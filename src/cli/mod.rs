@@ -1,5 +1,6 @@
 //! Subcommands of the `stimloop` binary.
 pub mod bench;
+pub mod bench_adapt;
 pub mod curves;
 pub mod emulate;
 pub mod eval;

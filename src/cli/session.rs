@@ -214,12 +214,11 @@ fn describe(event: &SessionEvent) -> Option<String> {
         ),
         SessionEvent::RestStarted { seconds, .. } => format!("rest: {seconds:.0} s"),
         SessionEvent::Learner { update, .. } => format!(
-            "fine-tuned after episode {}: GRU loss {:.4}, critic loss {:.4}, alpha {:.4}, {:.1} s",
-            update.after_episode + 1,
+            "{}; GRU loss {:.4}, critic loss {:.4}, alpha {:.4}",
+            update.describe(),
             update.model_loss,
             update.critic_loss,
             update.alpha,
-            update.learning_s
         ),
         SessionEvent::Safety { time_s, event } => format!("safety at {time_s:.1} s: {event}"),
         SessionEvent::Paused { time_s } => format!("paused at {time_s:.1} s"),

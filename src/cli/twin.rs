@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use stimloop::output::PendingFile;
 use stimloop::session::review::Recording;
-use stimloop::twin::{self, TwinReport};
+use stimloop::session::review::twin::{self, TwinReport};
 
 #[derive(clap::Args, Debug)]
 pub struct TwinArgs {

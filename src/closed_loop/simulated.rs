@@ -2,27 +2,45 @@
 //! the patient's recruitment curve, as on a real electrode (continuous stimulation, the paper's
 //! setting, drives the excitation directly), and the model advances in the loop's time. The
 //! model is the sensor: its sample is the state at the end of the last period, stamped with the
-//! loop's clock.
+//! loop's clock; or, with a [`SensorModel`], the state `delay_s` before it plus white noise.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::clock::Clock;
 use super::rig::{ElbowSample, Rig, RigFault};
 use crate::model::patient::SimulatedPatient;
-use crate::units::{MuscleGroup, Stimulus};
+use crate::model::population::SensorModel;
+use crate::units::{MuscleGroup, Observation, Stimulus};
 
 pub struct SimulatedRig {
     patient: SimulatedPatient,
     channels: Vec<MuscleGroup>,
     clock: Clock,
+    sensor: SensorModel,
+    noise: ChaCha8Rng,
+    /// What the sensor shows now (the true state where the sensor is perfect).
+    seen: Observation,
 }
 
 impl SimulatedRig {
     pub fn new(patient: SimulatedPatient, clock: Clock) -> Self {
         let channels = patient.channels().to_vec();
         Self {
+            seen: patient.observe(),
             patient,
             channels,
             clock,
+            sensor: SensorModel::default(),
+            noise: ChaCha8Rng::seed_from_u64(0),
         }
+    }
+
+    /// Reads the elbow through an imperfect sensor; `seed` seeds its noise.
+    pub fn with_sensor(mut self, sensor: SensorModel, seed: u64) -> Self {
+        self.sensor = sensor;
+        self.noise = ChaCha8Rng::seed_from_u64(seed);
+        self
     }
 
     pub fn patient(&self) -> &SimulatedPatient {
@@ -44,12 +62,35 @@ impl SimulatedRig {
             .collect()
     }
 
+    /// Advances the patient by a period; the sensor's view is taken `delay_s` before its end.
     fn advance(&mut self, excitation: &[f64], period_s: f64) -> Result<(), RigFault> {
-        self.patient
-            .advance(excitation, period_s)
-            .map(|_| ())
-            .map_err(|e| RigFault::Refused(e.to_string()))
+        let refused = |e: crate::model::patient::ChannelMismatch| RigFault::Refused(e.to_string());
+        let delay_s = self.sensor.delay_s.clamp(0.0, period_s);
+        let mut seen = self
+            .patient
+            .advance(excitation, period_s - delay_s)
+            .map_err(refused)?;
+        if delay_s > 0.0 {
+            self.patient.advance(excitation, delay_s).map_err(refused)?;
+        }
+        if self.sensor.noise_deg > 0.0 {
+            let (a, b) = standard_normal_pair(&mut self.noise);
+            let sd = self.sensor.noise_deg.to_radians();
+            seen.angle_rad += sd * a;
+            seen.velocity_rad_s += SensorModel::VELOCITY_NOISE_RATIO * sd * b;
+        }
+        self.seen = seen;
+        Ok(())
     }
+}
+
+/// Two independent standard normal draws (Box-Muller).
+fn standard_normal_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
+    let u: f64 = 1.0 - rng.random::<f64>(); // in (0, 1]: ln stays finite
+    let v: f64 = rng.random();
+    let r = (-2.0 * u.ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * v).sin_cos();
+    (r * c, r * s)
 }
 
 impl Rig for SimulatedRig {
@@ -63,7 +104,7 @@ impl Rig for SimulatedRig {
 
     /// Always fresh: the model's state is known at every instant of the loop's clock.
     fn sample(&mut self) -> Option<ElbowSample> {
-        let o = self.patient.observe();
+        let o = self.seen;
         Some(ElbowSample::healthy(
             o.angle_rad.to_degrees(),
             o.velocity_rad_s.to_degrees(),
@@ -143,6 +184,53 @@ mod tests {
             pulsed.apply(&[pulse, pulse], 0.1).is_err(),
             "two channels for one"
         );
+    }
+
+    #[test]
+    fn an_imperfect_sensor_shows_the_state_of_its_delay_ago_with_noise_of_its_size() {
+        let clock = Clock::simulated();
+        let mut exact = rig(&clock);
+        let delayed = SensorModel {
+            noise_deg: 0.0,
+            delay_s: 0.03,
+        };
+        let mut late = rig(&clock).with_sensor(delayed, 1);
+        let mut noisy = rig(&clock).with_sensor(
+            SensorModel {
+                noise_deg: 1.0,
+                delay_s: 0.0,
+            },
+            2,
+        );
+        // The reference: the same patient advanced in 10 ms slices, its angle every 10 ms.
+        let plant = Plant::VerticalArm;
+        let mut reference =
+            SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+        let (mut lag, mut err2) = (0.0, Vec::new());
+        for k in 0..40 {
+            let u = if k < 20 { 0.6 } else { 0.1 };
+            for r in [&mut exact, &mut late, &mut noisy] {
+                r.apply(&[Stimulus::Continuous(u)], 0.1).unwrap();
+            }
+            let mut at = Vec::new();
+            for _ in 0..10 {
+                at.push(reference.advance(&[u], 0.01).unwrap().angle_rad);
+            }
+            let (e, l, n) = (
+                exact.sample().unwrap(),
+                late.sample().unwrap(),
+                noisy.sample().unwrap(),
+            );
+            // 30 ms before the end of the period: the 7th of its ten slices.
+            lag = f64::max(lag, (l.angle_deg - at[6].to_degrees()).abs());
+            err2.push((n.angle_deg - e.angle_deg).powi(2));
+        }
+        assert!(lag < 0.02, "delayed reading off by {lag} deg");
+        let sd = (err2.iter().sum::<f64>() / err2.len() as f64).sqrt();
+        assert!((0.6..1.5).contains(&sd), "noise sd {sd} deg, 1 wanted");
+        // The delay is the sensor's: the arm itself moves as without it.
+        let (a, b) = (exact.patient().observe(), late.patient().observe());
+        assert!((a.angle_rad - b.angle_rad).abs() < 1e-3, "{a:?} {b:?}");
     }
 
     /// A rig whose sensor never answers: on a simulated clock the wait still ends.

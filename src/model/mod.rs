@@ -5,4 +5,5 @@ pub mod fatigue;
 pub mod geometry;
 pub mod muscle;
 pub mod patient;
+pub mod population;
 pub mod recruitment;

@@ -8,17 +8,18 @@ use crate::closed_loop::{Controller, Target};
 use crate::control::pid::Pid;
 use crate::control::rl::agent::{Agent, AgentController};
 use crate::control::rl::fatigue_estimate::Calibration;
-use crate::control::rl::trainer::{LearnReport, TrainError, Trainer};
+use crate::control::rl::trainer::{FineTuning, TrainError, Trainer};
 use crate::profile::Profile;
-use crate::task::episode::EpisodeLog;
 use crate::units::CONTROL_PERIOD_S;
+
+use super::fine_tune::FineTuner;
 use crate::units::Observation;
 use crate::units::PidGains;
 
 pub enum SessionController {
     Pid(Pid),
     Rl {
-        trainer: Box<Trainer>,
+        learner: Box<FineTuner>,
         calibration: Option<Calibration>,
     },
 }
@@ -39,7 +40,11 @@ impl SessionController {
         let mut trainer = Trainer::from_agent(agent, seed)?;
         trainer.deliver_through(profile.clone())?;
         Ok(Self::Rl {
-            trainer: Box::new(trainer),
+            learner: Box::new(FineTuner::new(
+                trainer,
+                profile.clone(),
+                &FineTuning::default(),
+            )),
             calibration,
         })
     }
@@ -50,12 +55,12 @@ impl SessionController {
         match self {
             Self::Pid(_) => None,
             Self::Rl {
-                trainer,
+                learner,
                 calibration,
             } => calibration
                 .as_ref()
                 .and_then(|c| c.trusted_after_s)
-                .filter(|_| trainer.agent().has_fatigue_head()),
+                .filter(|_| learner.trainer().agent().has_fatigue_head()),
         }
     }
 
@@ -74,21 +79,21 @@ impl SessionController {
                 EpisodeController::Pid(pid)
             }
             Self::Rl {
-                trainer,
+                learner,
                 calibration,
             } => EpisodeController::Rl {
-                controller: trainer.agent().controller(false),
+                controller: learner.trainer().agent().controller(false),
                 calibration: calibration.as_ref(),
                 steps: 0,
             },
         }
     }
 
-    /// Fine-tunes on an episode just recorded; None for PID, which does not learn.
-    pub fn learner(&mut self) -> Option<&mut Trainer> {
+    /// Fine-tunes on the episodes recorded; None for PID, which does not learn.
+    pub fn learner(&mut self) -> Option<&mut FineTuner> {
         match self {
             Self::Pid(_) => None,
-            Self::Rl { trainer, .. } => Some(trainer),
+            Self::Rl { learner, .. } => Some(learner),
         }
     }
 }
@@ -100,17 +105,6 @@ pub fn pid_gains(profile: &Profile) -> PidGains {
         .controller
         .pid
         .unwrap_or_else(|| PidGains::tuned(profile.plant))
-}
-
-/// Simulated episodes the first fine-tuning round starts from (see [`Trainer::rehearse`]).
-pub const REHEARSAL_EPISODES: usize = 8;
-
-/// Runs one round of fine-tuning (on the learner thread).
-pub fn fine_tune(trainer: &mut Trainer, log: &EpisodeLog) -> Result<LearnReport, TrainError> {
-    if trainer.kept_episodes() == 0 {
-        trainer.rehearse(REHEARSAL_EPISODES)?;
-    }
-    trainer.learn_from(log)
 }
 
 pub enum EpisodeController<'a> {

@@ -248,6 +248,39 @@ pub struct LearnerUpdate {
     pub alpha: f64,
     pub transitions: i64,
     pub learning_s: f64,
+    /// Whether the round's fine-tuned policy replaced the one that ran before it (a candidate
+    /// that did worse on the patient's twin is rejected and the policy kept).
+    pub accepted: bool,
+    /// Angle RMSE on the twin of the policy before the round and of its candidate, deg (NaN
+    /// where the round was not judged on a twin).
+    pub current_twin_rmse_deg: f64,
+    pub candidate_twin_rmse_deg: f64,
+}
+
+impl LearnerUpdate {
+    /// The learner's status in one line (the Run page and `stimloop session` print it).
+    pub fn describe(&self) -> String {
+        let verdict = if self.current_twin_rmse_deg.is_nan() {
+            "policy updated".to_string()
+        } else if self.accepted {
+            format!(
+                "new policy kept: {:.2} deg on the twin, was {:.2}",
+                self.candidate_twin_rmse_deg, self.current_twin_rmse_deg
+            )
+        } else if self.current_twin_rmse_deg.is_finite() {
+            format!(
+                "candidate rejected ({:.2} deg on the twin, the policy {:.2}): policy unchanged",
+                self.candidate_twin_rmse_deg, self.current_twin_rmse_deg
+            )
+        } else {
+            "no twin to judge by yet: policy unchanged".to_string()
+        };
+        format!(
+            "Fine-tuning after episode {}: {verdict} ({:.1} s)",
+            self.after_episode + 1,
+            self.learning_s
+        )
+    }
 }
 
 /// Everything a session publishes.

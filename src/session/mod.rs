@@ -3,7 +3,8 @@
 //!
 //! `runner` is the session thread (episodes and rests around the step), `clock` its ticker,
 //! `events` what it publishes (to the recorder, the GUI and the learner), `controller` the PID or
-//! the policy with its learner, `calibration` single test bursts. `recorder` writes the events to
+//! the policy with its learner, `fine_tune` that learner (each candidate judged on the patient's
+//! twin), `calibration` single test bursts. `recorder` writes the events to
 //! an MCAP file (layout in `format`), `review` reads one back and recovers a file cut off by a
 //! crash, or writes an anonymised copy for research. `naming` gives recordings names a person can
 //! read; `notes` are the clinician's notes kept in a file beside a recording. `view` folds the
@@ -13,6 +14,7 @@ pub mod calibration;
 pub mod clock;
 pub mod controller;
 pub mod events;
+pub mod fine_tune;
 pub mod format;
 pub mod hardware;
 pub mod naming;

@@ -4,7 +4,6 @@
 //! shown under exactly those pulses.
 
 use crate::model::patient::{PatientParams, SimulatedPatient};
-use crate::session::review::Recording;
 use crate::units::{CONTROL_PERIOD_S, Plant};
 
 /// One control step as recorded.
@@ -51,52 +50,35 @@ pub enum ReplayError {
 }
 
 impl Replay {
-    /// The episodes of `recording` with at least one step.
-    pub fn of(recording: &Recording) -> Result<Replay, ReplayError> {
-        let file = recording.path.display().to_string();
-        let mut episodes: Vec<ReplayEpisode> = Vec::new();
-        let mut pulses = 0;
-        for s in recording.steps() {
-            let charge_nc: Vec<f64> = s
-                .intensities
-                .iter()
-                .map(|i| i.map_or(0.0, |i| f64::from(i.charge_nc())))
-                .collect();
-            pulses += charge_nc.iter().filter(|q| **q > 0.0).count();
-            let step = ReplayStep {
-                time_s: s.time_s,
-                angle_deg: s.angle_deg,
-                charge_nc,
-            };
-            match episodes.last_mut() {
-                Some(e) if e.episode == s.episode => e.steps.push(step),
-                _ => episodes.push(ReplayEpisode {
-                    episode: s.episode,
-                    steps: vec![step],
-                }),
-            }
-        }
-        if pulses == 0 {
-            return Err(ReplayError::NoPulses { file });
-        }
-        Ok(Replay {
-            plant: recording.info.plant,
-            episodes,
-        })
-    }
-
     /// The angles `params` predicts for every step of `episodes` (indices into `self.episodes`),
     /// deg, in order: the patient starts at rest at the first step's measured angle and lives
     /// through the rests between the episodes. Steps of earlier episodes left out are still
     /// replayed (their pulses tire the muscle), only not returned; the replay ends with the last
     /// episode asked for.
     pub fn predict(&self, params: &PatientParams, episodes: &[usize]) -> Vec<f64> {
-        let Some(first) = self.episodes.first().and_then(|e| e.steps.first()) else {
-            return Vec::new();
-        };
+        let mut predicted = Vec::new();
+        self.live_through(params, episodes, &mut predicted);
+        predicted
+    }
+
+    /// The patient `params` describes as it would be after the whole replay (the end of its
+    /// last episode): where the session goes on from. None for an empty replay.
+    pub fn patient_after(&self, params: &PatientParams) -> Option<SimulatedPatient> {
+        let all: Vec<usize> = (0..self.episodes.len()).collect();
+        self.live_through(params, &all, &mut Vec::new())
+    }
+
+    /// Replays `episodes` (and every earlier one) through `params`, pushing the predicted
+    /// angles of `episodes` to `predicted`; returns the patient at the end.
+    fn live_through(
+        &self,
+        params: &PatientParams,
+        episodes: &[usize],
+        predicted: &mut Vec<f64>,
+    ) -> Option<SimulatedPatient> {
+        let first = self.episodes.first().and_then(|e| e.steps.first())?;
         let mut patient =
             SimulatedPatient::new(self.plant, *params, first.angle_deg.to_radians(), true);
-        let mut predicted = Vec::new();
         let channels = self.plant.channels().len();
         let off = vec![0.0; channels];
         let mut last_t = first.time_s;
@@ -129,7 +111,7 @@ impl Replay {
                 last_t = s.time_s;
             }
         }
-        predicted
+        Some(patient)
     }
 
     /// The recorded angles of `episodes`, deg, in the order of [`Replay::predict`].

@@ -302,14 +302,7 @@ impl RunPage {
         let Some(session) = &self.live else { return };
         let view = &session.view;
         if let Some((_, u)) = view.learner.last() {
-            ui.label(format!(
-                "Fine-tuned after episode {}: state-model loss {:.3}, critic loss {:.3}, {} transitions, {:.1} s",
-                u.after_episode + 1,
-                u.model_loss,
-                u.critic_loss,
-                u.transitions,
-                u.learning_s
-            ));
+            ui.label(u.describe());
         }
         safety_list(ui, view);
         window_picker(ui, &mut self.settings.window_s);

@@ -2,8 +2,8 @@
 //!
 //! A saved policy is a directory: `manifest.json` (plant, channels, sizes, training settings,
 //! software version), `state_model.safetensors` (with the fatigue head, where the policy has
-//! one), `actor.safetensors` and `critics.safetensors` (kept so the policy can be fine-tuned
-//! later).
+//! one), `actor.safetensors`, `critics.safetensors` and `temperature.safetensors` (SAC's
+//! temperature as training ended; kept so the policy can be fine-tuned later).
 
 use std::path::{Path, PathBuf};
 
@@ -19,6 +19,11 @@ use crate::units::{CONTROL_PERIOD_S, MuscleGroup, Observation, Plant};
 
 /// Version of the policy directory layout.
 const FORMAT: u32 = 1;
+
+const TEMPERATURE_FILE: &str = "temperature.safetensors";
+
+/// An agent's weights at one moment ([`Agent::snapshot`]): each variable with a copy of it.
+pub struct Snapshot(Vec<(Tensor, Tensor)>);
 
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
@@ -77,6 +82,7 @@ pub struct Agent {
     /// Whether the state model's fatigue head is trained: false for a policy saved before the
     /// head existed (its weights lack it) or trained with `fatigue_weight` 0.
     fatigue_head: bool,
+    saved_temperature: bool,
 }
 
 impl Agent {
@@ -94,6 +100,7 @@ impl Agent {
             model,
             sac,
             fatigue_head,
+            saved_temperature: false,
         })
     }
 
@@ -135,6 +142,7 @@ impl Agent {
         weights(&self.model_vs, "state_model.safetensors")?;
         weights(&self.sac.actor_vs, "actor.safetensors")?;
         weights(self.sac.critic_vs(), "critics.safetensors")?;
+        weights(self.sac.alpha_vs(), TEMPERATURE_FILE)?;
         let manifest = dir.join("manifest.json");
         let text = serde_json::to_string_pretty(&self.manifest()).expect("manifest serializes");
         std::fs::write(&manifest, text + "\n").map_err(io(&manifest))
@@ -201,8 +209,49 @@ impl Agent {
         agent.fatigue_head &= missing.is_empty();
         weights(&mut agent.sac.actor_vs, "actor.safetensors")?;
         weights(agent.sac.critic_vs_mut(), "critics.safetensors")?;
+        // Policies saved before the temperature was kept: None, the caller chooses one.
+        agent.saved_temperature = dir.join(TEMPERATURE_FILE).exists();
+        if agent.saved_temperature {
+            weights(agent.sac.alpha_vs_mut(), TEMPERATURE_FILE)?;
+        }
         agent.sac.sync_target();
         Ok(agent)
+    }
+
+    /// Whether the policy was loaded with the temperature its training ended at (policies saved
+    /// before it was kept start at the initial temperature).
+    pub fn has_saved_temperature(&self) -> bool {
+        self.saved_temperature
+    }
+
+    /// A copy of every learnt weight (state model, actor, critics, temperature), to go back to.
+    pub fn snapshot(&self) -> Snapshot {
+        let stores = [
+            &self.model_vs,
+            &self.sac.actor_vs,
+            self.sac.critic_vs(),
+            self.sac.alpha_vs(),
+        ];
+        Snapshot(
+            stores
+                .iter()
+                .flat_map(|vs| vs.variables().into_values())
+                .map(|v| {
+                    let copy = v.detach().copy();
+                    (v, copy)
+                })
+                .collect(),
+        )
+    }
+
+    /// Puts back the weights of `snapshot` (taken of this agent).
+    pub fn restore(&mut self, snapshot: &Snapshot) {
+        tch::no_grad(|| {
+            for (variable, saved) in &snapshot.0 {
+                variable.shallow_clone().copy_(saved);
+            }
+        });
+        self.sac.sync_target();
     }
 
     /// A controller running this policy: the mean action, or sampled actions to explore.

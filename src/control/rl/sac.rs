@@ -114,7 +114,7 @@ pub struct Sac {
     /// (target, source) parameter pairs for the Polyak update, matched by name once.
     target_pairs: Vec<(Tensor, Tensor)>,
     log_alpha: Tensor,
-    _alpha_vs: nn::VarStore,
+    alpha_store: nn::VarStore,
     actor_opt: nn::Optimizer,
     critic_opt: nn::Optimizer,
     alpha_opt: nn::Optimizer,
@@ -123,6 +123,9 @@ pub struct Sac {
     tau: f64,
     temporal_smoothness: f64,
     spatial_smoothness: f64,
+    /// Fine-tuning keeps the actor near the policy it started from: (parameter, its value
+    /// then) pairs and the weight of their mean squared distance in the actor's loss.
+    anchor: Option<(Vec<(Tensor, Tensor)>, f64)>,
 }
 
 /// Standard deviation of the state perturbation of the spatial smoothness term (features are
@@ -163,13 +166,52 @@ impl Sac {
             target,
             target_pairs,
             log_alpha,
-            _alpha_vs: alpha_vs,
+            alpha_store: alpha_vs,
             target_entropy: -(actions as f64),
             gamma: config.gamma,
             tau: config.tau,
             temporal_smoothness: config.temporal_smoothness,
             spatial_smoothness: config.spatial_smoothness,
+            anchor: None,
         })
+    }
+
+    /// The temperature's variable store (saved with a policy, so fine-tuning resumes at the
+    /// temperature training ended with).
+    pub fn alpha_vs(&self) -> &nn::VarStore {
+        &self.alpha_store
+    }
+
+    pub fn alpha_vs_mut(&mut self) -> &mut nn::VarStore {
+        &mut self.alpha_store
+    }
+
+    /// Learning rate of the actor, the critics and the temperature from now on.
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        for opt in [
+            &mut self.actor_opt,
+            &mut self.critic_opt,
+            &mut self.alpha_opt,
+        ] {
+            opt.set_lr(lr);
+        }
+    }
+
+    /// From now on the actor's loss adds `weight` x the mean squared distance of its
+    /// parameters from their present values (0: no anchor).
+    pub fn anchor_actor_here(&mut self, weight: f64) {
+        self.anchor = (weight > 0.0).then(|| {
+            let pairs = self
+                .actor_vs
+                .trainable_variables()
+                .into_iter()
+                .map(|p| {
+                    let at = p.detach().copy();
+                    (p, at)
+                })
+                .collect();
+            (pairs, weight)
+        });
     }
 
     pub fn critic_vs(&self) -> &nn::VarStore {
@@ -193,6 +235,12 @@ impl Sac {
         self.log_alpha.exp().double_value(&[0])
     }
 
+    pub fn set_alpha(&mut self, alpha: f64) {
+        tch::no_grad(|| {
+            let _ = self.log_alpha.fill_(alpha.max(1e-6).ln());
+        });
+    }
+
     /// One SAC update on a minibatch.
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
         let alpha = self.log_alpha.exp().detach();
@@ -213,6 +261,15 @@ impl Sac {
         let smoothness = self.smoothness(batch);
         if let Some(term) = &smoothness {
             actor_loss += term;
+        }
+        if let Some((pairs, weight)) = &self.anchor {
+            let mut distance = actor_loss.zeros_like();
+            let mut count = 0;
+            for (p, at) in pairs {
+                distance += (p - at).square().sum(Kind::Float);
+                count += p.numel();
+            }
+            actor_loss += distance * (*weight / count.max(1) as f64);
         }
         self.actor_opt.backward_step(&actor_loss);
         // The actor step left gradients on the critics; the next critic step zeroes them first.

@@ -17,6 +17,7 @@ use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
 use crate::closed_loop::episode::simulated_episode;
 use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::model::population::sample_around;
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
 use crate::units::Plant;
@@ -64,6 +65,43 @@ pub fn use_one_torch_thread() {
 /// Chunks (of 6 s) per state-model step: about four episodes' worth.
 const MODEL_BATCH_CHUNKS: i64 = 128;
 
+/// Where the simulated patients of training and rehearsal come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PatientSource {
+    /// The training population ([`PatientParams::sample`]).
+    Population,
+    /// Patients around one patient's twin ([`sample_around`]).
+    Around(PatientParams),
+}
+
+/// How fine-tuning learns, where it differs from pre-training (docs/RL.md, "Adaptation").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FineTuning {
+    /// Learning rate of the actor, critics and temperature.
+    pub learning_rate: f64,
+    pub model_learning_rate: f64,
+    /// SAC gradient steps and state-model steps per round.
+    pub gradient_steps: usize,
+    pub model_steps: usize,
+    /// Weight of the actor's distance from the policy fine-tuning started from.
+    pub anchor_weight: f64,
+    /// The temperature of a policy saved before the temperature was kept.
+    pub temperature: f64,
+}
+
+impl Default for FineTuning {
+    fn default() -> Self {
+        Self {
+            learning_rate: 2e-4,
+            model_learning_rate: 5e-4,
+            gradient_steps: 400,
+            model_steps: 10,
+            anchor_weight: 10.0,
+            temperature: 0.03,
+        }
+    }
+}
+
 pub struct Trainer {
     agent: Agent,
     model_opt: nn::Optimizer,
@@ -72,6 +110,9 @@ pub struct Trainer {
     episodes: usize,
     /// Training patients are stimulated through this profile's levels, as in a session.
     delivery: Option<Profile>,
+    patients: PatientSource,
+    gradient_steps: usize,
+    model_steps: usize,
 }
 
 impl Trainer {
@@ -89,12 +130,37 @@ impl Trainer {
             nn::Adam::default().build(agent.model_vs(), agent.config.model_learning_rate)?;
         Ok(Self {
             episodes: agent.training.episodes,
+            gradient_steps: agent.config.gradient_steps,
+            model_steps: agent.config.model_steps,
             agent,
             model_opt,
             series: VecDeque::new(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             delivery: None,
+            patients: PatientSource::Population,
         })
+    }
+
+    /// Learns from now on as fine-tuning does: lower rates, fewer steps, the actor anchored
+    /// where it is now.
+    pub fn fine_tune_with(&mut self, settings: &FineTuning) {
+        self.agent.sac.set_learning_rate(settings.learning_rate);
+        self.model_opt.set_lr(settings.model_learning_rate);
+        self.gradient_steps = settings.gradient_steps;
+        self.model_steps = settings.model_steps;
+        self.agent.sac.anchor_actor_here(settings.anchor_weight);
+        if !self.agent.has_saved_temperature() {
+            self.agent.sac.set_alpha(settings.temperature);
+        }
+    }
+
+    /// Draws the simulated patients of later episodes from `source`.
+    pub fn sample_patients_from(&mut self, source: PatientSource) {
+        self.patients = source;
+    }
+
+    pub fn agent_mut(&mut self) -> &mut Agent {
+        &mut self.agent
     }
 
     /// Stimulates the training patients through `profile`'s levels, ramp and cap (what a
@@ -152,7 +218,10 @@ impl Trainer {
     /// One episode on a freshly sampled patient with random targets, the policy exploring.
     fn simulated_episode(&mut self) -> Result<EpisodeLog, TrainError> {
         let plant = self.agent.plant;
-        let params = PatientParams::sample(&mut self.rng);
+        let params = match self.patients {
+            PatientSource::Population => PatientParams::sample(&mut self.rng),
+            PatientSource::Around(twin) => sample_around(&twin, &mut self.rng),
+        };
         let trajectory = self
             .agent
             .config
@@ -184,12 +253,12 @@ impl Trainer {
         let start = Instant::now();
         let config = self.agent.config.clone();
         self.keep(log);
-        let model_loss = self.train_state_model(config.model_steps);
+        let model_loss = self.train_state_model(self.model_steps);
         let model_s = start.elapsed().as_secs_f64();
         let replay = Replay::build(&self.agent.model, self.series.make_contiguous(), &config);
         let replay_s = start.elapsed().as_secs_f64() - model_s;
         let mut sac = UpdateStats::default();
-        for _ in 0..config.gradient_steps {
+        for _ in 0..self.gradient_steps {
             sac = self.agent.sac.update(&replay.sample(config.batch_size));
         }
         tracing::info!(

@@ -112,6 +112,9 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
                 alpha: update.alpha,
                 transitions: update.transitions,
                 learning_s: update.learning_s,
+                accepted: update.accepted,
+                current_twin_rmse_deg: update.current_twin_rmse_deg,
+                candidate_twin_rmse_deg: update.candidate_twin_rmse_deg,
             }),
         ),
         SessionEvent::Safety { time_s, event } => {

@@ -357,4 +357,23 @@ pub struct LearnerMsg {
     #[serde(with = "nan_null")]
     #[schemars(schema_with = "nan_null::schema")]
     pub learning_s: f64,
+    /// Whether the round's candidate replaced the policy (recordings from before the learner
+    /// judged its candidates: every round did).
+    #[serde(default = "yes")]
+    pub accepted: bool,
+    /// Twin RMSE of the policy before the round and of the candidate, deg (null: not judged).
+    #[serde(with = "nan_null", default = "not_judged")]
+    #[schemars(schema_with = "nan_null::schema")]
+    pub current_twin_rmse_deg: f64,
+    #[serde(with = "nan_null", default = "not_judged")]
+    #[schemars(schema_with = "nan_null::schema")]
+    pub candidate_twin_rmse_deg: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn not_judged() -> f64 {
+    f64::NAN
 }

@@ -252,7 +252,7 @@ fn every_event() -> Vec<SessionEvent> {
         SessionEvent::Paused { time_s: 31.0 },
         SessionEvent::Resumed { time_s: 32.0 },
     ];
-    for x in [0.25, f64::NAN] {
+    for (x, accepted) in [(0.25, true), (f64::NAN, false)] {
         events.push(SessionEvent::Learner {
             time_s: 33.0,
             update: LearnerUpdate {
@@ -262,6 +262,9 @@ fn every_event() -> Vec<SessionEvent> {
                 alpha: x,
                 transitions: 3000,
                 learning_s: x,
+                accepted,
+                current_twin_rmse_deg: x,
+                candidate_twin_rmse_deg: 2.0 * x,
             },
         });
     }

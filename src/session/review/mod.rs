@@ -8,7 +8,7 @@
 //! `anonymise` the copy for research without the patient's name and free text, `digest` the facts
 //! `stimloop review` prints and `pdf_report` lays out on paper.
 //! `summary` a recording in one line of the therapy course and `index` the recordings folder as
-//! those lines, cached.
+//! those lines, cached; `twin` the patient's twin fitted to recordings (`stimloop twin`).
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +21,7 @@ mod read;
 mod recover;
 mod report;
 pub mod summary;
+pub mod twin;
 
 pub use anonymise::{AnonymiseReport, anonymise, anonymised_info, anonymised_profile};
 pub use digest::{Digest, SafetyLine};

@@ -130,11 +130,12 @@ impl Session {
         }
     }
 
-    /// A rest: stimulation off for `rest_s`, the learner fine-tuning meanwhile.
+    /// A rest: stimulation off for `rest_s`, the learner fine-tuning meanwhile on the episode
+    /// just recorded (its log and start time).
     pub(super) fn rest(
         &mut self,
         episode: usize,
-        log: &EpisodeLog,
+        (log, started_s): (&EpisodeLog, f64),
         controller: &mut SessionController,
         ticker: &mut Ticker,
     ) -> Result<(), Interrupt> {
@@ -149,13 +150,16 @@ impl Session {
         } else {
             None
         };
+        let next = self.trajectory(episode + 1);
+        let rest_s = self.config.rest_s;
         std::thread::scope(|scope| {
-            let learning = learner.map(|trainer| {
+            let learning = learner.map(|learner| {
+                let next = &next;
                 std::thread::Builder::new()
                     .name("learner".into())
                     .spawn_scoped(scope, move || {
                         crate::control::rl::trainer::use_one_torch_thread();
-                        fine_tune(trainer, log)
+                        learner.round(log, started_s, next, rest_s)
                     })
             });
             let mut paused = false;
@@ -177,15 +181,18 @@ impl Session {
             // The learner finishes its round even when the session ends (it cannot be cut short).
             match learning {
                 Some(Ok(handle)) => match handle.join() {
-                    Ok(Ok(report)) => self.out.send(SessionEvent::Learner {
+                    Ok(Ok(round)) => self.out.send(SessionEvent::Learner {
                         time_s: self.now_s(),
                         update: LearnerUpdate {
                             after_episode: episode,
-                            model_loss: report.model_loss,
-                            critic_loss: report.sac.critic_loss,
-                            alpha: report.sac.alpha,
-                            transitions: report.transitions,
-                            learning_s: report.learning_s,
+                            model_loss: round.learn.model_loss,
+                            critic_loss: round.learn.sac.critic_loss,
+                            alpha: round.learn.sac.alpha,
+                            transitions: round.learn.transitions,
+                            learning_s: round.seconds,
+                            accepted: round.accepted,
+                            current_twin_rmse_deg: round.current_twin_rmse_deg,
+                            candidate_twin_rmse_deg: round.candidate_twin_rmse_deg,
                         },
                     }),
                     Ok(Err(e)) => tracing::warn!("fine-tuning failed, weights kept: {e}"),

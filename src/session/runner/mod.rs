@@ -33,7 +33,7 @@ use crate::task::trajectory::Trajectory;
 use crate::units::{ControllerKind, MuscleGroup, Plant};
 
 use super::clock::{Pace, Ticker, Wake};
-use super::controller::{SessionController, fine_tune};
+use super::controller::SessionController;
 use super::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepExtras, StepSample, Timing,
 };

@@ -197,6 +197,7 @@ impl Session {
     ) -> Result<EndReason, Interrupt> {
         for episode in 0..self.config.episodes {
             self.await_sensor()?;
+            let started_s = self.now_s();
             let (log, limits) = self.run_episode(episode, controller, ticker, timing)?;
             let metrics = log.metrics();
             episodes.push(metrics);
@@ -208,7 +209,7 @@ impl Session {
             });
             if episode + 1 < self.config.episodes {
                 self.stop_stimulation()?;
-                self.rest(episode, &log, controller, ticker)?;
+                self.rest(episode, (&log, started_s), controller, ticker)?;
             }
         }
         Ok(EndReason::Completed)
