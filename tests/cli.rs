@@ -986,17 +986,19 @@ fn bench_adapt_pairs_frozen_fine_tuned_and_pid_sessions_from_one_start() {
         let first = rmse(p, "frozen", 0).expect("an episode ran");
         assert_eq!(rmse(p, "fine_tuned", 0), Some(first), "{p}");
         assert_ne!(rmse(p, "pid", 0), Some(first), "{p}");
-        assert!(
-            p["frozen"]["learner_s"]
-                .as_array()
-                .expect("list")
-                .is_empty()
-        );
+        assert!(p["frozen"]["learner"].as_array().expect("list").is_empty());
         if p["fine_tuned"]["rmse_deg"].as_array().expect("list").len() == 2 {
-            assert_eq!(
-                p["fine_tuned"]["learner_s"].as_array().expect("list").len(),
-                1
+            let rounds = p["fine_tuned"]["learner"].as_array().expect("list");
+            assert_eq!(rounds.len(), 1);
+            let (now, next) = (
+                rounds[0]["current_twin_rmse_deg"].as_f64().expect("judged"),
+                rounds[0]["candidate_twin_rmse_deg"]
+                    .as_f64()
+                    .expect("judged"),
             );
+            if rounds[0]["accepted"] == true {
+                assert!(next < now, "{p}");
+            }
         }
     }
     let episodes = r["episodes"].as_array().expect("episodes");

@@ -414,6 +414,7 @@ fn every_event_kind_round_trips() {
                 transitions: 9000,
                 learning_s: 2.25,
                 accepted: false,
+                trusted: true,
                 current_twin_rmse_deg: 3.5,
                 candidate_twin_rmse_deg: 3.75,
             },

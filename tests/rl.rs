@@ -318,3 +318,30 @@ fn the_replay_rebuilds_what_the_controller_saw() {
     let preview = seen.narrow(1, hidden_size + 4, PREVIEW_STEPS.len() as i64);
     assert!(preview.abs().max().double_value(&[]) > 0.05);
 }
+
+/// A snapshot taken before learning brings back the very policy (every weight, the temperature
+/// too), and a saved policy keeps its temperature.
+#[test]
+fn a_snapshot_restores_the_policy_after_learning_and_the_temperature_is_saved() {
+    let mut trainer = Trainer::new(Plant::VerticalArm, tiny(), 5).expect("trainer");
+    trainer.run_episode().expect("episode");
+    let actions = |agent: &Agent| episode_with(&mut agent.controller(false), 9).records;
+    let before = actions(trainer.agent());
+    let alpha = trainer.agent().sac.alpha();
+    let snapshot = trainer.agent().snapshot();
+    trainer.run_episode().expect("episode");
+    assert_ne!(
+        actions(trainer.agent()),
+        before,
+        "learning changed the policy"
+    );
+    trainer.agent_mut().restore(&snapshot);
+    assert_eq!(actions(trainer.agent()), before);
+    assert_eq!(trainer.agent().sac.alpha(), alpha);
+    let dir = tempfile::tempdir().expect("temp dir");
+    trainer.agent().save(dir.path()).expect("save");
+    let loaded = Agent::load(dir.path(), None).expect("load");
+    assert!(loaded.has_saved_temperature());
+    assert_eq!(loaded.sac.alpha(), alpha);
+    assert_ne!(alpha, 0.1, "training moved the temperature");
+}

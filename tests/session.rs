@@ -400,7 +400,11 @@ fn the_learning_controller_fine_tunes_between_episodes() {
         .collect();
     assert_eq!(learner.len(), 1);
     assert_eq!(learner[0].after_episode, 0);
-    assert!(learner[0].transitions > 0 && learner[0].model_loss.is_finite());
+    assert!(
+        learner[0].transitions > 0 && learner[0].model_loss.is_finite(),
+        "{:?}",
+        learner[0]
+    );
     // The learner event comes between the rest and the second episode.
     let at = |pred: &dyn Fn(&SessionEvent) -> bool| tuned.iter().position(pred).unwrap();
     let learned = at(&|e| matches!(e, SessionEvent::Learner { .. }));

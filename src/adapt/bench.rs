@@ -64,10 +64,19 @@ pub struct SessionRun {
     pub rmse_deg: Vec<f64>,
     pub end: String,
     pub stopped_by_gate: bool,
-    /// Seconds each fine-tuning round took (its rests).
-    pub learner_s: Vec<f64>,
-    /// Rounds whose candidate the learner kept (the others were rejected).
-    pub learner_accepted: usize,
+    /// Each fine-tuning round (its rests), in order.
+    pub learner: Vec<LearnerRound>,
+}
+
+/// One fine-tuning round as the session published it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LearnerRound {
+    pub seconds: f64,
+    pub accepted: bool,
+    pub trusted: bool,
+    /// RMSE on the twin's rehearsal of the next episode, deg: the policy, the candidate.
+    pub current_twin_rmse_deg: f64,
+    pub candidate_twin_rmse_deg: f64,
 }
 
 /// One patient's three sessions.
@@ -202,19 +211,24 @@ fn run_session(
     let handle = SessionHandle::spawn(config, RigChoice::Other(Box::new(rig)), || {})?;
     let events = handle.events().clone();
     let outcome = handle.join()?;
-    let (mut learner_s, mut learner_accepted) = (Vec::new(), 0);
-    for event in events.try_iter() {
-        if let SessionEvent::Learner { update, .. } = event {
-            learner_s.push(update.learning_s);
-            learner_accepted += usize::from(update.accepted);
-        }
-    }
+    let learner = events
+        .try_iter()
+        .filter_map(|event| match event {
+            SessionEvent::Learner { update, .. } => Some(LearnerRound {
+                seconds: update.learning_s,
+                accepted: update.accepted,
+                trusted: update.trusted,
+                current_twin_rmse_deg: update.current_twin_rmse_deg,
+                candidate_twin_rmse_deg: update.candidate_twin_rmse_deg,
+            }),
+            _ => None,
+        })
+        .collect();
     Ok(SessionRun {
         rmse_deg: outcome.episodes.iter().map(|m| m.rmse_deg).collect(),
         stopped_by_gate: matches!(outcome.reason, EndReason::Safety(_)),
         end: outcome.reason.to_string(),
-        learner_s,
-        learner_accepted,
+        learner,
     })
 }
 
@@ -281,10 +295,11 @@ pub fn summarise(setup: &AdaptSetup, patients: Vec<PatientRun>) -> AdaptReport {
             .filter(|p| p.way(way).stopped_by_gate)
             .count()
     };
-    let learner: Vec<f64> = patients
+    let rounds: Vec<&LearnerRound> = patients
         .iter()
-        .flat_map(|p| p.fine_tuned.learner_s.iter().copied())
+        .flat_map(|p| &p.fine_tuned.learner)
         .collect();
+    let learner: Vec<f64> = rounds.iter().map(|r| r.seconds).collect();
     AdaptReport {
         policy: setup.policy.display().to_string(),
         profile: setup.profile.id.clone(),
@@ -308,7 +323,7 @@ pub fn summarise(setup: &AdaptSetup, patients: Vec<PatientRun>) -> AdaptReport {
         },
         learner_mean_s: mean(&learner),
         learner_max_s: learner.iter().copied().fold(f64::NAN, f64::max),
-        learner_accepted: patients.iter().map(|p| p.fine_tuned.learner_accepted).sum(),
+        learner_accepted: rounds.iter().filter(|r| r.accepted).count(),
         learner_rounds: learner.len(),
         patients,
     }

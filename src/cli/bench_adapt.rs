@@ -112,14 +112,25 @@ fn progress(patient: usize, way: Way, run: &SessionRun) {
         way.name(),
         rmse.join(" "),
         run.end,
-        if run.learner_s.is_empty() {
+        if run.learner.is_empty() {
             String::new()
         } else {
-            format!(
-                "; {} of {} rounds kept",
-                run.learner_accepted,
-                run.learner_s.len()
-            )
+            let rounds: Vec<String> = run
+                .learner
+                .iter()
+                .map(|r| {
+                    let verdict = match (r.trusted, r.accepted) {
+                        (false, _) => "twin not trusted",
+                        (true, true) => "kept",
+                        (true, false) => "rejected",
+                    };
+                    format!(
+                        "{:.2} -> {:.2} {verdict}",
+                        r.current_twin_rmse_deg, r.candidate_twin_rmse_deg
+                    )
+                })
+                .collect();
+            format!("; twin: {}", rounds.join(", "))
         }
     );
 }

@@ -3,12 +3,14 @@
 //! copes with (and adapts to) patients it was not made for.
 //!
 //! Clinic patients differ from the training ones where real patients and electrode placements do
-//! (docs/RL.md, "Adaptation"): per muscle group, the recruitment curve's threshold 1.4-3.6 uC
-//! (training: 2), midpoint 2-4.5 uC above it (training: 3), spread 0.6-1.6 uC (training: 1) and
-//! reach 0.18-0.42 (training 0.2-0.35); strength 0.7-1.3 (0.85-1.15); initial fatigue 0-0.5
+//! (docs/RL.md, "Adaptation"): per muscle group, the recruitment curve's threshold 1.4-3 uC
+//! (training: 2), midpoint 2-3.5 uC above it (training: 3), spread 0.6-1.6 uC (training: 1) and
+//! reach 0.2-0.42 (training 0.2-0.35); strength 0.7-1.3 (0.85-1.15); initial fatigue 0-0.5
 //! (0-0.3); fatigue rate 0.8x the slowest to 1.5x the fastest training rate; recovery rate
 //! 0.6-1.6x. Their sensor is imperfect: angle noise of 0.2-1 deg (velocity 5x that, deg/s) and an
-//! extra delay of 0-30 ms.
+//! extra delay of 0-30 ms. Curves shifted further (a midpoint beyond 6.5 uC) put the muscle's
+//! useful range past a 20-level table that tops out near 9 uC: such a patient needs the table
+//! recalibrated (guided calibration), not a controller that adapts.
 
 use rand::{Rng, RngExt};
 
@@ -133,7 +135,7 @@ pub fn sample_around(twin: &PatientParams, rng: &mut impl Rng) -> PatientParams 
 
 fn clinic_group(rng: &mut impl Rng) -> GroupCondition {
     let (slow, fast) = GroupCondition::fatigue_rate_range();
-    let threshold_nc = rng.random_range(1400.0..3600.0);
+    let threshold_nc = rng.random_range(1400.0..3000.0);
     GroupCondition {
         initial_fatigue: rng.random_range(0.0..0.5),
         fatigue_rate: rng.random_range(0.8 * slow..1.5 * fast),
@@ -142,9 +144,9 @@ fn clinic_group(rng: &mut impl Rng) -> GroupCondition {
         strength: rng.random_range(0.7..1.3),
         recruitment: Recruitment {
             threshold_nc,
-            half_nc: threshold_nc + rng.random_range(2000.0..4500.0),
+            half_nc: threshold_nc + rng.random_range(2000.0..3500.0),
             spread_nc: rng.random_range(600.0..1600.0),
-            saturation: rng.random_range(0.18..0.42),
+            saturation: rng.random_range(0.2..0.42),
         },
     }
 }

@@ -251,6 +251,9 @@ pub struct LearnerUpdate {
     /// Whether the round's fine-tuned policy replaced the one that ran before it (a candidate
     /// that did worse on the patient's twin is rejected and the policy kept).
     pub accepted: bool,
+    /// Whether the twin reproduced the episode just recorded well enough to judge by (a round
+    /// whose twin did not changes nothing).
+    pub trusted: bool,
     /// Angle RMSE on the twin of the policy before the round and of its candidate, deg (NaN
     /// where the round was not judged on a twin).
     pub current_twin_rmse_deg: f64,
@@ -262,6 +265,9 @@ impl LearnerUpdate {
     pub fn describe(&self) -> String {
         let verdict = if self.current_twin_rmse_deg.is_nan() {
             "policy updated".to_string()
+        } else if !self.trusted {
+            "the twin does not reproduce the last episode well enough to judge by: policy unchanged"
+                .to_string()
         } else if self.accepted {
             format!(
                 "new policy kept: {:.2} deg on the twin, was {:.2}",

@@ -1,15 +1,22 @@
 //! Fine-tuning between a session's episodes that cannot make the policy worse on what is known
 //! of this patient. Each rest, on the learner thread:
 //!
-//! 1. the patient's twin is refitted to every episode of the session so far (the recorded
-//!    pulses replayed through the simulator, `twin`);
-//! 2. the policy's next episode is rehearsed on the twin: from the state the twin says the
-//!    patient will be in after the rest, on the targets the next episode will ask for;
+//! 1. the patient's twin is refitted to the session's last episode (the recorded pulses
+//!    replayed through the simulator, `twin`; the fatigue it started with is fitted too);
+//! 2. the twin must be trusted: the current policy rerun on it through that episode's targets
+//!    (from the state the twin fitted for its start) must come within [`TRUST_TOLERANCE`] of the
+//!    RMSE the real episode had, else the round changes nothing;
 //! 3. the learner trains a candidate at fine-tuning's rates ([`FineTuning`]), the actor anchored
-//!    to the policy the round started from, on the real episode mixed with simulated episodes of
-//!    patients around the twin (the training population's while no twin is fitted);
-//! 4. the candidate runs the same rehearsal; it replaces the policy only if its RMSE there is
-//!    lower, else every weight goes back to what it was and the round says so.
+//!    to the policy the session started with, on the real episode mixed with simulated episodes
+//!    of patients around the twin;
+//! 4. the candidate reruns the same episode on the twin; it replaces the policy only if the gate
+//!    did not stop it and its RMSE there is lower, else every weight goes back to what it was and
+//!    the round says so.
+//!
+//! The judgement is on the episode the twin reproduces, not on a prediction of the next one: one
+//! episode pins the recruitment curve and the fatigue it started with, not the recovery during
+//! the rest (judged on its forecast of the next episode, a candidate was kept on a forecast of
+//! 11.8 deg for an episode the policy then ran at 6.7: docs/RL.md "Adaptation").
 
 use std::time::Instant;
 
@@ -26,9 +33,21 @@ use crate::units::{CONTROL_PERIOD_S, Stimulus};
 /// beside the real one.
 pub const REHEARSAL_EPISODES: usize = 4;
 
-/// Replays the twin fit may spend per round (about 1-3 s in a release build for a 3-minute
-/// episode; the fit grows with the session, so it is capped).
+/// Replays the twin fit may spend per round.
 const TWIN_EVALUATIONS: usize = 300;
+
+/// The twin is fitted to the session's last episode only (the fatigue it started with is
+/// a parameter of the fit), so that a round costs the same late in a session as early.
+const TWIN_WINDOW_EPISODES: usize = 1;
+
+/// How near the real episode's RMSE the twin's rerun of it must come (a share of it, at least
+/// [`TRUST_MIN_DEG`]) for the twin to judge candidates.
+pub const TRUST_TOLERANCE: f64 = 0.2;
+pub const TRUST_MIN_DEG: f64 = 0.5;
+
+/// The longest a candidate may hold a channel at the top level on the twin, as a share of the
+/// gate's `max_saturated_s`.
+pub const SATURATION_MARGIN: f64 = 0.5;
 
 /// What a round did.
 #[derive(Debug, Clone, Copy)]
@@ -36,8 +55,13 @@ pub struct RoundReport {
     pub learn: LearnReport,
     /// Whether the candidate replaced the policy.
     pub accepted: bool,
-    /// Angle RMSE on the twin's rehearsal of the next episode: the policy before the round and
-    /// the candidate, deg.
+    /// Whether the twin reproduced the episode just recorded well enough to judge by.
+    pub trusted: bool,
+    /// RMSE of the episode just recorded, deg: as measured, and the twin's rerun of it.
+    pub real_rmse_deg: f64,
+    pub twin_rerun_rmse_deg: f64,
+    /// Angle RMSE on the twin's rerun of the episode: the policy before the round and the
+    /// candidate, deg.
     pub current_twin_rmse_deg: f64,
     pub candidate_twin_rmse_deg: f64,
     /// The twin's angle RMSE on the session's episodes.
@@ -51,7 +75,10 @@ pub struct RoundReport {
 pub struct FineTuner {
     trainer: Trainer,
     profile: Profile,
-    replay: Replay,
+    /// The session's last episodes as the twin replays them.
+    window: Replay,
+    /// Episodes of the session so far.
+    seen: usize,
     twin: Option<PatientParams>,
 }
 
@@ -59,10 +86,11 @@ impl FineTuner {
     pub fn new(mut trainer: Trainer, profile: Profile, settings: &FineTuning) -> Self {
         trainer.fine_tune_with(settings);
         Self {
-            replay: Replay {
+            window: Replay {
                 plant: profile.plant,
                 episodes: Vec::new(),
             },
+            seen: 0,
             trainer,
             profile,
             twin: None,
@@ -73,51 +101,75 @@ impl FineTuner {
         &self.trainer
     }
 
-    /// One round after the episode `log` (which started at session time `started_s`): the
-    /// next episode follows `next` after a rest of `rest_s`.
-    pub fn round(
-        &mut self,
-        log: &EpisodeLog,
-        started_s: f64,
-        next: &Trajectory,
-        rest_s: f64,
-    ) -> Result<RoundReport, TrainError> {
+    /// One round after the episode `log`, which started at session time `started_s`.
+    pub fn round(&mut self, log: &EpisodeLog, started_s: f64) -> Result<RoundReport, TrainError> {
         let start = Instant::now();
+        let trajectory = &targets_of(log);
         self.remember(log, started_s);
-        let fitted = (self.has_pulses()).then(|| {
-            let episodes: Vec<usize> = (0..self.replay.episodes.len()).collect();
+        let fitted = self.has_pulses().then(|| {
+            let episodes: Vec<usize> = (0..self.window.episodes.len()).collect();
             fit(
                 &FitData {
-                    sessions: vec![(&self.replay, episodes)],
+                    sessions: vec![(&self.window, episodes)],
                 },
                 TWIN_EVALUATIONS,
             )
         });
         let twin_fit_rmse_deg = fitted.as_ref().map_or(f64::NAN, |f| f.fit_rmse_deg);
         self.twin = fitted.map(|f| f.params);
-        let rehearsal = self.twin.and_then(|twin| self.after_rest(&twin, rest_s));
-        let current = self.rehearse(rehearsal.as_ref(), next)?;
+        let twin_s = start.elapsed().as_secs_f64();
+        let real_rmse_deg = log.metrics().rmse_deg;
+        let rerun = self.twin.and_then(|twin| self.window_start(&twin));
+        let current = self.rehearse(rerun.as_ref(), trajectory)?;
+        let twin_rerun_rmse_deg = current.rmse_deg;
+        let trusted = (twin_rerun_rmse_deg - real_rmse_deg).abs()
+            <= (TRUST_TOLERANCE * real_rmse_deg).max(TRUST_MIN_DEG);
+        let report = |learn, accepted, candidate: Rehearsal| RoundReport {
+            learn,
+            accepted,
+            trusted,
+            real_rmse_deg,
+            twin_rerun_rmse_deg,
+            current_twin_rmse_deg: current.rmse_deg,
+            candidate_twin_rmse_deg: candidate.rmse_deg,
+            twin_fit_rmse_deg,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        if !trusted {
+            // No candidate could be judged: none is trained.
+            return Ok(report(LearnReport::default(), false, current));
+        }
         let before = self.trainer.agent().snapshot();
         self.trainer.sample_patients_from(
             self.twin
                 .map_or(PatientSource::Population, PatientSource::Around),
         );
+        let simulated = Instant::now();
         self.trainer.rehearse(REHEARSAL_EPISODES)?;
+        let simulated_s = simulated.elapsed().as_secs_f64();
         let learn = self.trainer.learn_from(log)?;
-        let candidate = self.rehearse(rehearsal.as_ref(), next)?;
-        // Without a twin there is nothing to judge by: the policy stays as it was.
-        let accepted = candidate < current;
+        let candidate = self.rehearse(rerun.as_ref(), trajectory)?;
+        tracing::info!(
+            twin_s,
+            simulated_s,
+            learn_s = learn.learning_s,
+            total_s = start.elapsed().as_secs_f64(),
+            real_rmse_deg,
+            twin_rerun_rmse_deg,
+            "fine-tuning round"
+        );
+        // A candidate the gate stops is never kept; one that runs through must track better
+        // than the policy did (before its stop, where the gate stopped it), and may not hold a
+        // channel at the profile's top level longer than half the gate's limit, unless the
+        // policy already did (the real patient, noisier and tiring, would be stopped).
+        let margin = SATURATION_MARGIN * self.profile.limits.max_saturated_s;
+        let accepted = candidate.completed
+            && candidate.rmse_deg < current.rmse_deg
+            && candidate.saturated_s <= current.saturated_s.max(margin);
         if !accepted {
             self.trainer.agent_mut().restore(&before);
         }
-        Ok(RoundReport {
-            learn,
-            accepted,
-            current_twin_rmse_deg: current,
-            candidate_twin_rmse_deg: candidate,
-            twin_fit_rmse_deg,
-            seconds: start.elapsed().as_secs_f64(),
-        })
+        Ok(report(learn, accepted, candidate))
     }
 
     /// Keeps the episode as the twin replays it: session times, measured angles, charges.
@@ -138,43 +190,98 @@ impl FineTuner {
                     .collect(),
             })
             .collect();
-        let episode = self.replay.episodes.len();
-        self.replay.episodes.push(ReplayEpisode { episode, steps });
+        self.seen += 1;
+        self.window.episodes.push(ReplayEpisode {
+            episode: self.seen - 1,
+            steps,
+        });
+        let extra = self
+            .window
+            .episodes
+            .len()
+            .saturating_sub(TWIN_WINDOW_EPISODES);
+        self.window.episodes.drain(..extra);
     }
 
     fn has_pulses(&self) -> bool {
-        self.replay
+        self.window
             .episodes
             .iter()
             .flat_map(|e| &e.steps)
             .any(|s| s.charge_nc.iter().any(|q| *q > 0.0))
     }
 
-    /// The twin as it will be at the next episode's start: the session replayed, then the rest.
-    fn after_rest(&self, twin: &PatientParams, rest_s: f64) -> Option<SimulatedPatient> {
-        let mut patient = self.replay.patient_after(twin)?;
-        let off = vec![0.0; patient.channels().len()];
-        let mut left = rest_s;
-        while left > 1e-9 {
-            let dt = left.min(1.0);
-            let _ = patient.advance(&off, dt);
-            left -= dt;
-        }
-        Some(patient)
+    /// The twin as it was at the start of the episode just recorded (its fitted fatigue then).
+    fn window_start(&self, twin: &PatientParams) -> Option<SimulatedPatient> {
+        let first = self.window.episodes.first()?.steps.first()?;
+        Some(SimulatedPatient::new(
+            self.window.plant,
+            *twin,
+            first.angle_deg.to_radians(),
+            true,
+        ))
     }
 
-    /// Angle RMSE of the current policy on `patient` following `next` through the profile, deg
-    /// (infinite without a patient: nothing can be accepted).
+    /// The current policy on `patient` following `trajectory` through the profile (without a
+    /// patient: an infinite error, nothing can be accepted).
     fn rehearse(
         &self,
         patient: Option<&SimulatedPatient>,
-        next: &Trajectory,
-    ) -> Result<f64, TrainError> {
+        trajectory: &Trajectory,
+    ) -> Result<Rehearsal, TrainError> {
         let Some(patient) = patient else {
-            return Ok(f64::INFINITY);
+            return Ok(Rehearsal {
+                rmse_deg: f64::INFINITY,
+                completed: false,
+                saturated_s: f64::INFINITY,
+            });
         };
         let mut controller = self.trainer.agent().controller(false);
-        let log = simulated_episode(patient.clone(), Some(&self.profile), &mut controller, next)?;
-        Ok(log.metrics().rmse_deg)
+        let log = simulated_episode(
+            patient.clone(),
+            Some(&self.profile),
+            &mut controller,
+            trajectory,
+        )?;
+        let top = self.profile.limits.max_level;
+        let (mut run, mut longest) = (0.0, 0.0f64);
+        for r in &log.records {
+            let saturated = r.levels().iter().any(|l| l.get() >= top);
+            run = if saturated {
+                run + CONTROL_PERIOD_S
+            } else {
+                0.0
+            };
+            longest = longest.max(run);
+        }
+        Ok(Rehearsal {
+            rmse_deg: log.metrics().rmse_deg,
+            completed: log.stopped.is_none(),
+            saturated_s: longest,
+        })
     }
+}
+
+/// The targets an episode asked for, step by step, as a trajectory of its length.
+fn targets_of(log: &EpisodeLog) -> Trajectory {
+    let mut points: Vec<(f64, f64)> = log
+        .records
+        .iter()
+        .map(|r| (r.time_s(), r.target_deg))
+        .collect();
+    // One more point holding the last target: the rerun lasts as many steps as the episode.
+    let (t, target) = points.last().copied().unwrap_or((-CONTROL_PERIOD_S, 0.0));
+    points.push((t + CONTROL_PERIOD_S, target));
+    Trajectory::from_degrees(&points)
+}
+
+/// How a policy did on the twin's rerun of an episode.
+#[derive(Debug, Clone, Copy)]
+struct Rehearsal {
+    /// Angle RMSE up to the end, or up to the gate's stop, deg.
+    rmse_deg: f64,
+    /// The gate did not stop it.
+    completed: bool,
+    /// The longest it held a channel at the profile's top level, s.
+    saturated_s: f64,
 }

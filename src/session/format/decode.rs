@@ -91,6 +91,7 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
                     transitions: m.transitions,
                     learning_s: m.learning_s,
                     accepted: m.accepted,
+                    trusted: m.trusted,
                     current_twin_rmse_deg: m.current_twin_rmse_deg,
                     candidate_twin_rmse_deg: m.candidate_twin_rmse_deg,
                 },

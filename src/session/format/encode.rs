@@ -113,6 +113,7 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
                 transitions: update.transitions,
                 learning_s: update.learning_s,
                 accepted: update.accepted,
+                trusted: update.trusted,
                 current_twin_rmse_deg: update.current_twin_rmse_deg,
                 candidate_twin_rmse_deg: update.candidate_twin_rmse_deg,
             }),

@@ -361,6 +361,9 @@ pub struct LearnerMsg {
     /// judged its candidates: every round did).
     #[serde(default = "yes")]
     pub accepted: bool,
+    /// Whether the twin reproduced the last episode well enough to judge by.
+    #[serde(default = "yes")]
+    pub trusted: bool,
     /// Twin RMSE of the policy before the round and of the candidate, deg (null: not judged).
     #[serde(with = "nan_null", default = "not_judged")]
     #[schemars(schema_with = "nan_null::schema")]

@@ -263,6 +263,7 @@ fn every_event() -> Vec<SessionEvent> {
                 transitions: 3000,
                 learning_s: x,
                 accepted,
+                trusted: !accepted,
                 current_twin_rmse_deg: x,
                 candidate_twin_rmse_deg: 2.0 * x,
             },

@@ -150,16 +150,13 @@ impl Session {
         } else {
             None
         };
-        let next = self.trajectory(episode + 1);
-        let rest_s = self.config.rest_s;
         std::thread::scope(|scope| {
             let learning = learner.map(|learner| {
-                let next = &next;
                 std::thread::Builder::new()
                     .name("learner".into())
                     .spawn_scoped(scope, move || {
                         crate::control::rl::trainer::use_one_torch_thread();
-                        learner.round(log, started_s, next, rest_s)
+                        learner.round(log, started_s)
                     })
             });
             let mut paused = false;
@@ -191,6 +188,7 @@ impl Session {
                             transitions: round.learn.transitions,
                             learning_s: round.seconds,
                             accepted: round.accepted,
+                            trusted: round.trusted,
                             current_twin_rmse_deg: round.current_twin_rmse_deg,
                             candidate_twin_rmse_deg: round.candidate_twin_rmse_deg,
                         },
