@@ -410,16 +410,18 @@ fn the_learning_controller_fine_tunes_between_episodes() {
     let learned = at(&|e| matches!(e, SessionEvent::Learner { .. }));
     let second = at(&|e| matches!(e, SessionEvent::EpisodeStarted { episode: 1, .. }));
     assert!(learned < second);
-    // The round was judged on the twin fitted to the first episode: the candidate is kept
-    // exactly when it did better there.
+    // The round was judged on the twin fitted to the first episode, which reproduces it: a
+    // candidate is kept only where it did better there.
     let round = &learner[0];
     assert!(
         round.current_twin_rmse_deg.is_finite() && round.candidate_twin_rmse_deg.is_finite(),
         "{round:?}"
     );
-    assert_eq!(
-        round.accepted,
-        round.candidate_twin_rmse_deg < round.current_twin_rmse_deg
+    // (Kept also needs the rerun to finish without a gate stop and away from the top level.)
+    assert!(round.trusted, "{round:?}");
+    assert!(
+        !round.accepted || round.candidate_twin_rmse_deg < round.current_twin_rmse_deg,
+        "{round:?}"
     );
     // Same patient, same targets: the first episodes match; the second ones differ exactly
     // when the candidate was kept (a rejected one leaves every weight as it was).
