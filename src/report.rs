@@ -15,6 +15,16 @@ pub struct PlotError {
     message: String,
 }
 
+impl PlotError {
+    /// Turns a drawing's error message into the error of the figure at `path`.
+    fn at(path: &Path) -> impl FnOnce(String) -> Self + '_ {
+        move |message| Self {
+            path: path.display().to_string(),
+            message,
+        }
+    }
+}
+
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
 fn register_font() {
@@ -85,10 +95,7 @@ fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
 /// Draws one or more runs, each as stacked panels on the same time axis (e.g. two controllers
 /// on one task).
 pub fn plot_runs(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), PlotError> {
-    draw(path, title, runs).map_err(|message| PlotError {
-        path: path.display().to_string(),
-        message,
-    })
+    draw(path, title, runs).map_err(PlotError::at(path))
 }
 
 fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), String> {
@@ -168,10 +175,7 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
 /// Learning curves: mean abs error per episode, the mean of several training runs (seeds) with a
 /// band of one standard deviation, like the paper's Fig. 3.
 pub fn plot_learning_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), PlotError> {
-    draw_curves(path, title, runs).map_err(|message| PlotError {
-        path: path.display().to_string(),
-        message,
-    })
+    draw_curves(path, title, runs).map_err(PlotError::at(path))
 }
 
 fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String> {
@@ -232,10 +236,7 @@ pub fn plot_episode_means(
     y_desc: &str,
     series: &[(&str, Vec<f64>)],
 ) -> Result<(), PlotError> {
-    draw_episode_means(path, title, y_desc, series).map_err(|message| PlotError {
-        path: path.display().to_string(),
-        message,
-    })
+    draw_episode_means(path, title, y_desc, series).map_err(PlotError::at(path))
 }
 
 fn draw_episode_means(
@@ -306,10 +307,7 @@ pub fn plot_fatigue_calibration(
     points: &[CalibrationPoint],
     tolerance: f64,
 ) -> Result<(), PlotError> {
-    draw_calibration(path, title, points, tolerance).map_err(|message| PlotError {
-        path: path.display().to_string(),
-        message,
-    })
+    draw_calibration(path, title, points, tolerance).map_err(PlotError::at(path))
 }
 
 fn draw_calibration(
