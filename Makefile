@@ -73,6 +73,7 @@ $(TOOLS_VENV)/.installed: tests/reference/requirements.txt
 
 opensim-data: reference-tools
 	"$(TOOLS_VENV)/bin/python" tests/reference/opensim_runs.py
+	"$(TOOLS_VENV)/bin/python" tests/reference/opensim_cycling.py
 
 clean-setup:
 	rm -f .libtorch

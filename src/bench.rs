@@ -1,6 +1,8 @@
 //! Workloads shared by `stimloop bench` and the criterion benches, so both measure the same thing.
 
 use crate::model::arm::{Arm, MUSCLE_GROUPS};
+use crate::model::cycling::patient::CyclistParams;
+use crate::model::cycling::{Cycling, CyclingParams, STIMULATED_COUNT};
 use crate::model::geometry::MUSCLE_COUNT;
 use crate::model::patient::PatientParams;
 use crate::units::CONTROL_PERIOD_S;
@@ -29,4 +31,27 @@ pub fn drive(arm: &mut Arm, control_steps: usize) -> f64 {
         arm.advance(&excitation, CONTROL_PERIOD_S);
     }
     arm.state().angle
+}
+
+/// The cycling benchmark's legs: fatigue on, an average cyclist, the bike's default parameters.
+pub fn cycling_with_fatigue() -> Cycling {
+    CyclistParams::typical().build(CyclingParams::default(), true)
+}
+
+/// Simulates `control_steps` periods of 100 ms with each stimulated muscle's excitation changing
+/// every period (fixed pseudo-random levels in 0..0.6, each muscle on about half the time, like a
+/// pattern). Returns the final crank angle so the work cannot be optimised away.
+pub fn drive_cycling(bike: &mut Cycling, control_steps: usize) -> f64 {
+    let mut x: u32 = 0x2545_F491;
+    for _ in 0..control_steps {
+        let excitation: [f64; STIMULATED_COUNT] = std::array::from_fn(|_| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            let u = f64::from(x) / f64::from(u32::MAX);
+            if u < 0.5 { 0.0 } else { 1.2 * (u - 0.5) }
+        });
+        bike.advance(&excitation, CONTROL_PERIOD_S);
+    }
+    bike.state().crank_rad
 }

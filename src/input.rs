@@ -44,6 +44,23 @@ pub fn read_text(path: &Path) -> Result<String, InputError> {
     })
 }
 
+/// Parses TOML text read from `path`; a syntax or type error names its line.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    text: &str,
+) -> Result<T, InputError> {
+    toml::from_str(text).map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let message = e.message().to_owned();
+        match line {
+            Some(line) => InputError::line(path, line as u64, message),
+            None => InputError::file(path, message),
+        }
+    })
+}
+
 /// Reads a numeric CSV whose header must be exactly `expected` (in order). Returns the rows with
 /// their line numbers. Errors name the file, the line and what was expected.
 pub fn read_numeric_csv(

@@ -19,7 +19,7 @@ struct Args {
 enum Command {
     /// The clinician's desktop app (the default).
     Gui(cli::gui::GuiArgs),
-    /// Open-loop simulation of the arm under given muscle excitations.
+    /// Open-loop simulation of the arm or the legs on the bike under given muscle excitations.
     Sim(cli::sim::SimArgs),
     /// Closed-loop evaluation of a controller on a simulated patient.
     Eval(cli::eval::EvalArgs),

@@ -129,6 +129,115 @@ fn sim_reports_bad_input_with_file_and_line() {
 }
 
 #[test]
+fn sim_cycling_runs_a_cyclist_from_a_file_and_refuses_the_arms_inputs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let excitation = dir.path().join("legs.csv");
+    // The right quadriceps then the left, half a second each, then nothing.
+    std::fs::write(
+        &excitation,
+        "t,rect_fem_r,glut_max_r,hamstrings_r,rect_fem_l,glut_max_l,hamstrings_l\n\
+         0,0.6,0.01,0.01,0.01,0.01,0.01\n0.5,0.01,0.01,0.01,0.6,0.01,0.01\n1,0,0,0,0,0,0\n",
+    )
+    .expect("write");
+    // A cyclist whose right quadriceps starts half fatigued.
+    let patient = dir.path().join("cyclist.toml");
+    let mut toml = String::new();
+    for m in [
+        "rect_fem_r",
+        "glut_max_r",
+        "hamstrings_r",
+        "rect_fem_l",
+        "glut_max_l",
+        "hamstrings_l",
+    ] {
+        let fatigue = if m == "rect_fem_r" { 0.5 } else { 0.0 };
+        toml += &format!("[{m}]\ninitial_fatigue = {fatigue}\nfatigue_rate = 0.01\n\n");
+    }
+    std::fs::write(&patient, toml).expect("write");
+    let out = dir.path().join("out.csv");
+    let stdout = ok(&[
+        "sim",
+        "--plant",
+        "cycling",
+        "--excitation",
+        s(&excitation),
+        "--duration",
+        "2",
+        "--patient",
+        s(&patient),
+        "--out",
+        s(&out),
+    ]);
+    assert!(stdout.contains("simulated 2.00 s of cycling"), "{stdout}");
+    let text = std::fs::read_to_string(&out).expect("output");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    assert_eq!(
+        &header[..7],
+        [
+            "t",
+            "crank_rad",
+            "crank_rad_s",
+            "hip_flexion_r",
+            "knee_angle_r",
+            "hip_flexion_l",
+            "knee_angle_l"
+        ]
+    );
+    assert_eq!(header.len(), 7 + 3 * 6);
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(rows.len(), 201, "t = 0 and every 10 ms to 2 s");
+    let column = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    // The model's pose at the start, and the crank moves under the quadriceps.
+    assert!((rows[0][column("knee_angle_r")] + 1.4216).abs() < 1e-3);
+    assert!(rows.iter().any(|r| r[column("crank_rad")].abs() > 0.05));
+    // The half-fatigued quadriceps starts at half and tires further while it works.
+    let fatigue = column("fatigue_rect_fem_r");
+    assert!((rows[0][fatigue] - 0.5).abs() < 1e-9);
+    assert!(rows[50][fatigue] > 0.5);
+    assert_eq!(rows[200][column("fatigue_glut_max_r")], 0.0);
+
+    fails_with(
+        &[
+            "sim",
+            "--plant",
+            "cycling",
+            "--excitation",
+            s(&excitation),
+            "--q0",
+            "1",
+            "--out",
+            s(&dir.path().join("o.csv")),
+        ],
+        "--q0 is the elbow's start",
+    );
+    let arm_file = dir.path().join("arm.csv");
+    std::fs::write(
+        &arm_file,
+        "t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA\n0,0,0,0,0,0,0\n1,0,0,0,0,0,0\n",
+    )
+    .expect("write");
+    fails_with(
+        &[
+            "sim",
+            "--plant",
+            "cycling",
+            "--excitation",
+            s(&arm_file),
+            "--out",
+            s(&dir.path().join("o.csv")),
+        ],
+        "rect_fem_r",
+    );
+    assert!(
+        !dir.path().join("o.csv").exists(),
+        "nothing written on bad input"
+    );
+}
+
+#[test]
 fn eval_pid_writes_json_plot_and_series() {
     let dir = tempfile::tempdir().expect("temp dir");
     let json = dir.path().join("m.json");

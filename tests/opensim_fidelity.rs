@@ -1,10 +1,14 @@
-//! The simulator against OpenSim 4.6 (arm26 with Millard muscles), fatigue off, same excitations.
+//! The simulator against OpenSim 4.6, fatigue off, same excitations: arm26 with Millard muscles,
+//! and the closed FES-cycling model.
 //!
-//! tests/data/opensim/ is made by tests/reference/opensim_runs.py (`make opensim-data`): each run
-//! has its excitation file and OpenSim's result every 10 ms; runs.json lists them.
+//! tests/data/opensim/ is made by tests/reference/opensim_runs.py and tests/data/opensim_cycling/
+//! by tests/reference/opensim_cycling.py (`make opensim-data`): each run has its excitation file
+//! and OpenSim's result every 10 ms; runs.json lists them.
 
 use std::path::{Path, PathBuf};
 
+use stimloop::model::cycling::patient::CyclistParams;
+use stimloop::model::cycling::{CyclingParams, stimulated_names};
 use stimloop::model::patient::PatientParams;
 use stimloop::task::open_loop::{self, ExcitationSchedule};
 use stimloop::units::Plant;
@@ -43,9 +47,11 @@ fn column(path: &Path, name: &str) -> Vec<f64> {
 
 /// Elbow-angle RMSE (deg) of our simulation of `run` against OpenSim's.
 fn elbow_rmse_deg(run: &Run) -> f64 {
-    let schedule =
-        ExcitationSchedule::load_csv(&data_dir().join(format!("{}.excitation.csv", run.name)))
-            .expect("excitation file");
+    let schedule = ExcitationSchedule::load_csv(
+        &data_dir().join(format!("{}.excitation.csv", run.name)),
+        &open_loop::muscle_names(),
+    )
+    .expect("excitation file");
     let mut arm = PatientParams::typical().build_arm(run.plant, run.q0_rad, false);
     let ours = open_loop::run(&mut arm, &schedule, run.duration_s, 0.01);
     let reference = column(&data_dir().join(format!("{}.csv", run.name)), "elbow_rad");
@@ -107,4 +113,75 @@ fn muscle_geometry_within_a_millimetre_of_opensim() {
             );
         }
     }
+}
+
+fn cycling_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/opensim_cycling")
+}
+
+#[derive(serde::Deserialize)]
+struct CyclingRun {
+    name: String,
+    duration_s: f64,
+}
+
+/// Crank angle RMSE (rad) and cadence RMSE (rpm) of our simulation of `run` against OpenSim's.
+fn crank_rmse(run: &CyclingRun) -> (f64, f64) {
+    let dir = cycling_dir();
+    let schedule = ExcitationSchedule::load_csv(
+        &dir.join(format!("{}.excitation.csv", run.name)),
+        &stimulated_names(),
+    )
+    .expect("excitation file");
+    let mut bike = CyclistParams::typical().build(CyclingParams::default(), false);
+    let ours = open_loop::run_cycling(&mut bike, &schedule, run.duration_s, 0.01);
+    let reference = dir.join(format!("{}.csv", run.name));
+    let (angle, speed) = (
+        column(&reference, "crank_rad"),
+        column(&reference, "crank_rad_s"),
+    );
+    assert_eq!(ours.len(), angle.len(), "{}: one row per 10 ms", run.name);
+    let rms =
+        |errors: Vec<f64>| (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    let rpm = 60.0 / std::f64::consts::TAU;
+    (
+        rms(ours
+            .iter()
+            .zip(&angle)
+            .map(|(s, r)| s.state.crank_rad - r)
+            .collect()),
+        rms(ours
+            .iter()
+            .zip(&speed)
+            .map(|(s, r)| (s.state.crank_rad_s - r) * rpm)
+            .collect()),
+    )
+}
+
+#[test]
+fn crank_within_a_tenth_of_a_radian_and_two_rpm_of_opensim() {
+    let text = std::fs::read_to_string(cycling_dir().join("runs.json")).expect("runs.json");
+    let runs: Vec<CyclingRun> = serde_json::from_str(&text).expect("runs.json lists runs");
+    for shipped in ["opensim_shared_1", "opensim_shared_2"] {
+        assert!(
+            runs.iter().any(|r| r.name == shipped),
+            "{shipped} is tested"
+        );
+    }
+    assert!(runs.iter().filter(|r| r.duration_s >= 10.0).count() >= 5);
+    let mut failures = Vec::new();
+    for run in &runs {
+        let (angle, cadence) = crank_rmse(run);
+        println!(
+            "{:24} {:4.0} s  crank RMSE {angle:.4} rad  cadence RMSE {cadence:.3} rpm",
+            run.name, run.duration_s
+        );
+        if !(angle <= 0.1 && cadence <= 2.0) {
+            failures.push(format!("{}: {angle:.3} rad, {cadence:.2} rpm", run.name));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "beyond 0.1 rad or 2 rpm RMSE: {failures:?}"
+    );
 }

@@ -1,4 +1,5 @@
-//! `stimloop bench`: throughput of the simulator, against MuJoCo's elbow in the same run.
+//! `stimloop bench`: throughput of the simulator, against MuJoCo's elbow or OpenSim's cycling
+//! model in the same run.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -9,7 +10,8 @@ use stimloop::units::CONTROL_PERIOD_S;
 
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Simulated seconds per wall second of the vertical arm with fatigue, one thread.
+    /// Simulated seconds per wall second of the vertical arm or the legs on the bike, with
+    /// fatigue, one thread.
     Sim(SimBenchArgs),
     /// SAC gradient steps per second and GRU training throughput.
     Learner(LearnerBenchArgs),
@@ -32,6 +34,9 @@ pub struct LearnerBenchArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct SimBenchArgs {
+    /// The vertical arm, or the legs on the bike (`cycling`).
+    #[arg(long, value_enum, default_value = "vertical-arm")]
+    pub plant: BenchPlant,
     /// Simulated seconds per repeat.
     #[arg(long, default_value_t = 600.0)]
     pub seconds: f64,
@@ -41,9 +46,19 @@ pub struct SimBenchArgs {
     /// Also run MuJoCo's 6-muscle elbow (benches/mujoco_elbow.py) and report the ratio.
     #[arg(long)]
     pub compare_mujoco: bool,
-    /// Python with `mujoco` installed (default: the tools venv of `make reference-tools`).
+    /// Also run OpenSim's cycling model (benches/opensim_cycling.py) and report the ratio.
+    #[arg(long)]
+    pub compare_opensim: bool,
+    /// Python with `mujoco` or `opensim` installed (default: the tools venv of
+    /// `make reference-tools`).
     #[arg(long)]
     pub python: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchPlant {
+    VerticalArm,
+    Cycling,
 }
 
 pub fn run(command: &BenchCommand) -> Result<()> {
@@ -59,26 +74,42 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Median real-time factor of `drive` over fresh plants from `build`, after a warm-up.
+fn realtime_factor<P>(
+    args: &SimBenchArgs,
+    build: impl Fn() -> P,
+    drive: impl Fn(&mut P, usize) -> f64,
+) -> f64 {
+    let steps = (args.seconds / CONTROL_PERIOD_S).round() as usize;
+    let simulated = steps as f64 * CONTROL_PERIOD_S;
+    // Warm up (curve tables, geometry fit, caches).
+    drive(&mut build(), 100);
+    median(
+        (0..args.repeats)
+            .map(|_| {
+                let mut plant = build();
+                let start = Instant::now();
+                std::hint::black_box(drive(&mut plant, steps));
+                simulated / start.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
 fn sim(args: &SimBenchArgs) -> Result<()> {
     if args.repeats == 0 || args.seconds <= 0.0 {
         bail!("--repeats and --seconds must be positive");
     }
-    let steps = (args.seconds / CONTROL_PERIOD_S).round() as usize;
-    let simulated = steps as f64 * CONTROL_PERIOD_S;
-    // Warm up (curve tables, geometry fit, caches).
-    stimloop::bench::drive(&mut stimloop::bench::vertical_arm_with_fatigue(), 100);
-    let factors: Vec<f64> = (0..args.repeats)
-        .map(|_| {
-            let mut arm = stimloop::bench::vertical_arm_with_fatigue();
-            let start = Instant::now();
-            std::hint::black_box(stimloop::bench::drive(&mut arm, steps));
-            simulated / start.elapsed().as_secs_f64()
-        })
-        .collect();
-    let ours = median(factors);
-    let substep = stimloop::bench::vertical_arm_with_fatigue()
-        .params()
-        .substep;
+    match args.plant {
+        BenchPlant::VerticalArm => sim_arm(args),
+        BenchPlant::Cycling => sim_cycling(args),
+    }
+}
+
+fn sim_arm(args: &SimBenchArgs) -> Result<()> {
+    use stimloop::bench::{drive, vertical_arm_with_fatigue};
+    let ours = realtime_factor(args, vertical_arm_with_fatigue, drive);
+    let substep = vertical_arm_with_fatigue().params().substep;
     println!(
         "stimloop vertical arm + fatigue: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {})",
         ours / substep,
@@ -89,6 +120,34 @@ fn sim(args: &SimBenchArgs) -> Result<()> {
         let mujoco = mujoco_realtime_factor(args)?;
         println!("mujoco myoelbow (6 muscles, 2 ms steps): {mujoco:.0}x real time");
         println!("ratio stimloop / mujoco: {:.1}x", ours / mujoco);
+    }
+    Ok(())
+}
+
+fn sim_cycling(args: &SimBenchArgs) -> Result<()> {
+    use stimloop::bench::{cycling_with_fatigue, drive_cycling};
+    let ours = realtime_factor(args, cycling_with_fatigue, drive_cycling);
+    let substep = cycling_with_fatigue().params().substep;
+    println!(
+        "stimloop cycling (18 muscles) + fatigue: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {})",
+        ours / substep,
+        substep * 1e3,
+        args.repeats
+    );
+    if args.compare_opensim {
+        let seconds = format!("{}", args.seconds.min(10.0));
+        let opensim = run_peer(
+            &args.python,
+            "opensim_cycling.py",
+            &["--seconds".into(), seconds],
+        )?["realtime_factor"]
+            .as_f64()
+            .context("no realtime_factor in the OpenSim benchmark output")?;
+        println!("opensim fes_cycling_closed (18 muscles, accuracy 1e-6): {opensim:.2}x real time");
+        println!("ratio stimloop / opensim: {:.0}x", ours / opensim);
+    }
+    if args.compare_mujoco {
+        bail!("--compare-mujoco is the arm's peer; cycling's is --compare-opensim");
     }
     Ok(())
 }

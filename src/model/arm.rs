@@ -7,8 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use super::condition::MuscleCondition;
 use super::curves::MuscleCurves;
-use super::fatigue::{FatigueRates, FatigueState};
+use super::fatigue::FatigueState;
 use super::geometry::{MUSCLE_COUNT, PathFit, arm26_paths};
 use super::muscle::{Fiber, MIN_ACTIVATION, MuscleParams, Musculotendon};
 use crate::units::{MuscleGroup, Plant};
@@ -107,25 +108,6 @@ pub struct ArmState {
     pub tendon_force: [f64; MUSCLE_COUNT],
 }
 
-/// Per-muscle properties of the person on top of the arm26 anatomy.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MuscleCondition {
-    /// Force scale relative to arm26 (1 = the model's strength).
-    pub strength: f64,
-    pub fatigue_rates: FatigueRates,
-    /// Share of the muscle the stimulation reaches (0..1]: fatigue load = activation above the
-    /// minimum / reach. 1 = the whole muscle (voluntary-like, as OpenSim's model).
-    pub reach: f64,
-}
-
-impl MuscleCondition {
-    /// Load on the stimulated pool (0..1) for an activation.
-    #[inline]
-    fn pool_load(&self, activation: f64) -> f64 {
-        ((activation - MIN_ACTIVATION) / self.reach).clamp(0.0, 1.0)
-    }
-}
-
 /// The simulated elbow with its muscles.
 #[derive(Debug, Clone)]
 pub struct Arm {
@@ -144,11 +126,7 @@ impl Arm {
     /// An arm at rest at `angle` rad with minimal activation and its fibres in equilibrium
     /// (OpenSim's initial state), fresh muscles of arm26 strength.
     pub fn new(params: ArmParams, angle: f64) -> Self {
-        let fresh = MuscleCondition {
-            strength: 1.0,
-            fatigue_rates: FatigueRates::new(0.0, 0.0),
-            reach: 1.0,
-        };
+        let fresh = MuscleCondition::of_model();
         let paths = arm26_paths();
         let curves = MuscleCurves::shared();
         let muscles = MUSCLES.map(Musculotendon::new);
@@ -275,6 +253,7 @@ impl Arm {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::fatigue::FatigueRates;
 
     fn excite(biceps: f64, triceps: f64) -> [f64; MUSCLE_COUNT] {
         std::array::from_fn(|i| match MUSCLE_GROUPS[i] {

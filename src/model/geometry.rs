@@ -5,6 +5,8 @@
 //! through those lengths with slopes minus the moment arms, so the moment arm is exactly
 //! -dL/dq (the work a muscle does is consistent) and both match OpenSim at every sample.
 
+use super::spline::{Ends, Hermite};
+
 /// OpenSim's geometry table (elbow_deg, then per muscle length m, moment arm m, two forces).
 const TABLE: &str = include_str!("data/arm26_muscle_geometry.csv");
 
@@ -12,43 +14,15 @@ pub const MUSCLE_COUNT: usize = 6;
 
 /// Length and moment arm of one muscle as a function of the elbow angle.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PathFit {
-    /// First sample angle and spacing, rad.
-    q0: f64,
-    step: f64,
-    /// Per interval, cubic coefficients in the interval's local variable t in 0..1.
-    cubics: Vec<[f64; 4]>,
-}
+pub struct PathFit(Hermite);
 
 impl PathFit {
     /// Musculotendon length (m) and moment arm (m, flexion positive) at elbow angle q (rad).
     /// Outside the table the length continues linearly with the end moment arm.
     #[inline]
     pub fn length_and_moment_arm(&self, q: f64) -> (f64, f64) {
-        let s = (q - self.q0) / self.step;
-        let last = self.cubics.len() - 1;
-        let (i, t) = if s < 0.0 {
-            (0, s)
-        } else if s >= (last + 1) as f64 {
-            (last, s - last as f64)
-        } else {
-            let i = s as usize;
-            (i, s - i as f64)
-        };
-        let [c0, c1, c2, c3] = self.cubics[i];
-        // Linear continuation beyond the ends.
-        let (value, slope) = if t < 0.0 {
-            (c0 + c1 * t, c1)
-        } else if t > 1.0 {
-            let end_slope = c1 + 2.0 * c2 + 3.0 * c3;
-            (c0 + c1 + c2 + c3 + end_slope * (t - 1.0), end_slope)
-        } else {
-            (
-                c0 + t * (c1 + t * (c2 + t * c3)),
-                c1 + t * (2.0 * c2 + t * 3.0 * c3),
-            )
-        };
-        (value, -slope / self.step)
+        let (length, slope) = self.0.eval(q);
+        (length, -slope)
     }
 }
 
@@ -87,28 +61,15 @@ fn parse_table() -> Vec<PathSamples> {
 }
 
 fn fit(samples: &PathSamples) -> PathFit {
+    let slopes: Vec<f64> = samples.moment_arm.iter().map(|r| -r).collect();
     let step = samples.q[1] - samples.q[0];
-    let cubics = (0..samples.q.len() - 1)
-        .map(|i| {
-            let (y0, y1) = (samples.length[i], samples.length[i + 1]);
-            // Slopes per unit of the local variable: dL/dq * step = -r * step.
-            let (m0, m1) = (
-                -samples.moment_arm[i] * step,
-                -samples.moment_arm[i + 1] * step,
-            );
-            [
-                y0,
-                m0,
-                3.0 * (y1 - y0) - 2.0 * m0 - m1,
-                2.0 * (y0 - y1) + m0 + m1,
-            ]
-        })
-        .collect();
-    PathFit {
-        q0: samples.q[0],
+    PathFit(Hermite::new(
+        samples.q[0],
         step,
-        cubics,
-    }
+        &samples.length,
+        &slopes,
+        Ends::Linear,
+    ))
 }
 
 /// The six paths, in the order TRIlong, TRIlat, TRImed, BIClong, BICshort, BRA. Built once.

@@ -14,11 +14,12 @@ use std::path::Path;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use super::arm::{Arm, ArmParams, MUSCLE_GROUPS, MuscleCondition};
+use super::arm::{Arm, ArmParams, MUSCLE_GROUPS};
+use super::condition::MuscleCondition;
 use super::fatigue::{ELBOW_RECOVERY_RATE, FatigueRates};
 use super::geometry::MUSCLE_COUNT;
 use super::recruitment::Recruitment;
-use crate::input::{InputError, read_text};
+use crate::input::{InputError, parse_toml, read_text};
 use crate::units::{MuscleGroup, Observation, Plant};
 
 /// One muscle group's condition.
@@ -92,7 +93,21 @@ impl GroupCondition {
         }
     }
 
-    fn problem(&self, group: &str) -> Option<String> {
+    /// What the simulator needs of this condition (the initial fatigue aside).
+    pub fn muscle_condition(&self) -> MuscleCondition {
+        MuscleCondition {
+            strength: self.strength,
+            fatigue_rates: FatigueRates {
+                fatigue: self.fatigue_rate,
+                recovery: self.recovery_rate,
+                rest_recovery_multiplier: self.rest_recovery_multiplier,
+            },
+            reach: self.recruitment.saturation,
+        }
+    }
+
+    /// Why this condition is unusable, naming the field under `group`, or None.
+    pub fn problem(&self, group: &str) -> Option<String> {
         let field = |name: &str, value: f64, ok: bool, want: &str| {
             (!ok).then(|| format!("{group}.{name} must be {want}, got {value}"))
         };
@@ -180,16 +195,7 @@ impl PatientParams {
     }
 
     pub fn from_toml(path: &Path, text: &str) -> Result<Self, InputError> {
-        let params: Self = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].lines().count().max(1));
-            let message = e.message().to_owned();
-            match line {
-                Some(line) => InputError::line(path, line as u64, message),
-                None => InputError::file(path, message),
-            }
-        })?;
+        let params: Self = parse_toml(path, text)?;
         match params.problem() {
             Some(problem) => Err(InputError::file(path, problem)),
             None => Ok(params),
@@ -202,16 +208,7 @@ impl PatientParams {
         let mut arm = Arm::new(ArmParams::for_plant(plant), angle);
         for (m, group) in MUSCLE_GROUPS.iter().enumerate() {
             let g = self.group(*group);
-            let condition = MuscleCondition {
-                strength: g.strength,
-                fatigue_rates: FatigueRates {
-                    fatigue: g.fatigue_rate,
-                    recovery: g.recovery_rate,
-                    rest_recovery_multiplier: g.rest_recovery_multiplier,
-                },
-                reach: g.recruitment.saturation,
-            };
-            arm.set_condition(m, condition, g.initial_fatigue);
+            arm.set_condition(m, g.muscle_condition(), g.initial_fatigue);
         }
         arm.set_fatigue_enabled(fatigue);
         arm

@@ -1,33 +1,36 @@
 //! Open-loop runs: muscle excitations from a schedule, no controller (validation against OpenSim).
+//! The arm takes its six muscles' excitations, the bike its six stimulated muscles'.
 
 use std::io::Write;
 use std::path::Path;
 
 use crate::input::{InputError, check_times, read_numeric_csv};
 use crate::model::arm::{Arm, ArmState, MUSCLES};
+use crate::model::cycling::{Cycling, CyclingState, STIMULATED, STIMULATED_COUNT};
 use crate::model::geometry::MUSCLE_COUNT;
 
-/// Column names of an excitation file after `t`.
+/// Column names of an arm excitation file after `t`.
 pub fn muscle_names() -> [&'static str; MUSCLE_COUNT] {
     MUSCLES.map(|m| m.name)
 }
 
 /// Excitations per muscle over time, each row held until the next (zero-order hold).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ExcitationSchedule {
-    rows: Vec<(f64, [f64; MUSCLE_COUNT])>,
+pub struct ExcitationSchedule<const N: usize = MUSCLE_COUNT> {
+    rows: Vec<(f64, [f64; N])>,
 }
 
-impl ExcitationSchedule {
-    pub fn new(rows: Vec<(f64, [f64; MUSCLE_COUNT])>) -> Self {
+impl<const N: usize> ExcitationSchedule<N> {
+    pub fn new(rows: Vec<(f64, [f64; N])>) -> Self {
         assert!(!rows.is_empty());
         Self { rows }
     }
 
-    /// Reads `t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA` (t in s, excitations 0..1).
-    pub fn load_csv(path: &Path) -> Result<Self, InputError> {
+    /// Reads `t` and one column per muscle named `columns` (t in s, excitations 0..1): for the
+    /// arm `t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA` ([`muscle_names`]).
+    pub fn load_csv(path: &Path, columns: &[&str; N]) -> Result<Self, InputError> {
         let mut header = vec!["t"];
-        header.extend(muscle_names());
+        header.extend(columns);
         let rows = read_numeric_csv(path, &header)?;
         check_times(path, &rows, false)?;
         let mut out = Vec::with_capacity(rows.len());
@@ -41,7 +44,7 @@ impl ExcitationSchedule {
                     ));
                 }
             }
-            let mut e = [0.0; MUSCLE_COUNT];
+            let mut e = [0.0; N];
             e.copy_from_slice(&row[1..]);
             out.push((row[0], e));
         }
@@ -54,7 +57,7 @@ impl ExcitationSchedule {
     }
 
     /// Excitations in force at time t (the first row also covers any time before it).
-    pub fn at(&self, t: f64) -> &[f64; MUSCLE_COUNT] {
+    pub fn at(&self, t: f64) -> &[f64; N] {
         let i = self.rows.partition_point(|r| r.0 <= t + 1e-9);
         &self.rows[i.saturating_sub(1)].1
     }
@@ -76,6 +79,80 @@ pub fn run(
             *arm.state()
         })
         .collect()
+}
+
+/// One sample of a cycling run: the state and the pose it fixes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CyclingSample {
+    pub state: CyclingState,
+    /// hip_flexion_r, knee_angle_r, hip_flexion_l, knee_angle_l, rad.
+    pub joints: [f64; 4],
+}
+
+/// Runs the bike under the schedule of the six stimulated muscles for `duration` s, sampling
+/// every `sample_every` s from the start (t = 0 included, as OpenSim's cycling runs).
+pub fn run_cycling(
+    bike: &mut Cycling,
+    schedule: &ExcitationSchedule<STIMULATED_COUNT>,
+    duration: f64,
+    sample_every: f64,
+) -> Vec<CyclingSample> {
+    let sample = |bike: &Cycling| CyclingSample {
+        state: *bike.state(),
+        joints: bike.joints(),
+    };
+    let samples = (duration / sample_every).round() as usize;
+    let mut out = Vec::with_capacity(samples + 1);
+    out.push(sample(bike));
+    for k in 0..samples {
+        bike.advance(schedule.at(k as f64 * sample_every), sample_every);
+        out.push(sample(bike));
+    }
+    out
+}
+
+/// Writes a cycling run as CSV: `t,crank_rad,crank_rad_s,hip_flexion_r,knee_angle_r,
+/// hip_flexion_l,knee_angle_l`, then `a_<m>`, `F_<m>` (tendon force, N) and `fatigue_<m>` per
+/// stimulated muscle.
+pub fn write_cycling_csv(path: &Path, samples: &[CyclingSample]) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut header: Vec<String> = [
+        "t",
+        "crank_rad",
+        "crank_rad_s",
+        "hip_flexion_r",
+        "knee_angle_r",
+        "hip_flexion_l",
+        "knee_angle_l",
+    ]
+    .map(String::from)
+    .into();
+    for prefix in ["a", "F", "fatigue"] {
+        header.extend(
+            crate::model::cycling::stimulated_names()
+                .iter()
+                .map(|n| format!("{prefix}_{n}")),
+        );
+    }
+    writeln!(out, "{}", header.join(","))?;
+    for sample in samples {
+        let s = &sample.state;
+        write!(out, "{:.3},{:.6},{:.6}", s.time, s.crank_rad, s.crank_rad_s)?;
+        for q in sample.joints {
+            write!(out, ",{q:.6}")?;
+        }
+        for m in STIMULATED {
+            write!(out, ",{:.5}", s.activation[m])?;
+        }
+        for m in STIMULATED {
+            write!(out, ",{:.3}", s.tendon_force[m])?;
+        }
+        for f in s.fatigue {
+            write!(out, ",{:.6}", f.fatigued)?;
+        }
+        writeln!(out)?;
+    }
+    out.flush()
 }
 
 /// Writes samples as CSV: `t,elbow_rad,elbow_rad_s`, then `a_<m>`, `F_<m>` (tendon force, N) and
@@ -125,7 +202,9 @@ mod tests {
             "t,TRIlong,TRIlat,TRImed,BIClong,BICshort,BRA\n0,0,0,0,0.1,0.1,0.1\n1,0,0,0,1.2,0,0\n",
         )
         .expect("write");
-        let e = ExcitationSchedule::load_csv(&path).unwrap_err().to_string();
+        let e = ExcitationSchedule::load_csv(&path, &muscle_names())
+            .unwrap_err()
+            .to_string();
         assert!(
             e.ends_with("e.csv:3: column `BIClong`: excitation must be within 0..1, got 1.2"),
             "{e}"
