@@ -31,7 +31,7 @@ enum Command {
     FatigueProbe(cli::probe::ProbeArgs),
     /// A therapy session on the stimulator or the simulated patient, recorded to MCAP.
     Session(Box<cli::session::SessionArgs>),
-    /// Grid search of PID gains on random-target episodes.
+    /// Search of PID gains and lead on random-target episodes.
     TunePid(cli::tune::TuneArgs),
     /// Emulated RehaStim 1 and elbow sensor on pseudo-terminals, driving a simulated patient.
     Emulate(cli::emulate::EmulateArgs),

@@ -116,23 +116,32 @@ pub struct PidGains {
     pub ki: f64,
     /// Derivative gain, stimulation per rad/s.
     pub kd: f64,
+    /// How far ahead the PID tracks the target, s: its error is the target `lead_s` from now
+    /// (read off the target's preview, linear between its points) minus the angle, so it starts
+    /// moving before a step or a ramp arrives. 0..=0.6 (the preview's reach), default 0: no
+    /// lead, as gains written before it read.
+    #[serde(default)]
+    pub lead_s: f64,
 }
 
 impl PidGains {
     /// Gains tuned on the simulator with `stimloop tune-pid` on continuous stimulation: the best
     /// mean RMSE over random-target episodes on sampled patients. A profile may hold its own,
-    /// tuned through its table (`stimloop tune-pid --profile`).
+    /// tuned through its table (`stimloop tune-pid --profile`). No lead: these are the PID the
+    /// docs compare the learned controller against, blind to the preview.
     pub fn tuned(plant: Plant) -> Self {
         match plant {
             Plant::VerticalArm => Self {
                 kp: 0.8,
                 ki: 2.4,
                 kd: 0.1,
+                lead_s: 0.0,
             },
             Plant::HorizontalArm => Self {
                 kp: 0.6,
                 ki: 1.2,
                 kd: 0.1,
+                lead_s: 0.0,
             },
         }
     }

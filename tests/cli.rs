@@ -462,8 +462,8 @@ fn evaluated_metrics(eval: &serde_json::Value) -> serde_json::Value {
     metrics
 }
 
-/// `tune-pid --profile` searches through the profile's table and prints the `[controller.pid]`
-/// table to put in it; the profile with it loads and its sessions' PID uses it.
+/// `tune-pid --profile` searches gains and lead through the profile's table and prints the
+/// `[controller.pid]` table to put in it; the profile with it loads and its sessions' PID uses it.
 #[test]
 fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
     let out = ok(&[
@@ -488,7 +488,15 @@ fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
     std::fs::write(&profile, format!("{without}{table}")).expect("write");
     let loaded = stimloop::profile::Profile::load(&profile).expect("the tuned profile loads");
     let pid = loaded.controller.pid.expect("gains");
-    assert_eq!(toml::Value::Float(pid.kp), gains["controller"]["pid"]["kp"]);
+    let printed = &gains["controller"]["pid"];
+    assert_eq!(toml::Value::Float(pid.kp), printed["kp"]);
+    assert_eq!(toml::Value::Float(pid.lead_s), printed["lead_s"], "{out}");
+    assert!((0.0..=0.6).contains(&pid.lead_s), "{out}");
+    assert!(out.contains("lead s"), "the ranking shows the lead: {out}");
+    assert!(
+        out.contains("the profile's gains, kp 0.45 ki 1.2 kd 0.07 lead 0 s"),
+        "the demo's gains have no lead: {out}"
+    );
 }
 
 /// `curves` draws runs whose first episode was too short to train the GRU on (its loss NaN, as

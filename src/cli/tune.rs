@@ -1,6 +1,8 @@
-//! `stimloop tune-pid`: grid search of PID gains on random-target episodes of sampled patients,
+//! `stimloop tune-pid`: search of PID gains and lead on random-target episodes of sampled patients,
 //! stimulated continuously or, with `--profile`, through the profile's table, cap and rise limit
 //! (the PID told what the gate sent, as in a session).
+
+use std::collections::BTreeMap;
 
 use anyhow::Result;
 use rand::SeedableRng;
@@ -34,6 +36,89 @@ pub struct TuneArgs {
 const KP: [f64; 8] = [0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.5];
 const KI: [f64; 8] = [0.1, 0.2, 0.4, 0.8, 1.2, 1.6, 2.4, 3.2];
 const KD: [f64; 6] = [0.0, 0.04, 0.07, 0.1, 0.15, 0.22];
+/// Leads, s, up to the preview's reach (0.6 s, `controller.pid.lead_s`).
+const LEAD_S: [f64; 6] = [0.0, 0.1, 0.2, 0.3, 0.45, 0.6];
+/// Most rounds of "the lead, then the gains around the best" after the grid at lead 0.
+const ROUNDS: usize = 10;
+
+/// A candidate as indexes into the grids: kp, ki, kd, lead.
+type Candidate = [usize; 4];
+
+fn gains_of([p, i, d, l]: Candidate) -> PidGains {
+    PidGains {
+        kp: KP[p],
+        ki: KI[i],
+        kd: KD[d],
+        lead_s: LEAD_S[l],
+    }
+}
+
+/// The scored candidates of one search, each run once however often the search comes back to it.
+struct Search<'a> {
+    plant: Plant,
+    delivery: Option<&'a Profile>,
+    episodes: u64,
+    seed: u64,
+    scored: BTreeMap<Candidate, (f64, f64)>,
+}
+
+impl Search<'_> {
+    fn try_candidate(&mut self, candidate: Candidate) -> Result<()> {
+        if !self.scored.contains_key(&candidate) {
+            let gains = gains_of(candidate);
+            let (rmse, overshoots) =
+                score(self.plant, self.delivery, gains, self.episodes, self.seed)?;
+            tracing::debug!(?gains, rmse, overshoots, "candidate");
+            self.scored.insert(candidate, (rmse, overshoots));
+        }
+        Ok(())
+    }
+
+    /// The lowest mean RMSE so far (the first scored of equals).
+    fn best(&self) -> Option<Candidate> {
+        let by_rmse =
+            |a: &(&Candidate, &(f64, f64)), b: &(&Candidate, &(f64, f64))| a.1.0.total_cmp(&b.1.0);
+        self.scored.iter().min_by(by_rmse).map(|(c, _)| *c)
+    }
+
+    /// A coordinate search, as the full grid with the lead would take six times as long: every
+    /// kp, ki, kd at lead 0 (the PID blind to the preview), then in turn every lead at the best
+    /// gains and the gains one grid step around the best (each of kp, ki, kd down, same or up)
+    /// at the best lead, until the best stays or after [`ROUNDS`] rounds.
+    fn run(&mut self) -> Result<()> {
+        for p in 0..KP.len() {
+            for i in 0..KI.len() {
+                for d in 0..KD.len() {
+                    self.try_candidate([p, i, d, 0])?;
+                }
+            }
+        }
+        for round in 1..=ROUNDS {
+            let Some(start) = self.best() else { break };
+            tracing::debug!(round, best = ?gains_of(start), "round");
+            for l in 0..LEAD_S.len() {
+                self.try_candidate([start[0], start[1], start[2], l])?;
+            }
+            let Some([p, i, d, l]) = self.best() else {
+                break;
+            };
+            let near = |at: usize, len: usize| {
+                (-1..=1).filter_map(move |step| at.checked_add_signed(step).filter(|n| *n < len))
+            };
+            for p in near(p, KP.len()) {
+                for i in near(i, KI.len()) {
+                    for d in near(d, KD.len()) {
+                        self.try_candidate([p, i, d, l])?;
+                    }
+                }
+            }
+            if self.best() == Some(start) {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
 
 /// Mean RMSE (deg) and mean overshoot count of `gains` over the episodes, through `delivery`'s
 /// gate (continuous without one).
@@ -59,6 +144,11 @@ fn score(
     Ok((rmse / episodes as f64, overshoots / episodes as f64))
 }
 
+/// `kp 0.8 ki 2.4 kd 0.1 lead 0 s`.
+fn shown(g: PidGains) -> String {
+    format!("kp {} ki {} kd {} lead {} s", g.kp, g.ki, g.kd, g.lead_s)
+}
+
 pub fn run(args: &TuneArgs) -> Result<()> {
     let profile = args
         .profile
@@ -74,21 +164,23 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         );
     }
     let delivery = profile.as_ref();
-    let mut results = Vec::new();
-    for kp in KP {
-        for ki in KI {
-            for kd in KD {
-                let gains = PidGains { kp, ki, kd };
-                let (rmse, overshoots) =
-                    score(args.plant, delivery, gains, args.episodes, args.seed)?;
-                tracing::debug!(?gains, rmse, overshoots, "candidate");
-                results.push((rmse, overshoots, gains));
-            }
-        }
-    }
+    let mut search = Search {
+        plant: args.plant,
+        delivery,
+        episodes: args.episodes,
+        seed: args.seed,
+        scored: BTreeMap::new(),
+    };
+    search.run()?;
+    let mut results: Vec<(f64, f64, PidGains)> = search
+        .scored
+        .iter()
+        .map(|(c, (rmse, overshoots))| (*rmse, *overshoots, gains_of(*c)))
+        .collect();
     results.sort_by(|a, b| a.0.total_cmp(&b.0));
     println!(
-        "PID gains on the {} {} ranked by mean RMSE over {} random-target episodes (seeds {}..{}):",
+        "PID gains on the {} {} ranked by mean RMSE over {} random-target episodes (seeds {}..{}), \
+         {} candidates (every kp, ki, kd at lead 0, then the lead and the gains around the best):",
         args.plant,
         delivery.map_or("with continuous stimulation".to_owned(), |p| format!(
             "through profile {}",
@@ -96,33 +188,34 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         )),
         args.episodes,
         args.seed,
-        args.seed + args.episodes
+        args.seed + args.episodes,
+        results.len()
     );
-    println!("      kp      ki      kd   RMSE deg  overshoots");
+    println!("      kp      ki      kd  lead s   RMSE deg  overshoots");
     for (rmse, overshoots, g) in results.iter().take(10) {
         println!(
-            "  {:6.2}  {:6.2}  {:6.2}   {rmse:8.3}  {overshoots:10.1}",
-            g.kp, g.ki, g.kd
+            "  {:6.2}  {:6.2}  {:6.2}  {:6.2}   {rmse:8.3}  {overshoots:10.1}",
+            g.kp, g.ki, g.kd, g.lead_s
         );
     }
     let current = PidGains::tuned(args.plant);
     let (rmse, overshoots) = score(args.plant, delivery, current, args.episodes, args.seed)?;
     println!(
-        "gains tuned on continuous stimulation, kp {} ki {} kd {}: RMSE {rmse:.3} deg, \
-         {overshoots:.1} overshoots",
-        current.kp, current.ki, current.kd
+        "gains tuned on continuous stimulation, {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
+        shown(current)
     );
     if let Some(own) = profile.as_ref().and_then(|p| p.controller.pid) {
         let (rmse, overshoots) = score(args.plant, delivery, own, args.episodes, args.seed)?;
         println!(
-            "the profile's gains, kp {} ki {} kd {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
-            own.kp, own.ki, own.kd
+            "the profile's gains, {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
+            shown(own)
         );
     }
+    // `{:?}` writes 0 as 0.0: a TOML float, as the profile holds it.
     if let (Some(_), Some((_, _, best))) = (&profile, results.first()) {
         println!(
-            "for the profile:\n[controller.pid]\nkp = {}\nki = {}\nkd = {}",
-            best.kp, best.ki, best.kd
+            "for the profile:\n[controller.pid]\nkp = {:?}\nki = {:?}\nkd = {:?}\nlead_s = {:?}",
+            best.kp, best.ki, best.kd, best.lead_s
         );
     }
     Ok(())

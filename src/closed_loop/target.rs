@@ -10,6 +10,13 @@ use crate::units::CONTROL_PERIOD_S;
 /// How many steps ahead each preview point lies (0.3 s and 0.6 s).
 pub const PREVIEW_STEPS: [usize; 2] = [3, 6];
 
+/// Control steps per second (10, exactly): times of steps are counted as steps / this, so that
+/// 3 steps are 0.3 s, not 3 x 0.1 = 0.30000000000000004.
+const STEPS_PER_S: f64 = 1.0 / CONTROL_PERIOD_S;
+
+/// How far ahead the preview reaches, s (0.6): the longest lead a controller can track.
+pub const PREVIEW_REACH_S: f64 = PREVIEW_STEPS[PREVIEW_STEPS.len() - 1] as f64 / STEPS_PER_S;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Target {
     /// The target of this step, rad.
@@ -49,7 +56,24 @@ impl Target {
 
     /// How far ahead each preview point lies, s.
     pub fn preview_s() -> [f64; PREVIEW_STEPS.len()] {
-        PREVIEW_STEPS.map(|p| p as f64 * CONTROL_PERIOD_S)
+        PREVIEW_STEPS.map(|p| p as f64 / STEPS_PER_S)
+    }
+
+    /// The target `lead_s` from now, rad: linear between now (0 s) and the preview points,
+    /// exactly a point's target at its time. A lead beyond [`PREVIEW_REACH_S`] is read as the
+    /// reach (nothing further is known), a negative one as now.
+    pub fn at_lead(&self, lead_s: f64) -> f64 {
+        let lead = lead_s.clamp(0.0, PREVIEW_REACH_S);
+        let (mut t0, mut at_t0) = (0.0, self.now_rad);
+        for (t1, at_t1) in Self::preview_s().into_iter().zip(self.ahead_rad) {
+            if lead <= t1 {
+                let f = (lead - t0) / (t1 - t0);
+                // Weighted, not at_t0 + f (at_t1 - at_t0): exact at both ends.
+                return (1.0 - f) * at_t0 + f * at_t1;
+            }
+            (t0, at_t0) = (t1, at_t1);
+        }
+        at_t0
     }
 }
 
@@ -71,5 +95,31 @@ mod tests {
             }
         }
         assert_eq!(Target::hold(0.4).ahead_rad, [0.4; 2]);
+    }
+
+    #[test]
+    fn the_target_at_a_lead_is_read_off_the_preview_linearly() {
+        let target = Target {
+            now_rad: 0.2,
+            ahead_rad: [0.5, 1.1],
+        };
+        assert_eq!(Target::preview_s(), [0.3, 0.6]);
+        assert_eq!(PREVIEW_REACH_S, 0.6);
+        assert_eq!(
+            *crate::profile::PID_LEAD_S.end(),
+            PREVIEW_REACH_S,
+            "what a profile allows"
+        );
+        assert_eq!(target.at_lead(0.0), 0.2);
+        assert_eq!(target.at_lead(0.3), 0.5);
+        assert_eq!(target.at_lead(0.6), 1.1);
+        // Halfway between the two preview points.
+        assert!((target.at_lead(0.45) - 0.8).abs() < 1e-12);
+        // A third of the way to the first.
+        assert!((target.at_lead(0.1) - 0.3).abs() < 1e-12);
+        // Nothing is known beyond the preview, nor before now.
+        assert_eq!(target.at_lead(0.9), 1.1);
+        assert_eq!(target.at_lead(-0.1), 0.2);
+        assert!((Target::hold(0.4).at_lead(0.2) - 0.4).abs() < 1e-15);
     }
 }

@@ -1,13 +1,20 @@
 //! PID baseline with anti-windup and output clamping.
 //!
-//! u = kp e + ki ∫e dt - kd dθ/dt, with e = target - angle. The derivative acts on the measured
-//! velocity, not on the error, so a target step gives no derivative kick. Anti-windup by
-//! conditional integration: the integral does not grow while the output is saturated in the
-//! direction the error pushes, either at the PID's own clamp or at the gate: when the gate sent
-//! less than asked (the profile's cap, the rise limit) by more than the table's rounding, the
-//! PID is told ([`Controller::delivered`]) and stops integrating upward, and likewise downward.
-//! One channel: u clamped to 0..1. Two channels (biceps, triceps): u clamped to -1..1, positive
-//! drives the biceps channel, negative the triceps channel.
+//! u = kp e + ki ∫e dt - kd dθ/dt, with e = target(t + lead) - angle: the target `lead_s` ahead,
+//! read off the preview every controller is given ([`Target::at_lead`]; lead 0, the default, is
+//! the target now), so the PID starts moving before a step or a ramp arrives. The integral
+//! integrates that same error. On a held target it is the error now, so the integral still puts
+//! the arm on the target; on a ramp the integral sets the lag, and integrating the error now
+//! would settle the arm as far behind the target as with no lead at all. It is also what the PID
+//! tracking the target shifted ahead (measured by hand, docs/RL.md) did. The derivative acts on
+//! the measured velocity, not on the error, so a target step gives no derivative kick.
+//!
+//! Anti-windup by conditional integration: the integral does not grow while the output is
+//! saturated in the direction the error pushes, either at the PID's own clamp or at the gate:
+//! when the gate sent less than asked (the profile's cap, the rise limit) by more than the
+//! table's rounding, the PID is told ([`Controller::delivered`]) and stops integrating upward,
+//! and likewise downward. One channel: u clamped to 0..1. Two channels (biceps, triceps): u
+//! clamped to -1..1, positive drives the biceps channel, negative the triceps channel.
 
 use crate::closed_loop::{Controller, Target};
 use crate::units::{CONTROL_PERIOD_S, LEVELS, Observation, PidGains};
@@ -81,7 +88,7 @@ impl Controller for Pid {
         } else {
             (0.0, 1.0)
         };
-        let error = target.now_rad - observation.angle_rad;
+        let error = target.at_lead(g.lead_s) - observation.angle_rad;
         let without_integral = g.kp * error - g.kd * observation.velocity_rad_s;
         let trial = without_integral + g.ki * (self.integral + error * CONTROL_PERIOD_S);
         let winding_up = ((trial > hi || self.held_back > 0) && error > 0.0)
@@ -118,6 +125,7 @@ mod tests {
                 kp: 1.0,
                 ki: 0.0,
                 kd: 0.1,
+                lead_s: 0.0,
             },
             1,
         );
@@ -138,6 +146,7 @@ mod tests {
                 kp: 2.0,
                 ki: 1.0,
                 kd: 0.0,
+                lead_s: 0.0,
             },
             1,
         );
@@ -155,6 +164,7 @@ mod tests {
             kp: 0.5,
             ki: 1.0,
             kd: 0.0,
+            lead_s: 0.0,
         };
         let (mut told, mut blind) = (Pid::new(gains, 1), Pid::new(gains, 1));
         for _ in 0..300 {
@@ -184,6 +194,7 @@ mod tests {
                 kp: 1.0,
                 ki: 0.0,
                 kd: 0.0,
+                lead_s: 0.0,
             },
             2,
         );
@@ -193,12 +204,48 @@ mod tests {
     }
 
     #[test]
+    fn with_a_lead_the_pid_pushes_before_a_step_arrives() {
+        let gains = PidGains {
+            kp: 1.0,
+            ki: 0.0,
+            kd: 0.0,
+            lead_s: 0.0,
+        };
+        // At rest on the target now; the step to 0.8 rad is 0.3 s away (the first preview
+        // point has it).
+        let coming = Target::of_series(&[0.2, 0.2, 0.2, 0.8, 0.8, 0.8, 0.8], 0);
+        assert_eq!(coming.now_rad, 0.2);
+        assert_eq!(coming.ahead_rad, [0.8, 0.8]);
+        let mut blind = Pid::new(gains, 1);
+        assert_eq!(
+            blind.act(&obs(0.2, 0.0), &coming),
+            vec![0.0],
+            "no lead: waits"
+        );
+        let mut leading = Pid::new(
+            PidGains {
+                lead_s: 0.2,
+                ..gains
+            },
+            1,
+        );
+        // Two thirds of the way to the first preview point: two thirds of the step, 0.4 rad.
+        let u = leading.act(&obs(0.2, 0.0), &coming)[0];
+        assert!((u - 0.4).abs() < 1e-12, "{u}");
+        // With the step further off than the lead reaches, no push yet: 0.5 s away, a lead of
+        // 0.2 s reads two thirds of the way to 0.3 s ahead, still before the step.
+        let further = Target::of_series(&[0.2, 0.2, 0.2, 0.2, 0.2, 0.8, 0.8], 0);
+        assert_eq!(leading.act(&obs(0.2, 0.0), &further), vec![0.0]);
+    }
+
+    #[test]
     fn reset_clears_the_integral() {
         let mut pid = Pid::new(
             PidGains {
                 kp: 0.0,
                 ki: 1.0,
                 kd: 0.0,
+                lead_s: 0.0,
             },
             1,
         );

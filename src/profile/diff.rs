@@ -194,6 +194,7 @@ fn word(key: &str) -> &str {
         "rest_s" => "rest between episodes",
         "fine_tune" => "fine-tuning between episodes",
         "pid" => "PID",
+        "lead_s" => "lead",
         other => other,
     }
 }

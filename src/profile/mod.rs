@@ -54,6 +54,10 @@ pub const SENSOR_TIMEOUT_MS: RangeInclusive<u32> = 50..=500;
 /// `controller.pid` gains (per rad, per rad s, per rad/s): a full-scale output for a 1 deg error
 /// is a gain of about 57; beyond 20 the table's levels are all a PID could reach in one step.
 pub const PID_GAIN: RangeInclusive<f64> = 0.0..=20.0;
+/// `controller.pid.lead_s`, s: how far ahead the PID tracks the target, at most as far as the
+/// target's preview reaches (0.6 s, `closed_loop::target::PREVIEW_REACH_S`; the profile sits
+/// below the loop, so a test there holds the two equal); 0 (the default) is no lead.
+pub const PID_LEAD_S: RangeInclusive<f64> = 0.0..=0.6;
 /// `limits.max_saturated_s`, s.
 pub const MAX_SATURATED_S: RangeInclusive<f64> = 0.5..=60.0;
 
@@ -261,7 +265,8 @@ pub struct ControllerSettings {
     /// yet beat the frozen policy (docs/RL.md).
     pub fine_tune: bool,
     /// PID gains tuned through this profile's table, cap and rise limit (`stimloop tune-pid
-    /// --profile`); without them the PID uses the gains tuned on continuous stimulation.
+    /// --profile`): `kp`, `ki`, `kd` each within 0..=20, `lead_s` within 0..=0.6 s (default 0,
+    /// no lead); without them the PID uses the gains tuned on continuous stimulation.
     pub pid: Option<PidGains>,
 }
 
@@ -274,6 +279,9 @@ impl ControllerSettings {
                 {
                     return Some(problem);
                 }
+            }
+            if let Some(problem) = outside("controller.pid.lead_s", &PID_LEAD_S, " s", g.lead_s) {
+                return Some(problem);
             }
         }
         if self.kind == ControllerKind::Rl && self.policy.is_none() {

@@ -152,6 +152,12 @@ fn each_bound_accepts_its_edge_and_refuses_just_past_it() {
         |p| p.limits.sensor_timeout_ms = 501,
         "limits.sensor_timeout_ms: must be within 50..500 ms, got 501",
     );
+
+    let lead = |lead_s| move |p: &mut Profile| p.controller.pid.as_mut().unwrap().lead_s = lead_s;
+    accepted(lead(0.0));
+    accepted(lead(0.6));
+    refused(lead(0.61), "controller.pid.lead_s");
+    refused(lead(f64::NAN), "controller.pid.lead_s");
 }
 
 #[test]
@@ -231,6 +237,36 @@ fn pid_gains_are_read_and_checked() {
     refused(
         |p| p.controller.pid.as_mut().unwrap().kd = f64::NAN,
         "controller.pid.kd",
+    );
+}
+
+#[test]
+fn the_pid_lead_reads_as_none_when_absent_and_is_refused_beyond_the_preview() {
+    // The demo, like every profile written before the lead, has none: it loads as 0.
+    assert!(!DEMO_TOML.contains("lead_s"));
+    assert_eq!(demo().controller.pid.map(|g| g.lead_s), Some(0.0));
+    let with_lead =
+        |lead: &str| DEMO_TOML.replacen("kd = 0.07", &format!("kd = 0.07\nlead_s = {lead}"), 1);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lead.toml");
+    std::fs::write(&path, with_lead("0.3")).unwrap();
+    let p = Profile::load(&path).unwrap();
+    assert_eq!(p.controller.pid.map(|g| g.lead_s), Some(0.3));
+    assert_eq!(
+        Profile::from_toml(&path, &p.to_toml()).unwrap(),
+        p,
+        "written and read back"
+    );
+    std::fs::write(&path, with_lead("0.9")).unwrap();
+    let e = Profile::load(&path).expect_err("a lead beyond the preview");
+    assert!(
+        e.to_string()
+            .ends_with("controller.pid.lead_s: must be within 0..0.6 s, got 0.9"),
+        "{e}"
+    );
+    refused(
+        |p| p.controller.pid.as_mut().unwrap().lead_s = -0.1,
+        "controller.pid.lead_s: must be within 0..0.6 s, got -0.1",
     );
 }
 

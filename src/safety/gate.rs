@@ -7,8 +7,9 @@ use crate::units::{LEVELS, Level, Stimulus};
 /// How the gate's outputs reach the muscle.
 #[derive(Debug, Clone, PartialEq)]
 enum Delivery {
-    /// Through the profile's table of levels, capped and rise-limited (every session).
-    Levels(Profile),
+    /// Through the profile's table of levels, capped and rise-limited (every session). Boxed: a
+    /// profile is several times the size of the other variant.
+    Levels(Box<Profile>),
     /// The paper's continuous stimulation, in simulation only: the output clamped to 0..1 with
     /// every sensor and output check of the gate, no table, cap, ramp or stimulation timers.
     Continuous { limits: SafetyLimits },
@@ -29,7 +30,7 @@ pub struct SafetyGate {
 impl SafetyGate {
     pub fn new(profile: Profile) -> Self {
         let channels = profile.channels.len();
-        Self::with(Delivery::Levels(profile), channels)
+        Self::with(Delivery::Levels(Box::new(profile)), channels)
     }
 
     /// A gate for the paper's continuous stimulation of `channels` channels (simulation only:
@@ -64,7 +65,7 @@ impl SafetyGate {
     /// The profile whose levels the gate sends (None for continuous stimulation).
     pub fn profile(&self) -> Option<&Profile> {
         match &self.delivery {
-            Delivery::Levels(profile) => Some(profile),
+            Delivery::Levels(profile) => Some(profile.as_ref()),
             Delivery::Continuous { .. } => None,
         }
     }

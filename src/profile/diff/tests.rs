@@ -48,6 +48,7 @@ fn gains_set_for_the_first_time_are_listed_one_by_one() {
         kp: 0.5,
         ki: 1.0,
         kd: 0.1,
+        lead_s: 0.2,
     });
     let shown: Vec<String> = diff(&old, &new).iter().map(Change::to_string).collect();
     assert_eq!(
@@ -56,9 +57,25 @@ fn gains_set_for_the_first_time_are_listed_one_by_one() {
             "controller: PID kd: none -> 0.1",
             "controller: PID ki: none -> 1.0",
             "controller: PID kp: none -> 0.5",
+            "controller: PID lead: none -> 0.2 s",
         ]
     );
-    assert_eq!(diff(&new, &old).len(), 3, "and taken away");
+    assert_eq!(diff(&new, &old).len(), 4, "and taken away");
+}
+
+#[test]
+fn a_new_lead_is_listed_with_its_unit() {
+    let old = demo();
+    let mut new = old.clone();
+    new.controller
+        .pid
+        .as_mut()
+        .expect("the demo has gains")
+        .lead_s = 0.3;
+    let changes = diff(&old, &new);
+    let shown: Vec<String> = changes.iter().map(Change::to_string).collect();
+    assert_eq!(shown, ["controller: PID lead: 0.0 s -> 0.3 s"]);
+    assert_eq!(changes[0].path, "controller.pid.lead_s");
 }
 
 #[test]
@@ -83,7 +100,7 @@ fn arb_profile() -> impl Strategy<Value = Profile> {
         proptest::collection::vec((0u8..=126, 0u16..=500), 20),
         1u8..=20,
         -10.0f64..140.0,
-        proptest::option::of((0.0f64..20.0, 0.0f64..20.0, 0.0f64..20.0)),
+        proptest::option::of((0.0f64..20.0, 0.0f64..20.0, 0.0f64..20.0, 0.0f64..0.6)),
         "[a-z ]{0,8}",
         any::<bool>(),
     )
@@ -98,7 +115,7 @@ fn arb_profile() -> impl Strategy<Value = Profile> {
             }
             p.limits.max_level = max_level;
             p.limits.elbow_max_deg = elbow;
-            p.controller.pid = pid.map(|(kp, ki, kd)| PidGains { kp, ki, kd });
+            p.controller.pid = pid.map(|(kp, ki, kd, lead_s)| PidGains { kp, ki, kd, lead_s });
             p.controller.fine_tune = fine_tune;
             p.notes = notes;
             p

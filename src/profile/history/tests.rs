@@ -207,3 +207,29 @@ fn a_line_cut_before_its_newline_is_not_glued_to_the_next() {
     assert_eq!(save(&next, &path, None, at(5)).unwrap(), 3);
     assert_eq!(History::load(&path).unwrap().versions.len(), 3);
 }
+
+/// A history written before the PID had a lead reads as lead 0, so the first lead saved is the
+/// one change listed (not a lead appearing from nothing beside it).
+#[test]
+fn versions_saved_before_the_lead_read_as_no_lead() {
+    let (_dir, path) = folder();
+    let v2 = raised(&Profile::demo());
+    save(&v2, &path, None, at(0)).unwrap();
+    let history_path = path_of(&path);
+    let text = std::fs::read_to_string(&history_path).unwrap();
+    assert!(text.contains(",\"lead_s\":0.0"), "{text}");
+    std::fs::write(&history_path, text.replace(",\"lead_s\":0.0", "")).unwrap();
+    let old = History::load(&path).unwrap();
+    assert_eq!(old.latest().map(|v| &v.profile), Some(&v2));
+
+    let mut v3 = v2.clone();
+    v3.controller.pid.as_mut().unwrap().lead_s = 0.2;
+    assert_eq!(save(&v3, &path, Some("lead"), at(60)).unwrap(), 3);
+    let history = History::load(&path).unwrap();
+    let changes: Vec<String> = history.versions[2]
+        .changes
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    assert_eq!(changes, ["controller: PID lead: 0.0 s -> 0.2 s"]);
+}
