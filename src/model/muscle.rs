@@ -10,7 +10,9 @@
 //!
 //! The fibre-tendon pair is stiff (time constants down to a fraction of a millisecond at low
 //! activation), so each step is implicit Euler on the fibre length, solved with one Newton step
-//! from the previous velocity: stable at any step size, no iteration loop in the hot path.
+//! from the previous velocity: stable at any step size, no iteration loop in the hot path. The
+//! bike's muscles take the trapezoidal rule instead ([`Musculotendon::trapezoidal`]): second
+//! order, so 1 ms substeps follow OpenSim as closely as 0.25 ms of implicit Euler would.
 
 use super::curves::MuscleCurves;
 
@@ -76,6 +78,8 @@ pub struct Musculotendon {
     /// Fibre length per normalised velocity per second: l_opt v_max, m/s.
     velocity_scale: f64,
     min_length: f64,
+    /// Where in the substep the fibre velocity is taken: 1 implicit Euler, 0.5 trapezoidal.
+    theta: f64,
 }
 
 impl Musculotendon {
@@ -89,7 +93,16 @@ impl Musculotendon {
             inv_slack_length: 1.0 / params.tendon_slack_length,
             velocity_scale: l_opt * params.max_contraction_velocity,
             min_length: (MIN_FIBER_LENGTH * l_opt).max(1.01 * height),
+            theta: 1.0,
             params,
+        }
+    }
+
+    /// The same musculotendon stepped by the trapezoidal rule (second order, A-stable).
+    pub fn trapezoidal(params: MuscleParams) -> Self {
+        Self {
+            theta: 0.5,
+            ..Self::new(params)
         }
     }
 
@@ -165,14 +178,22 @@ impl Musculotendon {
         let (l0, v0) = (fiber.length, fiber.velocity_norm);
         let guess = (l0 + k * v0).max(self.min_length);
         let b = self.balance(curves, guess, v0, l_mt, a);
-        // Newton along the implicit-Euler line l = l0 + k v.
-        let v = v0 - b.residual / (b.d_length * k + b.d_velocity);
-        let length = (l0 + k * v).max(self.min_length);
+        // Newton along the step's line l = l0 + k (theta v + (1 - theta) v0).
+        let theta = self.theta;
+        let v = v0 - b.residual / (b.d_length * theta * k + b.d_velocity);
+        let length = (l0 + k * (theta * v + (1.0 - theta) * v0)).max(self.min_length);
         // Tendon force at the new length, linearised from the guess.
         let ft = b.tendon_force_norm + (length - guess) * b.tendon_d_length;
+        let velocity_norm = if k <= 0.0 {
+            v0
+        } else if theta == 1.0 {
+            (length - l0) / k
+        } else {
+            v
+        };
         *fiber = Fiber {
             length,
-            velocity_norm: if k > 0.0 { (length - l0) / k } else { v0 },
+            velocity_norm,
             tendon_force: ft.max(0.0) * self.params.max_isometric_force,
         };
     }
@@ -283,6 +304,23 @@ mod tests {
                 (fiber.tendon_force - target.tendon_force).abs() < 0.5,
                 "dt {dt}"
             );
+        }
+    }
+
+    #[test]
+    fn trapezoidal_steps_settle_on_the_same_equilibrium() {
+        let m = Musculotendon::trapezoidal(biceps_params());
+        let curves = MuscleCurves::shared();
+        let l_mt = 0.39;
+        for dt in [0.0005, 0.001, 0.002] {
+            let mut fiber = m.equilibrium(curves, l_mt, 0.01);
+            for _ in 0..(0.5 / dt) as usize {
+                m.fiber_step(curves, &mut fiber, l_mt, 0.6, dt);
+                assert!(fiber.length.is_finite() && fiber.tendon_force.is_finite());
+            }
+            let target = m.equilibrium(curves, l_mt, 0.6);
+            assert!((fiber.length - target.length).abs() < 1e-5, "dt {dt}");
+            assert!(fiber.velocity_norm.abs() < 1e-3, "dt {dt}: at rest");
         }
     }
 

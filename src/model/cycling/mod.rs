@@ -6,10 +6,10 @@
 //! I, the gravity potential V and each musculotendon length L_m functions of the crank angle q.
 //! The 18 Millard muscles are the arm's musculotendon model with the cycling model's figures;
 //! six are stimulated (rectus femoris, gluteus maximus and hamstrings of each leg), the others
-//! stay at the minimum excitation and resist through their passive forces. Integration as on the
-//! arm, staggered per substep: the crank speed from the forces of the current state, the angle
-//! from the new speed, each fibre by implicit Euler to its length at the new angle, then
-//! activations and fatigue.
+//! stay at the minimum excitation and resist through their passive forces. Integration per 1 ms
+//! substep: velocity Verlet on the crank, and between its two half steps each activation, then
+//! each fibre by the trapezoidal rule to its length at the new angle (docs/MODEL.md has what
+//! each choice buys against OpenSim).
 
 pub mod crank;
 pub mod patient;
@@ -103,7 +103,7 @@ impl Default for CyclingParams {
     fn default() -> Self {
         Self {
             crank_damping: 0.0,
-            substep: 0.0005,
+            substep: 0.001,
         }
     }
 }
@@ -146,7 +146,7 @@ impl Cycling {
     pub fn new(params: CyclingParams) -> Self {
         let geometry = CrankGeometry::shared();
         let curves = MuscleCurves::shared();
-        let muscles = MUSCLES.map(Musculotendon::new);
+        let muscles = MUSCLES.map(Musculotendon::trapezoidal);
         let pose = geometry.pose(START_CRANK_RAD);
         let fiber: [Fiber; MUSCLE_COUNT] =
             std::array::from_fn(|m| muscles[m].equilibrium(curves, pose.length[m], MIN_ACTIVATION));
@@ -235,7 +235,7 @@ impl Cycling {
     }
 
     /// Velocity Verlet on the crank (second order: a first-order step left 0.26 rad of crank
-    /// angle after 10 s at 1 ms on a reference run), the fibres by implicit Euler in between.
+    /// angle after 10 s at 1 ms on a reference run), the fibres in between.
     fn substep(&mut self, excitation: &[f64; MUSCLE_COUNT], dt: f64) {
         let half = self.state.crank_rad_s + 0.5 * dt * self.acceleration(self.state.crank_rad_s);
         self.state.crank_rad += dt * half;
@@ -254,8 +254,8 @@ impl Cycling {
             }
         }
         for (m, muscle) in self.muscles.iter().enumerate() {
-            // Implicit Euler takes the fibre to the end of the substep: with the activation of
-            // the end too (the one of the start delays every force by a substep).
+            // The fibre step ends at the end of the substep: with the activation of the end
+            // too (the one of the start delays every force by a substep).
             s.activation[m] = muscle.activation_step(s.activation[m], excitation[m], dt);
             let effective = s.activation[m] * capacity[m];
             muscle.fiber_step(self.curves, &mut s.fiber[m], pose.length[m], effective, dt);
