@@ -68,6 +68,9 @@ fn create_and_edit_a_profile_with_a_validation_error() {
         .set_text_value_accesskit("p-0042");
     h.run();
     set_number(&mut h, "Max level", 9.0);
+    h.get_by_label("Lower level's current, pulse width in 1 us steps")
+        .click();
+    h.run();
     // Elbow min above max: refused, with the reason beside the field, Save disabled.
     set_number(&mut h, "Elbow min", 125.0);
     h.get_by_label_contains("⚠ limits.elbow_min_deg/elbow_max_deg");
@@ -83,6 +86,7 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     let saved = read_profile(&profiles.join("p-0042.toml"));
     assert_eq!(saved.limits.max_level, 9);
     assert_eq!(saved.limits.elbow_min_deg, 10.0);
+    assert_eq!(saved.resolution, stimloop::profile::Resolution::PulseWidth);
     assert!(!h.state().patients.dirty());
 
     // Edit again, try to leave: the unsaved-changes question; discard keeps the file as saved.

@@ -174,6 +174,7 @@ fn word(key: &str) -> &str {
         "id" => "pseudonymous id",
         "plant" => "arm",
         "frequency_hz" => "stimulation frequency",
+        "resolution" => "between levels",
         "stimulator_channel" => "stimulator output",
         "electrodes" => "electrode placement",
         "group" => "muscle group",

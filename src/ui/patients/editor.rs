@@ -12,7 +12,7 @@ use super::calibration_rules::ChannelCalibration;
 use super::history::history_ui;
 use super::{Action, PatientsPage, act};
 use crate::profile::history::History;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Profile, Resolution};
 use crate::services::profile_store::ProfileStore;
 use crate::ui::app::{Command, Shared};
 use crate::ui::connect::Connection;
@@ -230,6 +230,19 @@ fn edit_profile(
         " Hz",
     );
     field_error(ui, problem, "frequency_hz");
+    ui.horizontal(|ui| {
+        ui.label("Between levels:");
+        ui.radio_value(&mut p.resolution, Resolution::Levels, "Nearest level");
+        ui.radio_value(
+            &mut p.resolution,
+            Resolution::PulseWidth,
+            "Lower level's current, pulse width in 1 us steps",
+        )
+        .on_hover_text(
+            "The charge follows the controller's output between two adjacent levels of the \
+             table, never outside them; the gate checks every pulse against the two levels.",
+        );
+    });
 
     ui.heading("Session defaults");
     let c = &mut p.controller;
