@@ -213,13 +213,14 @@ fn describe(event: &SessionEvent) -> Option<String> {
             metrics.mean_stimulation
         ),
         SessionEvent::RestStarted { seconds, .. } => format!("rest: {seconds:.0} s"),
-        SessionEvent::Learner { update, .. } => format!(
+        SessionEvent::Learner { update, .. } if update.learnt() => format!(
             "{}; GRU loss {:.4}, critic loss {:.4}, alpha {:.4}",
             update.describe(),
             update.model_loss,
             update.critic_loss,
             update.alpha,
         ),
+        SessionEvent::Learner { update, .. } => update.describe(),
         SessionEvent::Safety { time_s, event } => format!("safety at {time_s:.1} s: {event}"),
         SessionEvent::Paused { time_s } => format!("paused at {time_s:.1} s"),
         SessionEvent::Resumed { time_s } => format!("resumed at {time_s:.1} s"),

@@ -261,6 +261,12 @@ pub struct LearnerUpdate {
 }
 
 impl LearnerUpdate {
+    /// Whether the round trained at all (a round the twin could not judge trains nothing and
+    /// has no losses).
+    pub fn learnt(&self) -> bool {
+        self.model_loss.is_finite()
+    }
+
     /// The learner's status in one line (the Run page and `stimloop session` print it).
     pub fn describe(&self) -> String {
         let verdict = if self.current_twin_rmse_deg.is_nan() {
@@ -331,4 +337,35 @@ pub enum SessionEvent {
         /// What became of the final Stop; only an acknowledged one means stimulation is off.
         stop: FinalStop,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::rl::trainer::LearnReport;
+
+    #[test]
+    fn a_round_that_learnt_nothing_has_no_losses_to_show() {
+        let none = LearnReport::nothing_learnt();
+        let update = LearnerUpdate {
+            after_episode: 1,
+            model_loss: none.model_loss,
+            critic_loss: none.sac.critic_loss,
+            alpha: none.sac.alpha,
+            transitions: none.transitions,
+            learning_s: 2.0,
+            accepted: false,
+            trusted: false,
+            current_twin_rmse_deg: 4.0,
+            candidate_twin_rmse_deg: 4.0,
+        };
+        assert!(!update.learnt());
+        assert!(update.alpha.is_nan(), "not a temperature of 0");
+        assert!(update.describe().contains("policy unchanged"));
+        let learnt = LearnerUpdate {
+            model_loss: 0.02,
+            ..update
+        };
+        assert!(learnt.learnt());
+    }
 }

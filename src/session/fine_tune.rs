@@ -137,7 +137,7 @@ impl FineTuner {
         };
         if !trusted {
             // No candidate could be judged: none is trained.
-            return Ok(report(LearnReport::default(), false, current));
+            return Ok(report(LearnReport::nothing_learnt(), false, current));
         }
         let before = self.trainer.agent().snapshot();
         self.trainer.sample_patients_from(

@@ -35,6 +35,24 @@ pub struct LearnReport {
     pub learning_s: f64,
 }
 
+impl LearnReport {
+    /// A round that learnt nothing: no loss, no temperature (NaN, recorded as null), not zeros
+    /// that read as a perfect fit.
+    pub fn nothing_learnt() -> Self {
+        Self {
+            model_loss: f64::NAN,
+            sac: UpdateStats {
+                critic_loss: f64::NAN,
+                actor_loss: f64::NAN,
+                alpha: f64::NAN,
+                smoothness: f64::NAN,
+            },
+            transitions: 0,
+            learning_s: 0.0,
+        }
+    }
+}
+
 /// One training episode: how it went and what was learnt after it.
 #[derive(Debug, Clone, Copy)]
 pub struct EpisodeReport {
