@@ -404,6 +404,54 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     );
     assert!(std::fs::metadata(&plot).expect("png").len() > 20_000);
 
+    assert!(
+        report["settings"]["policy_manifest"]["training"]
+            .get("around_twin")
+            .is_none(),
+        "pre-trained on the training population"
+    );
+
+    // Personalised pre-training: around a twin, named in the manifest; a bad twin file is
+    // refused before anything is written.
+    let twin =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/patient_outside_population.toml");
+    let personal = dir.path().join("personal");
+    ok(&[
+        "train",
+        "--plant",
+        "vertical-arm",
+        "--episodes",
+        "1",
+        "--gradient-steps",
+        "20",
+        "--twin",
+        s(&twin),
+        "--out",
+        s(&personal),
+    ]);
+    let manifest = read_json(personal.join("manifest.json"));
+    assert_eq!(manifest["training"]["around_twin"], s(&twin));
+    let bad = dir.path().join("bad-twin.toml");
+    std::fs::write(&bad, "[biceps]\ninitial_fatigue = 2\n").expect("write");
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "vertical-arm",
+            "--episodes",
+            "1",
+            "--twin",
+            s(&bad),
+            "--out",
+            s(&dir.path().join("never")),
+        ],
+        "bad-twin.toml",
+    );
+    assert!(
+        !dir.path().join("never").exists(),
+        "nothing written on bad input"
+    );
+
     // The vertical-arm policy refuses the horizontal arm, with the reason.
     fails_with(
         &[

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
+use stimloop::model::patient::PatientParams;
 use stimloop::task::builtin::TaskName;
 use stimloop::units::Plant;
 
@@ -56,6 +57,11 @@ pub struct TrainArgs {
     /// session delivers them. Default: continuous stimulation.
     #[arg(long, value_name = "PROFILE.toml")]
     pub profile: Option<PathBuf>,
+    /// Personalised pre-training: draw every training patient around this patient's twin
+    /// (`stimloop twin`'s output; each parameter within 10 %, initial fatigue within 0.1)
+    /// instead of from the training population. The manifest names the file.
+    #[arg(long, value_name = "PATIENT.toml")]
+    pub twin: Option<PathBuf>,
     /// Output directory: the policy, learning_curve.csv and learning_curve.png.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -90,9 +96,17 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(w) = args.fatigue_weight {
         config.fatigue_weight = w;
     }
+    // Bad input is refused before anything is written.
+    let twin = match &args.twin {
+        Some(path) => Some((PatientParams::load(path)?, path.display().to_string())),
+        None => None,
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut trainer = Trainer::new(args.plant, config, args.seed)?;
+    if let Some((twin, name)) = twin {
+        trainer.personalise(twin, name);
+    }
     if let Some(path) = &args.profile {
         trainer.deliver_through(stimloop::profile::Profile::load(path)?)?;
     }

@@ -60,6 +60,10 @@ pub struct TrainingRecord {
     /// (what sessions deliver), or None for continuous stimulation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delivery: Option<String>,
+    /// The twin the training patients were drawn around (its file, personalised pre-training),
+    /// or None for the training population.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub around_twin: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -177,6 +177,13 @@ impl Trainer {
         self.patients = source;
     }
 
+    /// Personalised pre-training: every training patient is drawn around `twin` (named `name`
+    /// in the policy's manifest) instead of from the training population.
+    pub fn personalise(&mut self, twin: PatientParams, name: impl Into<String>) {
+        self.patients = PatientSource::Around(twin);
+        self.agent.training.around_twin = Some(name.into());
+    }
+
     pub fn agent_mut(&mut self) -> &mut Agent {
         &mut self.agent
     }
@@ -236,10 +243,7 @@ impl Trainer {
     /// One episode on a freshly sampled patient with random targets, the policy exploring.
     fn simulated_episode(&mut self) -> Result<EpisodeLog, TrainError> {
         let plant = self.agent.plant;
-        let params = match self.patients {
-            PatientSource::Population => PatientParams::sample(&mut self.rng),
-            PatientSource::Around(twin) => sample_around(&twin, &mut self.rng),
-        };
+        let params = self.draw_patient();
         let trajectory = self
             .agent
             .config
@@ -253,6 +257,14 @@ impl Trainer {
             &mut controller,
             &trajectory,
         )?)
+    }
+
+    /// The next training patient, from the population or around the twin.
+    fn draw_patient(&mut self) -> PatientParams {
+        match self.patients {
+            PatientSource::Population => PatientParams::sample(&mut self.rng),
+            PatientSource::Around(twin) => sample_around(&twin, &mut self.rng),
+        }
     }
 
     /// Keeps an episode's series (one the gate stopped at its first step has none).
@@ -317,5 +329,28 @@ impl Trainer {
             last = loss.double_value(&[]);
         }
         last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn personalised_training_draws_every_patient_around_the_twin_and_says_so() {
+        let mut trainer =
+            Trainer::new(Plant::VerticalArm, RlConfig::default(), 3).expect("trainer");
+        let mut twin = PatientParams::typical();
+        // Far outside the training population's 0.85..1.15.
+        twin.biceps.strength = 2.0;
+        trainer.personalise(twin, "p-0042.toml");
+        assert_eq!(
+            trainer.agent().training.around_twin.as_deref(),
+            Some("p-0042.toml")
+        );
+        for _ in 0..50 {
+            let p = trainer.draw_patient();
+            assert!((1.8..=2.2).contains(&p.biceps.strength), "{p:?}");
+        }
     }
 }
