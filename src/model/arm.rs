@@ -14,33 +14,14 @@ use super::geometry::{MUSCLE_COUNT, PathFit, arm26_paths};
 use super::muscle::{Fiber, MIN_ACTIVATION, MuscleParams, Musculotendon};
 use crate::units::{MuscleGroup, Plant};
 
-const fn muscle(
-    name: &'static str,
-    max_isometric_force: f64,
-    optimal_fiber_length: f64,
-    tendon_slack_length: f64,
-    pennation_at_optimal: f64,
-) -> MuscleParams {
-    MuscleParams {
-        name,
-        max_isometric_force,
-        optimal_fiber_length,
-        tendon_slack_length,
-        pennation_at_optimal,
-        max_contraction_velocity: 10.0,
-        activation_time_constant: 0.01,
-        deactivation_time_constant: 0.04,
-    }
-}
-
 /// arm26's muscles (OpenSim's figures), in the order of excitation files.
 pub const MUSCLES: [MuscleParams; MUSCLE_COUNT] = [
-    muscle("TRIlong", 798.52, 0.134, 0.143, 0.20944),
-    muscle("TRIlat", 624.3, 0.1138, 0.098, 0.15708),
-    muscle("TRImed", 624.3, 0.1138, 0.0908, 0.15708),
-    muscle("BIClong", 624.3, 0.1157, 0.2723, 0.0),
-    muscle("BICshort", 435.56, 0.1321, 0.1923, 0.0),
-    muscle("BRA", 987.26, 0.0858, 0.0535, 0.0),
+    MuscleParams::millard("TRIlong", 798.52, 0.134, 0.143, 0.20944),
+    MuscleParams::millard("TRIlat", 624.3, 0.1138, 0.098, 0.15708),
+    MuscleParams::millard("TRImed", 624.3, 0.1138, 0.0908, 0.15708),
+    MuscleParams::millard("BIClong", 624.3, 0.1157, 0.2723, 0.0),
+    MuscleParams::millard("BICshort", 435.56, 0.1321, 0.1923, 0.0),
+    MuscleParams::millard("BRA", 987.26, 0.0858, 0.0535, 0.0),
 ];
 
 /// Group of each muscle in [`MUSCLES`].

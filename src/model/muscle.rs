@@ -45,6 +45,30 @@ pub struct MuscleParams {
     pub deactivation_time_constant: f64,
 }
 
+impl MuscleParams {
+    /// A Millard muscle with OpenSim's defaults for the rest: v_max 10 optimal lengths per
+    /// second, activation and deactivation time constants 10 ms and 40 ms (arm26's and the
+    /// cycling model's muscles all use them).
+    pub const fn millard(
+        name: &'static str,
+        max_isometric_force: f64,
+        optimal_fiber_length: f64,
+        tendon_slack_length: f64,
+        pennation_at_optimal: f64,
+    ) -> Self {
+        Self {
+            name,
+            max_isometric_force,
+            optimal_fiber_length,
+            tendon_slack_length,
+            pennation_at_optimal,
+            max_contraction_velocity: 10.0,
+            activation_time_constant: 0.01,
+            deactivation_time_constant: 0.04,
+        }
+    }
+}
+
 /// The fibre's state: its length and the velocity of the last step.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Fiber {

@@ -22,46 +22,27 @@ use super::curves::MuscleCurves;
 use super::fatigue::FatigueState;
 use super::muscle::{Fiber, MIN_ACTIVATION, MuscleParams, Musculotendon};
 
-const fn muscle(
-    name: &'static str,
-    max_isometric_force: f64,
-    optimal_fiber_length: f64,
-    tendon_slack_length: f64,
-    pennation_at_optimal: f64,
-) -> MuscleParams {
-    MuscleParams {
-        name,
-        max_isometric_force,
-        optimal_fiber_length,
-        tendon_slack_length,
-        pennation_at_optimal,
-        max_contraction_velocity: 10.0,
-        activation_time_constant: 0.01,
-        deactivation_time_constant: 0.04,
-    }
-}
-
 /// The cycling model's muscles (its own figures, not Gait10dof18musc's: the hamstrings,
 /// glutei, rectus femoris and vasti differ), right leg then left, in the geometry table's order.
 pub const MUSCLES: [MuscleParams; MUSCLE_COUNT] = [
-    muscle("hamstrings_r", 1500.0, 0.109, 0.326, 0.0),
-    muscle("bifemsh_r", 804.0, 0.173, 0.089, 0.40142573),
-    muscle("glut_max_r", 1000.0, 0.1569, 0.0733, 0.0),
-    muscle("iliopsoas_r", 2342.0, 0.1, 0.16, 0.13962634),
-    muscle("rect_fem_r", 2000.0, 0.114, 0.31, 0.08726646),
-    muscle("vasti_r", 1000.0, 0.107, 0.116, 0.05235988),
-    muscle("gastroc_r", 2500.0, 0.09, 0.36, 0.29670597),
-    muscle("soleus_r", 5137.0, 0.05, 0.25, 0.43633231),
-    muscle("tib_ant_r", 3000.0, 0.098, 0.223, 0.08726646),
-    muscle("hamstrings_l", 1500.0, 0.109, 0.326, 0.0),
-    muscle("bifemsh_l", 804.0, 0.173, 0.089, 0.40142573),
-    muscle("glut_max_l", 1000.0, 0.1569, 0.0733, 0.0),
-    muscle("iliopsoas_l", 2342.0, 0.1, 0.16, 0.13962634),
-    muscle("rect_fem_l", 2000.0, 0.114, 0.31, 0.08726646),
-    muscle("vasti_l", 1000.0, 0.107, 0.116, 0.05235988),
-    muscle("gastroc_l", 2500.0, 0.09, 0.36, 0.29670597),
-    muscle("soleus_l", 5137.0, 0.05, 0.25, 0.43633231),
-    muscle("tib_ant_l", 3000.0, 0.098, 0.223, 0.08726646),
+    MuscleParams::millard("hamstrings_r", 1500.0, 0.109, 0.326, 0.0),
+    MuscleParams::millard("bifemsh_r", 804.0, 0.173, 0.089, 0.40142573),
+    MuscleParams::millard("glut_max_r", 1000.0, 0.1569, 0.0733, 0.0),
+    MuscleParams::millard("iliopsoas_r", 2342.0, 0.1, 0.16, 0.13962634),
+    MuscleParams::millard("rect_fem_r", 2000.0, 0.114, 0.31, 0.08726646),
+    MuscleParams::millard("vasti_r", 1000.0, 0.107, 0.116, 0.05235988),
+    MuscleParams::millard("gastroc_r", 2500.0, 0.09, 0.36, 0.29670597),
+    MuscleParams::millard("soleus_r", 5137.0, 0.05, 0.25, 0.43633231),
+    MuscleParams::millard("tib_ant_r", 3000.0, 0.098, 0.223, 0.08726646),
+    MuscleParams::millard("hamstrings_l", 1500.0, 0.109, 0.326, 0.0),
+    MuscleParams::millard("bifemsh_l", 804.0, 0.173, 0.089, 0.40142573),
+    MuscleParams::millard("glut_max_l", 1000.0, 0.1569, 0.0733, 0.0),
+    MuscleParams::millard("iliopsoas_l", 2342.0, 0.1, 0.16, 0.13962634),
+    MuscleParams::millard("rect_fem_l", 2000.0, 0.114, 0.31, 0.08726646),
+    MuscleParams::millard("vasti_l", 1000.0, 0.107, 0.116, 0.05235988),
+    MuscleParams::millard("gastroc_l", 2500.0, 0.09, 0.36, 0.29670597),
+    MuscleParams::millard("soleus_l", 5137.0, 0.05, 0.25, 0.43633231),
+    MuscleParams::millard("tib_ant_l", 3000.0, 0.098, 0.223, 0.08726646),
 ];
 
 /// How many muscles are stimulated (one channel each).
