@@ -97,7 +97,7 @@ impl Hermite {
 
     /// Adds a break at `x`, inside the samples' span: the function leaves the interval's first
     /// sample towards `before` (value, slope) and reaches its last sample from `after`.
-    pub fn with_break(mut self, x: f64, before: (f64, f64), after: (f64, f64)) -> Self {
+    pub fn add_break(&mut self, x: f64, before: (f64, f64), after: (f64, f64)) {
         let (i, t) = self.locate(x);
         assert!(
             (0.0..1.0).contains(&t) && t > 0.0,
@@ -124,7 +124,6 @@ impl Hermite {
                 self.slopes[j] * right,
             ),
         };
-        self
     }
 
     /// The interval of `x` and the position in it, t (outside 0..1 beyond the ends). Splines on
@@ -202,11 +201,8 @@ mod tests {
         let xs = [-1.0, 0.0, 1.0, 2.0];
         let values = xs.map(f);
         let slopes = xs.map(|x: f64| if x < 0.0 { -1.0 } else { 1.0 });
-        let h = Hermite::new(-1.0, 1.0, &values, &slopes, Ends::Linear).with_break(
-            0.25,
-            (0.25, 1.0),
-            (0.75, 1.0),
-        );
+        let mut h = Hermite::new(-1.0, 1.0, &values, &slopes, Ends::Linear);
+        h.add_break(0.25, (0.25, 1.0), (0.75, 1.0));
         for x in [-0.5, 0.1, 0.2, 0.3, 0.9, 1.5] {
             let (v, s) = h.eval(x);
             if x != -0.5 {

@@ -91,9 +91,7 @@ impl CrankGeometry {
                 .iter()
                 .position(|n| *n == name)
                 .expect("a break names a muscle of the table");
-            lengths[m] = lengths[m]
-                .clone()
-                .with_break(v[0], (v[1], v[3]), (v[2], v[4]));
+            lengths[m].add_break(v[0], (v[1], v[3]), (v[2], v[4]));
         }
         Self {
             joints: std::array::from_fn(|j| spline(1 + 2 * j)),
@@ -132,6 +130,18 @@ impl CrankGeometry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_table_lists_the_models_muscles_in_order() {
+        let header = TABLE.lines().next().expect("header");
+        let names: Vec<&str> = header
+            .split(',')
+            .skip(5 + 2 * JOINT_COUNT)
+            .step_by(2)
+            .collect();
+        let expected: Vec<&str> = super::super::MUSCLES.iter().map(|m| m.name).collect();
+        assert_eq!(names, expected);
+    }
 
     #[test]
     fn the_legs_are_mirror_images_half_a_turn_apart() {
