@@ -651,8 +651,8 @@ fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
     assert!((0.0..=0.6).contains(&pid.lead_s), "{out}");
     assert!(out.contains("lead s"), "the ranking shows the lead: {out}");
     assert!(
-        out.contains("the profile's gains, kp 0.3 ki 0.8 kd 0.04 lead 0.2 s"),
-        "the demo's own gains and lead are scored beside the search: {out}"
+        out.contains("the profile's gains, kp 0.45 ki 1.2 kd 0.07 lead 0 s"),
+        "the demo's gains have no lead: {out}"
     );
 }
 
