@@ -100,22 +100,33 @@ fn sim(args: &SimBenchArgs) -> Result<()> {
     if args.repeats == 0 || args.seconds <= 0.0 {
         bail!("--repeats and --seconds must be positive");
     }
+    // Each plant has its own peer: refused before any work, not after.
     match args.plant {
+        BenchPlant::VerticalArm if args.compare_opensim => {
+            bail!("--compare-opensim is cycling's peer; the arm's is --compare-mujoco")
+        }
+        BenchPlant::Cycling if args.compare_mujoco => {
+            bail!("--compare-mujoco is the arm's peer; cycling's is --compare-opensim")
+        }
         BenchPlant::VerticalArm => sim_arm(args),
         BenchPlant::Cycling => sim_cycling(args),
     }
+}
+
+/// Our line: the real-time factor and what it means in substeps.
+fn print_ours(what: &str, ours: f64, substep: f64, repeats: usize) {
+    println!(
+        "stimloop {what}: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {repeats})",
+        ours / substep,
+        substep * 1e3,
+    );
 }
 
 fn sim_arm(args: &SimBenchArgs) -> Result<()> {
     use stimloop::bench::{drive, vertical_arm_with_fatigue};
     let ours = realtime_factor(args, vertical_arm_with_fatigue, drive);
     let substep = vertical_arm_with_fatigue().params().substep;
-    println!(
-        "stimloop vertical arm + fatigue: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {})",
-        ours / substep,
-        substep * 1e3,
-        args.repeats
-    );
+    print_ours("vertical arm + fatigue", ours, substep, args.repeats);
     if args.compare_mujoco {
         let mujoco = mujoco_realtime_factor(args)?;
         println!("mujoco myoelbow (6 muscles, 2 ms steps): {mujoco:.0}x real time");
@@ -128,11 +139,11 @@ fn sim_cycling(args: &SimBenchArgs) -> Result<()> {
     use stimloop::bench::{cycling_with_fatigue, drive_cycling};
     let ours = realtime_factor(args, cycling_with_fatigue, drive_cycling);
     let substep = cycling_with_fatigue().params().substep;
-    println!(
-        "stimloop cycling (18 muscles) + fatigue: {ours:.0}x real time ({:.0} substeps/s of {} ms; median of {})",
-        ours / substep,
-        substep * 1e3,
-        args.repeats
+    print_ours(
+        "cycling (18 muscles) + fatigue",
+        ours,
+        substep,
+        args.repeats,
     );
     if args.compare_opensim {
         let seconds = format!("{}", args.seconds.min(10.0));
@@ -145,9 +156,6 @@ fn sim_cycling(args: &SimBenchArgs) -> Result<()> {
             .context("no realtime_factor in the OpenSim benchmark output")?;
         println!("opensim fes_cycling_closed (18 muscles, accuracy 1e-6): {opensim:.2}x real time");
         println!("ratio stimloop / opensim: {:.0}x", ours / opensim);
-    }
-    if args.compare_mujoco {
-        bail!("--compare-mujoco is the arm's peer; cycling's is --compare-opensim");
     }
     Ok(())
 }
