@@ -26,7 +26,7 @@ pub fn drive(arm: &mut Arm, control_steps: usize) -> f64 {
         let u = 0.6 * f64::from(x) / f64::from(u32::MAX);
         let excitation: [f64; MUSCLE_COUNT] = std::array::from_fn(|m| match MUSCLE_GROUPS[m] {
             MuscleGroup::Biceps => u,
-            MuscleGroup::Triceps => 0.0,
+            _ => 0.0,
         });
         arm.advance(&excitation, CONTROL_PERIOD_S);
     }

@@ -7,6 +7,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::task::episode::EpisodeLog;
+use crate::units::Tracking;
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw {path}: {message}")]
@@ -36,7 +37,15 @@ fn register_font() {
 }
 
 /// Colours of channel series: biceps first, triceps second.
-const CHANNEL_COLOURS: [RGBColor; 2] = [RGBColor(200, 40, 40), RGBColor(30, 130, 60)];
+/// One colour per channel (the bike's six: right leg warm, left leg cool).
+const CHANNEL_COLOURS: [RGBColor; 6] = [
+    RGBColor(200, 40, 40),
+    RGBColor(30, 130, 60),
+    RGBColor(230, 140, 20),
+    RGBColor(40, 90, 200),
+    RGBColor(140, 60, 170),
+    RGBColor(20, 160, 170),
+];
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 type Chart<'a, 'b> =
@@ -117,22 +126,27 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
         let end = log.records.last().map_or(1.0, |x| x.time_s());
         let times = || log.records.iter().map(|x| x.time_s());
 
+        let tracking = Tracking::of_channels(&log.channels);
+        let (what, range) = match tracking {
+            Tracking::ElbowAngle => ("elbow angle", -5.0..140.0),
+            Tracking::Cadence => ("cadence", 0.0..70.0),
+        };
         let mut angle = panel(
             &rows[r * panels],
-            &format!("{name}: elbow angle"),
+            &format!("{name}: {what}"),
             end,
-            -5.0..140.0,
-            "deg",
+            range,
+            tracking.unit(),
         )?;
         line(
             &mut angle,
-            times().zip(log.records.iter().map(|x| x.target_deg)),
+            times().zip(log.records.iter().map(|x| x.target(tracking))),
             BLACK,
             2,
             "target",
         )?;
-        let angles = log.records.iter().map(|x| x.angle_deg);
-        line(&mut angle, times().zip(angles), BLUE, 2, "angle")?;
+        let seen = log.records.iter().map(|x| x.tracked(tracking));
+        line(&mut angle, times().zip(seen), BLUE, 2, what)?;
         legend(&mut angle)?;
 
         let mut stim = panel(
@@ -147,7 +161,13 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
                 .records
                 .iter()
                 .map(|x| (x.time_s(), x.stimulus[c].fraction()));
-            line(&mut stim, points, CHANNEL_COLOURS[c % 2], 1, group.name())?;
+            line(
+                &mut stim,
+                points,
+                CHANNEL_COLOURS[c % CHANNEL_COLOURS.len()],
+                1,
+                group.name(),
+            )?;
         }
         legend(&mut stim)?;
 
@@ -164,7 +184,13 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
                     let fatigue = x.true_fatigue.as_ref()?;
                     Some((x.time_s(), 100.0 * (1.0 - fatigue[c])))
                 });
-                line(&mut force, points, CHANNEL_COLOURS[c % 2], 2, group.name())?;
+                line(
+                    &mut force,
+                    points,
+                    CHANNEL_COLOURS[c % CHANNEL_COLOURS.len()],
+                    2,
+                    group.name(),
+                )?;
             }
             legend(&mut force)?;
         }
@@ -174,11 +200,16 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
 
 /// Learning curves: mean abs error per episode, the mean of several training runs (seeds) with a
 /// band of one standard deviation, like the paper's Fig. 3.
-pub fn plot_learning_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), PlotError> {
-    draw_curves(path, title, runs).map_err(PlotError::at(path))
+pub fn plot_learning_curves(
+    path: &Path,
+    title: &str,
+    unit: &str,
+    runs: &[Vec<f64>],
+) -> Result<(), PlotError> {
+    draw_curves(path, title, unit, runs).map_err(PlotError::at(path))
 }
 
-fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String> {
+fn draw_curves(path: &Path, title: &str, unit: &str, runs: &[Vec<f64>]) -> Result<(), String> {
     register_font();
     let episodes = runs.iter().map(Vec::len).min().unwrap_or(0);
     if episodes == 0 {
@@ -206,7 +237,7 @@ fn draw_curves(path: &Path, title: &str, runs: &[Vec<f64>]) -> Result<(), String
         .configure_mesh()
         .light_line_style(TRANSPARENT)
         .x_desc("training episode")
-        .y_desc("mean abs tracking error (deg)")
+        .y_desc(format!("mean abs tracking error ({unit})"))
         .draw()
         .map_err(|e| e.to_string())?;
     let band: Vec<(f64, f64)> = stats

@@ -3,9 +3,9 @@
 use rand::SeedableRng;
 use stimloop::closed_loop::Target;
 use stimloop::closed_loop::episode::simulated_episode;
-use stimloop::control::pid::Pid;
+use stimloop::control::baseline;
 use stimloop::control::rl::agent::Agent;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::model::patient::{PatientSpec, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
@@ -20,19 +20,22 @@ use stimloop::units::Plant;
 fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Metrics, Metrics) {
     let plant = agent.plant;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(123);
-    let params = PatientParams::sample(&mut rng);
+    let params = PatientSpec::sample(plant, &mut rng);
     let trajectory = task.trajectory(plant, &mut rng);
     let run = |controller: &mut dyn stimloop::closed_loop::Controller| {
-        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = params
+            .simulate(plant, rest_angle(plant), true)
+            .expect("a patient of the policy's plant");
         simulated_episode(patient, delivery, controller, &trajectory)
             .expect("simulated")
             .metrics()
     };
     let rl = run(&mut agent.controller(false));
     let gains = delivery.map_or(PidGains::tuned(plant), pid_gains);
-    let pid = run(&mut Pid::new(gains, agent.channels().len()));
+    let pid = run(baseline(plant, gains).as_mut());
+    let unit = plant.tracking().unit();
     println!(
-        "{}, unseen patient: rl RMSE {:.2} deg, change {:.4} per step; pid {:.2} deg, {:.4}",
+        "{}, unseen patient: rl RMSE {:.2} {unit}, change {:.4} per step; pid {:.2} {unit}, {:.4}",
         task.name(),
         rl.rmse_deg,
         rl.mean_stimulation_change,
@@ -58,6 +61,29 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
 
     // Smooth: it changes its output less per step than the PID.
     assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
+    assert_fatigue_head(&agent, &dir);
+}
+
+/// The shipped cycling policy (60 episodes, seed 0) pedals an unseen cyclist closer to the
+/// target cadence than the PID with de Sousa's pattern and its tuned lead (docs/RL.md "Cycling":
+/// 0.79x over 12 cyclists and three tasks).
+#[test]
+fn shipped_cycling_policy_pedals_closer_to_the_cadence_than_the_pattern_pid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/cycling");
+    let agent = Agent::load(&dir, Some(Plant::Cycling)).expect("the shipped policy loads");
+    assert_eq!(agent.training.episodes, 60);
+    assert_eq!(agent.channels().len(), 6);
+    for task in [TaskName::CadenceSteps, TaskName::CadenceRamps] {
+        let (rl, pid) = rl_and_pid(&agent, task, None);
+        assert!(rl.steps == 1800 && pid.steps == 1800, "no stop");
+        assert!(
+            rl.rmse_deg < 0.95 * pid.rmse_deg,
+            "{}: rl {} vs pid {} rpm",
+            task.name(),
+            rl.rmse_deg,
+            pid.rmse_deg
+        );
+    }
     assert_fatigue_head(&agent, &dir);
 }
 

@@ -74,7 +74,7 @@ fn babble(seed: u64) -> SeriesTensors {
 fn state_model_predicts_far_better_than_persistence_on_unseen_series() {
     tch::manual_seed(0);
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 1, 20);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
     let mut opt = tch::nn::Adam::default().build(&vs, 3e-3).expect("adam");
     let train = [babble(1), babble(2)];
     let held_out = [babble(3)];
@@ -99,7 +99,7 @@ fn state_model_predicts_far_better_than_persistence_on_unseen_series() {
 #[test]
 fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 1, 20);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
     let series = [babble(4)];
     let steps = series[0].steps();
     let plain = Replay::build(
@@ -139,7 +139,7 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
 fn replay_regenerates_hidden_states_after_a_state_model_update() {
     tch::manual_seed(1);
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 1, 20);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
     let series = [babble(5)];
     let before = Replay::build(&model, &series, &RlConfig::default());
     let mut opt = tch::nn::Adam::default().build(&vs, 1e-2).expect("adam");
@@ -305,7 +305,7 @@ fn the_replay_rebuilds_what_the_controller_saw() {
     let series = SeriesTensors::from_log(&log).expect("series");
     let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
     let seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
-    assert_eq!(seen.size()[1], agent.config.observation_size());
+    assert_eq!(seen.size()[1], agent.config.observation_size(2));
     let steps = series.steps();
     let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
     let taken = series.inputs.narrow(1, 2, 1);

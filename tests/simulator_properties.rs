@@ -55,7 +55,7 @@ proptest! {
             // muscle slams it into the stop.
             prop_assert!(o.angle_rad > (-8f64).to_radians() && o.angle_rad < 138f64.to_radians(),
                 "angle {} deg", o.angle_rad.to_degrees());
-            let s = patient.arm().state();
+            let s = patient.arm().expect("an arm patient").state();
             for m in 0..6 {
                 prop_assert!((0.01..=1.0).contains(&s.activation[m]));
                 let f = s.fatigue[m];

@@ -220,7 +220,7 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::sac::Sac;
     stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig::default();
-    let observation = config.observation_size();
+    let observation = config.observation_size(2);
     let mut sac = Sac::new(observation, 1, &config)?;
     let replay = Replay::random(100_000, observation, 1);
     for _ in 0..20 {
@@ -270,12 +270,15 @@ fn state_model_throughput() -> Result<()> {
             inputs: tch::Tensor::randn([steps, 3], opts),
             observations: tch::Tensor::randn([steps + 1, 2], opts),
             targets: tch::Tensor::rand([steps], opts),
-            angles: tch::Tensor::rand([steps + 1], opts),
+            tracked: tch::Tensor::rand([steps + 1], opts),
+            features: stimloop::control::rl::features::Features::of(
+                stimloop::units::Tracking::ElbowAngle,
+            ),
             fatigue: Some(tch::Tensor::rand([steps, 1], opts)),
         })
         .collect();
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 1, 20);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
     let mut opt = tch::nn::Adam::default().build(&vs, 1e-3)?;
     let batch = ChunkBatch::new(&model, &series).with_fatigue_weight(1.0);
     let updates = 20;

@@ -5,17 +5,16 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use stimloop::closed_loop::episode::simulated_episode;
-use stimloop::control::pid::Pid;
+use stimloop::control::baseline;
 use stimloop::control::rl::agent::{Agent, Manifest};
-use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::model::patient::{PatientSpec, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::EpisodeLog;
 use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
-use stimloop::units::PidGains;
-use stimloop::units::Plant;
+use stimloop::units::{PidGains, Plant, Tracking};
 
 use super::patient_choice::PatientChoice;
 
@@ -23,7 +22,7 @@ pub use stimloop::units::ControllerKind;
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
-    /// Which arm to control.
+    /// Which plant to control (an arm, or the legs on the bike).
     #[arg(long, value_enum)]
     pub plant: Plant,
     /// Which controller.
@@ -35,16 +34,18 @@ pub struct EvalArgs {
     /// Also run this controller on the same patient and trajectory and print both.
     #[arg(long, value_enum)]
     pub compare: Option<ControllerKind>,
-    /// Built-in task (default: ramps on the vertical arm, horizontal-6min on the horizontal arm).
+    /// Built-in task (default: ramps on the vertical arm, horizontal-6min on the horizontal arm,
+    /// cadence-steps on the bike).
     #[arg(long, value_enum, conflicts_with = "trajectory")]
     pub task: Option<TaskName>,
-    /// Target trajectory CSV `t,target_deg` (s from the start, linear between rows); the run lasts
-    /// until its last row.
+    /// Target trajectory CSV `t,target_deg` (`t,target_rpm` for cycling; s from the start, linear
+    /// between rows); the run lasts until its last row.
     #[arg(long, value_name = "FILE.csv")]
     pub trajectory: Option<PathBuf>,
     #[command(flatten)]
     pub patient: PatientChoice,
-    /// Initial elbow angle, rad (default: 0 on the vertical arm, 1 on the horizontal arm).
+    /// Initial elbow angle, rad (default: 0 on the vertical arm, 1 on the horizontal arm; a
+    /// cyclist starts in the model's pose).
     #[arg(long, allow_negative_numbers = true)]
     pub q0: Option<f64>,
     /// Switch muscle fatigue off.
@@ -77,7 +78,7 @@ struct Settings {
     trajectory: Option<PathBuf>,
     seed: u64,
     patient_file: Option<PathBuf>,
-    patient: PatientParams,
+    patient: PatientSpec,
     q0_rad: f64,
     fatigue: bool,
     delivery: Option<String>,
@@ -85,15 +86,23 @@ struct Settings {
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
+    let tracking = args.plant.tracking();
+    if tracking == Tracking::Cadence && args.q0.is_some() {
+        anyhow::bail!("--q0 sets an elbow angle: a cyclist starts in the model's pose");
+    }
     let mut rng = args.patient.rng();
-    let patient = args.patient.params(&mut rng)?;
+    let patient = args.patient.spec(args.plant, &mut rng)?;
     let (task, trajectory) = match &args.trajectory {
-        Some(path) => (None, Trajectory::load_csv(path)?),
+        Some(path) => (None, Trajectory::load_csv(path, tracking)?),
         None => {
-            let task = args.task.unwrap_or(match args.plant {
-                Plant::VerticalArm => TaskName::Ramps,
-                Plant::HorizontalArm => TaskName::Horizontal6Min,
-            });
+            let task = args.task.unwrap_or(TaskName::default_for(args.plant));
+            if !task.fits(args.plant) {
+                anyhow::bail!(
+                    "--task {} is not a task for the {}",
+                    task.name(),
+                    args.plant
+                );
+            }
             (Some(task), task.trajectory(args.plant, &mut rng))
         }
     };
@@ -108,6 +117,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(other) = args.compare.filter(|c| *c != args.controller) {
         kinds.push(other);
     }
+
     let agent = if kinds.contains(&ControllerKind::Rl) {
         let dir = args
             .policy
@@ -136,7 +146,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     let mut runs: Vec<(ControllerKind, EpisodeLog)> = Vec::new();
     for kind in &kinds {
-        let patient = SimulatedPatient::new(args.plant, patient, q0, !args.no_fatigue);
+        let patient = patient
+            .simulate(args.plant, q0, !args.no_fatigue)
+            .map_err(anyhow::Error::msg)?;
         let delivery = profile.as_ref();
         let log = match (kind, &agent) {
             (ControllerKind::Rl, Some(agent)) => {
@@ -144,8 +156,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 simulated_episode(patient, delivery, &mut controller, &trajectory)?
             }
             _ => {
-                let mut pid = Pid::new(gains, args.plant.channels().len());
-                simulated_episode(patient, delivery, &mut pid, &trajectory)?
+                let mut pid = baseline(args.plant, gains);
+                simulated_episode(patient, delivery, pid.as_mut(), &trajectory)?
             }
         };
         if let Some(why) = &log.stopped {
@@ -197,13 +209,14 @@ fn write_outputs(
     }
     if let Some(path) = &args.json {
         // One run: the metrics at the top level; a comparison: one object per controller.
+        let tracking = args.plant.tracking();
         let mut report = match metrics {
-            [(_, m)] => serde_json::to_value(m)?,
+            [(_, m)] => m.to_json(tracking),
             _ => serde_json::Value::Object(
                 metrics
                     .iter()
-                    .map(|(k, m)| Ok((k.name().to_owned(), serde_json::to_value(m)?)))
-                    .collect::<Result<_, serde_json::Error>>()?,
+                    .map(|(k, m)| (k.name().to_owned(), m.to_json(tracking)))
+                    .collect(),
             ),
         };
         report["settings"] = serde_json::to_value(settings)?;
@@ -252,20 +265,27 @@ fn print_comparison(plant: Plant, what: &str, metrics: &[(ControllerKind, Metric
             .collect();
         println!("  {label:20}{}", cells.join(""));
     };
-    row("RMSE deg", &|m| format!("{:.3}", m.rmse_deg));
-    row("MAE deg", &|m| format!("{:.3}", m.mae_deg));
-    row("RMSE 1st half deg", &|m| {
+    let unit = plant.tracking().unit();
+    row(&format!("RMSE {unit}"), &|m| format!("{:.3}", m.rmse_deg));
+    row(&format!("MAE {unit}"), &|m| format!("{:.3}", m.mae_deg));
+    row(&format!("RMSE 1st half {unit}"), &|m| {
         format!("{:.3}", m.rmse_first_half_deg)
     });
-    row("RMSE 2nd half deg", &|m| {
+    row(&format!("RMSE 2nd half {unit}"), &|m| {
         format!("{:.3}", m.rmse_second_half_deg)
     });
     row("overshoots", &|m| format!("{}", m.overshoot_count));
-    row("overshoot mean deg", &|m| {
+    row(&format!("overshoot mean {unit}"), &|m| {
         format!("{:.3}", m.overshoot_mean_deg)
     });
-    row("overshoot max deg", &|m| {
+    row(&format!("overshoot max {unit}"), &|m| {
         format!("{:.3}", m.overshoot_max_deg)
+    });
+    row("mean stimulation", &|m| {
+        format!("{:.3}", m.mean_stimulation)
+    });
+    row("stim. change/step", &|m| {
+        format!("{:.3}", m.mean_stimulation_change)
     });
 }
 
@@ -274,13 +294,17 @@ pub fn print_metrics(controller: &str, plant: Plant, what: &str, m: &Metrics) {
         "{controller} on the {plant}, {what} ({} steps of 100 ms)",
         m.steps
     );
-    println!("  RMSE                {:8.3} deg", m.rmse_deg);
-    println!("  MAE                 {:8.3} deg", m.mae_deg);
-    println!("  RMSE first half     {:8.3} deg", m.rmse_first_half_deg);
-    println!("  RMSE second half    {:8.3} deg", m.rmse_second_half_deg);
+    let unit = plant.tracking().unit();
+    println!("  RMSE                {:8.3} {unit}", m.rmse_deg);
+    println!("  MAE                 {:8.3} {unit}", m.mae_deg);
+    println!("  RMSE first half     {:8.3} {unit}", m.rmse_first_half_deg);
+    println!(
+        "  RMSE second half    {:8.3} {unit}",
+        m.rmse_second_half_deg
+    );
     println!("  overshoots          {:8}", m.overshoot_count);
-    println!("  overshoot mean      {:8.3} deg", m.overshoot_mean_deg);
-    println!("  overshoot max       {:8.3} deg", m.overshoot_max_deg);
+    println!("  overshoot mean      {:8.3} {unit}", m.overshoot_mean_deg);
+    println!("  overshoot max       {:8.3} {unit}", m.overshoot_max_deg);
     println!("  mean stimulation    {:8.3}", m.mean_stimulation);
     println!(
         "  stimulation change  {:8.3} per step",

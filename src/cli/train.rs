@@ -117,11 +117,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
+    let unit = args.plant.tracking().unit();
     let mut reports: Vec<EpisodeReport> = Vec::with_capacity(args.episodes);
     for _ in 0..args.episodes {
         let r = trainer.run_episode()?;
         let line = format!(
-            "episode {:3}  mean abs error {:6.2} deg  GRU loss {:.5}  critic loss {:.5}  alpha {:.4}  learning {:5.2} s",
+            "episode {:3}  mean abs error {:6.2} {unit}  GRU loss {:.5}  critic loss {:.5}  alpha {:.4}  learning {:5.2} s",
             r.episode + 1,
             r.mean_abs_error_deg,
             r.learn.model_loss,
@@ -140,11 +141,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     progress.finish_and_clear();
     trainer.agent().save(&args.out)?;
-    write_curve(&args.out.join("learning_curve.csv"), &reports)?;
+    write_curve(&args.out.join("learning_curve.csv"), unit, &reports)?;
     let errors: Vec<f64> = reports.iter().map(|r| r.mean_abs_error_deg).collect();
     stimloop::report::plot_learning_curves(
         &args.out.join("learning_curve.png"),
         &format!("Training on the {} (seed {})", args.plant, args.seed),
+        unit,
         &[errors],
     )?;
     println!(
@@ -154,13 +156,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-fn write_curve(path: &std::path::Path, reports: &[EpisodeReport]) -> Result<()> {
+/// `episode,mean_abs_error_<unit>,...`: the unit of the plant's tracked value (deg, or rpm).
+fn write_curve(path: &std::path::Path, unit: &str, reports: &[EpisodeReport]) -> Result<()> {
     let mut out = std::io::BufWriter::new(
         std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?,
     );
     writeln!(
         out,
-        "episode,mean_abs_error_deg,gru_loss,critic_loss,alpha,learning_s"
+        "episode,mean_abs_error_{unit},gru_loss,critic_loss,alpha,learning_s"
     )?;
     for r in reports {
         writeln!(

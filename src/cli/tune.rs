@@ -8,21 +8,23 @@ use anyhow::Result;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use stimloop::closed_loop::episode::simulated_episode;
-use stimloop::control::pid::Pid;
-use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use stimloop::control::baseline;
+use stimloop::model::patient::{PatientSpec, rest_angle};
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
-use stimloop::units::PidGains;
-use stimloop::units::Plant;
+use stimloop::units::{PidGains, Plant, Tracking};
 
 #[derive(clap::Args, Debug)]
 pub struct TuneArgs {
-    /// Which arm to tune for.
+    /// Which plant to tune for (cycling: the PID with de Sousa's pattern).
     #[arg(long, value_enum)]
     pub plant: Plant,
     /// Random-target episodes (3 min, sampled patients) per candidate.
     #[arg(long, default_value_t = 6)]
     pub episodes: u64,
+    /// Length of each episode, s: its first seconds (10..=180; a quick search).
+    #[arg(long, default_value_t = 180.0, value_parser = episode_s)]
+    pub episode_s: f64,
     /// Seed of the first episode; episode i uses seed + i.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
@@ -32,10 +34,37 @@ pub struct TuneArgs {
     pub profile: Option<std::path::PathBuf>,
 }
 
-// Roughly log-spaced around the gains that work.
-const KP: [f64; 8] = [0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.5];
-const KI: [f64; 8] = [0.1, 0.2, 0.4, 0.8, 1.2, 1.6, 2.4, 3.2];
-const KD: [f64; 6] = [0.0, 0.04, 0.07, 0.1, 0.15, 0.22];
+fn episode_s(text: &str) -> Result<f64, String> {
+    let s: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    if (10.0..=180.0).contains(&s) {
+        Ok(s)
+    } else {
+        Err(format!("must be within 10..180 s, got {s}"))
+    }
+}
+
+/// The gains searched, roughly log-spaced around the gains that work.
+struct Grid {
+    kp: &'static [f64],
+    ki: &'static [f64],
+    kd: &'static [f64],
+}
+
+/// The arm's: stimulation per rad of elbow error.
+const ARM: Grid = Grid {
+    kp: &[0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.5],
+    ki: &[0.1, 0.2, 0.4, 0.8, 1.2, 1.6, 2.4, 3.2],
+    kd: &[0.0, 0.04, 0.07, 0.1, 0.15, 0.22],
+};
+
+/// Cycling's: stimulation per rad/s of cadence error (1 rpm is 0.105 rad/s), the derivative per
+/// rad/s^2 of crank acceleration.
+const CYCLING: Grid = Grid {
+    kp: &[0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.2, 3.0],
+    ki: &[0.003, 0.01, 0.03, 0.1, 0.3],
+    kd: &[0.0, 0.01, 0.03, 0.1],
+};
+
 /// Leads, s, up to the preview's reach (0.6 s, `controller.pid.lead_s`).
 const LEAD_S: [f64; 6] = [0.0, 0.1, 0.2, 0.3, 0.45, 0.6];
 /// Most rounds of "the lead, then the gains around the best" after the grid at lead 0.
@@ -44,30 +73,38 @@ const ROUNDS: usize = 10;
 /// A candidate as indexes into the grids: kp, ki, kd, lead.
 type Candidate = [usize; 4];
 
-fn gains_of([p, i, d, l]: Candidate) -> PidGains {
-    PidGains {
-        kp: KP[p],
-        ki: KI[i],
-        kd: KD[d],
-        lead_s: LEAD_S[l],
+impl Grid {
+    fn of(plant: Plant) -> &'static Grid {
+        match plant.tracking() {
+            Tracking::ElbowAngle => &ARM,
+            Tracking::Cadence => &CYCLING,
+        }
+    }
+
+    fn gains(&self, [p, i, d, l]: Candidate) -> PidGains {
+        PidGains {
+            kp: self.kp[p],
+            ki: self.ki[i],
+            kd: self.kd[d],
+            lead_s: LEAD_S[l],
+        }
     }
 }
 
 /// The scored candidates of one search, each run once however often the search comes back to it.
 struct Search<'a> {
     plant: Plant,
+    grid: &'static Grid,
     delivery: Option<&'a Profile>,
-    episodes: u64,
-    seed: u64,
+    episodes: Episodes,
     scored: BTreeMap<Candidate, (f64, f64)>,
 }
 
 impl Search<'_> {
     fn try_candidate(&mut self, candidate: Candidate) -> Result<()> {
         if !self.scored.contains_key(&candidate) {
-            let gains = gains_of(candidate);
-            let (rmse, overshoots) =
-                score(self.plant, self.delivery, gains, self.episodes, self.seed)?;
+            let gains = self.grid.gains(candidate);
+            let (rmse, overshoots) = score(self.plant, self.delivery, gains, &self.episodes)?;
             tracing::debug!(?gains, rmse, overshoots, "candidate");
             self.scored.insert(candidate, (rmse, overshoots));
         }
@@ -86,16 +123,17 @@ impl Search<'_> {
     /// gains and the gains one grid step around the best (each of kp, ki, kd down, same or up)
     /// at the best lead, until the best stays or after [`ROUNDS`] rounds.
     fn run(&mut self) -> Result<()> {
-        for p in 0..KP.len() {
-            for i in 0..KI.len() {
-                for d in 0..KD.len() {
+        let grid = self.grid;
+        for p in 0..grid.kp.len() {
+            for i in 0..grid.ki.len() {
+                for d in 0..grid.kd.len() {
                     self.try_candidate([p, i, d, 0])?;
                 }
             }
         }
         for round in 1..=ROUNDS {
             let Some(start) = self.best() else { break };
-            tracing::debug!(round, best = ?gains_of(start), "round");
+            tracing::debug!(round, best = ?grid.gains(start), "round");
             for l in 0..LEAD_S.len() {
                 self.try_candidate([start[0], start[1], start[2], l])?;
             }
@@ -105,9 +143,9 @@ impl Search<'_> {
             let near = |at: usize, len: usize| {
                 (-1..=1).filter_map(move |step| at.checked_add_signed(step).filter(|n| *n < len))
             };
-            for p in near(p, KP.len()) {
-                for i in near(i, KI.len()) {
-                    for d in near(d, KD.len()) {
+            for p in near(p, grid.kp.len()) {
+                for i in near(i, grid.ki.len()) {
+                    for d in near(d, grid.kd.len()) {
                         self.try_candidate([p, i, d, l])?;
                     }
                 }
@@ -120,28 +158,40 @@ impl Search<'_> {
     }
 }
 
-/// Mean RMSE (deg) and mean overshoot count of `gains` over the episodes, through `delivery`'s
-/// gate (continuous without one).
+/// Mean RMSE (deg, or rpm for cycling) and mean overshoot count of `gains` over the episodes,
+/// through `delivery`'s gate (continuous without one).
 fn score(
     plant: Plant,
     delivery: Option<&Profile>,
     gains: PidGains,
-    episodes: u64,
-    seed: u64,
+    episodes: &Episodes,
 ) -> Result<(f64, f64)> {
     let mut rmse = 0.0;
     let mut overshoots = 0.0;
-    for i in 0..episodes {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed + i);
-        let params = PatientParams::sample(&mut rng);
-        let trajectory = TaskName::Random.trajectory(plant, &mut rng);
-        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
-        let mut pid = Pid::new(gains, plant.channels().len());
-        let m = simulated_episode(patient, delivery, &mut pid, &trajectory)?.metrics();
+    for i in 0..episodes.count {
+        let mut rng = ChaCha8Rng::seed_from_u64(episodes.seed + i);
+        let params = PatientSpec::sample(plant, &mut rng);
+        let trajectory = TaskName::Random
+            .trajectory(plant, &mut rng)
+            .first(episodes.seconds);
+        let patient = params
+            .simulate(plant, rest_angle(plant), true)
+            .map_err(anyhow::Error::msg)?;
+        let mut pid = baseline(plant, gains);
+        let m = simulated_episode(patient, delivery, pid.as_mut(), &trajectory)?.metrics();
         rmse += m.rmse_deg;
         overshoots += m.overshoot_count as f64;
     }
-    Ok((rmse / episodes as f64, overshoots / episodes as f64))
+    let n = episodes.count as f64;
+    Ok((rmse / n, overshoots / n))
+}
+
+/// The episodes every candidate is scored on: `count` random-target episodes of sampled
+/// patients, seeds `seed..seed + count`, each its first `seconds`.
+struct Episodes {
+    count: u64,
+    seed: u64,
+    seconds: f64,
 }
 
 /// `kp 0.8 ki 2.4 kd 0.1 lead 0 s`.
@@ -166,32 +216,39 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let delivery = profile.as_ref();
     let mut search = Search {
         plant: args.plant,
+        grid: Grid::of(args.plant),
         delivery,
-        episodes: args.episodes,
-        seed: args.seed,
+        episodes: Episodes {
+            count: args.episodes,
+            seed: args.seed,
+            seconds: args.episode_s,
+        },
         scored: BTreeMap::new(),
     };
     search.run()?;
     let mut results: Vec<(f64, f64, PidGains)> = search
         .scored
         .iter()
-        .map(|(c, (rmse, overshoots))| (*rmse, *overshoots, gains_of(*c)))
+        .map(|(c, (rmse, overshoots))| (*rmse, *overshoots, search.grid.gains(*c)))
         .collect();
     results.sort_by(|a, b| a.0.total_cmp(&b.0));
     println!(
-        "PID gains on the {} {} ranked by mean RMSE over {} random-target episodes (seeds {}..{}), \
-         {} candidates (every kp, ki, kd at lead 0, then the lead and the gains around the best):",
+        "PID gains on the {} {} ranked by mean RMSE over {} random-target episodes of {} s \
+         (seeds {}..{}), {} candidates (every kp, ki, kd at lead 0, then the lead and the gains \
+         around the best):",
         args.plant,
         delivery.map_or("with continuous stimulation".to_owned(), |p| format!(
             "through profile {}",
             p.id
         )),
         args.episodes,
+        args.episode_s,
         args.seed,
         args.seed + args.episodes,
         results.len()
     );
-    println!("      kp      ki      kd  lead s   RMSE deg  overshoots");
+    let unit = args.plant.tracking().unit();
+    println!("      kp      ki      kd  lead s   RMSE {unit}  overshoots");
     for (rmse, overshoots, g) in results.iter().take(10) {
         println!(
             "  {:6.2}  {:6.2}  {:6.2}  {:6.2}   {rmse:8.3}  {overshoots:10.1}",
@@ -199,15 +256,15 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         );
     }
     let current = PidGains::tuned(args.plant);
-    let (rmse, overshoots) = score(args.plant, delivery, current, args.episodes, args.seed)?;
+    let (rmse, overshoots) = score(args.plant, delivery, current, &search.episodes)?;
     println!(
-        "gains tuned on continuous stimulation, {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
+        "gains tuned on continuous stimulation, {}: RMSE {rmse:.3} {unit}, {overshoots:.1} overshoots",
         shown(current)
     );
     if let Some(own) = profile.as_ref().and_then(|p| p.controller.pid) {
-        let (rmse, overshoots) = score(args.plant, delivery, own, args.episodes, args.seed)?;
+        let (rmse, overshoots) = score(args.plant, delivery, own, &search.episodes)?;
         println!(
-            "the profile's gains, {}: RMSE {rmse:.3} deg, {overshoots:.1} overshoots",
+            "the profile's gains, {}: RMSE {rmse:.3} {unit}, {overshoots:.1} overshoots",
             shown(own)
         );
     }

@@ -18,7 +18,7 @@ use crate::profile::Profile;
 use crate::safety::SafetyGate;
 use crate::task::episode::{ElbowState, EpisodeLog};
 use crate::task::trajectory::Trajectory;
-use crate::units::CONTROL_PERIOD_S;
+use crate::units::{CONTROL_PERIOD_S, Plant};
 
 /// The target of step `k` of an episode along `trajectory` (which repeats if the episode is
 /// longer), rad.
@@ -84,10 +84,10 @@ pub fn run_episode(
 
 /// The gate a simulated run goes through: `delivery`'s levels and limits (what a session
 /// sends), or the paper's continuous stimulation without a profile.
-pub fn gate_for(delivery: Option<&Profile>, channels: usize) -> SafetyGate {
+pub fn gate_for(delivery: Option<&Profile>, plant: Plant) -> SafetyGate {
     match delivery {
         Some(profile) => SafetyGate::new(profile.clone()),
-        None => SafetyGate::continuous(channels),
+        None => SafetyGate::continuous(plant),
     }
 }
 
@@ -107,9 +107,9 @@ pub fn simulated_episode(
             got: profile.channels.len(),
         });
     }
+    let mut gate = gate_for(delivery, patient.plant());
     let clock = Clock::simulated();
     let mut rig = SimulatedRig::new(patient, clock.clone());
-    let mut gate = gate_for(delivery, channels);
     let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
     run_episode(&mut rig, controller, &mut gate, trajectory, steps, &clock)
 }

@@ -48,6 +48,7 @@ impl ElbowSample {
         let ms = |since: Instant| now.saturating_duration_since(since).as_millis() as u64;
         SensorReading {
             angle_deg: self.angle_deg,
+            velocity_deg_s: self.velocity_deg_s,
             age_ms: ms(self.received),
             unchanged_ms: ms(self.unchanged_since),
             degraded_ms: self.degraded_since.map_or(0, ms),

@@ -140,7 +140,7 @@ mod tests {
         assert_eq!(done.record.levels(), [3]);
         assert_eq!(done.record.action, [1.0]);
         assert_eq!(done.record.target_deg, 0.5f64.to_degrees());
-        let mut continuous = SafetyGate::continuous(1);
+        let mut continuous = SafetyGate::continuous(Plant::VerticalArm);
         let done = step(&mut rig, &mut Fixed(0.3), &mut continuous, input(&clock)).unwrap();
         assert_eq!(done.record.stimulus, [Stimulus::Continuous(0.3)]);
     }

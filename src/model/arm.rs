@@ -59,9 +59,11 @@ impl ArmParams {
         let com = 0.181479;
         Self {
             inertia: 0.020062 + mass * com * com,
-            gravity_torque: match plant {
-                Plant::VerticalArm => mass * 9.8066 * com,
-                Plant::HorizontalArm => 0.0,
+            // Only the vertical arm lifts its forearm against gravity.
+            gravity_torque: if plant == Plant::VerticalArm {
+                mass * 9.8066 * com
+            } else {
+                0.0
             },
             joint_damping: 0.02,
             lower_limit: 0.0,
@@ -238,8 +240,8 @@ mod tests {
 
     fn excite(biceps: f64, triceps: f64) -> [f64; MUSCLE_COUNT] {
         std::array::from_fn(|i| match MUSCLE_GROUPS[i] {
-            MuscleGroup::Biceps => biceps,
             MuscleGroup::Triceps => triceps,
+            _ => biceps,
         })
     }
 

@@ -1,4 +1,5 @@
-//! A simulated patient: the arm26 elbow with one person's strength, fatigue and recruitment.
+//! A simulated patient: the arm26 elbow (or both legs on the cycling crank) with one person's
+//! strength, fatigue and recruitment.
 //!
 //! As in the paper, one electrode pair excites every muscle of its group equally. A channel's
 //! stimulation (0..1) is scaled by the electrode's reach (the share of the muscle it recruits,
@@ -11,151 +12,19 @@
 
 use std::path::Path;
 
-use rand::{Rng, RngExt};
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::arm::{Arm, ArmParams, MUSCLE_GROUPS};
-use super::condition::MuscleCondition;
-use super::fatigue::{ELBOW_RECOVERY_RATE, FatigueRates};
+pub use super::condition::GroupCondition;
+use super::cycling::patient::CyclistParams;
+use super::cycling::{
+    Cycling, CyclingParams, DESOUSA_ZERO_RAD, FORWARD, START_CRANK_RAD, STIMULATED_COUNT,
+};
 use super::geometry::MUSCLE_COUNT;
-use super::recruitment::Recruitment;
+use super::muscle::MIN_ACTIVATION;
 use crate::input::{InputError, parse_toml, read_text};
 use crate::units::{MuscleGroup, Observation, Plant};
-
-/// One muscle group's condition.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GroupCondition {
-    /// Fatigued fraction of motor units at the start, 0..1 (0.3 = 70 % of maximal force left).
-    pub initial_fatigue: f64,
-    /// Fatigue rate F of the three-compartment model, 1/s.
-    pub fatigue_rate: f64,
-    /// Recovery rate R, 1/s (default: elbow, Frey-Law 2012).
-    #[serde(default = "default_recovery")]
-    pub recovery_rate: f64,
-    /// 3CC-r: recovery multiplier during rest (default 1: plain 3CC).
-    #[serde(default = "default_one")]
-    pub rest_recovery_multiplier: f64,
-    /// Force scale relative to arm26 (default 1).
-    #[serde(default = "default_one")]
-    pub strength: f64,
-    /// Charge-to-excitation curve of this group's electrode (used on the emulated hardware path).
-    #[serde(default)]
-    pub recruitment: Recruitment,
-}
-
-fn default_recovery() -> f64 {
-    ELBOW_RECOVERY_RATE
-}
-
-fn default_one() -> f64 {
-    1.0
-}
-
-impl GroupCondition {
-    /// Range of fatigue rates the paper samples from: (half fatigue after 2 min, after 1 min).
-    pub fn fatigue_rate_range() -> (f64, f64) {
-        static RANGE: std::sync::OnceLock<(f64, f64)> = std::sync::OnceLock::new();
-        *RANGE.get_or_init(|| {
-            (
-                FatigueRates::fatigue_rate_for_half_fatigue_after(120.0, ELBOW_RECOVERY_RATE),
-                FatigueRates::fatigue_rate_for_half_fatigue_after(60.0, ELBOW_RECOVERY_RATE),
-            )
-        })
-    }
-
-    /// Draws a condition as the paper does, plus strength and reach.
-    pub fn sample(rng: &mut impl Rng) -> Self {
-        let (slow, fast) = Self::fatigue_rate_range();
-        Self {
-            initial_fatigue: rng.random_range(0.0..0.3),
-            fatigue_rate: rng.random_range(slow..fast),
-            recovery_rate: ELBOW_RECOVERY_RATE,
-            rest_recovery_multiplier: 1.0,
-            strength: rng.random_range(0.85..1.15),
-            recruitment: Recruitment {
-                saturation: rng.random_range(0.2..0.35),
-                ..Recruitment::default()
-            },
-        }
-    }
-
-    /// A fresh, average muscle group (no initial fatigue, the middle fatigue rate, strength 1).
-    pub fn typical() -> Self {
-        let (slow, fast) = Self::fatigue_rate_range();
-        Self {
-            initial_fatigue: 0.0,
-            fatigue_rate: 0.5 * (slow + fast),
-            recovery_rate: ELBOW_RECOVERY_RATE,
-            rest_recovery_multiplier: 1.0,
-            strength: 1.0,
-            recruitment: Recruitment::default(),
-        }
-    }
-
-    /// What the simulator needs of this condition (the initial fatigue aside).
-    pub fn muscle_condition(&self) -> MuscleCondition {
-        MuscleCondition {
-            strength: self.strength,
-            fatigue_rates: FatigueRates {
-                fatigue: self.fatigue_rate,
-                recovery: self.recovery_rate,
-                rest_recovery_multiplier: self.rest_recovery_multiplier,
-            },
-            reach: self.recruitment.saturation,
-        }
-    }
-
-    /// Why this condition is unusable, naming the field under `group`, or None.
-    pub fn problem(&self, group: &str) -> Option<String> {
-        let field = |name: &str, value: f64, ok: bool, want: &str| {
-            (!ok).then(|| format!("{group}.{name} must be {want}, got {value}"))
-        };
-        field(
-            "initial_fatigue",
-            self.initial_fatigue,
-            (0.0..1.0).contains(&self.initial_fatigue),
-            "in 0..1",
-        )
-        .or_else(|| {
-            field(
-                "fatigue_rate",
-                self.fatigue_rate,
-                self.fatigue_rate >= 0.0 && self.fatigue_rate < 1.0,
-                "in 0..1 (1/s)",
-            )
-        })
-        .or_else(|| {
-            field(
-                "recovery_rate",
-                self.recovery_rate,
-                self.recovery_rate >= 0.0 && self.recovery_rate < 1.0,
-                "in 0..1 (1/s)",
-            )
-        })
-        .or_else(|| {
-            field(
-                "rest_recovery_multiplier",
-                self.rest_recovery_multiplier,
-                (1.0..=100.0).contains(&self.rest_recovery_multiplier),
-                "in 1..100",
-            )
-        })
-        .or_else(|| {
-            field(
-                "strength",
-                self.strength,
-                self.strength > 0.0 && self.strength <= 5.0,
-                "in (0, 5]",
-            )
-        })
-        .or_else(|| {
-            self.recruitment
-                .problem()
-                .map(|p| format!("{group}.recruitment.{p}"))
-        })
-    }
-}
 
 /// Everything that makes one simulated patient: reproduces a run exactly. Stored as TOML.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -180,10 +49,21 @@ impl PatientParams {
         }
     }
 
-    pub fn group(&self, group: MuscleGroup) -> &GroupCondition {
+    /// The condition of an arm group (None for a leg group).
+    pub fn group(&self, group: MuscleGroup) -> Option<&GroupCondition> {
         match group {
-            MuscleGroup::Biceps => &self.biceps,
-            MuscleGroup::Triceps => &self.triceps,
+            MuscleGroup::Biceps => Some(&self.biceps),
+            MuscleGroup::Triceps => Some(&self.triceps),
+            _ => None,
+        }
+    }
+
+    /// The condition of an arm group to change (None for a leg group).
+    pub fn group_mut(&mut self, group: MuscleGroup) -> Option<&mut GroupCondition> {
+        match group {
+            MuscleGroup::Biceps => Some(&mut self.biceps),
+            MuscleGroup::Triceps => Some(&mut self.triceps),
+            _ => None,
         }
     }
 
@@ -207,7 +87,9 @@ impl PatientParams {
     pub fn build_arm(&self, plant: Plant, angle: f64, fatigue: bool) -> Arm {
         let mut arm = Arm::new(ArmParams::for_plant(plant), angle);
         for (m, group) in MUSCLE_GROUPS.iter().enumerate() {
-            let g = self.group(*group);
+            let g = self
+                .group(*group)
+                .expect("the arm's muscles are arm groups");
             arm.set_condition(m, g.muscle_condition(), g.initial_fatigue);
         }
         arm.set_fatigue_enabled(fatigue);
@@ -223,13 +105,93 @@ impl PatientParams {
     }
 }
 
+/// The cadence a cycling episode starts at, rpm: a push-off, as FES rides start.
+pub const PUSH_OFF_RPM: f64 = 10.0;
+
+/// A simulated patient's parameters, of either kind of plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(untagged)]
+#[allow(clippy::large_enum_variant)] // a few per run, copied rarely: boxing buys nothing
+pub enum PatientSpec {
+    Arm(PatientParams),
+    Cyclist(CyclistParams),
+}
+
+impl PatientSpec {
+    /// A patient for `plant` drawn as the paper does.
+    pub fn sample(plant: Plant, rng: &mut impl Rng) -> Self {
+        match plant {
+            Plant::Cycling => Self::Cyclist(CyclistParams::sample(rng)),
+            _ => Self::Arm(PatientParams::sample(rng)),
+        }
+    }
+
+    /// A patient file for `plant` (an arm's and a cyclist's have different tables).
+    pub fn load(plant: Plant, path: &Path) -> Result<Self, InputError> {
+        Ok(match plant {
+            Plant::Cycling => Self::Cyclist(CyclistParams::load(path)?),
+            _ => Self::Arm(PatientParams::load(path)?),
+        })
+    }
+
+    /// The same patient with no fatigue at the start (every group fresh).
+    pub fn fresh(self) -> Self {
+        let rested = |mut g: GroupCondition| {
+            g.initial_fatigue = 0.0;
+            g
+        };
+        match self {
+            Self::Arm(p) => Self::Arm(PatientParams {
+                biceps: rested(p.biceps),
+                triceps: rested(p.triceps),
+            }),
+            Self::Cyclist(p) => Self::Cyclist(CyclistParams {
+                rect_fem_r: rested(p.rect_fem_r),
+                glut_max_r: rested(p.glut_max_r),
+                hamstrings_r: rested(p.hamstrings_r),
+                rect_fem_l: rested(p.rect_fem_l),
+                glut_max_l: rested(p.glut_max_l),
+                hamstrings_l: rested(p.hamstrings_l),
+            }),
+        }
+    }
+
+    /// This patient on `plant` at the start of a control episode: an arm at rest at `angle` rad;
+    /// a cyclist in the model's start pose, pushed off at [`PUSH_OFF_RPM`]. Fails when the
+    /// parameters are of the other kind of plant.
+    pub fn simulate(
+        &self,
+        plant: Plant,
+        angle: f64,
+        fatigue: bool,
+    ) -> Result<SimulatedPatient, String> {
+        match (self, plant) {
+            (Self::Cyclist(p), Plant::Cycling) => {
+                Ok(SimulatedPatient::cyclist(*p, fatigue).pushed_off(PUSH_OFF_RPM))
+            }
+            (Self::Arm(p), plant) if plant != Plant::Cycling => {
+                Ok(SimulatedPatient::new(plant, *p, angle, fatigue))
+            }
+            _ => Err(format!("these patient parameters are not for the {plant}")),
+        }
+    }
+}
+
 /// Where a run starts by default, rad: hanging (vertical arm) or at 1 rad (arm on the table, as
-/// OpenSim's reference run).
+/// OpenSim's reference run); for cycling, the crank angle the sensor reads at the model's start
+/// pose (where every cycling run starts).
 pub fn rest_angle(plant: Plant) -> f64 {
     match plant {
         Plant::VerticalArm => 0.0,
         Plant::HorizontalArm => 1.0,
+        Plant::Cycling => sensor_crank_rad(START_CRANK_RAD),
     }
+}
+
+/// The crank angle a crank sensor reads, rad in 0..2 pi: forward from the right pedal's top
+/// dead centre (de Sousa's angle, to which his stimulation windows refer), from the model's.
+pub fn sensor_crank_rad(model_crank_rad: f64) -> f64 {
+    (DESOUSA_ZERO_RAD + FORWARD * model_crank_rad).rem_euclid(std::f64::consts::TAU)
 }
 
 /// Stimulation for another number of channels than the patient has.
@@ -240,45 +202,109 @@ pub struct ChannelMismatch {
     pub got: usize,
 }
 
-/// The simulated patient: an arm, its recruitment curves and its fatigue.
+/// What is simulated, with the person's parameters.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one per patient, never moved in a loop
+enum Body {
+    Arm {
+        params: PatientParams,
+        arm: Arm,
+    },
+    Legs {
+        params: CyclistParams,
+        bike: Cycling,
+    },
+}
+
+/// The simulated patient: an arm (or both legs on a bike), its recruitment curves and its
+/// fatigue.
 #[derive(Debug, Clone)]
 pub struct SimulatedPatient {
     plant: Plant,
-    params: PatientParams,
-    arm: Arm,
+    body: Body,
 }
 
 impl SimulatedPatient {
-    /// A patient at rest at `angle` rad; `fatigue` off keeps every muscle at its initial capacity.
+    /// An arm patient at rest at `angle` rad; `fatigue` off keeps every muscle at its initial
+    /// capacity. For the cycling plant, see [`SimulatedPatient::cyclist`].
     pub fn new(plant: Plant, params: PatientParams, angle: f64, fatigue: bool) -> Self {
+        assert!(
+            plant != Plant::Cycling,
+            "a cyclist is built with SimulatedPatient::cyclist"
+        );
         Self {
             plant,
-            params,
-            arm: params.build_arm(plant, angle, fatigue),
+            body: Body::Arm {
+                params,
+                arm: params.build_arm(plant, angle, fatigue),
+            },
         }
+    }
+
+    /// A cyclist in the model's start pose, the crank at rest (as the reference runs start).
+    pub fn cyclist(params: CyclistParams, fatigue: bool) -> Self {
+        Self {
+            plant: Plant::Cycling,
+            body: Body::Legs {
+                params,
+                bike: params.build(CyclingParams::default(), fatigue),
+            },
+        }
+    }
+
+    /// The same cyclist with the crank pushed off forward at `rpm`, as a therapist or the bike's
+    /// motor starts every FES ride: from rest, the muscle whose window the start pose is in
+    /// does not always break the crank away alone (the model's start is one muscle's window).
+    /// No effect on an arm.
+    pub fn pushed_off(mut self, rpm: f64) -> Self {
+        if let Body::Legs { bike, .. } = &mut self.body {
+            bike.set_crank_rate(FORWARD * rpm * crate::units::RAD_S_PER_RPM);
+        }
+        self
     }
 
     pub fn plant(&self) -> Plant {
         self.plant
     }
 
-    pub fn params(&self) -> &PatientParams {
-        &self.params
+    /// The arm patient's parameters (None for a cyclist).
+    pub fn params(&self) -> Option<&PatientParams> {
+        match &self.body {
+            Body::Arm { params, .. } => Some(params),
+            Body::Legs { .. } => None,
+        }
     }
 
-    pub fn arm(&self) -> &Arm {
-        &self.arm
+    /// The simulated arm (None for a cyclist).
+    pub fn arm(&self) -> Option<&Arm> {
+        match &self.body {
+            Body::Arm { arm, .. } => Some(arm),
+            Body::Legs { .. } => None,
+        }
     }
 
-    /// Excitation of every muscle for the given channel stimulation (scaled by the reach).
-    fn excitation(&self, stimulation: &[f64]) -> [f64; MUSCLE_COUNT] {
-        let channels = self.plant.channels();
-        std::array::from_fn(|m| {
-            let group = MUSCLE_GROUPS[m];
-            channels.iter().position(|g| *g == group).map_or(0.0, |c| {
-                stimulation[c].clamp(0.0, 1.0) * self.params.group(group).recruitment.saturation
-            })
-        })
+    /// The simulated legs on the bike (None for an arm patient).
+    pub fn bike(&self) -> Option<&Cycling> {
+        match &self.body {
+            Body::Legs { bike, .. } => Some(bike),
+            Body::Arm { .. } => None,
+        }
+    }
+
+    /// The condition of each channel's muscle group, in channel order.
+    fn conditions(&self) -> Vec<&GroupCondition> {
+        match &self.body {
+            Body::Arm { params, .. } => self
+                .channels()
+                .iter()
+                .map(|g| {
+                    params
+                        .group(*g)
+                        .expect("an arm plant's channels are arm groups")
+                })
+                .collect(),
+            Body::Legs { params, .. } => params.channels().to_vec(),
+        }
     }
 
     /// Muscle group driven by each stimulation channel, in channel order.
@@ -286,24 +312,39 @@ impl SimulatedPatient {
         self.plant.channels()
     }
 
-    /// The elbow now (model time since the start).
+    /// The sensed joint now (model time since the start): the elbow, or the crank as a crank
+    /// sensor reads it ([`sensor_crank_rad`], and its forward rate).
     pub fn observe(&self) -> Observation {
-        let s = self.arm.state();
-        Observation {
-            time_s: s.time,
-            angle_rad: s.angle,
-            velocity_rad_s: s.velocity,
+        match &self.body {
+            Body::Arm { arm, .. } => {
+                let s = arm.state();
+                Observation {
+                    time_s: s.time,
+                    angle_rad: s.angle,
+                    velocity_rad_s: s.velocity,
+                }
+            }
+            Body::Legs { bike, .. } => {
+                let s = bike.state();
+                Observation {
+                    time_s: s.time,
+                    angle_rad: sensor_crank_rad(s.crank_rad),
+                    velocity_rad_s: FORWARD * s.crank_rad_s,
+                }
+            }
         }
     }
 
     /// Force capacity (1 - fatigue, 0..1) of each channel's muscle group.
     pub fn true_capacity(&self) -> Option<Vec<f64>> {
-        Some(
-            self.channels()
+        Some(match &self.body {
+            Body::Arm { .. } => self
+                .channels()
                 .iter()
                 .map(|g| self.group_capacity(*g))
                 .collect(),
-        )
+            Body::Legs { bike, .. } => bike.state().fatigue.iter().map(|f| f.capacity()).collect(),
+        })
     }
 
     /// Applies `stimulation` (0..1 of the electrode's reach per channel) for `dt_s` seconds,
@@ -320,29 +361,60 @@ impl SimulatedPatient {
                 got: stimulation.len(),
             });
         }
-        let excitation = self.excitation(stimulation);
-        self.arm.advance(&excitation, dt_s);
+        let reach: Vec<f64> = self
+            .conditions()
+            .iter()
+            .map(|c| c.recruitment.saturation)
+            .collect();
+        let channels = self.plant.channels();
+        match &mut self.body {
+            Body::Arm { arm, .. } => {
+                // One electrode pair excites every muscle of its group equally.
+                let excitation: [f64; MUSCLE_COUNT] = std::array::from_fn(|m| {
+                    channels
+                        .iter()
+                        .position(|g| *g == MUSCLE_GROUPS[m])
+                        .map_or(0.0, |c| stimulation[c].clamp(0.0, 1.0) * reach[c])
+                });
+                arm.advance(&excitation, dt_s);
+            }
+            Body::Legs { bike, .. } => {
+                // Unstimulated (and barely stimulated) muscles keep the minimum activation.
+                let excitation: [f64; STIMULATED_COUNT] = std::array::from_fn(|c| {
+                    (stimulation[c].clamp(0.0, 1.0) * reach[c]).max(MIN_ACTIVATION)
+                });
+                bike.advance(&excitation, dt_s);
+            }
+        }
         Ok(self.observe())
     }
 
     /// Stimulation (0..1, the share of the electrode's reach) that a pulse of `charge_nc`
     /// recruits on `channel`, through the patient's recruitment curve.
     pub fn stimulation_for_charge(&self, channel: usize, charge_nc: f64) -> f64 {
-        self.plant.channels().get(channel).map_or(0.0, |g| {
-            let curve = &self.params.group(*g).recruitment;
+        self.conditions().get(channel).map_or(0.0, |c| {
+            let curve = &c.recruitment;
             curve.excitation(charge_nc) / curve.saturation
         })
     }
 
-    /// Mean force capacity of a group's muscles, 0..1.
+    /// Mean force capacity of a group's muscles, 0..1 (1 for a group the patient lacks).
     pub fn group_capacity(&self, group: MuscleGroup) -> f64 {
-        let state = self.arm.state();
-        let (sum, n) = MUSCLE_GROUPS
-            .iter()
-            .zip(&state.fatigue)
-            .filter(|(g, _)| **g == group)
-            .fold((0.0, 0), |(s, n), (_, f)| (s + f.capacity(), n + 1));
-        sum / f64::from(n)
+        match &self.body {
+            Body::Arm { arm, .. } => {
+                let state = arm.state();
+                let (sum, n) = MUSCLE_GROUPS
+                    .iter()
+                    .zip(&state.fatigue)
+                    .filter(|(g, _)| **g == group)
+                    .fold((0.0, 0), |(s, n), (_, f)| (s + f.capacity(), n + 1));
+                if n == 0 { 1.0 } else { sum / f64::from(n) }
+            }
+            Body::Legs { bike, .. } => MuscleGroup::LEGS
+                .iter()
+                .position(|g| *g == group)
+                .map_or(1.0, |c| bike.state().fatigue[c].capacity()),
+        }
     }
 }
 

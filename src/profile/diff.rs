@@ -189,6 +189,8 @@ fn word(key: &str) -> &str {
         "max_continuous_stimulation_s" => "max continuous stimulation",
         "sensor_timeout_ms" => "sensor timeout",
         "max_saturated_s" => "max time at max level",
+        "max_cadence_rpm" => "max cadence",
+        "max_stall_s" => "max stalled crank",
         "policy" => "policy folder",
         "episodes" => "episodes per session",
         "episode_s" => "episode length",

@@ -7,6 +7,14 @@ pub enum StopReason {
     AngleOutOfRange {
         angle_deg: f64,
     },
+    /// Cycling: the crank turned faster (either way) than the profile's `max_cadence_rpm`.
+    CadenceTooHigh {
+        rpm: f64,
+    },
+    /// Cycling: the crank stayed stalled while stimulated for longer than `max_stall_s`.
+    CrankStalled {
+        seconds: f64,
+    },
     SensorStale {
         age_ms: u64,
     },
@@ -58,6 +66,13 @@ impl std::fmt::Display for StopReason {
             StopReason::AngleOutOfRange { angle_deg } => write!(
                 f,
                 "elbow at {angle_deg:.1} deg, outside the profile's range"
+            ),
+            StopReason::CadenceTooHigh { rpm } => {
+                write!(f, "cadence {rpm:.0} rpm, above the profile's maximum")
+            }
+            StopReason::CrankStalled { seconds } => write!(
+                f,
+                "crank stalled for {seconds:.1} s while stimulating: check the bike and the legs"
             ),
             StopReason::SensorStale { age_ms } => {
                 write!(f, "no fresh sensor sample for {age_ms} ms")

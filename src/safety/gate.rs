@@ -2,7 +2,10 @@
 
 use super::*;
 use crate::profile::{Profile, Resolution, SafetyLimits};
-use crate::units::{LEVELS, Level, Stimulus};
+use crate::units::{DEG_S_PER_RPM, LEVELS, Level, Plant, Stimulus, Tracking};
+
+/// Under this cadence the crank counts as stalled, rpm.
+pub const STALL_RPM: f64 = 2.0;
 
 /// How the gate's outputs reach the muscle.
 #[derive(Debug, Clone, PartialEq)]
@@ -12,7 +15,7 @@ enum Delivery {
     Levels(Box<Profile>),
     /// The paper's continuous stimulation, in simulation only: the output clamped to 0..1 with
     /// every sensor and output check of the gate, no table, cap, ramp or stimulation timers.
-    Continuous { limits: SafetyLimits },
+    Continuous { limits: SafetyLimits, plant: Plant },
 }
 
 pub struct SafetyGate {
@@ -23,6 +26,8 @@ pub struct SafetyGate {
     positions: Vec<f64>,
     continuous_s: Vec<f64>,
     saturated_s: Vec<f64>,
+    /// How long the crank has been stalled while stimulated, s (cycling).
+    stalled_s: f64,
     stopped: Option<StopReason>,
     emergency: EmergencyStop,
 }
@@ -33,10 +38,11 @@ impl SafetyGate {
         Self::with(Delivery::Levels(Box::new(profile)), channels)
     }
 
-    /// A gate for the paper's continuous stimulation of `channels` channels (simulation only:
+    /// A gate for the paper's continuous stimulation of `plant`'s channels (simulation only:
     /// no rig on a wire takes it): outputs are clamped to 0..1; non-finite outputs, a missing or
-    /// bad sensor and the elbow outside the joint's range (`ELBOW_DEG`) stop it, as any gate.
-    pub fn continuous(channels: usize) -> Self {
+    /// bad sensor, the elbow outside the joint's range (`ELBOW_DEG`), and a crank too fast or
+    /// stalled (the default limits) stop it, as any gate.
+    pub fn continuous(plant: Plant) -> Self {
         let range = crate::profile::ELBOW_DEG;
         let limits = SafetyLimits {
             max_level: LEVELS as u8,
@@ -47,7 +53,10 @@ impl SafetyGate {
             max_saturated_s: f64::INFINITY,
             ..Profile::demo().limits
         };
-        Self::with(Delivery::Continuous { limits }, channels)
+        Self::with(
+            Delivery::Continuous { limits, plant },
+            plant.channels().len(),
+        )
     }
 
     fn with(delivery: Delivery, channels: usize) -> Self {
@@ -57,6 +66,7 @@ impl SafetyGate {
             positions: vec![0.0; channels],
             continuous_s: vec![0.0; channels],
             saturated_s: vec![0.0; channels],
+            stalled_s: 0.0,
             stopped: None,
             emergency: EmergencyStop::new(),
         }
@@ -73,7 +83,15 @@ impl SafetyGate {
     pub fn limits(&self) -> &SafetyLimits {
         match &self.delivery {
             Delivery::Levels(profile) => &profile.limits,
-            Delivery::Continuous { limits } => limits,
+            Delivery::Continuous { limits, .. } => limits,
+        }
+    }
+
+    /// What the gate's sensor reads: the elbow, or the crank.
+    pub fn tracking(&self) -> Tracking {
+        match &self.delivery {
+            Delivery::Levels(profile) => profile.plant.tracking(),
+            Delivery::Continuous { plant, .. } => plant.tracking(),
         }
     }
 
@@ -99,6 +117,7 @@ impl SafetyGate {
         self.positions.iter_mut().for_each(|p| *p = 0.0);
         self.continuous_s.iter_mut().for_each(|s| *s = 0.0);
         self.saturated_s.iter_mut().for_each(|s| *s = 0.0);
+        self.stalled_s = 0.0;
     }
 
     /// Re-arms after a stop (the clinician's decision); the emergency stop is released too.
@@ -160,13 +179,44 @@ impl SafetyGate {
             Some(StopReason::SensorFrozen {
                 ms: reading.unchanged_ms,
             })
-        } else if !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&reading.angle_deg) {
-            Some(StopReason::AngleOutOfRange {
-                angle_deg: reading.angle_deg,
-            })
         } else {
-            None
+            self.joint_problem(&reading)
         }
+    }
+
+    /// Why the joint the sensor reads is where no stimulation may continue, if it is: the elbow
+    /// outside the profile's range, or the crank faster than its limit (a crank angle wraps: any
+    /// angle is in range).
+    fn joint_problem(&self, reading: &SensorReading) -> Option<StopReason> {
+        let limits = self.limits();
+        match self.tracking() {
+            Tracking::ElbowAngle => (!(limits.elbow_min_deg..=limits.elbow_max_deg)
+                .contains(&reading.angle_deg))
+            .then_some(StopReason::AngleOutOfRange {
+                angle_deg: reading.angle_deg,
+            }),
+            Tracking::Cadence => {
+                let rpm = reading.velocity_deg_s.abs() / DEG_S_PER_RPM;
+                (!rpm.is_finite() || rpm > limits.max_cadence_rpm)
+                    .then_some(StopReason::CadenceTooHigh { rpm })
+            }
+        }
+    }
+
+    /// Counts how long a stimulated crank has stood still; Some once it is longer than the
+    /// profile allows. The arm never stalls.
+    fn stall_problem(&mut self, sensor: Option<SensorReading>, dt_s: f64) -> Option<StopReason> {
+        let reading = sensor.filter(|_| self.tracking() == Tracking::Cadence)?;
+        let stimulating = self.levels.iter().any(|l| !l.is_off());
+        let still = reading.velocity_deg_s.abs() / DEG_S_PER_RPM < STALL_RPM;
+        self.stalled_s = if stimulating && still {
+            self.stalled_s + dt_s
+        } else {
+            0.0
+        };
+        (self.stalled_s > self.limits().max_stall_s + 1e-9).then_some(StopReason::CrankStalled {
+            seconds: self.stalled_s,
+        })
     }
 
     /// One control step: controller outputs (0..1 per channel), the newest sensor reading, and
@@ -178,6 +228,8 @@ impl SafetyGate {
         } else if self.emergency.is_pressed() {
             Some(StopReason::EmergencyStop)
         } else if let Some(problem) = self.sensor_problem(sensor) {
+            Some(problem)
+        } else if let Some(problem) = self.stall_problem(sensor, dt_s) {
             Some(problem)
         } else if outputs.len() != self.levels.len() || outputs.iter().any(|u| !u.is_finite()) {
             Some(StopReason::BadOutput(format!(

@@ -26,7 +26,7 @@ use crate::profile::SafetyLimits;
 use crate::units::{Intensity, LEVELS, Level, Stimulus, device_current_ok, device_pulse_width_ok};
 
 pub use events::{SafetyEvent, StopReason};
-pub use gate::SafetyGate;
+pub use gate::{STALL_RPM, SafetyGate};
 
 /// How often limits applied as designed lowered a level: channel-steps, per episode.
 #[derive(
@@ -83,7 +83,9 @@ pub struct Decision {
 /// The latest sensor reading as the gate needs it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorReading {
+    /// The joint's angle (the elbow, or the crank) and its rate.
     pub angle_deg: f64,
+    pub velocity_deg_s: f64,
     /// Age of the newest sample, ms.
     pub age_ms: u64,
     /// How long the angle has been bit-identical, ms.
@@ -102,6 +104,7 @@ impl SensorReading {
     pub fn healthy(angle_deg: f64, age_ms: u64) -> Self {
         Self {
             angle_deg,
+            velocity_deg_s: 0.0,
             age_ms,
             unchanged_ms: 0,
             degraded_ms: 0,
@@ -248,5 +251,7 @@ pub fn deliverable_pulse(
     )
 }
 
+#[cfg(test)]
+mod crank_tests;
 #[cfg(test)]
 mod tests;

@@ -264,6 +264,8 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             max_continuous_stimulation_s: 180.0,
             sensor_timeout_ms: 300,
             max_saturated_s: 5.0,
+            max_cadence_rpm: 60.0,
+            max_stall_s: 3.0,
         },
         controller: Default::default(),
     }

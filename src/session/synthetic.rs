@@ -133,7 +133,7 @@ pub fn pid_session(profile: &Profile, steps: usize, episode_steps: usize) -> Vec
             events.push(SessionEvent::EpisodeEnded {
                 time_s: time_s + CONTROL_PERIOD_S,
                 episode,
-                metrics: Metrics::of_steps(&std::mem::take(&mut records)),
+                metrics: Metrics::of_steps(&std::mem::take(&mut records), plant.tracking()),
                 limits: std::mem::take(&mut limits),
             });
         }

@@ -9,7 +9,7 @@ use crate::session::events::{
 };
 use crate::task::episode::StepRecord;
 use crate::task::metrics::Metrics;
-use crate::units::MuscleGroup;
+use crate::units::{MuscleGroup, Tracking};
 
 /// Where the session is.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -240,14 +240,17 @@ impl SessionView {
     /// Tracking metrics over every episode's steps so far (RMSE, overshoots, halves).
     pub fn metrics(&self) -> Metrics {
         let episodes: Vec<&[StepRecord]> = self.records.iter().map(|(_, r)| r.as_slice()).collect();
-        Metrics::of_episodes(&episodes)
+        Metrics::of_episodes(&episodes, Tracking::of_channels(self.channels()))
     }
 
     /// Metrics of each episode with steps, from its steps ([`Metrics::of_steps`]).
     pub fn episode_metrics(&self) -> Vec<(usize, Metrics)> {
         self.records
             .iter()
-            .map(|(episode, records)| (*episode, Metrics::of_steps(records)))
+            .map(|(episode, records)| {
+                let tracking = Tracking::of_channels(self.channels());
+                (*episode, Metrics::of_steps(records, tracking))
+            })
             .collect()
     }
 

@@ -3,7 +3,7 @@
 use rand::Rng;
 
 use super::trajectory::Trajectory;
-use crate::units::Plant;
+use crate::units::{Plant, Tracking};
 
 /// Length of a training episode and of the paper's vertical-arm tests, s (1800 steps of 100 ms).
 pub const EPISODE_S: f64 = 180.0;
@@ -28,6 +28,10 @@ pub enum TaskName {
     #[value(name = "horizontal-6min")]
     #[serde(rename = "horizontal-6min")]
     Horizontal6Min,
+    /// Cycling: cadence steps between 20 and 45 rpm every 30 s, from rest, for 3 min.
+    CadenceSteps,
+    /// Cycling: cadence holds and ramps between 20 and 45 rpm, from rest, for 3 min.
+    CadenceRamps,
 }
 
 impl TaskName {
@@ -38,27 +42,93 @@ impl TaskName {
             TaskName::Ramps => "ramps",
             TaskName::Periodic => "periodic",
             TaskName::Horizontal6Min => "horizontal-6min",
+            TaskName::CadenceSteps => "cadence-steps",
+            TaskName::CadenceRamps => "cadence-ramps",
         }
     }
 
-    pub fn trajectory(self, plant: Plant, rng: &mut impl Rng) -> Trajectory {
+    /// What the task's targets are (random and mixed targets fit every plant).
+    pub fn tracking(self) -> Option<Tracking> {
         match self {
-            TaskName::Random => {
-                Trajectory::random_steps(rng, EPISODE_S, TARGET_HOLD_S, usable_range_deg(plant))
+            TaskName::Random | TaskName::Mixed => None,
+            TaskName::Ramps | TaskName::Periodic | TaskName::Horizontal6Min => {
+                Some(Tracking::ElbowAngle)
             }
-            TaskName::Mixed => Trajectory::mixed(rng, EPISODE_S, usable_range_deg(plant)),
+            TaskName::CadenceSteps | TaskName::CadenceRamps => Some(Tracking::Cadence),
+        }
+    }
+
+    /// Whether the task can run on `plant` (an elbow trajectory cannot be pedalled).
+    pub fn fits(self, plant: Plant) -> bool {
+        self.tracking().is_none_or(|t| t == plant.tracking())
+    }
+
+    /// The plant's default test task.
+    pub fn default_for(plant: Plant) -> Self {
+        match plant {
+            Plant::VerticalArm => TaskName::Ramps,
+            Plant::HorizontalArm => TaskName::Horizontal6Min,
+            Plant::Cycling => TaskName::CadenceSteps,
+        }
+    }
+
+    /// The task's targets on `plant` (see [`TaskName::fits`]: a task that does not fit the plant
+    /// keeps its own kind of target).
+    pub fn trajectory(self, plant: Plant, rng: &mut impl Rng) -> Trajectory {
+        let tracking = plant.tracking();
+        match self {
+            TaskName::Random => Trajectory::random_steps(
+                rng,
+                EPISODE_S,
+                TARGET_HOLD_S,
+                tracking,
+                usable_range_deg(plant),
+            ),
+            TaskName::Mixed => Trajectory::mixed(rng, EPISODE_S, tracking, usable_range_deg(plant)),
             TaskName::Ramps => Trajectory::from_degrees(&RAMPS),
             TaskName::Periodic => periodic(),
             TaskName::Horizontal6Min => Trajectory::from_degrees(&HORIZONTAL_6MIN),
+            TaskName::CadenceSteps => Trajectory::from_shown(Tracking::Cadence, &CADENCE_STEPS),
+            TaskName::CadenceRamps => Trajectory::from_shown(Tracking::Cadence, &CADENCE_RAMPS),
         }
     }
 }
 
-/// Target range for random training targets, deg: inside 0..130 with room to overshoot.
+/// (s, rpm): six 30-s steps, up and down, the crank starting from rest.
+const CADENCE_STEPS: [(f64, f64); 12] = [
+    (0.0, 30.0),
+    (30.0, 30.0),
+    (30.0, 45.0),
+    (60.0, 45.0),
+    (60.0, 25.0),
+    (90.0, 25.0),
+    (90.0, 40.0),
+    (120.0, 40.0),
+    (120.0, 20.0),
+    (150.0, 20.0),
+    (150.0, 35.0),
+    (180.0, 35.0),
+];
+
+/// (s, rpm): holds and ramps of 0.3 to 0.6 rpm/s, the crank starting from rest.
+const CADENCE_RAMPS: [(f64, f64); 7] = [
+    (0.0, 30.0),
+    (20.0, 30.0),
+    (45.0, 45.0),
+    (70.0, 45.0),
+    (120.0, 20.0),
+    (140.0, 20.0),
+    (180.0, 40.0),
+];
+
+/// Target range for random training targets, deg (inside 0..130 with room to overshoot), or
+/// rpm for cycling.
 pub fn usable_range_deg(plant: Plant) -> (f64, f64) {
     match plant {
         Plant::VerticalArm => (10.0, 110.0),
         Plant::HorizontalArm => (20.0, 110.0),
+        // The paper's cadences, rpm.
+        Plant::Cycling => (20.0, 50.0),
     }
 }
 
@@ -148,10 +218,27 @@ mod tests {
         ] {
             let t = task.trajectory(plant, &mut rng);
             assert_eq!(t.duration(), seconds, "{task:?}");
-            for (_, deg) in t.points_deg() {
+            assert!(task.fits(plant));
+            // Random and mixed targets fit any plant; the arm's test trajectories do not pedal.
+            assert_eq!(task.fits(Plant::Cycling), task.tracking().is_none());
+            for (_, deg) in t.points_shown(Tracking::ElbowAngle) {
                 assert!((10.0..=110.0).contains(&deg), "{task:?} {deg}");
             }
         }
+        for task in [
+            TaskName::CadenceSteps,
+            TaskName::CadenceRamps,
+            TaskName::Random,
+            TaskName::Mixed,
+        ] {
+            let t = task.trajectory(Plant::Cycling, &mut rng);
+            assert_eq!(t.duration(), 180.0, "{task:?}");
+            assert!(task.fits(Plant::Cycling));
+            for (_, rpm) in t.points_shown(Tracking::Cadence) {
+                assert!((20.0..=50.0).contains(&rpm), "{task:?} {rpm}");
+            }
+        }
+        assert!(!TaskName::CadenceSteps.fits(Plant::VerticalArm));
         let p = periodic();
         assert!((p.target_at(5.0).to_degrees() - 70.0).abs() < 1e-9);
         assert!((p.target_at(15.0).to_degrees() - 20.0).abs() < 1e-9);

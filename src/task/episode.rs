@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::metrics::Metrics;
-use crate::units::{CONTROL_PERIOD_S, Level, MuscleGroup, Stimulus};
+use crate::units::{CONTROL_PERIOD_S, Level, MuscleGroup, Stimulus, Tracking};
 
 /// One control step: the sample the controller saw, the target it was asked for, its output and
 /// what the safety gate let through to the rig.
@@ -14,8 +14,9 @@ use crate::units::{CONTROL_PERIOD_S, Level, MuscleGroup, Stimulus};
 pub struct StepRecord {
     /// Index of the step in its episode (its start is `step * CONTROL_PERIOD_S`).
     pub step: usize,
+    /// The target, deg (the crank's rate in deg/s where the plant tracks cadence).
     pub target_deg: f64,
-    /// The elbow sample the step started from (what the controller saw).
+    /// The sample the step started from (what the controller saw): the elbow, or the crank.
     pub angle_deg: f64,
     pub velocity_deg_s: f64,
     /// The controller's output per channel, 0..1, before the gate.
@@ -40,6 +41,16 @@ impl StepRecord {
 
     pub fn levels(&self) -> Vec<Level> {
         self.stimulus.iter().map(|s| s.level()).collect()
+    }
+
+    /// The tracked value seen at this step, as shown (the angle in deg, or the cadence in rpm).
+    pub fn tracked(&self, tracking: Tracking) -> f64 {
+        tracking.shown(self.angle_deg, self.velocity_deg_s)
+    }
+
+    /// This step's target, as shown (deg or rpm).
+    pub fn target(&self, tracking: Tracking) -> f64 {
+        tracking.shown_target(self.target_deg)
     }
 }
 
@@ -73,7 +84,7 @@ impl EpisodeLog {
     }
 
     pub fn metrics(&self) -> Metrics {
-        Metrics::of_steps(&self.records)
+        Metrics::of_steps(&self.records, Tracking::of_channels(&self.channels))
     }
 
     /// Angles seen at each step, then the end (s_0..s_T), rad, with velocities, rad/s.
@@ -99,7 +110,8 @@ pub struct CsvStep<'a> {
 }
 
 /// The one step CSV (`stimloop review --csv`, `stimloop eval --out`, the app's Export CSV):
-/// `time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg`, then per channel
+/// `time_s,episode,angle_deg,velocity_deg_s,target_deg,error_deg` (cycling:
+/// `time_s,episode,crank_deg,cadence_rpm,target_rpm,error_rpm`), then per channel
 /// `action_<g>` (controller output), `stimulation_<g>` (sent, 0..1), `level_<g>`,
 /// `current_ma_<g>`, `pulse_width_us_<g>`, then `estimated_fatigue_<g>` and `true_fatigue_<g>`
 /// where any step has them, then `latency_us,jitter_us` where a session measured them. The
@@ -118,16 +130,26 @@ pub fn write_steps_csv(
     let estimated = rows.iter().any(|r| r.estimated_fatigue.is_some());
     let true_fatigue = rows.iter().any(|r| r.record.true_fatigue.is_some());
     let timing = rows.iter().any(|r| r.timing.is_some());
-    let mut header: Vec<String> = [
-        "time_s",
-        "episode",
-        "angle_deg",
-        "velocity_deg_s",
-        "target_deg",
-        "error_deg",
-    ]
-    .map(String::from)
-    .into();
+    let tracking = Tracking::of_channels(channels);
+    let joint = match tracking {
+        Tracking::ElbowAngle => [
+            "time_s",
+            "episode",
+            "angle_deg",
+            "velocity_deg_s",
+            "target_deg",
+            "error_deg",
+        ],
+        Tracking::Cadence => [
+            "time_s",
+            "episode",
+            "crank_deg",
+            "cadence_rpm",
+            "target_rpm",
+            "error_rpm",
+        ],
+    };
+    let mut header: Vec<String> = joint.map(String::from).into();
     let mut per_channel = vec![
         "action",
         "stimulation",
@@ -156,9 +178,13 @@ pub fn write_steps_csv(
             row.time_s.to_string(),
             row.episode.to_string(),
             r.angle_deg.to_string(),
-            r.velocity_deg_s.to_string(),
-            r.target_deg.to_string(),
-            (r.angle_deg - r.target_deg).to_string(),
+            match tracking {
+                Tracking::ElbowAngle => r.velocity_deg_s,
+                Tracking::Cadence => r.tracked(tracking),
+            }
+            .to_string(),
+            r.target(tracking).to_string(),
+            (r.tracked(tracking) - r.target(tracking)).to_string(),
         ];
         let stimulus = |c: usize| r.stimulus.get(c).copied();
         cells.extend((0..n).map(|c| cell(r.action.get(c).map(f64::to_string))));

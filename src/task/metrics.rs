@@ -1,4 +1,5 @@
-//! Tracking metrics of a run: one definition, used by the session summary, the app's Run and
+//! Tracking metrics of a run (of the elbow angle in deg, or of the cadence in rpm: the `_deg`
+//! fields then hold rpm, and the band is 2 rpm): one definition, used by the session summary, the app's Run and
 //! Review pages, `stimloop review`, `stimloop eval` and the PNG report ([`Metrics::of_steps`]).
 //!
 //! Errors are taken once per control period: the angle reached at the end of a period (the sample
@@ -16,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::episode::StepRecord;
+use crate::units::Tracking;
 
 /// Half-width of the band around the target inside which nothing counts as an overshoot, deg.
 pub const OVERSHOOT_BAND_DEG: f64 = 2.0;
@@ -89,12 +91,13 @@ pub fn overshoots(targets_deg: &[f64], angles_deg: &[f64]) -> Vec<f64> {
 }
 
 impl Metrics {
-    /// Metrics of consecutive steps of one episode: the error of step k is the angle seen at
-    /// step k + 1 against the target of step k; stimulation is what was sent.
-    pub fn of_steps(steps: &[StepRecord]) -> Self {
+    /// Metrics of consecutive steps of one episode: the error of step k is the tracked value
+    /// (angle or cadence) seen at step k + 1 against the target of step k; stimulation is what
+    /// was sent.
+    pub fn of_steps(steps: &[StepRecord], tracking: Tracking) -> Self {
         let n = steps.len().saturating_sub(1);
-        let targets: Vec<f64> = steps[..n].iter().map(|s| s.target_deg).collect();
-        let angles: Vec<f64> = steps.iter().skip(1).map(|s| s.angle_deg).collect();
+        let targets: Vec<f64> = steps[..n].iter().map(|s| s.target(tracking)).collect();
+        let angles: Vec<f64> = steps.iter().skip(1).map(|s| s.tracked(tracking)).collect();
         let stimulation: Vec<Vec<f64>> = steps.iter().map(StepRecord::delivered).collect();
         Self {
             steps: steps.len(),
@@ -104,12 +107,12 @@ impl Metrics {
 
     /// Metrics over several episodes' steps together: each episode's errors as in
     /// [`Metrics::of_steps`] (no error spans two episodes), stimulation over all steps.
-    pub fn of_episodes(episodes: &[&[StepRecord]]) -> Self {
+    pub fn of_episodes(episodes: &[&[StepRecord]], tracking: Tracking) -> Self {
         let (mut targets, mut angles, mut stimulation) = (Vec::new(), Vec::new(), Vec::new());
         for steps in episodes {
             let n = steps.len().saturating_sub(1);
-            targets.extend(steps[..n].iter().map(|s| s.target_deg));
-            angles.extend(steps.iter().skip(1).map(|s| s.angle_deg));
+            targets.extend(steps[..n].iter().map(|s| s.target(tracking)));
+            angles.extend(steps.iter().skip(1).map(|s| s.tracked(tracking)));
             stimulation.extend(steps.iter().map(StepRecord::delivered));
         }
         Self {
@@ -153,6 +156,25 @@ impl Metrics {
                     .windows(2)
                     .flat_map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (b - a).abs())),
             ),
+        }
+    }
+}
+
+impl Metrics {
+    /// As JSON, the fields named in the tracked unit (`rmse_deg`, or `rmse_rpm` for cadence).
+    pub fn to_json(&self, tracking: Tracking) -> serde_json::Value {
+        let value = serde_json::to_value(self).expect("metrics serialize");
+        match (tracking, value) {
+            (Tracking::Cadence, serde_json::Value::Object(fields)) => serde_json::Value::Object(
+                fields
+                    .into_iter()
+                    .map(|(k, v)| match k.strip_suffix("_deg") {
+                        Some(stem) => (format!("{stem}_rpm"), v),
+                        None => (k, v),
+                    })
+                    .collect(),
+            ),
+            (_, value) => value,
         }
     }
 }

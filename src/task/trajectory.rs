@@ -5,35 +5,57 @@ use std::path::Path;
 use rand::{Rng, RngExt};
 
 use crate::input::{InputError, check_times, read_numeric_csv};
+use crate::units::Tracking;
 
-/// Elbow-angle target over time. Between points the target is interpolated linearly; two points
-/// at the same time make a step (the later point holds from that time on).
+/// A target over time: the elbow angle, or the cadence. Between points the target is
+/// interpolated linearly; two points at the same time make a step (the later point holds from
+/// that time on).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
-    /// (time s, target rad), times non-decreasing, the first at 0.
+    /// (time s, target in SI: rad, or rad/s), times non-decreasing, the first at 0.
     points: Vec<(f64, f64)>,
 }
 
 impl Trajectory {
     /// From (time s, target deg) points; times must be non-decreasing and start at 0.
     pub fn from_degrees(points: &[(f64, f64)]) -> Self {
+        Self::from_shown(Tracking::ElbowAngle, points)
+    }
+
+    /// From (time s, target as shown: deg or rpm) points; times must be non-decreasing and
+    /// start at 0.
+    pub fn from_shown(tracking: Tracking, points: &[(f64, f64)]) -> Self {
         assert!(!points.is_empty(), "a trajectory needs a point");
         assert!(points.windows(2).all(|w| w[1].0 >= w[0].0), "times ascend");
         Self {
-            points: points.iter().map(|&(t, d)| (t, d.to_radians())).collect(),
+            points: points
+                .iter()
+                .map(|&(t, y)| (t, tracking.to_si(y)))
+                .collect(),
         }
     }
 
-    /// Reads a `t,target_deg` CSV (seconds from the start). The run lasts until the last time.
-    pub fn load_csv(path: &Path) -> Result<Self, InputError> {
-        let rows = read_numeric_csv(path, &["t", "target_deg"])?;
+    /// Reads a `t,target_deg` CSV (`t,target_rpm` for cadence; seconds from the start). The run
+    /// lasts until the last time.
+    pub fn load_csv(path: &Path, tracking: Tracking) -> Result<Self, InputError> {
+        let (column, range) = match tracking {
+            Tracking::ElbowAngle => ("target_deg", -10.0..=150.0),
+            Tracking::Cadence => ("target_rpm", 0.0..=60.0),
+        };
+        let rows = read_numeric_csv(path, &["t", column])?;
         check_times(path, &rows, true)?;
         for (line, row) in &rows {
-            if !(-10.0..=150.0).contains(&row[1]) {
+            if !range.contains(&row[1]) {
                 return Err(InputError::line(
                     path,
                     *line,
-                    format!("target_deg must be within -10..150 deg, got {}", row[1]),
+                    format!(
+                        "{column} must be within {}..{} {}, got {}",
+                        range.start(),
+                        range.end(),
+                        tracking.unit(),
+                        row[1]
+                    ),
                 ));
             }
         }
@@ -41,7 +63,7 @@ impl Trajectory {
         if points[0].0 > 0.0 {
             points.insert(0, (0.0, points[0].1));
         }
-        let t = Self::from_degrees(&points);
+        let t = Self::from_shown(tracking, &points);
         if t.duration() < crate::units::CONTROL_PERIOD_S {
             return Err(InputError::file(
                 path,
@@ -51,32 +73,39 @@ impl Trajectory {
         Ok(t)
     }
 
-    /// Random steps as in the paper's training: a new uniform target in `range_deg` every
-    /// `hold_s` seconds, for `duration_s`.
+    /// Random steps as in the paper's training: a new uniform target in `range` (as shown: deg
+    /// or rpm) every `hold_s` seconds, for `duration_s`.
     pub fn random_steps(
         rng: &mut impl Rng,
         duration_s: f64,
         hold_s: f64,
-        range_deg: (f64, f64),
+        tracking: Tracking,
+        range: (f64, f64),
     ) -> Self {
         let mut points = Vec::new();
         let mut t = 0.0;
         while t < duration_s - 1e-9 {
-            let target = rng.random_range(range_deg.0..range_deg.1);
+            let target = rng.random_range(range.0..range.1);
             let end = (t + hold_s).min(duration_s);
             points.push((t, target));
             points.push((end, target));
             t = end;
         }
-        Self::from_degrees(&points)
+        Self::from_shown(tracking, &points)
     }
 
     /// A mix of what a clinician asks of an arm, for `duration_s`: steps to a new target and
     /// holds, ramps of varied speed, and sinusoids of varied period and amplitude, chosen at
-    /// random segment by segment (each a third of the time), all inside `range_deg`. Training
-    /// on this rather than on steps alone shows the policy moving targets.
-    pub fn mixed(rng: &mut impl Rng, duration_s: f64, range_deg: (f64, f64)) -> Self {
-        let (low, high) = range_deg;
+    /// random segment by segment (each a third of the time), all inside `range` (as shown: deg
+    /// or rpm; the rates and swings are the arm's in its units). Training on this rather than
+    /// on steps alone shows the policy moving targets.
+    pub fn mixed(
+        rng: &mut impl Rng,
+        duration_s: f64,
+        tracking: Tracking,
+        range: (f64, f64),
+    ) -> Self {
+        let (low, high) = range;
         let mut points = vec![(0.0, rng.random_range(low..high))];
         let mut t = 0.0;
         let mut y = points[0].1;
@@ -122,19 +151,32 @@ impl Trajectory {
             points.push((t, y));
         }
         // Nothing past the end: clip the last segment at `duration_s`.
-        let end = Self::from_degrees(&points)
-            .target_at(duration_s)
-            .to_degrees();
+        let end = tracking.from_si(Self::from_shown(tracking, &points).target_at(duration_s));
         points.retain(|p| p.0 < duration_s);
         points.push((duration_s, end));
-        Self::from_degrees(&points)
+        Self::from_shown(tracking, &points)
+    }
+
+    /// The first `seconds` of this trajectory (all of it if it is shorter). It ends at the value
+    /// it reached (a step exactly at the cut is not taken).
+    pub fn first(&self, seconds: f64) -> Self {
+        if seconds >= self.duration() {
+            return self.clone();
+        }
+        // The first point at or after the cut closes the segment the cut lies on.
+        let i = self.points.partition_point(|p| p.0 < seconds).max(1);
+        let ((t0, y0), (t1, y1)) = (self.points[i - 1], self.points[i]);
+        let end = y0 + (y1 - y0) * (seconds - t0) / (t1 - t0);
+        let mut points = self.points[..i].to_vec();
+        points.push((seconds, end));
+        Self { points }
     }
 
     pub fn duration(&self) -> f64 {
         self.points[self.points.len() - 1].0
     }
 
-    /// Target at time t (rad); right-continuous at steps.
+    /// Target at time t (SI: rad, or rad/s); right-continuous at steps.
     pub fn target_at(&self, t: f64) -> f64 {
         // Index of the first point later than t (a small tolerance keeps k * 0.1 on its step).
         let i = self.points.partition_point(|p| p.0 <= t + 1e-9);
@@ -149,9 +191,11 @@ impl Trajectory {
         y0 + (y1 - y0) * (t - t0) / (t1 - t0)
     }
 
-    /// (time s, target deg) points, for writing the trajectory back out.
-    pub fn points_deg(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
-        self.points.iter().map(|&(t, r)| (t, r.to_degrees()))
+    /// (time s, target as shown: deg or rpm) points, for writing the trajectory back out.
+    pub fn points_shown(&self, tracking: Tracking) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.points
+            .iter()
+            .map(move |&(t, y)| (t, tracking.from_si(y)))
     }
 }
 
@@ -171,9 +215,26 @@ mod tests {
     }
 
     #[test]
+    fn the_first_seconds_of_a_trajectory_are_its_own() {
+        let t = Trajectory::from_degrees(&[(0.0, 10.0), (10.0, 30.0), (10.0, 50.0), (20.0, 50.0)]);
+        let short = t.first(5.0);
+        assert_eq!(short.duration(), 5.0);
+        for k in 0..=50 {
+            let time = f64::from(k) * 0.1;
+            assert!((short.target_at(time) - t.target_at(time)).abs() < 1e-12);
+        }
+        let at_step = t.first(10.0);
+        assert!(
+            (at_step.target_at(10.0).to_degrees() - 30.0).abs() < 1e-9,
+            "before the step"
+        );
+        assert_eq!(t.first(99.0), t);
+    }
+
+    #[test]
     fn random_steps_hold_and_stay_in_range() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let t = Trajectory::random_steps(&mut rng, 180.0, 5.0, (10.0, 120.0));
+        let t = Trajectory::random_steps(&mut rng, 180.0, 5.0, Tracking::ElbowAngle, (10.0, 120.0));
         assert_eq!(t.duration(), 180.0);
         for k in 0..1800 {
             let time = f64::from(k) * 0.1;
@@ -188,7 +249,7 @@ mod tests {
     #[test]
     fn mixed_targets_step_ramp_and_swing_within_range() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let t = Trajectory::mixed(&mut rng, 180.0, (10.0, 110.0));
+        let t = Trajectory::mixed(&mut rng, 180.0, Tracking::ElbowAngle, (10.0, 110.0));
         assert_eq!(t.duration(), 180.0);
         let degrees: Vec<f64> = (0..=1800)
             .map(|k| t.target_at(f64::from(k) * 0.1).to_degrees())
@@ -212,7 +273,7 @@ mod tests {
             .filter(|w| (w[1] - w[0]).abs() > 0.05 && (w[1] - w[0]).abs() < 5.0)
             .count();
         assert!(curving > 100, "{curving}");
-        let other = Trajectory::mixed(&mut rng, 180.0, (10.0, 110.0));
+        let other = Trajectory::mixed(&mut rng, 180.0, Tracking::ElbowAngle, (10.0, 110.0));
         assert_ne!(t, other);
     }
 
@@ -221,13 +282,36 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("traj.csv");
         std::fs::write(&path, "t,target_deg\n0,20\n5,200\n").expect("write");
-        let e = Trajectory::load_csv(&path).unwrap_err().to_string();
+        let e = Trajectory::load_csv(&path, Tracking::ElbowAngle)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.ends_with("traj.csv:3: target_deg must be within -10..150 deg, got 200"),
             "{e}"
         );
         std::fs::write(&path, "t,target_deg\n1,20\n5,40\n").expect("write");
-        let t = Trajectory::load_csv(&path).expect("valid");
+        let t = Trajectory::load_csv(&path, Tracking::ElbowAngle).expect("valid");
         assert_eq!(t.target_at(0.0), 20f64.to_radians());
+        // Cadence: its own column and range, and rpm in, rad/s out.
+        let e = Trajectory::load_csv(&path, Tracking::Cadence)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("target_rpm"), "{e}");
+        std::fs::write(&path, "t,target_rpm\n0,30\n5,70\n").expect("write");
+        let e = Trajectory::load_csv(&path, Tracking::Cadence)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.ends_with("traj.csv:3: target_rpm must be within 0..60 rpm, got 70"),
+            "{e}"
+        );
+        std::fs::write(&path, "t,target_rpm\n0,30\n5,45\n").expect("write");
+        let t = Trajectory::load_csv(&path, Tracking::Cadence).expect("valid");
+        assert!(
+            (t.target_at(0.0) - std::f64::consts::PI).abs() < 1e-12,
+            "30 rpm = pi rad/s"
+        );
+        let shown: Vec<_> = t.points_shown(Tracking::Cadence).collect();
+        assert!((shown[1].1 - 45.0).abs() < 1e-12);
     }
 }

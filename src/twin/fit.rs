@@ -126,7 +126,7 @@ fn axes(groups: &[MuscleGroup], sessions: usize) -> Vec<Axis> {
 }
 
 fn value_of(p: &PatientParams, a: &Axis) -> f64 {
-    let g = p.group(a.group);
+    let g = p.group(a.group).expect("an arm twin's axes are arm groups");
     let r = &g.recruitment;
     match a.kind {
         Kind::Threshold => r.threshold_nc,
@@ -144,9 +144,8 @@ fn value_of(p: &PatientParams, a: &Axis) -> f64 {
 fn patient_at(base: &PatientParams, axes: &[Axis], x: &[f64], session: usize) -> PatientParams {
     let mut p = *base;
     for (a, &v) in axes.iter().zip(x) {
-        let g = match a.group {
-            MuscleGroup::Biceps => &mut p.biceps,
-            MuscleGroup::Triceps => &mut p.triceps,
+        let Some(g) = p.group_mut(a.group) else {
+            continue; // an arm twin's axes are arm groups
         };
         match a.kind {
             Kind::Threshold => g.recruitment.threshold_nc = v,
@@ -163,9 +162,8 @@ fn patient_at(base: &PatientParams, axes: &[Axis], x: &[f64], session: usize) ->
     // The midpoint after the threshold it sits above.
     for (a, &v) in axes.iter().zip(x) {
         if a.kind == Kind::MidpointGap {
-            let g = match a.group {
-                MuscleGroup::Biceps => &mut p.biceps,
-                MuscleGroup::Triceps => &mut p.triceps,
+            let Some(g) = p.group_mut(a.group) else {
+                continue; // an arm twin's axes are arm groups
             };
             g.recruitment.half_nc = g.recruitment.threshold_nc + v;
         }

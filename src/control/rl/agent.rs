@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn};
 
 use super::config::RlConfig;
-use super::features;
+use super::features::{self, Features};
 use super::sac::Sac;
 use super::state_model::{FATIGUE_HEAD, StateModel};
 use crate::closed_loop::{Controller, Target};
@@ -92,9 +92,10 @@ pub struct Agent {
 impl Agent {
     pub fn new(plant: Plant, config: RlConfig) -> Result<Self, PolicyError> {
         let channels = plant.channels().len() as i64;
+        let state = Features::of(plant.tracking()).state_size() as i64;
         let model_vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = StateModel::new(&model_vs.root(), channels, config.hidden_size);
-        let sac = Sac::new(config.observation_size(), channels, &config)?;
+        let model = StateModel::new(&model_vs.root(), state, channels, config.hidden_size);
+        let sac = Sac::new(config.observation_size(state), channels, &config)?;
         let fatigue_head = config.fatigue_weight > 0.0;
         Ok(Self {
             plant,
@@ -311,27 +312,27 @@ impl Controller for AgentController<'_> {
     }
 
     fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
-        let target_rad = target.now_rad;
+        let now = target.now_rad;
+        let features = Features::of(self.agent.plant.tracking());
         tch::no_grad(|| {
             if let Some(input) = self.previous_input.take() {
                 let input = Tensor::from_slice(&input).view([1, -1]);
                 self.state = self.agent.model.step(&input, &self.state);
             }
-            let obs = features::observation(observation);
-            let mut seen = vec![obs[0], obs[1], features::angle(target_rad)];
+            let obs = features.observation(observation);
+            let mut seen = obs.clone();
+            seen.push(features.target(now));
             if self.agent.config.target_rate_input {
-                let previous = self.previous_target.unwrap_or(target_rad);
-                seen.push(features::target_rate(
-                    (target_rad - previous) / CONTROL_PERIOD_S,
-                ));
+                let previous = self.previous_target.unwrap_or(now);
+                seen.push(features::target_rate((now - previous) / CONTROL_PERIOD_S));
             }
-            self.previous_target = Some(target_rad);
+            self.previous_target = Some(now);
             if self.agent.config.target_preview {
                 seen.extend(
                     target
                         .ahead_rad
                         .iter()
-                        .map(|&ahead| features::target_ahead(ahead, target_rad)),
+                        .map(|&ahead| features.target_ahead(ahead, now)),
                 );
             }
             let x = Tensor::cat(
@@ -348,7 +349,7 @@ impl Controller for AgentController<'_> {
             };
             let action: Vec<f32> =
                 Vec::try_from(&action.to_kind(Kind::Float).view([-1])).unwrap_or_default();
-            let mut input = obs.to_vec();
+            let mut input = obs;
             input.extend(&action);
             self.previous_input = Some(input);
             action

@@ -108,14 +108,14 @@ impl RlConfig {
         }
     }
 
-    /// Size of the agent's observation: hidden state, angle, velocity, target (its rate and its
-    /// preview).
-    pub fn observation_size(&self) -> i64 {
+    /// Size of the agent's observation: hidden state, the sample (`state` numbers,
+    /// [`super::features::Features::state_size`]), target (its rate and its preview).
+    pub fn observation_size(&self, state: i64) -> i64 {
         let preview = if self.target_preview {
             PREVIEW_STEPS.len() as i64
         } else {
             0
         };
-        self.hidden_size + 3 + i64::from(self.target_rate_input) + preview
+        self.hidden_size + state + 1 + i64::from(self.target_rate_input) + preview
     }
 }

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::agent::{Agent, AgentController, PolicyError};
 use crate::closed_loop::episode::simulated_episode;
 use crate::closed_loop::{Controller, RigFault, Target};
-use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::model::patient::{PatientSpec, rest_angle};
 use crate::profile::Profile;
 use crate::task::builtin::TaskName;
 use crate::units::Observation;
@@ -60,14 +60,15 @@ pub fn collect(
         return Ok(samples);
     }
     for episode in 0..episodes {
-        let mut params = PatientParams::sample(&mut rng);
+        let mut params = PatientSpec::sample(plant, &mut rng);
         let fresh = episode % 2 == 0;
         if fresh {
-            params.biceps.initial_fatigue = 0.0;
-            params.triceps.initial_fatigue = 0.0;
+            params = params.fresh();
         }
         let trajectory = TaskName::Random.trajectory(plant, &mut rng);
-        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = params
+            .simulate(plant, rest_angle(plant), true)
+            .map_err(RigFault::Refused)?;
         let mut controller = Estimates {
             controller: agent.controller(false),
             estimates: Vec::new(),

@@ -3,11 +3,13 @@
 //! Transitions are not stored: the agent's observation contains the GRU's hidden state, which
 //! changes whenever the GRU learns. So the raw series are kept, and after each GRU update their
 //! hidden states are regenerated and joined with the targets into transitions. The agent at step t
-//! sees [h_t, angle_t, velocity_t, target_t] (h_0 = 0), and with `target_rate_input` the
-//! target's rate of change over the last step, and with `target_preview` the coming targets; the reward is -|target_t - angle_{t+1}|.
+//! sees [h_t, s_t, target_t] (h_0 = 0; s the plant's sample, [`super::features::Features`]),
+//! and with `target_rate_input` the target's rate of change over the last step, and with
+//! `target_preview` the coming targets; the reward is -|target_t - y_{t+1}| for the tracked value
+//! y (the angle in rad; the cadence so that 15 rpm weighs as 1.1 rad, the two features' scales).
 //!
 //! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
-//! target at each step is the angle its action actually reached, angle_{t+1}, so the buffer always
+//! target at each step is the value its action actually reached, y_{t+1}, so the buffer always
 //! holds examples of actions that hit their target (reward 0, less any stimulation penalties).
 
 use tch::{Kind, Tensor};
@@ -35,19 +37,20 @@ pub struct Replay {
 pub fn agent_observations(
     hidden: &Tensor,
     series: &SeriesTensors,
-    targets_rad: &Tensor,
+    targets_si: &Tensor,
     config: &RlConfig,
 ) -> Tensor {
     let steps = series.steps();
+    let (center, scale) = series.features.tracked_scale();
     let h = Tensor::cat(
         &[hidden.zeros_like().narrow(0, 0, 1), hidden.shallow_clone()],
         0,
     );
-    let last = targets_rad.narrow(0, steps - 1, 1);
-    let targets = Tensor::cat(&[targets_rad.shallow_clone(), last], 0);
+    let last = targets_si.narrow(0, steps - 1, 1);
+    let targets = Tensor::cat(&[targets_si.shallow_clone(), last], 0);
     let target_features = targets
-        .g_sub_scalar(features::ANGLE_CENTER)
-        .g_div_scalar(features::ANGLE_SCALE)
+        .g_sub_scalar(center)
+        .g_div_scalar(scale)
         .unsqueeze(-1);
     let mut columns = vec![h, series.observations.shallow_clone(), target_features];
     if config.target_rate_input {
@@ -65,7 +68,7 @@ pub fn agent_observations(
                 ],
                 0,
             );
-            columns.push(((ahead - &targets) / features::ANGLE_SCALE).unsqueeze(-1));
+            columns.push(((ahead - &targets) / scale).unsqueeze(-1));
         }
     }
     Tensor::cat(&columns, -1)
@@ -82,16 +85,18 @@ struct Penalties {
 fn transitions(
     hidden: &Tensor,
     series: &SeriesTensors,
-    targets_rad: &Tensor,
+    targets_si: &Tensor,
     penalties: Penalties,
     config: &RlConfig,
 ) -> [Tensor; 4] {
     let steps = series.steps();
-    let x = agent_observations(hidden, series, targets_rad, config);
-    let channels = series.inputs.size()[1] - 2;
-    let action = series.inputs.narrow(1, 2, channels);
-    let reached = series.angles.narrow(0, 1, steps);
-    let mut reward = -(targets_rad - reached).abs().unsqueeze(-1);
+    let x = agent_observations(hidden, series, targets_si, config);
+    let state = series.observations.size()[1];
+    let action = series.inputs.narrow(1, state, series.channels());
+    let reached = series.tracked.narrow(0, 1, steps);
+    // The error on the target's scale: a radian of elbow angle, or 15 rpm of cadence.
+    let scale = series.features.tracked_scale().1 / features::ANGLE_SCALE;
+    let mut reward = -((targets_si - reached).abs() / scale).unsqueeze(-1);
     if penalties.effort > 0.0 || penalties.chatter > 0.0 {
         // Actions are 2s - 1: stimulation s = (a + 1) / 2, a change of a is twice that of s.
         let stimulation = (&action + 1.0) * 0.5;
@@ -130,7 +135,7 @@ impl Replay {
             for (s, hidden) in series.iter().zip(&hidden_all) {
                 parts.push(transitions(hidden, s, &s.targets, penalties, config));
                 if config.hindsight {
-                    let achieved = s.angles.narrow(0, 1, s.steps());
+                    let achieved = s.tracked.narrow(0, 1, s.steps());
                     parts.push(transitions(hidden, s, &achieved, penalties, config));
                 }
             }

@@ -1,8 +1,9 @@
 //! State representation unit: a GRU that learns a hidden muscle state by predicting the next
-//! observable state (angle, velocity) from the current one and the stimulation applied.
+//! observable state (the arm's angle and velocity; the bike's crank angle as sine and cosine, and
+//! cadence: [`Features`]) from the current one and the stimulation applied.
 //!
-//! Input at step t: [angle_t, velocity_t, action_t]; the GRU's output after it is h_{t+1}, from
-//! which a linear head predicts [angle_{t+1}, velocity_{t+1}] (the paper's Fig. 2b). The agent at
+//! Input at step t: [s_t, action_t]; the GRU's output after it is h_{t+1}, from which a linear
+//! head predicts s_{t+1} (the paper's Fig. 2b). The agent at
 //! step t+1 sees h_{t+1}: everything the GRU has gathered up to the last action, fatigue included.
 //!
 //! A second head estimates each channel's fatigue (1 - force capacity, 0..1) from the same hidden
@@ -12,8 +13,9 @@
 use tch::nn::{self, Module, RNN};
 use tch::{Kind, Tensor};
 
-use super::features;
+use super::features::{self, Features};
 use crate::task::episode::EpisodeLog;
+use crate::units::Tracking;
 
 #[derive(Debug)]
 pub struct StateModel {
@@ -28,9 +30,15 @@ pub struct StateModel {
 pub const FATIGUE_HEAD: &str = "fatigue.";
 
 impl StateModel {
-    pub fn new(path: &nn::Path, channels: i64, hidden_size: i64) -> Self {
-        let gru = nn::gru(path / "gru", 2 + channels, hidden_size, Default::default());
-        let head = nn::linear(path / "head", hidden_size, 2, Default::default());
+    /// A model of samples of `state_size` numbers ([`Features::state_size`]) and `channels`.
+    pub fn new(path: &nn::Path, state_size: i64, channels: i64, hidden_size: i64) -> Self {
+        let gru = nn::gru(
+            path / "gru",
+            state_size + channels,
+            hidden_size,
+            Default::default(),
+        );
+        let head = nn::linear(path / "head", hidden_size, state_size, Default::default());
         // Zero start (an estimate of 0.5): draws nothing from the random generator, so the other
         // networks start as they did before the head existed.
         let zero = nn::LinearConfig {
@@ -60,13 +68,13 @@ impl StateModel {
         self.gru.zero_state(1)
     }
 
-    /// One step: input [1, 2 + channels] -> the next state.
+    /// One step: input [1, state + channels] -> the next state.
     pub fn step(&self, input: &Tensor, state: &nn::GRUState) -> nn::GRUState {
         self.gru.step(input, state)
     }
 
-    /// Hidden states after every input and the predictions made from them: inputs [B, T, 2 + c]
-    /// -> ([B, T, hidden], [B, T, 2]).
+    /// Hidden states after every input and the predictions made from them: inputs
+    /// [B, T, state + c] -> ([B, T, hidden], [B, T, state]).
     pub fn forward(&self, inputs: &Tensor) -> (Tensor, Tensor) {
         let (hidden, _) = self.gru.seq(inputs);
         let prediction = self.head.forward(&hidden);
@@ -86,14 +94,16 @@ impl StateModel {
 /// One recorded episode as tensors for the state model.
 #[derive(Debug)]
 pub struct SeriesTensors {
-    /// [T, 2 + c]: observation and action at each step.
+    /// [T, state + c]: observation and action at each step.
     pub inputs: Tensor,
-    /// [T + 1, 2]: observations s_0..s_T.
+    /// [T + 1, state]: observations s_0..s_T ([`Features::state`]).
     pub observations: Tensor,
-    /// [T]: target (rad) requested at each step.
+    /// [T]: target (SI: rad, or rad/s of cadence) requested at each step.
     pub targets: Tensor,
-    /// [T + 1]: angle (rad) at each step.
-    pub angles: Tensor,
+    /// [T + 1]: the tracked value (SI: the angle, or the cadence) at each step.
+    pub tracked: Tensor,
+    /// What the numbers are (the plant's features).
+    pub features: Features,
     /// [T, c]: true fatigue after each step's input (at s_{t+1}, what the hidden state after it
     /// estimates), where every step of the episode knows it (simulation); None otherwise.
     pub fatigue: Option<Tensor>,
@@ -107,17 +117,20 @@ impl SeriesTensors {
         let states = log.states_rad();
         let t = states.len().checked_sub(1).filter(|&t| t > 0)?;
         let channels = log.channels.len();
-        let mut observations = Vec::with_capacity(2 * (t + 1));
-        let mut angles = Vec::with_capacity(t + 1);
+        let features = Features::of(Tracking::of_channels(&log.channels));
+        let n = features.state_size();
+        let mut observations = Vec::with_capacity(n * (t + 1));
+        let mut tracked = Vec::with_capacity(t + 1);
         for &(angle, velocity) in &states {
-            observations.extend([features::angle(angle), features::velocity(velocity)]);
-            angles.push(angle as f32);
+            observations.extend(features.state(angle, velocity));
+            tracked.push(features.tracked(angle, velocity) as f32);
         }
-        let mut inputs = Vec::with_capacity(t * (2 + channels));
+        let mut inputs = Vec::with_capacity(t * (n + channels));
         for (k, r) in log.records[..t].iter().enumerate() {
-            inputs.extend_from_slice(&observations[2 * k..2 * k + 2]);
+            inputs.extend_from_slice(&observations[n * k..n * k + n]);
             inputs.extend(r.action.iter().map(|&s| features::action(s)));
         }
+        // Recorded in deg (deg/s of cadence): SI as the loop's targets.
         let targets: Vec<f32> = log.records[..t]
             .iter()
             .map(|r| r.target_deg.to_radians() as f32)
@@ -135,16 +148,22 @@ impl SeriesTensors {
             .collect::<Option<Vec<_>>>()
             .map(|rows| rows.concat());
         Some(Self {
-            inputs: Tensor::from_slice(&inputs).view([t as i64, 2 + channels as i64]),
-            observations: Tensor::from_slice(&observations).view([t as i64 + 1, 2]),
+            inputs: Tensor::from_slice(&inputs).view([t as i64, (n + channels) as i64]),
+            observations: Tensor::from_slice(&observations).view([t as i64 + 1, n as i64]),
             targets: Tensor::from_slice(&targets),
-            angles: Tensor::from_slice(&angles),
+            tracked: Tensor::from_slice(&tracked),
+            features,
             fatigue: fatigue.map(|f| Tensor::from_slice(&f).view([t as i64, channels as i64])),
         })
     }
 
     pub fn steps(&self) -> i64 {
         self.targets.size()[0]
+    }
+
+    /// Stimulation channels of the series.
+    pub fn channels(&self) -> i64 {
+        self.inputs.size()[1] - self.observations.size()[1]
     }
 }
 
@@ -211,7 +230,7 @@ impl ChunkBatch {
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
                 let chunks = s.steps() / CHUNK_STEPS;
-                let channels = s.inputs.size()[1] - 2;
+                let channels = s.channels();
                 for k in 0..chunks {
                     let start = k * CHUNK_STEPS;
                     inputs.push(s.inputs.narrow(0, start, CHUNK_STEPS));
@@ -367,7 +386,8 @@ mod tests {
             inputs: s.inputs.shallow_clone(),
             observations: s.observations.shallow_clone(),
             targets: s.targets.shallow_clone(),
-            angles: s.angles.shallow_clone(),
+            tracked: s.tracked.shallow_clone(),
+            features: s.features,
             fatigue: None,
         }
     }
@@ -385,7 +405,7 @@ mod tests {
     fn a_series_without_truth_trains_the_prediction_only() {
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = StateModel::new(&vs.root(), 1, 8);
+        let model = StateModel::new(&vs.root(), 2, 1, 8);
         let known = series(1, 12.0);
         assert_eq!(known.fatigue.as_ref().unwrap().size(), [known.steps(), 1]);
         let real = without_truth(&known);
@@ -415,7 +435,7 @@ mod tests {
     fn the_fatigue_head_learns_better_than_a_constant() {
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = StateModel::new(&vs.root(), 1, 16);
+        let model = StateModel::new(&vs.root(), 2, 1, 16);
         let train: Vec<SeriesTensors> = (10..14).map(|s| series(s, 60.0)).collect();
         let test = [series(20, 60.0), series(21, 60.0)];
         let mut opt = nn::Adam::default().build(&vs, 1e-2).unwrap();

@@ -16,7 +16,7 @@ use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
 use crate::closed_loop::episode::simulated_episode;
-use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::model::patient::{PatientParams, PatientSpec, rest_angle};
 use crate::model::population::sample_around;
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
@@ -71,6 +71,8 @@ pub enum TrainError {
     Rig(#[from] RigFault),
     #[error("delivery: {0}")]
     Delivery(String),
+    #[error("patient: {0}")]
+    Patient(String),
 }
 
 /// One intra-op thread: these networks are small, a second thread gains ~5 %, and OpenMP's
@@ -86,7 +88,7 @@ const MODEL_BATCH_CHUNKS: i64 = 128;
 /// Where the simulated patients of training and rehearsal come from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PatientSource {
-    /// The training population ([`PatientParams::sample`]).
+    /// The training population ([`PatientSpec::sample`]: the arm's, or the bike's cyclists).
     Population,
     /// Patients around one patient's twin ([`sample_around`]).
     Around(PatientParams),
@@ -249,7 +251,9 @@ impl Trainer {
             .config
             .training_task
             .trajectory(plant, &mut self.rng);
-        let patient = SimulatedPatient::new(plant, params, rest_angle(plant), true);
+        let patient = params
+            .simulate(plant, rest_angle(plant), true)
+            .map_err(TrainError::Patient)?;
         let mut controller = self.agent.controller(true);
         Ok(simulated_episode(
             patient,
@@ -260,10 +264,10 @@ impl Trainer {
     }
 
     /// The next training patient, from the population or around the twin.
-    fn draw_patient(&mut self) -> PatientParams {
+    fn draw_patient(&mut self) -> PatientSpec {
         match self.patients {
-            PatientSource::Population => PatientParams::sample(&mut self.rng),
-            PatientSource::Around(twin) => sample_around(&twin, &mut self.rng),
+            PatientSource::Population => PatientSpec::sample(self.agent.plant, &mut self.rng),
+            PatientSource::Around(twin) => PatientSpec::Arm(sample_around(&twin, &mut self.rng)),
         }
     }
 
@@ -349,7 +353,9 @@ mod tests {
             Some("p-0042.toml")
         );
         for _ in 0..50 {
-            let p = trainer.draw_patient();
+            let PatientSpec::Arm(p) = trainer.draw_patient() else {
+                panic!("an arm patient");
+            };
             assert!((1.8..=2.2).contains(&p.biceps.strength), "{p:?}");
         }
     }

@@ -89,6 +89,24 @@ impl Default for CyclingParams {
     }
 }
 
+/// de Sousa's active windows (his crank angle, deg, start -> end, wrapping through 0) for the
+/// right leg's rectus femoris, gluteus maximus and hamstrings; the left leg's are half a turn
+/// later.
+pub const DE_SOUSA_WINDOWS_DEG: [(f64, f64); 3] = [(300.0, 40.0), (30.0, 100.0), (70.0, 170.0)];
+
+/// Whether stimulated muscle `channel` (channel order) works at his crank angle `crank_rad`
+/// (forward from the right pedal's top dead centre: what a crank sensor reads).
+pub fn in_de_sousa_window(channel: usize, crank_rad: f64) -> bool {
+    let (start, end) = DE_SOUSA_WINDOWS_DEG[channel % 3];
+    let half_turn = if channel >= 3 { 180.0 } else { 0.0 };
+    let deg = (crank_rad.to_degrees() + half_turn).rem_euclid(360.0);
+    if start < end {
+        (start..end).contains(&deg)
+    } else {
+        deg >= start || deg < end
+    }
+}
+
 /// The full simulator state.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CyclingState {
@@ -168,6 +186,12 @@ impl Cycling {
 
     pub fn params(&self) -> &CyclingParams {
         &self.params
+    }
+
+    /// Sets the crank turning at `rad_s` (model sign), as a push by hand or by the bike's motor
+    /// leaves it; the muscles follow from their current state.
+    pub fn set_crank_rate(&mut self, rad_s: f64) {
+        self.state.crank_rad_s = rad_s;
     }
 
     pub fn state(&self) -> &CyclingState {
@@ -252,21 +276,15 @@ mod tests {
     use super::*;
     use crate::model::fatigue::FatigueRates;
 
-    /// de Sousa's windows (his crank deg, start -> end) for the right leg, in channel order.
-    const WINDOWS: [(f64, f64); 3] = [(300.0, 40.0), (30.0, 100.0), (70.0, 170.0)];
-
-    /// His pattern by the crank angle: each muscle at `amplitude` inside its window.
+    /// His pattern by the model's crank angle: each muscle at `amplitude` inside its window.
     fn pattern(crank_rad: f64, amplitude: f64) -> [f64; STIMULATED_COUNT] {
-        let his_deg = (DESOUSA_ZERO_RAD + FORWARD * crank_rad).to_degrees();
+        let his = DESOUSA_ZERO_RAD + FORWARD * crank_rad;
         std::array::from_fn(|channel| {
-            let (start, end) = WINDOWS[channel % 3];
-            let deg = (his_deg + if channel >= 3 { 180.0 } else { 0.0 }).rem_euclid(360.0);
-            let inside = if start < end {
-                (start..end).contains(&deg)
+            if in_de_sousa_window(channel, his) {
+                amplitude
             } else {
-                deg >= start || deg < end
-            };
-            if inside { amplitude } else { MIN_ACTIVATION }
+                MIN_ACTIVATION
+            }
         })
     }
 

@@ -145,6 +145,8 @@ fn stop_reasons() -> Vec<StopReason> {
     vec![
         StopReason::EmergencyStop,
         StopReason::AngleOutOfRange { angle_deg: 131.5 },
+        StopReason::CadenceTooHigh { rpm: 64.5 },
+        StopReason::CrankStalled { seconds: 3.1 },
         StopReason::SensorStale { age_ms: 320 },
         StopReason::SensorMissing,
         StopReason::SensorInvalid,
@@ -190,6 +192,8 @@ fn stop_reason_index(r: &StopReason) -> usize {
         StopReason::StimulatorLink(_) => 15,
         StopReason::StimulatorRefused(_) => 16,
         StopReason::SensorLost(_) => 17,
+        StopReason::CadenceTooHigh { .. } => 18,
+        StopReason::CrankStalled { .. } => 19,
     }
 }
 

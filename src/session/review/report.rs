@@ -10,6 +10,7 @@ use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{EndReason, FinalStop, SessionEvent, StepSample, records_of};
 use crate::session::format;
 use crate::task::metrics::Metrics;
+use crate::units::Tracking;
 
 /// An episode as the recording shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -27,8 +28,8 @@ pub struct EpisodeReview {
 
 /// Metrics of consecutive steps of one episode: [`Metrics::of_steps`] of their records, the one
 /// definition the session summary, the app and `stimloop eval` use too.
-pub fn metrics_of_steps(steps: &[&StepSample]) -> Metrics {
-    Metrics::of_steps(&records_of(steps))
+pub fn metrics_of_steps(steps: &[&StepSample], tracking: Tracking) -> Metrics {
+    Metrics::of_steps(&records_of(steps), tracking)
 }
 
 impl Recording {
@@ -129,7 +130,7 @@ impl Recording {
                     started_s: acc.started_s,
                     ended_s: acc.ended_s,
                     steps: acc.steps.len(),
-                    metrics: metrics_of_steps(&acc.steps),
+                    metrics: metrics_of_steps(&acc.steps, self.info.plant.tracking()),
                     recorded: acc.recorded,
                 }
             })
@@ -150,6 +151,6 @@ impl Recording {
         }
         let records: Vec<_> = episodes.iter().map(|(_, s)| records_of(s)).collect();
         let slices: Vec<&[_]> = records.iter().map(Vec::as_slice).collect();
-        Metrics::of_episodes(&slices)
+        Metrics::of_episodes(&slices, self.info.plant.tracking())
     }
 }

@@ -242,7 +242,9 @@ impl SessionHandle {
         }
         let trajectory = match &config.task {
             TaskChoice::Builtin(_) => None,
-            TaskChoice::Trajectory(path) => Some(Trajectory::load_csv(path)?),
+            TaskChoice::Trajectory(path) => {
+                Some(Trajectory::load_csv(path, config.profile.plant.tracking())?)
+            }
         };
         let gate = SafetyGate::new(config.profile.clone());
         let estop = gate.emergency_stop();

@@ -73,7 +73,10 @@ fn session(patient: &str, day: u64, episodes: &[&[Step]], estimate: bool) -> Vec
         events.push(SessionEvent::EpisodeEnded {
             time_s: k as f64 * 0.1,
             episode,
-            metrics: crate::task::metrics::Metrics::of_steps(&[]),
+            metrics: crate::task::metrics::Metrics::of_steps(
+                &[],
+                crate::units::Tracking::ElbowAngle,
+            ),
             limits: Default::default(),
         });
     }

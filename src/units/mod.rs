@@ -4,6 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
+mod tracking;
+pub use tracking::{DEG_S_PER_RPM, RAD_S_PER_RPM, Tracking};
+
 /// Control period of every loop, s (the paper's 100 ms, covering the muscle's delayed response).
 pub const CONTROL_PERIOD_S: f64 = 0.1;
 
@@ -26,6 +29,9 @@ pub enum Plant {
     VerticalArm,
     /// Arm on a table (gravity compensated); biceps and triceps groups are stimulated.
     HorizontalArm,
+    /// Both legs on a bike's crank; rectus femoris, gluteus maximus and hamstrings of each leg
+    /// are stimulated to pedal at a cadence.
+    Cycling,
 }
 
 impl Plant {
@@ -33,6 +39,15 @@ impl Plant {
         match self {
             Plant::VerticalArm => "vertical-arm",
             Plant::HorizontalArm => "horizontal-arm",
+            Plant::Cycling => "cycling",
+        }
+    }
+
+    /// What a controller of this plant makes follow its target.
+    pub fn tracking(self) -> Tracking {
+        match self {
+            Plant::VerticalArm | Plant::HorizontalArm => Tracking::ElbowAngle,
+            Plant::Cycling => Tracking::Cadence,
         }
     }
 
@@ -41,6 +56,7 @@ impl Plant {
         match self {
             Plant::VerticalArm => &[MuscleGroup::Biceps],
             Plant::HorizontalArm => &[MuscleGroup::Biceps, MuscleGroup::Triceps],
+            Plant::Cycling => &MuscleGroup::LEGS,
         }
     }
 }
@@ -51,19 +67,44 @@ impl std::fmt::Display for Plant {
     }
 }
 
-/// The two muscle groups a surface electrode pair can reach.
+/// The muscle groups a surface electrode pair can reach: the arm's two, and the three of each
+/// leg the cycling plant stimulates (`_r` right, `_l` left).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "kebab-case")]
+#[serde(rename_all = "snake_case")]
 pub enum MuscleGroup {
     Biceps,
     Triceps,
+    RectFemR,
+    GlutMaxR,
+    HamstringsR,
+    RectFemL,
+    GlutMaxL,
+    HamstringsL,
 }
 
 impl MuscleGroup {
+    /// The cycling plant's channels, in channel order (the order of the simulator's excitation
+    /// columns).
+    pub const LEGS: [MuscleGroup; 6] = [
+        MuscleGroup::RectFemR,
+        MuscleGroup::GlutMaxR,
+        MuscleGroup::HamstringsR,
+        MuscleGroup::RectFemL,
+        MuscleGroup::GlutMaxL,
+        MuscleGroup::HamstringsL,
+    ];
+
+    /// The name in files (profiles, CSV columns, recordings).
     pub fn name(self) -> &'static str {
         match self {
             MuscleGroup::Biceps => "biceps",
             MuscleGroup::Triceps => "triceps",
+            MuscleGroup::RectFemR => "rect_fem_r",
+            MuscleGroup::GlutMaxR => "glut_max_r",
+            MuscleGroup::HamstringsR => "hamstrings_r",
+            MuscleGroup::RectFemL => "rect_fem_l",
+            MuscleGroup::GlutMaxL => "glut_max_l",
+            MuscleGroup::HamstringsL => "hamstrings_l",
         }
     }
 }
@@ -127,8 +168,9 @@ pub struct PidGains {
 impl PidGains {
     /// Gains tuned on the simulator with `stimloop tune-pid` on continuous stimulation: the best
     /// mean RMSE over random-target episodes on sampled patients. A profile may hold its own,
-    /// tuned through its table (`stimloop tune-pid --profile`). No lead: these are the PID the
-    /// docs compare the learned controller against, blind to the preview.
+    /// tuned through its table (`stimloop tune-pid --profile`). No lead on the arms: these are
+    /// the PID the docs compare the learned controller against, blind to the preview; the
+    /// bike's, new with its learning controller, is the search's best with its lead.
     pub fn tuned(plant: Plant) -> Self {
         match plant {
             Plant::VerticalArm => Self {
@@ -142,6 +184,14 @@ impl PidGains {
                 ki: 1.2,
                 kd: 0.1,
                 lead_s: 0.0,
+            },
+            // Per rad/s of cadence error: the pattern PID's (`control::pattern`), with the lead
+            // the search chose: the fair baseline for a policy that sees the preview too.
+            Plant::Cycling => Self {
+                kp: 1.5,
+                ki: 0.003,
+                kd: 0.0,
+                lead_s: 0.45,
             },
         }
     }
