@@ -4,7 +4,8 @@
 Every (policy, task, patient) runs `stimloop eval --plant cycling --controller rl --compare
 pid`, so both controllers meet the same cyclist and cadence trajectory from the same start.
 Prints, per policy and task, the mean RMSE (rpm) of each controller, the ratio of the means,
-the second half's, and on how many patients the policy won; then the same over every policy.
+the second half's, the stimulation change per step and the mean stimulation (rl / pid), and on
+how many patients the policy won; then the same over every policy.
 
     python3 benches/cycling_eval.py --policies DIR... [--seeds 100..109] [--tasks T...]
         [--patients FILE.toml...] [--stimloop target/release/stimloop]
@@ -33,7 +34,8 @@ def run(stimloop, policy, task, patient, out):
     with open(out) as f:
         report = json.load(f)
     return {k: (report[k]["rmse_rpm"], report[k]["rmse_second_half_rpm"],
-                report[k]["mean_stimulation_change"]) for k in ("rl", "pid")}
+                report[k]["mean_stimulation_change"], report[k]["mean_stimulation"])
+            for k in ("rl", "pid")}
 
 
 def summary(label, rows):
@@ -46,7 +48,8 @@ def summary(label, rows):
     print(f"{label:34} rl {mean(rl):6.3f}  pid {mean(pid):6.3f}  ratio {mean(rl) / mean(pid):5.3f}"
           f"  2nd half {mean(rl2):6.3f} / {mean(pid2):6.3f} = {mean(rl2) / mean(pid2):5.3f}"
           f"  change/step {mean([r['rl'][2] for r in rows]):.3f} / "
-          f"{mean([r['pid'][2] for r in rows]):.3f}  rl better on {won}/{len(rows)}")
+          f"{mean([r['pid'][2] for r in rows]):.3f}  stimulation {mean([r['rl'][3] for r in rows]):.3f} / "
+          f"{mean([r['pid'][3] for r in rows]):.3f}  rl better on {won}/{len(rows)}")
 
 
 def main():

@@ -64,9 +64,10 @@ fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
     assert_fatigue_head(&agent, &dir);
 }
 
-/// The shipped cycling policy (60 episodes, seed 0) pedals an unseen cyclist closer to the
-/// target cadence than the PID with de Sousa's pattern and its tuned lead (docs/RL.md "Cycling":
-/// 0.79x over 12 cyclists and three tasks).
+/// The shipped cycling policy (60 episodes, seed 0, effort penalty 0.5) pedals an unseen cyclist
+/// closer to the target cadence than the PID with de Sousa's pattern and its tuned lead, with
+/// less stimulation change per step and at most 2.5x its stimulation (docs/RL.md "Cycling": 0.69x
+/// the RMSE over 12 cyclists and three tasks, 1.9x the stimulation).
 #[test]
 fn shipped_cycling_policy_pedals_closer_to_the_cadence_than_the_pattern_pid() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/cycling");
@@ -77,11 +78,18 @@ fn shipped_cycling_policy_pedals_closer_to_the_cadence_than_the_pattern_pid() {
         let (rl, pid) = rl_and_pid(&agent, task, None);
         assert!(rl.steps == 1800 && pid.steps == 1800, "no stop");
         assert!(
-            rl.rmse_deg < 0.95 * pid.rmse_deg,
+            rl.rmse_deg < 0.85 * pid.rmse_deg,
             "{}: rl {} vs pid {} rpm",
             task.name(),
             rl.rmse_deg,
             pid.rmse_deg
+        );
+        assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
+        assert!(
+            rl.mean_stimulation < 2.5 * pid.mean_stimulation,
+            "{} vs {}",
+            rl.mean_stimulation,
+            pid.mean_stimulation
         );
     }
     assert_fatigue_head(&agent, &dir);
