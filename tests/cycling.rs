@@ -189,6 +189,10 @@ fn eval_runs_the_bike_in_rpm_and_refuses_what_does_not_pedal() {
     for (args, why) in [
         (vec!["--task", "ramps"], "not a task for the cycling"),
         (vec!["--q0", "0.5"], "--q0"),
+        (
+            vec!["--profile", "profiles/demo.toml"],
+            "profile demo is for the vertical-arm, not the cycling",
+        ),
         (vec!["--trajectory", s(&json)], "target_rpm"),
     ] {
         let out = stimloop(&[["eval", "--plant", "cycling"].as_slice(), &args].concat());

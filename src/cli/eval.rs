@@ -132,6 +132,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .as_ref()
         .map(|p| Profile::load(p))
         .transpose()?;
+    if let Some(p) = profile.as_ref().filter(|p| p.plant != args.plant) {
+        anyhow::bail!(
+            "profile {} is for the {}, not the {}",
+            p.id,
+            p.plant,
+            args.plant
+        );
+    }
     // Through a profile, the PID a session of it runs: its own gains where it has them.
     let gains = profile
         .as_ref()
