@@ -127,19 +127,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let profile = args
-        .profile
-        .as_ref()
-        .map(|p| Profile::load(p))
-        .transpose()?;
-    if let Some(p) = profile.as_ref().filter(|p| p.plant != args.plant) {
-        anyhow::bail!(
-            "profile {} is for the {}, not the {}",
-            p.id,
-            p.plant,
-            args.plant
-        );
-    }
+    let profile = super::delivery_profile(args.profile.as_ref(), args.plant)?;
     // Through a profile, the PID a session of it runs: its own gains where it has them.
     let gains = profile
         .as_ref()

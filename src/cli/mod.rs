@@ -14,3 +14,27 @@ pub mod sim;
 pub mod train;
 pub mod tune;
 pub mod twin;
+
+use anyhow::Result;
+use stimloop::profile::Profile;
+use stimloop::units::Plant;
+
+/// The `--profile` a simulated run stimulates through, if one was given; one for another plant
+/// is refused by name.
+pub fn delivery_profile(
+    path: Option<&std::path::PathBuf>,
+    plant: Plant,
+) -> Result<Option<Profile>> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
+    let profile = Profile::load(path)?;
+    if profile.plant != plant {
+        anyhow::bail!(
+            "profile {} is for the {}, not the {plant}",
+            profile.id,
+            profile.plant
+        );
+    }
+    Ok(Some(profile))
+}

@@ -200,19 +200,7 @@ fn shown(g: PidGains) -> String {
 }
 
 pub fn run(args: &TuneArgs) -> Result<()> {
-    let profile = args
-        .profile
-        .as_ref()
-        .map(|p| Profile::load(p))
-        .transpose()?;
-    if let Some(p) = profile.as_ref().filter(|p| p.plant != args.plant) {
-        anyhow::bail!(
-            "profile {} is for the {}, not the {}",
-            p.id,
-            p.plant,
-            args.plant
-        );
-    }
+    let profile = super::delivery_profile(args.profile.as_ref(), args.plant)?;
     let delivery = profile.as_ref();
     let mut search = Search {
         plant: args.plant,
