@@ -36,16 +36,11 @@ fn register_font() {
     });
 }
 
-/// Colours of channel series: biceps first, triceps second.
-/// One colour per channel (the bike's six: right leg warm, left leg cool).
-const CHANNEL_COLOURS: [RGBColor; 6] = [
-    RGBColor(200, 40, 40),
-    RGBColor(30, 130, 60),
-    RGBColor(230, 140, 20),
-    RGBColor(40, 90, 200),
-    RGBColor(140, 60, 170),
-    RGBColor(20, 160, 170),
-];
+/// The colour of channel `c`'s series ([`crate::units::CHANNEL_RGB`]).
+fn channel_colour(c: usize) -> RGBColor {
+    let [r, g, b] = crate::units::channel_rgb(c);
+    RGBColor(r, g, b)
+}
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 type Chart<'a, 'b> =
@@ -161,13 +156,7 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
                 .records
                 .iter()
                 .map(|x| (x.time_s(), x.stimulus[c].fraction()));
-            line(
-                &mut stim,
-                points,
-                CHANNEL_COLOURS[c % CHANNEL_COLOURS.len()],
-                1,
-                group.name(),
-            )?;
+            line(&mut stim, points, channel_colour(c), 1, group.name())?;
         }
         legend(&mut stim)?;
 
@@ -184,13 +173,7 @@ fn draw(path: &Path, title: &str, runs: &[(&str, &EpisodeLog)]) -> Result<(), St
                     let fatigue = x.true_fatigue.as_ref()?;
                     Some((x.time_s(), 100.0 * (1.0 - fatigue[c])))
                 });
-                line(
-                    &mut force,
-                    points,
-                    CHANNEL_COLOURS[c % CHANNEL_COLOURS.len()],
-                    2,
-                    group.name(),
-                )?;
+                line(&mut force, points, channel_colour(c), 2, group.name())?;
             }
             legend(&mut force)?;
         }

@@ -85,7 +85,7 @@ fn create_and_edit_a_profile_with_a_validation_error() {
     h.run();
     let saved = read_profile(&profiles.join("p-0042.toml"));
     assert_eq!(saved.limits.max_level, 9);
-    assert_eq!(saved.limits.elbow_min_deg, 10.0);
+    assert_eq!(saved.limits.elbow_min_deg, Some(10.0));
     assert_eq!(saved.resolution, stimloop::profile::Resolution::PulseWidth);
     assert!(!h.state().patients.dirty());
 

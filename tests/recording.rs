@@ -28,8 +28,8 @@ use stimloop::task::metrics::Metrics;
 use stimloop::task::trajectory::Trajectory;
 use stimloop::units::CONTROL_PERIOD_S;
 use stimloop::units::PidGains;
-use stimloop::units::Plant;
 use stimloop::units::{LEVELS, Level};
+use stimloop::units::{Plant, Tracking};
 
 const PLANT: Plant = Plant::VerticalArm;
 
@@ -698,7 +698,7 @@ fn record_with_log_times_from_zero(path: &Path, events: &[SessionEvent]) {
         let time_s = format::event_time_s(event).unwrap_or(0.0);
         let log_time = format::log_time_ns(0, time_s);
         let step = matches!(event, SessionEvent::Step(_));
-        for (topic, data) in format::encode(event).expect("encode") {
+        for (topic, data) in format::encode(event, Tracking::ElbowAngle).expect("encode") {
             let header = mcap::records::MessageHeader {
                 channel_id: channels[&topic],
                 sequence: steps,
@@ -1456,4 +1456,117 @@ fn the_foxglove_layout_plots_fields_of_the_recording() {
     }
     // Angle, target, the level and the true fatigue of the first channel.
     assert_eq!(plotted, 4, "{first:?}");
+}
+
+/// A cycling session through the one loop writes the crank's topics (`/crank`, `/crank/target`,
+/// in rpm, with their schemas) and no elbow's; the reference reader reads them; the review reads
+/// them back as the session published them, and its figures are the session's, in rpm.
+#[test]
+fn a_cycling_session_records_the_crank_and_review_reads_it_in_rpm() {
+    use stimloop::model::patient::PatientSpec;
+    use stimloop::session::clock::Pace;
+    use stimloop::session::runner::{
+        ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+    };
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("ride.mcap");
+    let profile = Profile::load(&repo("profiles/demo-cycling.toml")).expect("the demo cyclist");
+    let mut config = SessionConfig::new(
+        profile,
+        ControllerChoice::Pid,
+        TaskChoice::Builtin(TaskName::CadenceSteps),
+    );
+    (config.episodes, config.episode_s, config.rest_s) = (2, 20.0, 5.0);
+    config.pace = Pace::AsFastAsPossible;
+    config.record = Some(path.clone());
+    let rig = RigChoice::Simulated {
+        patient: PatientSpec::typical(Plant::Cycling),
+    };
+    let session = SessionHandle::spawn(config, rig, || {}).expect("starts");
+    let events: Vec<SessionEvent> = session.events().iter().collect();
+    let outcome = session.join().expect("joins");
+    assert_eq!(outcome.reason, EndReason::Completed);
+    let steps: Vec<&StepSample> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(steps.len(), 400);
+    // The second episode starts from a crank stopped by the rest: pushed off again, it pedals.
+    let late: Vec<f64> = steps[300..]
+        .iter()
+        .map(|s| s.velocity_deg_s / 6.0)
+        .collect();
+    assert!(late.iter().all(|rpm| *rpm > 10.0), "{late:?}");
+
+    let read = python_read(&path);
+    let topics = read["topics"].as_object().expect("topics");
+    assert_eq!(topics["/crank"]["schema"], "stimloop.Crank");
+    assert_eq!(topics["/crank/target"]["schema"], "stimloop.CrankTarget");
+    assert_eq!(topics["/crank"]["count"], 400);
+    assert!(!topics.contains_key("/elbow") && !topics.contains_key("/target"));
+    assert_eq!(read["missing_required"], 0);
+    let cadence: Vec<f64> = serde_json::from_value(read["cadence_rpm"].clone()).expect("rpm");
+    let target: Vec<f64> = serde_json::from_value(read["target_rpm"].clone()).expect("rpm");
+    for ((s, rpm), target) in steps.iter().zip(&cadence).zip(&target) {
+        assert!((s.velocity_deg_s / 6.0 - rpm).abs() < 1e-9);
+        assert!((s.target_deg / 6.0 - target).abs() < 1e-9);
+        assert!((20.0..=45.0).contains(target));
+    }
+
+    let recording = Recording::open(&path).expect("reads");
+    assert_eq!(recording.events.len(), events.len());
+    for (got, sent) in recording.events.iter().zip(&events) {
+        match (got, sent) {
+            (SessionEvent::Step(got), SessionEvent::Step(sent)) => {
+                assert_eq!((got.angle_deg, &got.levels), (sent.angle_deg, &sent.levels));
+                assert!((got.velocity_deg_s - sent.velocity_deg_s).abs() < 1e-9);
+                assert!((got.target_deg - sent.target_deg).abs() < 1e-9);
+            }
+            (got, sent) => assert_eq!(got, sent),
+        }
+    }
+    let session_rmse: Vec<f64> = events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::EpisodeEnded { metrics, .. } => Some(metrics.rmse_deg),
+            _ => None,
+        })
+        .collect();
+    let review = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_stimloop"))
+            .arg("review")
+            .arg(&path)
+            .args(args)
+            .output()
+            .expect("stimloop runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).expect("UTF-8")
+    };
+    let json: serde_json::Value =
+        serde_json::from_str(&review(&["--json".as_ref()])).expect("JSON");
+    for (e, rmse) in session_rmse.iter().enumerate() {
+        assert_eq!(json["episodes"][e]["metrics"]["rmse_rpm"], *rmse);
+        assert_eq!(json["episodes"][e]["recorded"]["rmse_rpm"], *rmse);
+        assert!(json["episodes"][e]["metrics"].get("rmse_deg").is_none());
+    }
+    assert!(review(&[]).contains("(rpm; errors of the cadence reached"));
+    let csv = dir.path().join("ride.csv");
+    review(&["--csv".as_ref(), csv.as_os_str()]);
+    let header = std::fs::read_to_string(&csv).expect("CSV");
+    let header = header.lines().next().expect("a header");
+    assert!(
+        header.contains("crank_deg,cadence_rpm,target_rpm,error_rpm"),
+        "{header}"
+    );
+    assert!(
+        header.contains("rect_fem_r") && header.contains("hamstrings_l"),
+        "{header}"
+    );
 }

@@ -192,7 +192,7 @@ fn a_pid_session_runs_episodes_and_rests_within_the_profile() {
     let (events, outcome) = run(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
     );
     assert_eq!(outcome.unwrap(), EndReason::Completed);
@@ -384,7 +384,7 @@ fn the_learning_controller_fine_tunes_between_episodes() {
         run(
             c,
             RigChoice::Simulated {
-                patient: PatientParams::typical(),
+                patient: PatientParams::typical().into(),
             },
         )
     };
@@ -482,7 +482,7 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
     let (events, _) = run(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
     );
     let Some(SessionEvent::Started(info)) = events.first() else {
@@ -518,7 +518,7 @@ fn a_profile_that_does_not_fit_the_rig_is_refused() {
     let err = SessionHandle::spawn(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
         || {},
     )
@@ -536,7 +536,7 @@ fn after_every_rest_the_ramp_starts_from_zero() {
     let (events, outcome) = run(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
     );
     assert_eq!(outcome.unwrap(), EndReason::Completed);
@@ -585,7 +585,7 @@ fn rests_restart_the_continuous_stimulation_timer() {
     let (events, outcome) = run(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
     );
     assert_eq!(
@@ -700,7 +700,7 @@ fn a_recorded_session_carries_its_profile_version() {
     let (events, outcome) = run(
         c,
         RigChoice::Simulated {
-            patient: PatientParams::typical(),
+            patient: PatientParams::typical().into(),
         },
     );
     assert_eq!(outcome.unwrap(), EndReason::Completed);

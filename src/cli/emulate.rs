@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use stimloop::hw::emulator::{AppliedOutput, Emulator, EmulatorConfig, Fault, ReceivedCommand};
 use stimloop::profile::Profile;
+use stimloop::units::Tracking;
 
 use super::patient_choice::PatientChoice;
 
@@ -18,7 +19,8 @@ pub struct EmulateArgs {
     pub profile: PathBuf,
     #[command(flatten)]
     pub patient: PatientChoice,
-    /// Elbow angle at the start, deg (default: the plant's rest angle).
+    /// Elbow angle at the start, deg (default: the plant's rest angle; the bike starts in its
+    /// model's pose).
     #[arg(long, value_name = "DEG")]
     pub angle: Option<f64>,
     /// Fault to inject, KIND@AT[:DURATION] in s from the start (repeatable): nak, no-answer,
@@ -84,7 +86,11 @@ fn write_log(path: &PathBuf, received: &[ReceivedCommand]) -> Result<()> {
 pub fn run(args: &EmulateArgs) -> Result<()> {
     let profile = Profile::load(&args.profile)?;
     let mut rng = args.patient.rng();
-    let patient = args.patient.params(&mut rng)?;
+    let patient = args.patient.spec(profile.plant, &mut rng)?;
+    let joint = match profile.plant.tracking() {
+        Tracking::ElbowAngle => "elbow",
+        Tracking::Cadence => "crank",
+    };
     let mut config = EmulatorConfig::new(profile, patient);
     config.seed = args.patient.seed;
     if let Some(deg) = args.angle {
@@ -116,7 +122,7 @@ pub fn run(args: &EmulateArgs) -> Result<()> {
         out,
         "received {} commands (init {}, update {}, stop {}, single pulse {}), {} refused frames; \
          acks {} ok, {} error, {} unanswered; sensor packets {}, sensor commands {}; \
-         elbow {elbow_deg:.1} deg",
+         {joint} {elbow_deg:.1} deg",
         stats.commands,
         count(|r| matches!(r.decoded, Ok(C::Init(_)))),
         count(|r| matches!(r.decoded, Ok(C::Update(_)))),

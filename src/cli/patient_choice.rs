@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use stimloop::model::patient::{PatientParams, PatientSpec};
+use stimloop::model::patient::PatientSpec;
 use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -31,14 +31,6 @@ impl PatientChoice {
         let sampled = PatientSpec::sample(plant, rng);
         Ok(match &self.patient {
             Some(path) => PatientSpec::load(plant, path)?,
-            None => sampled,
-        })
-    }
-
-    pub fn params(&self, rng: &mut ChaCha8Rng) -> Result<PatientParams> {
-        let sampled = PatientParams::sample(rng);
-        Ok(match &self.patient {
-            Some(path) => PatientParams::load(path)?,
             None => sampled,
         })
     }

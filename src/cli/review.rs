@@ -55,7 +55,7 @@ pub fn run(args: &ReviewArgs) -> Result<()> {
     };
     let summary = Digest::of(&recording, &notes);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        println!("{}", serde_json::to_string_pretty(&summary.to_json())?);
     } else {
         print!("{}", summary.text());
     }

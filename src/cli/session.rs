@@ -131,12 +131,13 @@ pub fn run(args: &SessionArgs) -> Result<()> {
         _ => {
             let mut rng = args.patient.rng();
             RigChoice::Simulated {
-                patient: args.patient.params(&mut rng)?,
+                patient: args.patient.spec(config.profile.plant, &mut rng)?,
             }
         }
     };
     // Ctrl-C / SIGTERM press the session's emergency stop: it stops, records its end and exits.
     shutdown::install(shutdown::DEFAULT_GRACE)?;
+    let unit = config.profile.plant.tracking().unit();
     let session = SessionHandle::spawn(config, rig, || {})?;
     let mut stdout = std::io::stdout();
     let mut final_stop = FinalStop::Confirmed;
@@ -146,7 +147,7 @@ pub fn run(args: &SessionArgs) -> Result<()> {
         }
         // A closed stdout (SIGPIPE is ignored) must not end a session that stimulates: the
         // session goes on, and ends as it would have.
-        if let Some(line) = describe(&event).filter(|_| !args.json) {
+        if let Some(line) = describe(&event, unit).filter(|_| !args.json) {
             let _ = writeln!(stdout, "{line}");
         }
     }
@@ -182,8 +183,9 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     }
 }
 
-/// The line `stimloop session` prints for an event, if any.
-fn describe(event: &SessionEvent) -> Option<String> {
+/// The line `stimloop session` prints for an event, if any; errors in `unit` (deg, or rpm on
+/// the bike).
+fn describe(event: &SessionEvent, unit: &str) -> Option<String> {
     Some(match event {
         SessionEvent::Started(info) => format!(
             "session: patient {}, {} controller, {} x {:.0} s episodes, task {}{}",
@@ -204,7 +206,7 @@ fn describe(event: &SessionEvent) -> Option<String> {
             limits,
             ..
         } => format!(
-            "episode {}: RMSE {:.2} deg (first half {:.2}, second half {:.2}), {} overshoots, mean stimulation {:.3}; limits applied: {limits}",
+            "episode {}: RMSE {:.2} {unit} (first half {:.2}, second half {:.2}), {} overshoots, mean stimulation {:.3}; limits applied: {limits}",
             episode + 1,
             metrics.rmse_deg,
             metrics.rmse_first_half_deg,

@@ -27,6 +27,8 @@ pub struct ElbowSample {
     pub calibrated: bool,
     /// The sensor flags a fault of its own (I2C failure, NaN).
     pub fault: bool,
+    /// The sensor measures the other joint than the profile's plant (its mode is wrong).
+    pub wrong_mode: bool,
 }
 
 impl ElbowSample {
@@ -40,6 +42,7 @@ impl ElbowSample {
             degraded_since: None,
             calibrated: true,
             fault: false,
+            wrong_mode: false,
         }
     }
 
@@ -54,6 +57,7 @@ impl ElbowSample {
             degraded_ms: self.degraded_since.map_or(0, ms),
             calibrated: self.calibrated,
             fault: self.fault,
+            wrong_mode: self.wrong_mode,
         }
     }
 }

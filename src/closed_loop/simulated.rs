@@ -98,7 +98,11 @@ impl Rig for SimulatedRig {
         &self.channels
     }
 
+    /// A crank that stands still is pushed off (every ride starts so, see
+    /// [`SimulatedPatient::push_off`]); an arm starts where it is.
     fn start(&mut self) -> Result<(), RigFault> {
+        self.patient.push_off();
+        self.seen = self.patient.observe();
         Ok(())
     }
 

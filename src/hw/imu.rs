@@ -1,6 +1,6 @@
-//! The elbow-angle sensor's wire protocol (firmware: assets/firmware/stimloop_imu/) and the host
-//! parser: resynchronises after garbage, rejects bad checksums, and a watchdog says when the
-//! sensor has gone stale or silent.
+//! The elbow and crank sensor's wire protocol (firmware: assets/firmware/stimloop_imu/,
+//! docs/SENSOR.md) and the host parser: resynchronises after garbage, rejects bad checksums, and
+//! a watchdog says when the sensor has gone stale or silent.
 //!
 //! Packet, 12 bytes, little-endian, sent at 100 Hz:
 //!
@@ -8,8 +8,8 @@
 //! |---|---|
 //! | 0, 1 | sync 0xA5 0x5A |
 //! | 2 | sequence number (wraps at 256) |
-//! | 3, 4 | elbow angle, i16, 0.01 deg |
-//! | 5, 6 | elbow angular velocity, i16, 0.1 deg/s |
+//! | 3, 4 | elbow angle, i16, 0.01 deg; in crank mode the crank angle, u16, 0.01 deg, 0..=35999 |
+//! | 5, 6 | elbow angular velocity, i16, 0.1 deg/s; in crank mode the crank rate, forward positive |
 //! | 7, 8 | device time, u16, ms (wraps) |
 //! | 9 | flags, see below |
 //! | 10, 11 | CRC-16/CCITT-FALSE of bytes 2..=9 |
@@ -20,12 +20,16 @@
 //! | 1 (2) | gyroscope saturated |
 //! | 2 (4) | accelerometer disturbed (or no fresh data this period): gyro only |
 //! | 3 (8) | sensor fault: the IMU did not start or cannot be read, or the fusion produced a non-finite value; angle and velocity are sent as 0 |
+//! | 4 (16) | crank mode: the packet carries the crank (forward from the right pedal's top dead centre), not the elbow |
+//! | 5 (32) | in crank mode, the angle comes from a quadrature encoder, not the IMU |
 //!
 //! A bad checksum costs one byte, not a packet: the parser looks for the next sync one byte on,
 //! so a sync pattern inside garbage cannot hide the real packet behind it.
 //!
-//! The host sends one byte to calibrate ([`SensorCommand`]): `z` zero at full extension, `f` the
-//! 90 deg mark, `c` clear.
+//! The host sends one byte to calibrate ([`SensorCommand`]): `z` zero (full extension; the right
+//! crank arm up), `f` the 90 deg mark (on the crank: a quarter turn forward, which sets the
+//! sign), `c` clear; and to choose what it measures: `k` crank mode, `e` elbow mode (the
+//! power-up default). Choosing a mode, even the one in force, clears the calibration.
 
 pub const PACKET_LEN: usize = 12;
 const SYNC: [u8; 2] = [0xA5, 0x5A];
@@ -39,6 +43,13 @@ impl ImuFlags {
     pub const GYRO_SATURATED: u8 = 2;
     pub const ACCEL_DISTURBED: u8 = 4;
     pub const SENSOR_FAULT: u8 = 8;
+    pub const CRANK: u8 = 16;
+    pub const ENCODER: u8 = 32;
+
+    /// The packet carries the crank (crank mode), not the elbow.
+    pub fn crank(self) -> bool {
+        self.0 & Self::CRANK != 0
+    }
 
     pub fn calibrated(self) -> bool {
         self.0 & Self::CALIBRATED != 0
@@ -66,10 +77,28 @@ pub enum SensorCommand {
     SetNinety,
     /// `c`: clears the calibration (CALIBRATED off, offset 0, scale 1).
     Clear,
+    /// `k`: measure the crank (FES cycling); clears the calibration.
+    CrankMode,
+    /// `e`: measure the elbow (the power-up default); clears the calibration.
+    ElbowMode,
 }
 
 impl SensorCommand {
-    pub const ALL: [Self; 3] = [Self::SetZero, Self::SetNinety, Self::Clear];
+    pub const ALL: [Self; 5] = [
+        Self::SetZero,
+        Self::SetNinety,
+        Self::Clear,
+        Self::CrankMode,
+        Self::ElbowMode,
+    ];
+
+    /// The command that makes the sensor measure what a plant tracking `tracking` needs.
+    pub fn mode_for(tracking: crate::units::Tracking) -> Self {
+        match tracking {
+            crate::units::Tracking::ElbowAngle => Self::ElbowMode,
+            crate::units::Tracking::Cadence => Self::CrankMode,
+        }
+    }
 
     /// The byte on the wire.
     pub fn byte(self) -> u8 {
@@ -77,6 +106,8 @@ impl SensorCommand {
             Self::SetZero => b'z',
             Self::SetNinety => b'f',
             Self::Clear => b'c',
+            Self::CrankMode => b'k',
+            Self::ElbowMode => b'e',
         }
     }
 
@@ -92,6 +123,8 @@ impl std::fmt::Display for SensorCommand {
             Self::SetZero => "set zero",
             Self::SetNinety => "set 90 deg",
             Self::Clear => "clear calibration",
+            Self::CrankMode => "crank mode",
+            Self::ElbowMode => "elbow mode",
         })
     }
 }
@@ -122,18 +155,23 @@ pub fn crc16(bytes: &[u8]) -> u16 {
 }
 
 impl ImuSample {
-    /// The packet for this sample (angle and velocity saturate at the field limits).
+    /// The packet for this sample (angle and velocity saturate at the field limits; a crank
+    /// angle is wrapped into 0..360 deg).
     pub fn encode(&self) -> [u8; PACKET_LEN] {
-        let angle = (self.angle_rad.to_degrees() * 100.0)
-            .round()
-            .clamp(-32768.0, 32767.0) as i16;
+        let centi_deg = (self.angle_rad.to_degrees() * 100.0).round();
+        let angle = if self.flags.crank() {
+            // 359.996 deg rounds to 36000: that is 0 again.
+            (centi_deg.rem_euclid(36_000.0) as u16 % 36_000).to_le_bytes()
+        } else {
+            (centi_deg.clamp(-32768.0, 32767.0) as i16).to_le_bytes()
+        };
         let velocity = (self.velocity_rad_s.to_degrees() * 10.0)
             .round()
             .clamp(-32768.0, 32767.0) as i16;
         let mut p = [0u8; PACKET_LEN];
         p[..2].copy_from_slice(&SYNC);
         p[2] = self.sequence;
-        p[3..5].copy_from_slice(&angle.to_le_bytes());
+        p[3..5].copy_from_slice(&angle);
         p[5..7].copy_from_slice(&velocity.to_le_bytes());
         p[7..9].copy_from_slice(&self.device_ms.to_le_bytes());
         p[9] = self.flags.0;
@@ -144,12 +182,18 @@ impl ImuSample {
 
     fn decode(p: &[u8; PACKET_LEN]) -> Self {
         let i16_at = |i: usize| i16::from_le_bytes([p[i], p[i + 1]]);
+        let flags = ImuFlags(p[9]);
+        let centi_deg = if flags.crank() {
+            f64::from(u16::from_le_bytes([p[3], p[4]]))
+        } else {
+            f64::from(i16_at(3))
+        };
         Self {
             sequence: p[2],
-            angle_rad: (f64::from(i16_at(3)) / 100.0).to_radians(),
+            angle_rad: (centi_deg / 100.0).to_radians(),
             velocity_rad_s: (f64::from(i16_at(5)) / 10.0).to_radians(),
             device_ms: u16::from_le_bytes([p[7], p[8]]),
-            flags: ImuFlags(p[9]),
+            flags,
         }
     }
 }
@@ -266,11 +310,43 @@ mod tests {
         assert!(f.calibrated() && f.fault() && !f.degraded());
         assert!(!ImuFlags(ImuFlags::CALIBRATED | ImuFlags::ACCEL_DISTURBED).fault());
         let bytes: Vec<u8> = SensorCommand::ALL.iter().map(|c| c.byte()).collect();
-        assert_eq!(bytes, b"zfc");
+        assert_eq!(bytes, b"zfcke");
         for c in SensorCommand::ALL {
             assert_eq!(SensorCommand::from_byte(c.byte()), Some(c));
         }
         assert_eq!(SensorCommand::from_byte(b'x'), None);
+    }
+
+    /// A crank packet's angle is unsigned: 0..=35999 hundredths of a degree, 359.996 deg wraps
+    /// to 0, and past 327.67 deg (beyond an i16) it still reads.
+    #[test]
+    fn crank_packets_carry_0_to_360_deg() {
+        let crank = |deg: f64| ImuSample {
+            sequence: 1,
+            angle_rad: deg.to_radians(),
+            velocity_rad_s: 210f64.to_radians(),
+            device_ms: 0,
+            flags: ImuFlags(ImuFlags::CALIBRATED | ImuFlags::CRANK),
+        };
+        let p = crank(350.25).encode();
+        assert_eq!(u16::from_le_bytes([p[3], p[4]]), 35_025);
+        assert_eq!(i16::from_le_bytes([p[5], p[6]]), 2100);
+        assert_eq!(p[9], 17);
+        for (deg, read) in [
+            (350.25, 350.25),
+            (359.996, 0.0),
+            (-90.0, 270.0),
+            (720.5, 0.5),
+        ] {
+            let got = ImuParser::new().push(&crank(deg).encode());
+            assert!((got[0].angle_rad.to_degrees() - read).abs() < 1e-9, "{deg}");
+            assert!(got[0].flags.crank());
+        }
+        assert_eq!(
+            SensorCommand::from_byte(b'k'),
+            Some(SensorCommand::CrankMode)
+        );
+        assert_eq!(SensorCommand::ElbowMode.byte(), b'e');
     }
 
     #[test]
@@ -359,7 +435,12 @@ mod tests {
             let s = ImuSample { sequence: seq, angle_rad: deg.to_radians(), velocity_rad_s: vel.to_radians(), device_ms: ms, flags: ImuFlags(flags) };
             let got = ImuParser::new().push(&s.encode());
             prop_assert_eq!(got.len(), 1);
-            prop_assert!((got[0].angle_rad - s.angle_rad).abs() < 0.0051f64.to_radians());
+            // A crank angle comes back in 0..360 deg: the same angle on the circle.
+            let expected = if ImuFlags(flags).crank() { deg.rem_euclid(360.0) } else { deg };
+            let error = (got[0].angle_rad.to_degrees() - expected + 180.0).rem_euclid(360.0) - 180.0;
+            prop_assert!(error.abs() < 0.0051, "{} deg for {}", got[0].angle_rad.to_degrees(), expected);
+            prop_assert!(ImuFlags(flags).crank() || (got[0].angle_rad - s.angle_rad).abs() < 0.0051f64.to_radians());
+            prop_assert!(!ImuFlags(flags).crank() || (0.0..360.0).contains(&got[0].angle_rad.to_degrees()));
             prop_assert!((got[0].velocity_rad_s - s.velocity_rad_s).abs() < 0.051f64.to_radians());
             prop_assert_eq!((got[0].sequence, got[0].device_ms, got[0].flags), (seq, ms, ImuFlags(flags)));
         }

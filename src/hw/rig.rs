@@ -15,9 +15,12 @@
 //!
 //! Samples carry what the gate needs to trust them: the sensor's CALIBRATED and fault flags,
 //! since when the angle has been bit-identical (a frozen sensor repeats its last value), and
-//! since when every sample has been flagged degraded.
+//! since when every sample has been flagged degraded, and whether it measures the profile's
+//! joint (a crank sample for a cycling profile, an elbow sample for an arm's): the gate stops on
+//! a sensor in the wrong mode, before any pulse.
 
 use crate::closed_loop::rig::{ElbowSample, Rig, RigFault};
+use crate::hw::imu::ImuFlags;
 use crate::hw::rehastim::{RehaStim, StimPort, StimulatorError};
 use crate::hw::sciencemode::{
     Channel, ChannelListInit, ChannelSet, ChannelUpdate, Current, PulseMode, PulseWidth,
@@ -26,7 +29,7 @@ use crate::hw::sciencemode::{
 use crate::hw::sensor_port::SensorPort;
 use crate::profile::{AllowedPulses, Profile};
 use crate::safety::EmergencyStop;
-use crate::units::{Intensity, MuscleGroup, Stimulus};
+use crate::units::{Intensity, MuscleGroup, Stimulus, Tracking};
 use std::time::Instant;
 
 /// Why a profile cannot drive the stimulator.
@@ -50,6 +53,8 @@ pub struct HardwareRig<P: StimPort> {
     init: ChannelListInit,
     stim: RehaStim<P>,
     sensor: SensorPort,
+    /// What the profile's plant needs the sensor to measure.
+    tracking: Tracking,
     /// Since when every sample seen was flagged degraded.
     degraded_since: Option<Instant>,
 }
@@ -80,6 +85,7 @@ impl<P: StimPort> HardwareRig<P> {
             .map(|c| profile.allowed_pulses(c))
             .collect();
         Ok(Self {
+            tracking: profile.plant.tracking(),
             groups: profile.channels.iter().map(|c| c.group).collect(),
             outputs,
             allowed,
@@ -97,6 +103,11 @@ impl<P: StimPort> HardwareRig<P> {
 
     pub fn sensor(&self) -> &SensorPort {
         &self.sensor
+    }
+
+    /// Whether a sample with `flags` measures what the profile's plant needs.
+    fn measures_the_plant(&self, flags: ImuFlags) -> bool {
+        flags.crank() == (self.tracking == Tracking::Cadence)
     }
 
     /// Sends Stop and returns `fault` (the Stop's own failure, if any, is in the driver's
@@ -179,6 +190,7 @@ impl<P: StimPort> Rig for HardwareRig<P> {
             degraded_since: self.degraded_since,
             calibrated: s.flags.calibrated(),
             fault: s.flags.fault(),
+            wrong_mode: !self.measures_the_plant(s.flags),
         })
     }
 

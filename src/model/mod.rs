@@ -7,6 +7,7 @@ pub mod fatigue;
 pub mod geometry;
 pub mod muscle;
 pub mod patient;
+pub mod patient_spec;
 pub mod population;
 pub mod recruitment;
 pub mod spline;

@@ -105,77 +105,7 @@ impl PatientParams {
     }
 }
 
-/// The cadence a cycling episode starts at, rpm: a push-off, as FES rides start.
-pub const PUSH_OFF_RPM: f64 = 10.0;
-
-/// A simulated patient's parameters, of either kind of plant.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(untagged)]
-#[allow(clippy::large_enum_variant)] // a few per run, copied rarely: boxing buys nothing
-pub enum PatientSpec {
-    Arm(PatientParams),
-    Cyclist(CyclistParams),
-}
-
-impl PatientSpec {
-    /// A patient for `plant` drawn as the paper does.
-    pub fn sample(plant: Plant, rng: &mut impl Rng) -> Self {
-        match plant {
-            Plant::Cycling => Self::Cyclist(CyclistParams::sample(rng)),
-            _ => Self::Arm(PatientParams::sample(rng)),
-        }
-    }
-
-    /// A patient file for `plant` (an arm's and a cyclist's have different tables).
-    pub fn load(plant: Plant, path: &Path) -> Result<Self, InputError> {
-        Ok(match plant {
-            Plant::Cycling => Self::Cyclist(CyclistParams::load(path)?),
-            _ => Self::Arm(PatientParams::load(path)?),
-        })
-    }
-
-    /// The same patient with no fatigue at the start (every group fresh).
-    pub fn fresh(self) -> Self {
-        let rested = |mut g: GroupCondition| {
-            g.initial_fatigue = 0.0;
-            g
-        };
-        match self {
-            Self::Arm(p) => Self::Arm(PatientParams {
-                biceps: rested(p.biceps),
-                triceps: rested(p.triceps),
-            }),
-            Self::Cyclist(p) => Self::Cyclist(CyclistParams {
-                rect_fem_r: rested(p.rect_fem_r),
-                glut_max_r: rested(p.glut_max_r),
-                hamstrings_r: rested(p.hamstrings_r),
-                rect_fem_l: rested(p.rect_fem_l),
-                glut_max_l: rested(p.glut_max_l),
-                hamstrings_l: rested(p.hamstrings_l),
-            }),
-        }
-    }
-
-    /// This patient on `plant` at the start of a control episode: an arm at rest at `angle` rad;
-    /// a cyclist in the model's start pose, pushed off at [`PUSH_OFF_RPM`]. Fails when the
-    /// parameters are of the other kind of plant.
-    pub fn simulate(
-        &self,
-        plant: Plant,
-        angle: f64,
-        fatigue: bool,
-    ) -> Result<SimulatedPatient, String> {
-        match (self, plant) {
-            (Self::Cyclist(p), Plant::Cycling) => {
-                Ok(SimulatedPatient::cyclist(*p, fatigue).pushed_off(PUSH_OFF_RPM))
-            }
-            (Self::Arm(p), plant) if plant != Plant::Cycling => {
-                Ok(SimulatedPatient::new(plant, *p, angle, fatigue))
-            }
-            _ => Err(format!("these patient parameters are not for the {plant}")),
-        }
-    }
-}
+pub use super::patient_spec::{PUSH_OFF_RPM, PatientSpec};
 
 /// Where a run starts by default, rad: hanging (vertical arm) or at 1 rad (arm on the table, as
 /// OpenSim's reference run); for cycling, the crank angle the sensor reads at the model's start
@@ -256,6 +186,18 @@ impl SimulatedPatient {
     /// motor starts every FES ride: from rest, the muscle whose window the start pose is in
     /// does not always break the crank away alone (the model's start is one muscle's window).
     /// No effect on an arm.
+    /// A cyclist whose crank turns forward slower than [`PUSH_OFF_RPM`] is pushed off to it,
+    /// as a therapist pushes the pedals before each ride; an arm, or a crank already turning,
+    /// is left as it is.
+    pub fn push_off(&mut self) {
+        if let Body::Legs { bike, .. } = &mut self.body {
+            let forward = FORWARD * bike.state().crank_rad_s;
+            if forward < PUSH_OFF_RPM * crate::units::RAD_S_PER_RPM {
+                bike.set_crank_rate(FORWARD * PUSH_OFF_RPM * crate::units::RAD_S_PER_RPM);
+            }
+        }
+    }
+
     pub fn pushed_off(mut self, rpm: f64) -> Self {
         if let Body::Legs { bike, .. } = &mut self.body {
             bike.set_crank_rate(FORWARD * rpm * crate::units::RAD_S_PER_RPM);

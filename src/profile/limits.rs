@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::*;
+use crate::units::Tracking;
 
 /// What the safety gate enforces for this patient. Ranges are inclusive and checked on load
 /// (`Profile::problem`, bounds above); a field without a default must be in the file.
@@ -20,10 +21,13 @@ pub struct SafetyLimits {
     /// Largest rise in level from one 100 ms step to the next, 1..=5 (falls are always
     /// allowed; no default).
     pub max_rise_per_step: u8,
-    /// Stimulation stops when the elbow leaves `elbow_min_deg..=elbow_max_deg`, deg: both
-    /// within -10..=140, min below max (no default).
-    pub elbow_min_deg: f64,
-    pub elbow_max_deg: f64,
+    /// Arm: stimulation stops when the elbow leaves `elbow_min_deg..=elbow_max_deg`, deg: both
+    /// within -10..=140, min below max (no default). A cycling profile has no elbow and must
+    /// leave them out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elbow_min_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elbow_max_deg: Option<f64>,
     /// Longest uninterrupted stimulation of a channel, s: 1..=600 (no default).
     pub max_continuous_stimulation_s: f64,
     /// Stimulation stops when no fresh sensor sample arrived for this long, ms: 50..=500,
@@ -47,9 +51,41 @@ pub struct SafetyLimits {
 }
 
 impl SafetyLimits {
-    /// Why the limits are unusable on their own (the table is checked against them after),
-    /// naming the field, or None.
-    pub(super) fn problem(&self) -> Option<String> {
+    /// The elbow's allowed range, deg (None on the bike, or where the file left it out).
+    pub fn elbow_range(&self) -> Option<std::ops::RangeInclusive<f64>> {
+        Some(self.elbow_min_deg?..=self.elbow_max_deg?)
+    }
+
+    /// Why the elbow fields are unusable for `plant`: required on an arm, absent on the bike.
+    fn elbow_problem(&self, plant: Plant) -> Option<String> {
+        match (plant.tracking(), self.elbow_min_deg, self.elbow_max_deg) {
+            (Tracking::Cadence, None, None) => None,
+            (Tracking::Cadence, ..) => Some(
+                "limits.elbow_min_deg/elbow_max_deg: a cycling profile has no elbow limits; \
+                 remove them (the crank is limited by max_cadence_rpm and max_stall_s)"
+                    .into(),
+            ),
+            (Tracking::ElbowAngle, Some(min), Some(max))
+                if ELBOW_DEG.contains(&min) && ELBOW_DEG.contains(&max) && min < max =>
+            {
+                None
+            }
+            (Tracking::ElbowAngle, min, max) => {
+                let shown = |v: Option<f64>| v.map_or("missing".to_owned(), |v| v.to_string());
+                Some(format!(
+                    "limits.elbow_min_deg/elbow_max_deg: need {} <= min < max <= {} deg, got {}..{}",
+                    ELBOW_DEG.start(),
+                    ELBOW_DEG.end(),
+                    shown(min),
+                    shown(max)
+                ))
+            }
+        }
+    }
+
+    /// Why the limits are unusable on their own for `plant` (the table is checked against them
+    /// after), naming the field, or None.
+    pub(super) fn problem(&self, plant: Plant) -> Option<String> {
         if let Some(problem) = outside("limits.max_level", &MAX_LEVEL, "", self.max_level) {
             return Some(problem);
         }
@@ -65,13 +101,8 @@ impl SafetyLimits {
                 self.max_pulse_width_us
             ));
         }
-        let (min, max) = (self.elbow_min_deg, self.elbow_max_deg);
-        if !(ELBOW_DEG.contains(&min) && ELBOW_DEG.contains(&max) && min < max) {
-            return Some(format!(
-                "limits.elbow_min_deg/elbow_max_deg: need {} <= min < max <= {} deg, got {min}..{max}",
-                ELBOW_DEG.start(),
-                ELBOW_DEG.end()
-            ));
+        if let Some(problem) = self.elbow_problem(plant) {
+            return Some(problem);
         }
         [
             outside(

@@ -249,15 +249,6 @@ impl Profile {
         if let Some(problem) = outside("frequency_hz", &FREQUENCY_HZ, " Hz", self.frequency_hz) {
             return Some(problem);
         }
-        if self.plant == Plant::Cycling {
-            // The bike runs in simulation (`stimloop eval --plant cycling`); its sensor, sessions
-            // and pages are not built, and nothing may stimulate a cyclist before they are.
-            return Some(
-                "plant: cycling sessions are not available yet (the cycling plant runs in \
-                 simulation: stimloop eval --plant cycling)"
-                    .into(),
-            );
-        }
         let expected = self.plant.channels();
         let groups: Vec<MuscleGroup> = self.channels.iter().map(|c| c.group).collect();
         if groups != expected {
@@ -266,7 +257,7 @@ impl Profile {
                 self.plant, expected, groups
             ));
         }
-        if let Some(problem) = l.problem() {
+        if let Some(problem) = l.problem(self.plant) {
             return Some(problem);
         }
         let mut outputs = std::collections::HashSet::new();

@@ -53,7 +53,7 @@ fn invalid_profiles_name_the_field() {
     );
     refused(|p| p.limits.max_current_ma = 128, "limits.max_current_ma");
     refused(
-        |p| p.limits.elbow_min_deg = 120.0,
+        |p| p.limits.elbow_min_deg = Some(120.0),
         "limits.elbow_min_deg/elbow_max_deg",
     );
     refused(|p| p.limits.max_level = 0, "limits.max_level");
@@ -113,13 +113,14 @@ fn each_bound_accepts_its_edge_and_refuses_just_past_it() {
         "limits.max_rise_per_step: must be within 1..5 levels per step, got 6",
     );
 
-    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (-10.0, 140.0));
-    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (20.0, 20.5));
+    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (Some(-10.0), Some(140.0)));
+    accepted(|p| (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (Some(20.0), Some(20.5)));
     let elbow = "limits.elbow_min_deg/elbow_max_deg";
-    refused(|p| p.limits.elbow_min_deg = -10.1, elbow);
-    refused(|p| p.limits.elbow_max_deg = 140.1, elbow);
+    refused(|p| p.limits.elbow_min_deg = Some(-10.1), elbow);
+    refused(|p| p.limits.elbow_max_deg = Some(140.1), elbow);
     refused(|p| p.limits.elbow_max_deg = p.limits.elbow_min_deg, elbow);
-    refused(|p| p.limits.elbow_max_deg = f64::NAN, elbow);
+    refused(|p| p.limits.elbow_max_deg = Some(f64::NAN), elbow);
+    refused(|p| p.limits.elbow_max_deg = None, elbow);
 
     let continuous = "limits.max_continuous_stimulation_s";
     accepted(|p| p.limits.max_continuous_stimulation_s = 1.0);
@@ -184,6 +185,45 @@ fn no_level_is_more_than_half_again_as_strong_as_the_one_below() {
     refused(
         |p| p.channels[0].levels[19] = level(50, 300),
         "channels[0].levels[19] (level 20)",
+    );
+}
+
+/// A cycling profile has six leg channels and the crank's limits; it has no elbow range, and one
+/// given is refused by name, as a missing one is on an arm.
+#[test]
+fn the_demo_cyclist_pedals_with_crank_limits_and_no_elbow_range() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo-cycling.toml");
+    let cyclist = Profile::load(&path).expect("the demo cyclist is valid");
+    assert_eq!(cyclist.plant, Plant::Cycling);
+    let groups: Vec<MuscleGroup> = cyclist.channels.iter().map(|c| c.group).collect();
+    assert_eq!(groups, MuscleGroup::LEGS);
+    assert_eq!(cyclist.limits.elbow_range(), None);
+    assert_eq!(cyclist.limits.max_cadence_rpm, 60.0);
+    assert_eq!(cyclist.limits.max_stall_s, 3.0);
+    assert!(cyclist.channels.iter().all(|c| !c.electrodes.is_empty()));
+    let elbow = "limits.elbow_min_deg/elbow_max_deg: a cycling profile has no elbow limits";
+    for (min, max) in [(Some(-5.0), Some(120.0)), (None, Some(120.0))] {
+        let mut p = cyclist.clone();
+        (p.limits.elbow_min_deg, p.limits.elbow_max_deg) = (min, max);
+        assert!(p.problem().expect("refused").starts_with(elbow));
+    }
+    let mut p = cyclist.clone();
+    p.channels.truncate(2);
+    assert!(
+        p.problem()
+            .expect("refused")
+            .starts_with("channels: the cycling needs")
+    );
+    let mut arm = demo();
+    arm.limits.elbow_min_deg = None;
+    let problem = arm.problem().expect("refused");
+    assert!(problem.contains("got missing..120"), "{problem}");
+    // It round-trips without the elbow fields.
+    let text = cyclist.to_toml();
+    assert!(!text.contains("elbow"), "{text}");
+    assert_eq!(
+        Profile::from_toml(&path, &text).expect("reads back"),
+        cyclist
     );
 }
 

@@ -23,6 +23,11 @@ pub enum StopReason {
     SensorInvalid,
     /// The sensor flagged a fault of its own (I2C failure, NaN in its filter).
     SensorFault,
+    /// The sensor measures the other joint: the elbow where the profile pedals
+    /// (`crank_needed`), or the crank where it moves an arm.
+    SensorWrongMode {
+        crank_needed: bool,
+    },
     /// The sensor never reported CALIBRATED (zero not set on the Connect page).
     SensorUncalibrated,
     /// The angle stayed bit-identical while stimulating: a frozen sensor repeats its last value.
@@ -82,6 +87,18 @@ impl std::fmt::Display for StopReason {
             StopReason::SensorFault => write!(
                 f,
                 "the sensor reports a fault (no data from its IMU): check its cable and mounting"
+            ),
+            StopReason::SensorWrongMode { crank_needed: true } => write!(
+                f,
+                "the sensor sends elbow angles, a cycling profile needs the crank: put it in \
+                 crank mode and calibrate it on the Connect page"
+            ),
+            StopReason::SensorWrongMode {
+                crank_needed: false,
+            } => write!(
+                f,
+                "the sensor sends crank angles, an arm profile needs the elbow: put it in elbow \
+                 mode and calibrate it on the Connect page"
             ),
             StopReason::SensorUncalibrated => write!(
                 f,

@@ -47,8 +47,8 @@ impl SafetyGate {
         let limits = SafetyLimits {
             max_level: LEVELS as u8,
             max_rise_per_step: LEVELS as u8,
-            elbow_min_deg: *range.start(),
-            elbow_max_deg: *range.end(),
+            elbow_min_deg: Some(*range.start()),
+            elbow_max_deg: Some(*range.end()),
             max_continuous_stimulation_s: f64::INFINITY,
             max_saturated_s: f64::INFINITY,
             ..Profile::demo().limits
@@ -165,6 +165,10 @@ impl SafetyGate {
             Some(StopReason::SensorStale {
                 age_ms: reading.age_ms,
             })
+        } else if reading.wrong_mode {
+            Some(StopReason::SensorWrongMode {
+                crank_needed: self.tracking() == Tracking::Cadence,
+            })
         } else if reading.fault {
             Some(StopReason::SensorFault)
         } else if !reading.calibrated {
@@ -190,8 +194,10 @@ impl SafetyGate {
     fn joint_problem(&self, reading: &SensorReading) -> Option<StopReason> {
         let limits = self.limits();
         match self.tracking() {
-            Tracking::ElbowAngle => (!(limits.elbow_min_deg..=limits.elbow_max_deg)
-                .contains(&reading.angle_deg))
+            // A profile on an arm has the range (`Profile::problem`); none is no range.
+            Tracking::ElbowAngle => (!limits
+                .elbow_range()
+                .is_some_and(|range| range.contains(&reading.angle_deg)))
             .then_some(StopReason::AngleOutOfRange {
                 angle_deg: reading.angle_deg,
             }),

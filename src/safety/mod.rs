@@ -96,6 +96,9 @@ pub struct SensorReading {
     pub calibrated: bool,
     /// The sensor flags a fault of its own.
     pub fault: bool,
+    /// The sensor measures the other joint (the elbow for a cycling profile, the crank for an
+    /// arm's): its mode does not fit the profile.
+    pub wrong_mode: bool,
 }
 
 impl SensorReading {
@@ -110,6 +113,7 @@ impl SensorReading {
             degraded_ms: 0,
             calibrated: true,
             fault: false,
+            wrong_mode: false,
         }
     }
 }

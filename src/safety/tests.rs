@@ -257,7 +257,7 @@ proptest! {
             let level = d.levels()[0].get();
             prop_assert!(level <= limits.max_level);
             prop_assert!(level <= previous.saturating_add(limits.max_rise_per_step));
-            if d.stopped || !(limits.elbow_min_deg..=limits.elbow_max_deg).contains(&angle) || age > 300 {
+            if d.stopped || !limits.elbow_range().unwrap().contains(&angle) || age > 300 {
                 prop_assert_eq!(level, 0);
             }
             if let Some(i) = d.intensities()[0] {

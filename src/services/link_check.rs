@@ -12,9 +12,9 @@ use std::time::{Duration, Instant};
 use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::hw::rehastim::{RehaStim, Timeouts};
 use crate::hw::sensor_port::SensorPort;
-use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::model::patient::{PatientSpec, rest_angle};
 use crate::units::CONTROL_PERIOD_S;
-use crate::units::Plant;
+use crate::units::{Plant, Tracking};
 
 /// What to check.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,8 +106,19 @@ fn run(
             send(CheckMsg::Stimulator(Ok(
                 "simulated stimulator ready (nothing sent)".into(),
             )));
-            let mut patient =
-                SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+            let simulated = PatientSpec::typical(plant).simulate(plant, rest_angle(plant), true);
+            let mut patient = match simulated {
+                Ok(patient) => patient,
+                Err(e) => {
+                    send(CheckMsg::SensorFailed(e));
+                    return;
+                }
+            };
+            // The simulated sensor is in the profile's mode, as a clinician leaves a real one.
+            let flags = match plant.tracking() {
+                Tracking::ElbowAngle => ImuFlags::CALIBRATED,
+                Tracking::Cadence => ImuFlags::CALIBRATED | ImuFlags::CRANK,
+            };
             let off = vec![0.0; patient.channels().len()];
             while !stop.load(Ordering::SeqCst) {
                 for command in commands.try_iter() {
@@ -120,7 +131,7 @@ fn run(
                 let sample = CheckMsg::Sensor {
                     angle_deg: o.angle_rad.to_degrees(),
                     velocity_deg_s: o.velocity_rad_s.to_degrees(),
-                    flags: ImuFlags(ImuFlags::CALIBRATED),
+                    flags: ImuFlags(flags),
                     unchanged_for: Duration::ZERO,
                 };
                 if !send(sample) {

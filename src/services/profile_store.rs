@@ -8,8 +8,8 @@ use std::time::SystemTime;
 
 use crate::profile::history::{self, History};
 use crate::profile::{ChannelProfile, Profile, Resolution, SafetyLimits, SaveError};
-use crate::units::Plant;
 use crate::units::{Intensity, LEVELS};
+use crate::units::{Plant, Tracking};
 
 /// One file of the folder.
 #[derive(Debug, Clone)]
@@ -234,6 +234,7 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             pulse_width_us: 200,
         })
         .collect();
+    let arm = plant.tracking() == Tracking::ElbowAngle;
     Profile {
         id: id.to_owned(),
         name: String::new(),
@@ -258,9 +259,9 @@ pub fn template(id: &str, plant: Plant) -> Profile {
             max_current_ma: 50,
             max_pulse_width_us: 300,
             max_rise_per_step: 2,
-            // The forearm hangs at 0 deg at rest: the range must include it.
-            elbow_min_deg: -5.0,
-            elbow_max_deg: 120.0,
+            // The forearm hangs at 0 deg at rest: the range must include it. The bike has none.
+            elbow_min_deg: arm.then_some(-5.0),
+            elbow_max_deg: arm.then_some(120.0),
             max_continuous_stimulation_s: 180.0,
             sensor_timeout_ms: 300,
             max_saturated_s: 5.0,
@@ -283,7 +284,7 @@ mod tests {
     fn create_duplicate_archive_and_list() {
         let dir = tempfile::tempdir().unwrap();
         let store = ProfileStore::new(dir.path());
-        for plant in [Plant::VerticalArm, Plant::HorizontalArm] {
+        for plant in [Plant::VerticalArm, Plant::HorizontalArm, Plant::Cycling] {
             assert_eq!(template("x", plant).problem(), None, "{plant}");
         }
         let p = template("p1", Plant::VerticalArm);

@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use crate::closed_loop::{Controller, Target};
-use crate::control::pid::Pid;
 use crate::control::rl::agent::{Agent, AgentController};
 use crate::control::rl::fatigue_estimate::Calibration;
 use crate::control::rl::trainer::{FineTuning, TrainError, Trainer};
@@ -17,7 +16,8 @@ use crate::units::Observation;
 use crate::units::PidGains;
 
 pub enum SessionController {
-    Pid(Pid),
+    /// The plant's PID baseline (on the bike, with de Sousa's pattern).
+    Pid(Box<dyn Controller + Send>),
     Rl {
         learner: Box<FineTuner>,
         calibration: Option<Calibration>,
@@ -28,7 +28,7 @@ impl SessionController {
     /// The PID with the profile's own gains (tuned through its table), else those tuned on
     /// continuous stimulation.
     pub fn pid(profile: &Profile) -> Self {
-        Self::Pid(Pid::new(pid_gains(profile), profile.channels.len()))
+        Self::Pid(crate::control::baseline(profile.plant, pid_gains(profile)))
     }
 
     /// Loads a policy for `profile`'s arm; its fatigue calibration too, where the folder has
@@ -76,7 +76,7 @@ impl SessionController {
         match self {
             Self::Pid(pid) => {
                 pid.reset();
-                EpisodeController::Pid(pid)
+                EpisodeController::Pid(pid.as_mut())
             }
             Self::Rl {
                 learner,
@@ -108,7 +108,7 @@ pub fn pid_gains(profile: &Profile) -> PidGains {
 }
 
 pub enum EpisodeController<'a> {
-    Pid(&'a mut Pid),
+    Pid(&'a mut (dyn Controller + Send)),
     Rl {
         controller: AgentController<'a>,
         calibration: Option<&'a Calibration>,

@@ -27,6 +27,7 @@ use mcap::records::{MessageHeader, Metadata};
 use super::events::{SessionEvent, SessionInfo};
 use super::format::{self, FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING, Topic};
 use crate::safety::SafetyEvent;
+use crate::units::Tracking;
 
 /// Longest time unflushed messages stay in memory (wall clock or session time).
 pub const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
@@ -134,6 +135,8 @@ pub struct Recorder {
     last_time_s: f64,
     /// Wall-clock start of the session, Unix ns: log time 0 of session time.
     started_unix_ns: u64,
+    /// What the session's joint topics carry: the elbow, or the crank.
+    tracking: Tracking,
 }
 
 impl Recorder {
@@ -198,7 +201,8 @@ impl Recorder {
                 .map_err(mcap_err)?;
         }
         let mut channels = BTreeMap::new();
-        for topic in Topic::ALL {
+        let tracking = info.plant.tracking();
+        for topic in Topic::ALL.into_iter().filter(|t| t.used_by(tracking)) {
             let schema = writer
                 .add_schema(
                     topic.schema_name(),
@@ -226,6 +230,7 @@ impl Recorder {
             flushed_s: None,
             last_time_s: 0.0,
             started_unix_ns: info.started_unix_ns,
+            tracking,
         };
         recorder.flush()?;
         Ok(recorder)
@@ -240,7 +245,7 @@ impl Recorder {
         let time_s = format::event_time_s(event).unwrap_or(0.0);
         let log_time = format::log_time_ns(self.started_unix_ns, time_s);
         let step = matches!(event, SessionEvent::Step(_));
-        for (topic, data) in format::encode(event)? {
+        for (topic, data) in format::encode(event, self.tracking)? {
             let sequence = if step {
                 self.steps as u32
             } else {

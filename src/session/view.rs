@@ -129,8 +129,12 @@ pub struct SessionView {
     pub phase: Phase,
     /// Session time of the newest event, s.
     pub now_s: f64,
+    /// The joint's angle, deg: the elbow, or the crank (0..360).
     pub angle_deg: Series,
-    pub target_deg: Series,
+    /// What the controller tracks, as shown: the elbow angle (deg) or the cadence (rpm).
+    pub tracked: Series,
+    /// Its target, as shown (deg or rpm).
+    pub target: Series,
     /// Level sent per channel (0..20).
     pub levels: Vec<Series>,
     pub estimated_fatigue: Vec<Series>,
@@ -169,6 +173,11 @@ impl SessionView {
 
     pub fn channels(&self) -> &[MuscleGroup] {
         self.info.as_ref().map_or(&[], |i| i.channels.as_slice())
+    }
+
+    /// What the session tracks: the elbow angle, or the cadence on the bike.
+    pub fn tracking(&self) -> Tracking {
+        Tracking::of_channels(self.channels())
     }
 
     /// The Run page's line for the learning controller's fatigue estimate: "estimating..." while
@@ -240,17 +249,14 @@ impl SessionView {
     /// Tracking metrics over every episode's steps so far (RMSE, overshoots, halves).
     pub fn metrics(&self) -> Metrics {
         let episodes: Vec<&[StepRecord]> = self.records.iter().map(|(_, r)| r.as_slice()).collect();
-        Metrics::of_episodes(&episodes, Tracking::of_channels(self.channels()))
+        Metrics::of_episodes(&episodes, self.tracking())
     }
 
     /// Metrics of each episode with steps, from its steps ([`Metrics::of_steps`]).
     pub fn episode_metrics(&self) -> Vec<(usize, Metrics)> {
         self.records
             .iter()
-            .map(|(episode, records)| {
-                let tracking = Tracking::of_channels(self.channels());
-                (*episode, Metrics::of_steps(records, tracking))
-            })
+            .map(|(episode, records)| (*episode, Metrics::of_steps(records, self.tracking())))
             .collect()
     }
 
@@ -274,8 +280,11 @@ impl SessionView {
                 let t = s.time_s;
                 self.now_s = t;
                 self.steps += 1;
+                let tracking = self.tracking();
                 self.angle_deg.push(t, s.angle_deg);
-                self.target_deg.push(t, s.target_deg);
+                self.tracked
+                    .push(t, tracking.shown(s.angle_deg, s.velocity_deg_s));
+                self.target.push(t, tracking.shown_target(s.target_deg));
                 match self.records.last_mut() {
                     Some((episode, records)) if *episode == s.episode => {
                         records.push(s.record(records.len()))

@@ -1,8 +1,9 @@
 //! Connect: the simulated patient, or the stimulator and sensor ports (listed by serialport on a
 //! background thread); a connection check shows the stimulator's acknowledgement and live sensor
-//! values and flags before anything is stimulated, and calibrates the sensor (Set zero, Set
-//! 90 deg, Clear). Only a passed check (stimulator acknowledged, sensor streaming, calibrated and
-//! without a fault) makes the connection usable.
+//! values and flags before anything is stimulated, puts the sensor in the profile's mode (elbow,
+//! or crank for a cycling profile) and calibrates it (Set zero, Set 90 deg or Set forward,
+//! Clear). Only a passed check (stimulator acknowledged, sensor streaming in the profile's mode,
+//! calibrated and without a fault) makes the connection usable.
 
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Duration;
@@ -13,6 +14,7 @@ use super::app::{Command, Page, Shared};
 use super::widgets::{labelled, warn_text};
 use crate::hw::imu::{ImuFlags, SensorCommand};
 use crate::services::link_check::{CheckMsg, LinkCheck, SIMULATED_ALWAYS_CALIBRATED, Target};
+use crate::units::{DEG_S_PER_RPM, Tracking};
 
 /// The rig a session will drive.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,10 +44,15 @@ pub enum Action {
     Calibrate(SensorCommand),
 }
 
-/// The calibration buttons, by label.
+/// The calibration buttons, by label: the elbow's, then the crank's.
 pub const SET_ZERO: &str = "Set zero (arm straight)";
 pub const SET_NINETY: &str = "Set 90 deg (forearm horizontal)";
+pub const SET_CRANK_ZERO: &str = "Set zero (right crank arm up)";
+pub const SET_CRANK_FORWARD: &str = "Set forward (right crank arm forward)";
 pub const CLEAR_CALIBRATION: &str = "Clear calibration";
+/// The button that puts the sensor in the profile's mode, by the mode it chooses.
+pub const CRANK_MODE: &str = "Switch the sensor to crank mode";
+pub const ELBOW_MODE: &str = "Switch the sensor to elbow mode";
 
 /// An angle identical for longer than this is shown as a possibly frozen sensor.
 const FROZEN_WARNING: Duration = Duration::from_secs(2);
@@ -54,6 +61,8 @@ const FROZEN_WARNING: Duration = Duration::from_secs(2);
 pub struct Check {
     pub link: LinkCheck,
     pub target: Connection,
+    /// What the profile needs the sensor to measure.
+    pub tracking: Tracking,
     pub stimulator: Option<Result<String, String>>,
     pub sensor_error: Option<String>,
     pub samples: usize,
@@ -67,7 +76,8 @@ pub struct Check {
 }
 
 impl Check {
-    /// Stimulator acknowledged, sensor streaming, calibrated and without a fault.
+    /// Stimulator acknowledged, sensor streaming in the profile's mode, calibrated and without a
+    /// fault.
     pub fn passed(&self) -> bool {
         matches!(self.stimulator, Some(Ok(_)))
             && self.samples > 0
@@ -75,10 +85,15 @@ impl Check {
             && self.sensor_ready()
     }
 
-    /// The newest sample says CALIBRATED and no SENSOR_FAULT.
+    /// The newest sample is of the profile's mode, says CALIBRATED and no SENSOR_FAULT.
     pub fn sensor_ready(&self) -> bool {
         self.last_flags
-            .is_some_and(|f| f.calibrated() && !f.fault())
+            .is_some_and(|f| self.mode_fits(f) && f.calibrated() && !f.fault())
+    }
+
+    /// Whether a sample with `flags` measures the profile's joint.
+    fn mode_fits(&self, flags: ImuFlags) -> bool {
+        flags.crank() == (self.tracking == Tracking::Cadence)
     }
 }
 
@@ -193,9 +208,11 @@ impl ConnectPage {
                     }
                 };
                 let ctx = shared.ctx.clone();
+                let tracking = profile.plant.tracking();
                 self.check = Some(Check {
                     link: LinkCheck::spawn(target, move || ctx.request_repaint()),
                     target: self.chosen(),
+                    tracking,
                     stimulator: None,
                     sensor_error: None,
                     samples: 0,
@@ -289,8 +306,12 @@ impl ConnectPage {
         match (check.last_angle_deg, check.last_velocity_deg_s) {
             (Some(a), Some(v)) => {
                 let mark = if check.sensor_ready() { "✔" } else { "✘" };
+                let reading = match check.last_flags.is_some_and(ImuFlags::crank) {
+                    false => format!("elbow {a:.1} deg, {v:.1} deg/s"),
+                    true => format!("crank {a:.0} deg, {:.1} rpm", v / DEG_S_PER_RPM),
+                };
                 ui.label(format!(
-                    "Sensor: {mark} elbow {a:.1} deg, {v:.1} deg/s ({} samples)",
+                    "Sensor: {mark} {reading} ({} samples)",
                     check.samples
                 ))
             }
@@ -319,8 +340,37 @@ fn sensor_calibration(ui: &mut Ui, check: &Check, out: &mut Vec<Command>) {
     let Some(flags) = check.last_flags else {
         return;
     };
-    if flags.calibrated() {
+    let crank = check.tracking == Tracking::Cadence;
+    if !check.mode_fits(flags) {
+        let (sends, needs, button, command) = if crank {
+            (
+                "elbow angles",
+                "the crank",
+                CRANK_MODE,
+                SensorCommand::CrankMode,
+            )
+        } else {
+            (
+                "crank angles",
+                "the elbow",
+                ELBOW_MODE,
+                SensorCommand::ElbowMode,
+            )
+        };
+        ui.colored_label(
+            error,
+            format!("Sensor mode: ✘ the sensor sends {sends}, this profile needs {needs}"),
+        );
+        if ui.button(button).clicked() {
+            out.push(Command::Connect(Action::Calibrate(command)));
+        }
+    } else if flags.calibrated() {
         ui.label("Calibration: ✔ calibrated");
+    } else if crank {
+        ui.colored_label(
+            error,
+            "Calibration: ✘ not calibrated: turn the right crank arm straight up and press Set zero",
+        );
     } else {
         ui.colored_label(
             error,
@@ -343,15 +393,21 @@ fn sensor_calibration(ui: &mut Ui, check: &Check, out: &mut Vec<Command>) {
         warn_text(
             ui,
             format!(
-                "Angle unchanged for {:.1} s: move the arm; a frozen angle stops stimulation",
-                check.unchanged_for.as_secs_f64()
+                "Angle unchanged for {:.1} s: move the {}; a frozen angle stops stimulation",
+                check.unchanged_for.as_secs_f64(),
+                if crank { "crank" } else { "arm" }
             ),
         );
     }
+    let (zero, ninety) = if crank {
+        (SET_CRANK_ZERO, SET_CRANK_FORWARD)
+    } else {
+        (SET_ZERO, SET_NINETY)
+    };
     ui.horizontal(|ui| {
         for (label, command) in [
-            (SET_ZERO, SensorCommand::SetZero),
-            (SET_NINETY, SensorCommand::SetNinety),
+            (zero, SensorCommand::SetZero),
+            (ninety, SensorCommand::SetNinety),
             (CLEAR_CALIBRATION, SensorCommand::Clear),
         ] {
             if ui.button(label).clicked() {

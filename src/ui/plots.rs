@@ -8,6 +8,7 @@ use eframe::egui::{self, Color32, Id, Ui};
 use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints, VLine};
 
 use crate::session::view::{Series, SessionView};
+use crate::units::Tracking;
 
 /// Which part of the session the plots show.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -18,10 +19,6 @@ pub enum TimeWindow {
     Review,
 }
 
-const CHANNEL_COLOURS: [Color32; 2] = [
-    Color32::from_rgb(220, 60, 60),
-    Color32::from_rgb(40, 160, 80),
-];
 const ANGLE: Color32 = Color32::from_rgb(40, 110, 220);
 const TARGET: Color32 = Color32::from_rgb(150, 150, 150);
 
@@ -31,7 +28,8 @@ fn max_points(ui: &Ui) -> usize {
 }
 
 fn colour(channel: usize) -> Color32 {
-    CHANNEL_COLOURS[channel % CHANNEL_COLOURS.len()]
+    let [r, g, b] = crate::units::channel_rgb(channel);
+    Color32::from_rgb(r, g, b)
 }
 
 /// The label of every time axis.
@@ -102,19 +100,21 @@ pub fn session_plots(
     };
 
     let mut frames = Vec::new();
-    let angle = plot("angle", "elbow, deg")
-        .include_y(0.0)
-        .include_y(120.0)
+    let tracking = view.tracking();
+    let (low, high) = tracking.plot_range();
+    let tracked = plot("angle", tracking.axis())
+        .include_y(low)
+        .include_y(high)
         .show(ui, |p| {
             live_x(p);
             let r = range(p);
             p.line(
-                line(&view.target_deg, r, "target")
+                line(&view.target, r, "target")
                     .color(TARGET)
                     .style(LineStyle::dashed_loose()),
             );
             p.line(
-                line(&view.angle_deg, r, "elbow angle")
+                line(&view.tracked, r, tracking.quantity())
                     .color(ANGLE)
                     .width(2.0),
             );
@@ -122,7 +122,19 @@ pub fn session_plots(
                 p.vline(VLine::new("safety stop", t).color(Color32::RED));
             }
         });
-    frames.push(*angle.transform.frame());
+    frames.push(*tracked.transform.frame());
+    if tracking == Tracking::Cadence {
+        // Where the crank is decides which muscles may push: the pattern behind the levels.
+        let crank = plot("crank", "crank, deg")
+            .include_y(0.0)
+            .include_y(360.0)
+            .show(ui, |p| {
+                live_x(p);
+                let r = range(p);
+                p.line(line(&view.angle_deg, r, "crank angle").color(ANGLE));
+            });
+        frames.push(*crank.transform.frame());
+    }
     let levels = plot("levels", "level")
         .include_y(0.0)
         .include_y(20.0)

@@ -4,6 +4,7 @@
 //! notes form for its recording. The session runs on its own thread (`SessionHandle`); this page
 //! only reads its events and sends it commands. Recordings are named by `session::naming`.
 
+use crate::units::Tracking;
 use std::path::PathBuf;
 
 use eframe::egui::{self, RichText, Ui};
@@ -15,7 +16,7 @@ use super::plots::{TimeWindow, session_plots, window_picker};
 use super::prepare::ControllerPick;
 use super::review::{self, ReviewPage};
 use super::widgets::{labelled, number_field, warn_text};
-use crate::model::patient::PatientParams;
+use crate::model::patient::PatientSpec;
 use crate::safety::EmergencyStop;
 use crate::services::profile_store::ProfileStore;
 use crate::session::clock::Pace;
@@ -128,7 +129,7 @@ impl RunPage {
         let s = &self.settings;
         let rig = match connection {
             Connection::Simulated => RigChoice::Simulated {
-                patient: PatientParams::typical(),
+                patient: PatientSpec::typical(profile.plant),
             },
             // Opened on the session thread: the UI never waits on a port.
             Connection::Hardware { stimulator, sensor } => RigChoice::Hardware {
@@ -393,8 +394,14 @@ fn status_line(ui: &mut Ui, view: &SessionView, emergency: bool) {
     if emergency {
         ui.colored_label(ui.visuals().error_fg_color, "emergency stop pressed");
     }
-    if let Some(a) = view.angle_deg.last() {
-        ui.label(format!("elbow {a:.1} deg"));
+    match (view.tracking(), view.tracked.last(), view.angle_deg.last()) {
+        (Tracking::ElbowAngle, Some(elbow), _) => {
+            ui.label(format!("elbow {elbow:.1} deg"));
+        }
+        (Tracking::Cadence, Some(rpm), Some(crank)) => {
+            ui.label(format!("cadence {rpm:.1} rpm, crank {crank:.0} deg"));
+        }
+        _ => {}
     }
 }
 

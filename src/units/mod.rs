@@ -390,6 +390,23 @@ impl Stimulus {
     }
 }
 
+/// The colour of each channel's series, in channel order (RGB), one palette for the app's plots,
+/// the PDF report and the figures: the arm's biceps red and triceps green; on the bike the right
+/// leg's three muscles, then the left's.
+pub const CHANNEL_RGB: [[u8; 3]; 6] = [
+    [220, 60, 60],
+    [40, 160, 80],
+    [230, 140, 20],
+    [40, 90, 200],
+    [140, 60, 170],
+    [20, 160, 170],
+];
+
+/// The colour of channel `c`'s series (the palette repeats past six).
+pub fn channel_rgb(c: usize) -> [u8; 3] {
+    CHANNEL_RGB[c % CHANNEL_RGB.len()]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,6 +36,31 @@ impl Tracking {
         }
     }
 
+    /// What is tracked, in words (plot legends, the Run page).
+    pub fn quantity(self) -> &'static str {
+        match self {
+            Tracking::ElbowAngle => "elbow angle",
+            Tracking::Cadence => "cadence",
+        }
+    }
+
+    /// The tracked quantity's plot axis: "elbow, deg" or "cadence, rpm".
+    pub fn axis(self) -> &'static str {
+        match self {
+            Tracking::ElbowAngle => "elbow, deg",
+            Tracking::Cadence => "cadence, rpm",
+        }
+    }
+
+    /// The range a plot of the tracked quantity always shows (the arm's joint range, the
+    /// cadences a session allows by default), as shown.
+    pub fn plot_range(self) -> (f64, f64) {
+        match self {
+            Tracking::ElbowAngle => (0.0, 120.0),
+            Tracking::Cadence => (0.0, 60.0),
+        }
+    }
+
     /// The tracked quantity of a sample, as shown (deg or rpm), from its angle (deg) and rate
     /// (deg/s).
     pub fn shown(self, angle_deg: f64, velocity_deg_s: f64) -> f64 {

@@ -7,6 +7,7 @@ what tests/recording.rs compares with what it wrote, as one JSON object:
   metadata                {name: sorted keys}, and profile_toml / format_version from them
   attachments             {name: [size, FNV-1a 64 of the bytes]}
   elbow_angle_deg         every /elbow angle, in log-time order
+  cadence_rpm, target_rpm every /crank cadence and /crank/target target (cycling), in order
   levels                  every /stimulation level list, in log-time order
   session_kinds           the /session messages' kinds
   safety_texts            the /safety messages' texts
@@ -44,6 +45,8 @@ def main(path, digests=False):
         "metadata": {},
         "attachments": {},
         "elbow_angle_deg": [],
+        "cadence_rpm": [],
+        "target_rpm": [],
         "levels": [],
         "session_kinds": [],
         "safety_texts": [],
@@ -88,6 +91,10 @@ def main(path, digests=False):
             out["last_log_time"] = message.log_time
             if channel.topic == "/elbow":
                 out["elbow_angle_deg"].append(body["angle_deg"])
+            elif channel.topic == "/crank":
+                out["cadence_rpm"].append(body["cadence_rpm"])
+            elif channel.topic == "/crank/target":
+                out["target_rpm"].append(body["target_rpm"])
             elif channel.topic == "/stimulation":
                 out["levels"].append(body["levels"])
             elif channel.topic == "/session":

@@ -5,10 +5,14 @@
 //! Two threads run behind a started [`EmulatorHandle`]:
 //! - the stimulator thread reads the stimulator pty, decodes each frame ([`Stimulator`]), answers
 //!   it, and logs it ([`ReceivedCommand`]) for tests in the same process;
-//! - the physics thread advances the arm in 10 ms slices against absolute deadlines (no drift)
-//!   with the stimulation in force, writes one sensor packet per slice (100 Hz), and applies the
-//!   calibration bytes (`z`/`f`/`c`) the host wrote on the sensor pty, as the firmware does. The
-//!   sensor starts calibrated at offset 0, scale 1 (as if calibrated before the start).
+//! - the physics thread advances the arm, or the cyclist's legs and crank, in 10 ms slices
+//!   against absolute deadlines (no drift) with the stimulation in force, writes one sensor
+//!   packet per slice (100 Hz), and applies the calibration and mode bytes (`z`/`f`/`c`,
+//!   `k`/`e`) the host wrote on the sensor pty, as the firmware does. The sensor starts in the
+//!   profile's mode (crank mode for a cycling profile), calibrated at offset 0, scale 1 (as if
+//!   calibrated before the start). Each Channel List Mode Init finds a crank that stands still
+//!   pushed off at [`PUSH_OFF_RPM`](crate::model::patient::PUSH_OFF_RPM), as a therapist
+//!   pushes the pedals at the start of each ride.
 //!
 //! A pulse recruits through the patient's curve: the output's charge per pulse (mA x us) becomes
 //! the channel's stimulation by [`SimulatedPatient::stimulation_for_charge`]; outputs map to
@@ -35,8 +39,9 @@ pub use sensor::{
 };
 pub use stimulator::{Outcome, ReceivedCommand, Stimulator};
 
-use crate::model::patient::{PatientParams, rest_angle};
+use crate::model::patient::{PatientSpec, rest_angle};
 use crate::profile::Profile;
+use crate::units::Tracking;
 
 /// Physics slice and sensor period, s.
 pub const SLICE_S: f64 = 0.01;
@@ -46,10 +51,12 @@ pub const SLICE_S: f64 = 0.01;
 pub struct EmulatorConfig {
     /// Which outputs drive which muscle group (`stimulator_channel`), and the plant.
     pub profile: Profile,
-    pub patient: PatientParams,
+    /// An arm patient, or a cyclist for a cycling profile.
+    pub patient: PatientSpec,
     /// Seed of the sensor noise and garbage.
     pub seed: u64,
-    /// Elbow angle at the start, deg (default: the plant's rest angle).
+    /// Elbow angle at the start, deg (default: the plant's rest angle; not used on the bike,
+    /// which starts in its model's pose).
     pub initial_angle_deg: f64,
     /// Muscle fatigue on (default true).
     pub fatigue: bool,
@@ -60,11 +67,11 @@ pub struct EmulatorConfig {
 
 impl EmulatorConfig {
     /// Defaults: seed 0, the plant's rest angle, fatigue on, default noise, no faults.
-    pub fn new(profile: Profile, patient: PatientParams) -> Self {
+    pub fn new(profile: Profile, patient: impl Into<PatientSpec>) -> Self {
         let initial_angle_deg = rest_angle(profile.plant).to_degrees();
         Self {
             profile,
-            patient,
+            patient: patient.into(),
             seed: 0,
             initial_angle_deg,
             fatigue: true,
@@ -180,7 +187,9 @@ impl Emulator {
         if let Some(p) = config.patient.problem() {
             return Err(EmulatorError::Patient(p));
         }
-        if !(0.0..=130.0).contains(&config.initial_angle_deg) {
+        if config.profile.plant.tracking() == Tracking::ElbowAngle
+            && !(0.0..=130.0).contains(&config.initial_angle_deg)
+        {
             return Err(EmulatorError::Angle(config.initial_angle_deg));
         }
         let stimulator_pty = Pty::open().map_err(EmulatorError::Pty)?;

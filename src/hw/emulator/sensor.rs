@@ -1,6 +1,7 @@
-//! The elbow sensor as the emulator plays it: packets from the simulated arm's state, with a
-//! little seeded noise, calibrated by the host's `z`/`f`/`c` as the firmware is, and what a
-//! failing sensor sends (garbage, a frozen angle, no calibration, the fault flag).
+//! The sensor as the emulator plays it: packets from the simulated arm's state (elbow mode) or
+//! the bike's crank (crank mode), with a little seeded noise, calibrated by the host's
+//! `z`/`f`/`c` and switched by `k`/`e` as the firmware is, and what a failing sensor sends
+//! (garbage, a frozen angle, no calibration, the fault flag).
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,7 +16,8 @@ pub const ANGLE_NOISE_DEG: f64 = 0.05;
 pub const MIN_NINETY_SPAN_DEG: f64 = 30.0;
 
 /// The sensor's calibration, as the firmware's: reported angle = wrap(wrap(true angle - zero) x
-/// scale), wrap into [-180, 180).
+/// scale), wrap into [-180, 180) for the elbow and into [0, 360) for the crank, whose scale is
+/// only a direction (+-1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Calibration {
     pub calibrated: bool,
@@ -35,8 +37,9 @@ impl Default for Calibration {
 }
 
 impl Calibration {
-    /// What the firmware does with a command, the arm at `true_deg`.
-    pub fn apply(&mut self, command: SensorCommand, true_deg: f64) {
+    /// What the firmware does with a command, the joint at `true_deg`, in crank mode or not.
+    /// Choosing a mode clears the calibration, as `c` does.
+    pub fn apply(&mut self, command: SensorCommand, true_deg: f64, crank: bool) {
         match command {
             SensorCommand::SetZero => {
                 self.zero_deg = true_deg;
@@ -45,16 +48,24 @@ impl Calibration {
             SensorCommand::SetNinety => {
                 let span = wrap_deg(true_deg - self.zero_deg);
                 if self.calibrated && span.abs() >= MIN_NINETY_SPAN_DEG {
-                    self.scale = 90.0 / span;
+                    // A quarter turn of the crank says which way is forward, nothing more.
+                    self.scale = if crank { span.signum() } else { 90.0 / span };
                 }
             }
-            SensorCommand::Clear => *self = Self::uncalibrated(),
+            SensorCommand::Clear | SensorCommand::CrankMode | SensorCommand::ElbowMode => {
+                *self = Self::uncalibrated()
+            }
         }
     }
 
-    /// The angle reported for an inclination of `deg`.
-    pub fn report_deg(&self, deg: f64) -> f64 {
-        wrap_deg(wrap_deg(deg - self.zero_deg) * self.scale)
+    /// The angle reported for a true angle of `deg` (an inclination, or the crank's).
+    pub fn report_deg(&self, deg: f64, crank: bool) -> f64 {
+        let turned = wrap_deg(deg - self.zero_deg) * self.scale;
+        if crank {
+            turned.rem_euclid(360.0)
+        } else {
+            wrap_deg(turned)
+        }
     }
 
     fn uncalibrated() -> Self {
@@ -88,6 +99,8 @@ pub struct SensorStream {
     sequence: u8,
     angle_noise_deg: f64,
     calibration: Calibration,
+    /// Crank mode (`k`): packets carry the crank, flagged CRANK.
+    crank: bool,
     /// Angle and velocity (rad, rad/s) of the last healthy sample: what a frozen sensor repeats.
     last: Option<(f64, f64)>,
     /// The values held while `frozen` is in force.
@@ -101,18 +114,36 @@ impl SensorStream {
             sequence: 0,
             angle_noise_deg: angle_noise_deg.abs(),
             calibration: Calibration::default(),
+            crank: false,
             last: None,
             held: None,
         }
+    }
+
+    /// The same stream starting in crank mode (`crank`) or elbow mode, calibrated at offset 0:
+    /// as if the clinician had chosen the mode and calibrated before the start.
+    pub fn in_mode(mut self, crank: bool) -> Self {
+        self.crank = crank;
+        self
     }
 
     pub fn calibration(&self) -> Calibration {
         self.calibration
     }
 
-    /// A command from the host, the arm at `true_deg` (without noise).
+    /// Whether the stream is in crank mode.
+    pub fn crank(&self) -> bool {
+        self.crank
+    }
+
+    /// A command from the host, the joint at `true_deg` (without noise).
     pub fn command(&mut self, command: SensorCommand, true_deg: f64) {
-        self.calibration.apply(command, true_deg);
+        match command {
+            SensorCommand::CrankMode => self.crank = true,
+            SensorCommand::ElbowMode => self.crank = false,
+            _ => {}
+        }
+        self.calibration.apply(command, true_deg, self.crank);
     }
 
     /// The healthy sample for `obs` at device time `elapsed_ms`.
@@ -137,7 +168,7 @@ impl SensorStream {
         };
         let cal = self.calibration;
         let measured = (
-            cal.report_deg(obs.angle_rad.to_degrees() + noise_deg)
+            cal.report_deg(obs.angle_rad.to_degrees() + noise_deg, self.crank)
                 .to_radians(),
             obs.velocity_rad_s * cal.scale,
         );
@@ -156,6 +187,9 @@ impl SensorStream {
         }
         if faults.fault {
             flags |= ImuFlags::SENSOR_FAULT;
+        }
+        if self.crank {
+            flags |= ImuFlags::CRANK;
         }
         let sample = ImuSample {
             sequence: self.sequence,
@@ -220,6 +254,40 @@ mod tests {
 
     fn deg(s: &ImuSample) -> f64 {
         s.angle_rad.to_degrees()
+    }
+
+    /// Crank mode, as the firmware's: `k`/`e` choose it and clear the calibration; the zero is
+    /// the right crank arm up, a quarter turn forward sets the direction only, and the angle is
+    /// sent in 0..360 deg, flagged CRANK.
+    #[test]
+    fn the_crank_mode_calibrates_like_the_firmware() {
+        let mut s = SensorStream::new(1, 0.0).in_mode(true);
+        let first = s.sample(&obs(300.0), 0);
+        assert!(first.flags.crank() && first.flags.calibrated());
+        assert!((deg(&first) - 300.0).abs() < 1e-9);
+        s.command(SensorCommand::ElbowMode, 300.0);
+        let elbow = s.sample(&obs(20.0), 10);
+        assert!(!elbow.flags.crank() && !elbow.flags.calibrated());
+        s.command(SensorCommand::CrankMode, 20.0);
+        assert!(
+            !s.sample(&obs(20.0), 20).flags.calibrated(),
+            "a mode clears it"
+        );
+        s.command(SensorCommand::SetZero, 100.0);
+        assert!(deg(&s.sample(&obs(100.0), 30)).abs() < 1e-9);
+        assert!(
+            (deg(&s.sample(&obs(90.0), 40)) - 350.0).abs() < 1e-9,
+            "wrapped to 0..360"
+        );
+        // Turned the other way round: the quarter turn says so, and nothing else changes.
+        s.command(SensorCommand::SetNinety, 10.0);
+        assert_eq!(s.calibration().scale, -1.0);
+        assert!((deg(&s.sample(&obs(10.0), 50)) - 90.0).abs() < 1e-9);
+        assert!((s.sample(&obs(10.0), 60).velocity_rad_s + 0.1).abs() < 1e-9);
+        let packet = s.sample(&obs(40.0), 70);
+        let got = ImuParser::new().push(&packet.encode());
+        assert!((got[0].angle_rad.to_degrees() - 60.0).abs() < 0.006);
+        assert!(got[0].flags.crank());
     }
 
     #[test]

@@ -51,6 +51,8 @@ pub struct Stimulator {
     outputs: [Option<ChannelUpdate>; 8],
     /// Single pulses received and not yet taken by the physics.
     single_pulses: Vec<(Channel, u32)>,
+    /// Channel List Mode Inits accepted so far.
+    inits: u64,
 }
 
 /// The error ack for a frame whose start byte is `first`: same Ident, bit 0 clear.
@@ -113,6 +115,7 @@ impl Stimulator {
             Command::Init(init) => {
                 self.init = Some(*init);
                 self.outputs = [None; 8];
+                self.inits += 1;
             }
             Command::Update(update) => {
                 for (ch, settings) in update.entries() {
@@ -134,6 +137,11 @@ impl Stimulator {
                 self.single_pulses.push((*channel, charge));
             }
         }
+    }
+
+    /// How many Channel List Mode Inits were accepted (a session sends one per episode).
+    pub fn inits(&self) -> u64 {
+        self.inits
     }
 
     /// The channel list in force, if channel list mode runs.

@@ -9,6 +9,7 @@ use super::{Common, EmulatorConfig, Pty, ReceivedCommand, SLICE_S};
 use crate::hw::imu::SensorCommand;
 use crate::hw::sciencemode::{Channel, DecodeError};
 use crate::model::patient::SimulatedPatient;
+use crate::units::Tracking;
 
 /// How long a blocked read waits before checking for shutdown.
 const POLL: Duration = Duration::from_millis(20);
@@ -116,8 +117,16 @@ fn stimulation(
 pub(super) fn physics(common: &Common, pty: &Pty, config: &EmulatorConfig) {
     let plant = config.profile.plant;
     let angle_rad = config.initial_angle_deg.to_radians();
-    let mut patient = SimulatedPatient::new(plant, config.patient, angle_rad, config.fatigue);
-    let mut sensor = SensorStream::new(config.seed, config.angle_noise_deg);
+    let mut patient = match config.patient.simulate(plant, angle_rad, config.fatigue) {
+        Ok(patient) => patient,
+        Err(e) => {
+            tracing::error!("emulator: {e}");
+            return;
+        }
+    };
+    let crank = plant.tracking() == Tracking::Cadence;
+    let mut sensor = SensorStream::new(config.seed, config.angle_noise_deg).in_mode(crank);
+    let mut inits = 0;
     let slice = Duration::from_secs_f64(SLICE_S);
     let mut k: u32 = 0;
     while !common.stopping() {
@@ -131,6 +140,11 @@ pub(super) fn physics(common: &Common, pty: &Pty, config: &EmulatorConfig) {
         let late = Instant::now().saturating_duration_since(deadline) > slice;
         let t_s = f64::from(k) * SLICE_S;
         let stim = stimulation(common, config, &patient, t_s);
+        let inits_now = common.lock().stimulator.inits();
+        if inits_now != inits {
+            inits = inits_now;
+            patient.push_off();
+        }
         let obs = match patient.advance(&stim, SLICE_S) {
             Ok(obs) => obs,
             Err(e) => {

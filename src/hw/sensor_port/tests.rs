@@ -201,11 +201,11 @@ fn commands_go_out_on_the_opened_port() {
     master.set_timeout(Duration::from_millis(500)).unwrap();
     let mut got = Vec::new();
     let mut buf = [0u8; 8];
-    while got.len() < 3 {
+    while got.len() < SensorCommand::ALL.len() {
         let n = master.read(&mut buf).unwrap();
         got.extend_from_slice(&buf[..n]);
     }
-    assert_eq!(got, b"zfc");
+    assert_eq!(got, b"zfcke");
     // Reading goes on beside the writes.
     master.write_all(&packet(1, 5.0)).unwrap();
     wait_until(Duration::from_secs(2), "a packet", || {

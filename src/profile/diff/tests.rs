@@ -13,7 +13,7 @@ fn a_level_and_a_limit_are_named_as_the_clinician_reads_them() {
     let old = demo();
     let mut new = old.clone();
     new.channels[0].levels[6].current_ma += 2;
-    new.limits.elbow_max_deg = 100.0;
+    new.limits.elbow_max_deg = Some(100.0);
     new.channels[0].electrodes = "moved 1 cm distal".into();
     let changes = diff(&old, &new);
     let shown: Vec<String> = changes.iter().map(Change::to_string).collect();
@@ -114,7 +114,7 @@ fn arb_profile() -> impl Strategy<Value = Profile> {
                 };
             }
             p.limits.max_level = max_level;
-            p.limits.elbow_max_deg = elbow;
+            p.limits.elbow_max_deg = Some(elbow);
             p.controller.pid = pid.map(|(kp, ki, kd, lead_s)| PidGains { kp, ki, kd, lead_s });
             p.controller.fine_tune = fine_tune;
             p.notes = notes;

@@ -37,7 +37,7 @@ fn the_first_save_keeps_the_profile_as_it_was_then_each_save_adds_a_version() {
     let v2 = raised(&Profile::demo());
     assert_eq!(save(&v2, &path, Some("tolerated more"), at(0)).unwrap(), 2);
     let mut v3 = v2.clone();
-    v3.limits.elbow_max_deg = 100.0;
+    v3.limits.elbow_max_deg = Some(100.0);
     assert_eq!(save(&v3, &path, None, at(60)).unwrap(), 3);
 
     let history = History::load(&path).unwrap();

@@ -5,12 +5,12 @@ use serde::Deserialize;
 
 use super::Topic;
 use super::messages::{
-    ControllerMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg, SafetyMsg, SessionMsg,
-    StimulationMsg, TargetMsg,
+    ControllerMsg, CrankMsg, CrankTargetMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg,
+    SafetyMsg, SessionMsg, StimulationMsg, TargetMsg,
 };
 use crate::closed_loop::RigFault;
 use crate::session::events::{EndReason, FinalStop, LearnerUpdate, SessionEvent, StepSample};
-use crate::units::{Intensity, Level};
+use crate::units::{DEG_S_PER_RPM, Intensity, Level};
 
 /// Why a message could not be turned back into an event.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -118,6 +118,8 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
 pub struct StepAssembler {
     /// MCAP sequence number shared by the step's messages.
     pub sequence: u32,
+    /// The joint (`/elbow`, or `/crank` with its cadence as deg/s) and its target (`/target`,
+    /// or `/crank/target` as deg/s): a step has one or the other.
     elbow: Option<ElbowMsg>,
     target: Option<TargetMsg>,
     stimulation: Option<StimulationMsg>,
@@ -137,8 +139,8 @@ impl StepAssembler {
     /// Whether this step already has a message on `topic` (a second one starts the next step).
     pub fn has(&self, topic: Topic) -> bool {
         match topic {
-            Topic::Elbow => self.elbow.is_some(),
-            Topic::Target => self.target.is_some(),
+            Topic::Elbow | Topic::Crank => self.elbow.is_some(),
+            Topic::Target | Topic::CrankTarget => self.target.is_some(),
             Topic::Stimulation => self.stimulation.is_some(),
             Topic::FatigueEstimated => self.estimated.is_some(),
             Topic::FatigueTrue => self.true_fatigue.is_some(),
@@ -151,6 +153,23 @@ impl StepAssembler {
         match topic {
             Topic::Elbow => self.elbow = Some(parse(topic, data)?),
             Topic::Target => self.target = Some(parse(topic, data)?),
+            Topic::Crank => {
+                let m: CrankMsg = parse(topic, data)?;
+                self.elbow = Some(ElbowMsg {
+                    time_s: m.time_s,
+                    episode: m.episode,
+                    angle_deg: m.crank_deg,
+                    velocity_deg_s: m.cadence_rpm * DEG_S_PER_RPM,
+                });
+            }
+            Topic::CrankTarget => {
+                let m: CrankTargetMsg = parse(topic, data)?;
+                self.target = Some(TargetMsg {
+                    time_s: m.time_s,
+                    episode: m.episode,
+                    target_deg: m.target_rpm * DEG_S_PER_RPM,
+                });
+            }
             Topic::Stimulation => self.stimulation = Some(parse(topic, data)?),
             Topic::FatigueEstimated => {
                 self.estimated = Some(parse::<FatigueMsg>(topic, data)?.fatigue)
@@ -172,14 +191,14 @@ impl StepAssembler {
     /// The step, or which of its messages are missing.
     pub fn finish(self) -> Result<StepSample, DecodeError> {
         let missing: Vec<&str> = [
-            (self.elbow.is_none(), Topic::Elbow),
-            (self.target.is_none(), Topic::Target),
-            (self.stimulation.is_none(), Topic::Stimulation),
-            (self.controller.is_none(), Topic::Controller),
+            (self.elbow.is_none(), "/elbow (or /crank)"),
+            (self.target.is_none(), "/target (or /crank/target)"),
+            (self.stimulation.is_none(), Topic::Stimulation.name()),
+            (self.controller.is_none(), Topic::Controller.name()),
         ]
         .into_iter()
         .filter(|(m, _)| *m)
-        .map(|(_, t)| t.name())
+        .map(|(_, t)| t)
         .collect();
         let (Some(elbow), Some(target), Some(stimulation), Some(controller)) =
             (self.elbow, self.target, self.stimulation, self.controller)

@@ -3,12 +3,13 @@
 
 use super::Topic;
 use super::messages::{
-    ControllerMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg, SafetyKind, SafetyMsg,
-    SessionMsg, StimulationMsg, TargetMsg,
+    ControllerMsg, CrankMsg, CrankTargetMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg,
+    SafetyKind, SafetyMsg, SessionMsg, StimulationMsg, TargetMsg,
 };
 use crate::closed_loop::RigFault;
 use crate::safety::SafetyEvent;
 use crate::session::events::{EndReason, FinalStop, SessionEvent, StepSample};
+use crate::units::Tracking;
 
 /// Session time of an event, s (None for Started, which is at 0).
 pub fn event_time_s(event: &SessionEvent) -> Option<f64> {
@@ -26,8 +27,12 @@ pub fn event_time_s(event: &SessionEvent) -> Option<f64> {
     }
 }
 
-/// The messages of one event, as (topic, JSON), in the order they are written.
-pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
+/// The messages of one event of a session tracking `tracking`, as (topic, JSON), in the order
+/// they are written.
+pub fn encode(
+    event: &SessionEvent,
+    tracking: Tracking,
+) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
     let one = |topic, json: serde_json::Result<Vec<u8>>| json.map(|j| vec![(topic, j)]);
     match event {
         SessionEvent::Started(info) => one(
@@ -134,30 +139,60 @@ pub fn encode(event: &SessionEvent) -> serde_json::Result<Vec<(Topic, Vec<u8>)>>
                 }),
             )
         }
-        SessionEvent::Step(s) => encode_step(s),
+        SessionEvent::Step(s) => encode_step(s, tracking),
     }
 }
 
-fn encode_step(s: &StepSample) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
+/// The joint's two messages: the elbow and its target angle, or the crank and its target
+/// cadence in rpm.
+fn encode_joint(s: &StepSample, tracking: Tracking) -> serde_json::Result<[(Topic, Vec<u8>); 2]> {
+    let (time_s, episode) = (s.time_s, s.episode);
+    Ok(match tracking {
+        Tracking::ElbowAngle => [
+            (
+                Topic::Elbow,
+                serde_json::to_vec(&ElbowMsg {
+                    time_s,
+                    episode,
+                    angle_deg: s.angle_deg,
+                    velocity_deg_s: s.velocity_deg_s,
+                })?,
+            ),
+            (
+                Topic::Target,
+                serde_json::to_vec(&TargetMsg {
+                    time_s,
+                    episode,
+                    target_deg: s.target_deg,
+                })?,
+            ),
+        ],
+        Tracking::Cadence => [
+            (
+                Topic::Crank,
+                serde_json::to_vec(&CrankMsg {
+                    time_s,
+                    episode,
+                    crank_deg: s.angle_deg,
+                    cadence_rpm: tracking.shown(s.angle_deg, s.velocity_deg_s),
+                })?,
+            ),
+            (
+                Topic::CrankTarget,
+                serde_json::to_vec(&CrankTargetMsg {
+                    time_s,
+                    episode,
+                    target_rpm: tracking.shown_target(s.target_deg),
+                })?,
+            ),
+        ],
+    })
+}
+
+fn encode_step(s: &StepSample, tracking: Tracking) -> serde_json::Result<Vec<(Topic, Vec<u8>)>> {
     let (time_s, episode) = (s.time_s, s.episode);
     let mut out = Vec::with_capacity(6);
-    out.push((
-        Topic::Elbow,
-        serde_json::to_vec(&ElbowMsg {
-            time_s,
-            episode,
-            angle_deg: s.angle_deg,
-            velocity_deg_s: s.velocity_deg_s,
-        })?,
-    ));
-    out.push((
-        Topic::Target,
-        serde_json::to_vec(&TargetMsg {
-            time_s,
-            episode,
-            target_deg: s.target_deg,
-        })?,
-    ));
+    out.extend(encode_joint(s, tracking)?);
     out.push((
         Topic::Stimulation,
         serde_json::to_vec(&StimulationMsg {

@@ -141,6 +141,33 @@ pub struct ElbowMsg {
     pub velocity_deg_s: f64,
 }
 
+/// Cycling: the crank as the controller saw it at the start of the step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CrankMsg {
+    /// Session time, s.
+    pub time_s: f64,
+    pub episode: usize,
+    /// Crank angle, deg, 0..360: forward from the right pedal's top dead centre.
+    #[serde(with = "nan_null")]
+    #[schemars(schema_with = "nan_null::schema")]
+    pub crank_deg: f64,
+    /// Cadence, rpm (forward positive).
+    #[serde(with = "nan_null")]
+    #[schemars(schema_with = "nan_null::schema")]
+    pub cadence_rpm: f64,
+}
+
+/// Cycling: the target cadence asked for the step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CrankTargetMsg {
+    /// Session time, s.
+    pub time_s: f64,
+    pub episode: usize,
+    #[serde(with = "nan_null")]
+    #[schemars(schema_with = "nan_null::schema")]
+    pub target_rpm: f64,
+}
+
 /// The target angle asked for the step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TargetMsg {

@@ -13,8 +13,10 @@
 //! | topic                | from                                   | fields                          |
 //! |----------------------|----------------------------------------|---------------------------------|
 //! | `/session`           | Started, Paused, Resumed, Ended        | `kind`, then per kind           |
-//! | `/elbow`             | Step                                   | angle, velocity                 |
-//! | `/target`            | Step                                   | target                          |
+//! | `/elbow`             | Step, on an arm                        | angle, velocity                 |
+//! | `/target`            | Step, on an arm                        | target                          |
+//! | `/crank`             | Step, on the bike                      | crank angle, cadence (rpm)      |
+//! | `/crank/target`      | Step, on the bike                      | target cadence (rpm)            |
 //! | `/stimulation`       | Step                                   | level, current, pulse width     |
 //! | `/fatigue/estimated` | Step, when the controller estimates it | fatigue per channel             |
 //! | `/fatigue/true`      | Step, when the patient is simulated    | fatigue per channel             |
@@ -22,6 +24,9 @@
 //! | `/safety`            | Safety                                 | the gate's event and its reason |
 //! | `/episode`           | EpisodeStarted, EpisodeEnded, Rest     | `kind`, then per kind           |
 //! | `/learner`           | Learner                                | losses, alpha, transitions      |
+//!
+//! A recording has the channels of its plant's topics only: `/elbow` and `/target` on an arm,
+//! `/crank` and `/crank/target` on the bike ([`Topic::used_by`]).
 //!
 //! A step is split over the step topics; its messages are written one after another in the order
 //! of the table and share the MCAP sequence number (a step counter), which is how the reader joins
@@ -49,9 +54,11 @@ use std::collections::BTreeMap;
 pub use decode::{DecodeError, StepAssembler, decode_event};
 pub use encode::{encode, event_time_s};
 pub use messages::{
-    ControllerMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg, MetricsMsg, SafetyKind,
-    SafetyMsg, SessionMsg, StimulationMsg, TargetMsg,
+    ControllerMsg, CrankMsg, CrankTargetMsg, ElbowMsg, EndKind, EpisodeMsg, FatigueMsg, LearnerMsg,
+    MetricsMsg, SafetyKind, SafetyMsg, SessionMsg, StimulationMsg, TargetMsg,
 };
+
+use crate::units::Tracking;
 
 #[cfg(doc)]
 use super::events::{SessionEvent, SessionInfo, StepSample};
@@ -76,6 +83,8 @@ pub enum Topic {
     Session,
     Elbow,
     Target,
+    Crank,
+    CrankTarget,
     Stimulation,
     FatigueEstimated,
     FatigueTrue,
@@ -86,10 +95,12 @@ pub enum Topic {
 }
 
 impl Topic {
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 12] = [
         Topic::Session,
         Topic::Elbow,
         Topic::Target,
+        Topic::Crank,
+        Topic::CrankTarget,
         Topic::Stimulation,
         Topic::FatigueEstimated,
         Topic::FatigueTrue,
@@ -104,6 +115,8 @@ impl Topic {
             Topic::Session => "/session",
             Topic::Elbow => "/elbow",
             Topic::Target => "/target",
+            Topic::Crank => "/crank",
+            Topic::CrankTarget => "/crank/target",
             Topic::Stimulation => "/stimulation",
             Topic::FatigueEstimated => "/fatigue/estimated",
             Topic::FatigueTrue => "/fatigue/true",
@@ -124,6 +137,8 @@ impl Topic {
             self,
             Topic::Elbow
                 | Topic::Target
+                | Topic::Crank
+                | Topic::CrankTarget
                 | Topic::Stimulation
                 | Topic::FatigueEstimated
                 | Topic::FatigueTrue
@@ -131,11 +146,23 @@ impl Topic {
         )
     }
 
+    /// Whether a session of a plant tracking `tracking` writes this topic: the elbow's on an
+    /// arm, the crank's on the bike, the others on both.
+    pub fn used_by(self, tracking: Tracking) -> bool {
+        match self {
+            Topic::Elbow | Topic::Target => tracking == Tracking::ElbowAngle,
+            Topic::Crank | Topic::CrankTarget => tracking == Tracking::Cadence,
+            _ => true,
+        }
+    }
+
     pub fn schema_name(self) -> &'static str {
         match self {
             Topic::Session => "stimloop.Session",
             Topic::Elbow => "stimloop.Elbow",
             Topic::Target => "stimloop.Target",
+            Topic::Crank => "stimloop.Crank",
+            Topic::CrankTarget => "stimloop.CrankTarget",
             Topic::Stimulation => "stimloop.Stimulation",
             // Both fatigue topics share one schema.
             Topic::FatigueEstimated | Topic::FatigueTrue => "stimloop.Fatigue",

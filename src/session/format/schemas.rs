@@ -10,8 +10,8 @@ use serde_json::Value;
 
 use super::Topic;
 use super::messages::{
-    ControllerMsg, ElbowMsg, EpisodeMsg, FatigueMsg, LearnerMsg, SafetyMsg, SessionMsg,
-    StimulationMsg, TargetMsg,
+    ControllerMsg, CrankMsg, CrankTargetMsg, ElbowMsg, EpisodeMsg, FatigueMsg, LearnerMsg,
+    SafetyMsg, SessionMsg, StimulationMsg, TargetMsg,
 };
 
 /// The schema of `topic`'s messages, JSON text.
@@ -31,6 +31,8 @@ pub(super) fn schema_value(topic: Topic) -> Value {
         Topic::Session => of::<SessionMsg>(),
         Topic::Elbow => of::<ElbowMsg>(),
         Topic::Target => of::<TargetMsg>(),
+        Topic::Crank => of::<CrankMsg>(),
+        Topic::CrankTarget => of::<CrankTargetMsg>(),
         Topic::Stimulation => of::<StimulationMsg>(),
         Topic::FatigueEstimated | Topic::FatigueTrue => of::<FatigueMsg>(),
         Topic::Controller => of::<ControllerMsg>(),

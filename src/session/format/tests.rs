@@ -10,7 +10,7 @@ use crate::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
 };
 use crate::task::metrics::Metrics;
-use crate::units::ControllerKind;
+use crate::units::{ControllerKind, DEG_S_PER_RPM, Tracking};
 use crate::units::{Intensity, Level};
 
 #[test]
@@ -151,6 +151,7 @@ fn stop_reasons() -> Vec<StopReason> {
         StopReason::SensorMissing,
         StopReason::SensorInvalid,
         StopReason::SensorFault,
+        StopReason::SensorWrongMode { crank_needed: true },
         StopReason::SensorUncalibrated,
         StopReason::SensorFrozen { ms: 600 },
         StopReason::SensorDegraded { ms: 800 },
@@ -194,6 +195,7 @@ fn stop_reason_index(r: &StopReason) -> usize {
         StopReason::SensorLost(_) => 17,
         StopReason::CadenceTooHigh { .. } => 18,
         StopReason::CrankStalled { .. } => 19,
+        StopReason::SensorWrongMode { .. } => 20,
     }
 }
 
@@ -388,8 +390,10 @@ fn every_message_of_every_topic_matches_its_schema_and_declares_every_key() {
         .collect();
     let mut seen = BTreeSet::new();
     let mut problems = Vec::new();
-    for event in &events {
-        for (topic, data) in encode(event).expect("encodes") {
+    let both = [Tracking::ElbowAngle, Tracking::Cadence];
+    for (event, tracking) in events.iter().flat_map(|e| both.map(|t| (e, t))) {
+        for (topic, data) in encode(event, tracking).expect("encodes") {
+            assert!(topic.used_by(tracking), "{}", topic.name());
             seen.insert(topic);
             let payload: Value = serde_json::from_slice(&data).expect("JSON");
             for e in validators[&topic].iter_errors(&payload) {
@@ -429,7 +433,12 @@ fn the_checks_catch_a_schema_that_drifted() {
     assert!(!jsonschema::is_valid(&schema, &payload));
     // Nested, inside an alternative (the variant of /session): the session info.
     let mut started: Value = serde_json::from_slice(
-        &encode(&SessionEvent::Started(Box::new(info(None)))).expect("encodes")[0].1,
+        &encode(
+            &SessionEvent::Started(Box::new(info(None))),
+            Tracking::ElbowAngle,
+        )
+        .expect("encodes")[0]
+            .1,
     )
     .expect("JSON");
     started["info"]["extra"] = 1.into();
@@ -437,6 +446,34 @@ fn the_checks_catch_a_schema_that_drifted() {
     let mut keys = Vec::new();
     undeclared(&schema, &started, "", &mut keys);
     assert_eq!(keys, ["/info/extra"]);
+}
+
+/// On the bike a step's joint goes to `/crank` and `/crank/target` in rpm, and comes back as the
+/// step it was (cadence and target as deg/s).
+#[test]
+fn a_cycling_step_is_written_on_the_crank_topics_in_rpm_and_read_back() {
+    let mut s = step(true);
+    (s.angle_deg, s.velocity_deg_s, s.target_deg) = (271.5, 33.0 * DEG_S_PER_RPM, 35.0 * 6.0);
+    let messages = encode(&SessionEvent::Step(s.clone()), Tracking::Cadence).expect("encodes");
+    let topics: Vec<&str> = messages.iter().map(|(t, _)| t.name()).collect();
+    assert_eq!(&topics[..2], ["/crank", "/crank/target"]);
+    assert!(!topics.contains(&"/elbow") && !topics.contains(&"/target"));
+    let crank: Value = serde_json::from_slice(&messages[0].1).expect("JSON");
+    assert_eq!(crank["crank_deg"], 271.5);
+    assert!((crank["cadence_rpm"].as_f64().unwrap() - 33.0).abs() < 1e-12);
+    let target: Value = serde_json::from_slice(&messages[1].1).expect("JSON");
+    assert!((target["target_rpm"].as_f64().unwrap() - 35.0).abs() < 1e-12);
+    let mut assembler = StepAssembler::new(7);
+    for (topic, data) in &messages {
+        assert!(!assembler.has(*topic));
+        assembler.add(*topic, data).expect("adds");
+        assert!(assembler.has(*topic));
+    }
+    let back = assembler.finish().expect("a whole step");
+    assert_eq!(back.angle_deg, 271.5);
+    assert!((back.velocity_deg_s - s.velocity_deg_s).abs() < 1e-9);
+    assert!((back.target_deg - s.target_deg).abs() < 1e-9);
+    assert_eq!((back.levels, back.intensities), (s.levels, s.intensities));
 }
 
 #[test]

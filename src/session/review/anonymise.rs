@@ -305,10 +305,11 @@ fn session_message(
         return Ok(None);
     }
     let started = SessionEvent::Started(Box::new(info.clone()));
-    let json = format::encode(&started).map_err(|e| ReviewError::Corrupt {
-        path: input.to_owned(),
-        why: format!("encoding the session info: {e}"),
-    })?;
+    let json =
+        format::encode(&started, info.plant.tracking()).map_err(|e| ReviewError::Corrupt {
+            path: input.to_owned(),
+            why: format!("encoding the session info: {e}"),
+        })?;
     Ok(json.into_iter().next().map(|(_, data)| data))
 }
 

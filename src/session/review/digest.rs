@@ -8,6 +8,7 @@ use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
 use crate::session::format::utc;
 use crate::session::notes::{NotesError, SessionNotes};
+use crate::units::Tracking;
 
 /// A recording's facts, with the notes beside it.
 #[derive(Debug, Serialize)]
@@ -44,6 +45,9 @@ pub struct Digest<'a> {
     pub notes: Option<&'a SessionNotes>,
     /// Why the notes file does not read (it is left as it is).
     pub notes_problem: Option<String>,
+    /// What the errors are of: the elbow angle (deg) or the cadence (rpm).
+    #[serde(skip)]
+    pub tracking: Tracking,
 }
 
 #[derive(Debug, Serialize)]
@@ -54,6 +58,21 @@ pub struct SafetyLine {
 }
 
 impl<'a> Digest<'a> {
+    /// The digest as `stimloop review --json` prints it: on the bike the episodes' metrics
+    /// keys end in `_rpm` ([`Metrics::to_json`](crate::task::metrics::Metrics::to_json)), as
+    /// `stimloop eval --json` writes them.
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut json = serde_json::to_value(self).expect("a digest serializes");
+        let episodes = json.get_mut("episodes").and_then(|e| e.as_array_mut());
+        for (e, review) in episodes.into_iter().flatten().zip(&self.episodes) {
+            e["metrics"] = review.metrics.to_json(self.tracking);
+            if let Some(recorded) = &review.recorded {
+                e["recorded"] = recorded.to_json(self.tracking);
+            }
+        }
+        json
+    }
+
     pub fn of(r: &'a Recording, notes: &'a Result<Option<SessionNotes>, NotesError>) -> Self {
         let info = &r.info;
         Digest {
@@ -62,6 +81,7 @@ impl<'a> Digest<'a> {
             patient_name: &info.profile.name,
             profile_version: info.profile_version,
             plant: info.plant.name(),
+            tracking: info.plant.tracking(),
             channels: info.channels.iter().map(|g| g.name()).collect(),
             controller: info.controller.name(),
             policy: info.policy.as_ref().map(|p| p.display().to_string()),
@@ -191,7 +211,12 @@ impl<'a> Digest<'a> {
             }
             let _ = writeln!(
                 t,
-                "  (deg; errors of the angle reached at each period's end)"
+                "  ({}; errors of the {} reached at each period's end)",
+                self.tracking.unit(),
+                match self.tracking {
+                    Tracking::ElbowAngle => "angle",
+                    Tracking::Cadence => "cadence",
+                }
             );
         }
         let _ = writeln!(t, "final stop {}", self.final_stop);

@@ -28,7 +28,6 @@ const PLOT_POINTS: usize = 1600;
 
 const ANGLE: Rgb = [0.16, 0.43, 0.86];
 const TARGET: Rgb = [0.45, 0.45, 0.45];
-const CHANNELS: [Rgb; 2] = [[0.86, 0.24, 0.24], [0.16, 0.63, 0.31]];
 const STOP: Rgb = [0.9, 0.0, 0.0];
 
 /// What was written.
@@ -240,10 +239,19 @@ fn limits_section(flow: &mut Flow, p: &Profile) {
         "Rise per step",
         &format!("at most {} levels", l.max_rise_per_step),
     );
-    flow.field(
-        "Elbow range",
-        &format!("{:.0} to {:.0} deg", l.elbow_min_deg, l.elbow_max_deg),
-    );
+    match l.elbow_range() {
+        Some(range) => flow.field(
+            "Elbow range",
+            &format!("{:.0} to {:.0} deg", range.start(), range.end()),
+        ),
+        None => flow.field(
+            "Crank",
+            &format!(
+                "at most {:.0} rpm; stalled while stimulated at most {:.1} s",
+                l.max_cadence_rpm, l.max_stall_s
+            ),
+        ),
+    }
     flow.field(
         "Stimulation",
         &format!(
@@ -375,15 +383,16 @@ fn plots_page(flow: &mut Flow, view: &SessionView, duration_s: f64) {
         markers: stops.clone(),
         marker_colour: STOP,
     };
-    let channel = |c: usize| CHANNELS[c % CHANNELS.len()];
+    let channel = |c: usize| crate::units::channel_rgb(c).map(|v| f32::from(v) / 255.0);
     let names: Vec<&str> = view.channels().iter().map(|g| g.name()).collect();
     let name = |c: usize| names.get(c).copied().unwrap_or("");
+    let tracking = view.tracking();
     let angle = chart(
-        "elbow, deg",
-        (0.0, 120.0),
+        tracking.axis(),
+        tracking.plot_range(),
         vec![
-            line("target", TARGET, true, 0.8, &view.target_deg),
-            line("elbow angle", ANGLE, false, 1.0, &view.angle_deg),
+            line("target", TARGET, true, 0.8, &view.target),
+            line(tracking.quantity(), ANGLE, false, 1.0, &view.tracked),
         ],
     );
     let levels = chart(

@@ -23,7 +23,7 @@ use crossbeam_channel::{Receiver, Sender};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+use crate::model::patient::{PatientSpec, rest_angle};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, LimitCounts, SafetyGate, StopReason};
 use crate::task::builtin::TaskName;
@@ -125,9 +125,11 @@ impl SessionConfig {
 }
 
 /// Which patient the session drives.
+#[allow(clippy::large_enum_variant)] // one per session, moved once: boxing buys nothing
 pub enum RigChoice {
-    /// The built-in simulated patient, starting at rest.
-    Simulated { patient: PatientParams },
+    /// The built-in simulated patient: an arm at rest, or a cyclist whose crank is pushed off
+    /// at each episode's start.
+    Simulated { patient: PatientSpec },
     /// The RehaStim 1 and the elbow sensor on these ports (real or emulated), opened on the
     /// session thread: whoever starts the session (the GUI) never waits on a port.
     Hardware {
@@ -151,7 +153,7 @@ impl RigChoice {
         let plant = profile.plant;
         let mut rig: Box<dyn Rig> = match self {
             RigChoice::Simulated { patient } => Box::new(SimulatedRig::new(
-                SimulatedPatient::new(plant, patient, rest_angle(plant), true),
+                patient.simulate(plant, rest_angle(plant), true)?,
                 clock.clone(),
             )),
             RigChoice::Hardware { stimulator, sensor } => {

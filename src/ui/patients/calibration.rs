@@ -166,7 +166,12 @@ fn calibration_rig(shared: &Shared) -> RigChoice {
             sensor: sensor.into(),
         },
         _ => RigChoice::Simulated {
-            patient: crate::model::patient::PatientParams::typical(),
+            patient: crate::model::patient::PatientSpec::typical(
+                shared
+                    .profile
+                    .as_ref()
+                    .map_or(crate::units::Plant::VerticalArm, |p| p.plant),
+            ),
         },
     }
 }

@@ -220,7 +220,7 @@ fn edit_profile(
     field_error(ui, problem, "id");
     text_field(ui, "Name", &mut p.name);
     labelled(ui, "Notes", |ui| ui.text_edit_multiline(&mut p.notes));
-    ui.label(format!("Arm: {}", p.plant));
+    ui.label(format!("Task: {}", p.plant));
     field_error(ui, problem, "channels:");
     number_field(
         ui,
@@ -293,21 +293,7 @@ fn edit_profile(
         "",
     );
     field_error(ui, problem, "limits.max_rise_per_step");
-    number_field(
-        ui,
-        "Elbow min",
-        &mut l.elbow_min_deg,
-        profile::ELBOW_DEG,
-        " deg",
-    );
-    number_field(
-        ui,
-        "Elbow max",
-        &mut l.elbow_max_deg,
-        profile::ELBOW_DEG,
-        " deg",
-    );
-    field_error(ui, problem, "limits.elbow_min_deg");
+    joint_limits(ui, l, problem);
     number_field(
         ui,
         "Max continuous stimulation",
@@ -395,5 +381,32 @@ fn edit_profile(
                         }
                     });
             });
+    }
+}
+
+/// The joint's limits: the elbow's range on an arm, the crank's cadence and stall time on the
+/// bike.
+fn joint_limits(ui: &mut Ui, l: &mut profile::SafetyLimits, problem: Option<&str>) {
+    if let (Some(min), Some(max)) = (&mut l.elbow_min_deg, &mut l.elbow_max_deg) {
+        number_field(ui, "Elbow min", min, profile::ELBOW_DEG, " deg");
+        number_field(ui, "Elbow max", max, profile::ELBOW_DEG, " deg");
+        field_error(ui, problem, "limits.elbow_min_deg");
+    } else {
+        number_field(
+            ui,
+            "Max cadence",
+            &mut l.max_cadence_rpm,
+            profile::MAX_CADENCE_RPM,
+            " rpm",
+        );
+        field_error(ui, problem, "limits.max_cadence_rpm");
+        number_field(
+            ui,
+            "Max stall while stimulating",
+            &mut l.max_stall_s,
+            profile::MAX_STALL_S,
+            " s",
+        );
+        field_error(ui, problem, "limits.max_stall_s");
     }
 }
