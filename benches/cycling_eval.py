@@ -8,9 +8,11 @@ the second half's, the stimulation change per step and the mean stimulation (rl 
 how many patients the policy won; then the same over every policy.
 
     python3 benches/cycling_eval.py --policies DIR... [--seeds 100..109] [--tasks T...]
-        [--patients FILE.toml...] [--stimloop target/release/stimloop]
+        [--patients FILE.toml...] [--profile FILE.toml] [--stimloop target/release/stimloop]
 
 `--patients` adds cyclists from files (outside the training population) to the sampled ones.
+`--profile` stimulates both controllers through a cycling profile's levels and limits, as a
+session does (the PID with the profile's gains).
 """
 
 import argparse
@@ -26,9 +28,10 @@ def seeds(text):
     return list(range(int(lo), int(hi) + 1))
 
 
-def run(stimloop, policy, task, patient, out):
+def run(stimloop, policy, task, patient, out, profile=None):
     args = [stimloop, "eval", "--plant", "cycling", "--controller", "rl", "--policy", policy,
             "--compare", "pid", "--task", task, "--json", out]
+    args += ["--profile", profile] if profile else []
     args += ["--patient", patient] if patient.endswith(".toml") else ["--seed", patient]
     subprocess.run(args, check=True, stdout=subprocess.DEVNULL)
     with open(out) as f:
@@ -58,6 +61,7 @@ def main():
     p.add_argument("--seeds", type=seeds, default=seeds("100..109"))
     p.add_argument("--tasks", nargs="+", default=["cadence-steps", "cadence-ramps", "mixed"])
     p.add_argument("--patients", nargs="*", default=[])
+    p.add_argument("--profile", default=None)
     p.add_argument("--stimloop", default="target/release/stimloop")
     a = p.parse_args()
     patients = [str(s) for s in a.seeds] + a.patients
@@ -66,7 +70,8 @@ def main():
         out = os.path.join(tmp, "m.json")
         for policy in a.policies:
             for task in a.tasks:
-                rows = [run(a.stimloop, policy, task, patient, out) for patient in patients]
+                rows = [run(a.stimloop, policy, task, patient, out, a.profile)
+                        for patient in patients]
                 summary(f"{os.path.basename(policy.rstrip('/'))} {task}", rows)
                 every += rows
                 sys.stdout.flush()

@@ -1130,3 +1130,70 @@ fn path_fields_without_desktop_dialogs_and_the_theme_toggle() {
     assert!(bytes.starts_with(b"%PDF-") && String::from_utf8_lossy(&bytes).contains("/Count 2"));
     h.get_by_label_contains("(2 pages)");
 }
+
+/// A cyclist in the app: a new cyclist has the bike's six channels and crank limits; the demo
+/// cyclist is connected (the simulated sensor in crank mode), rides a short session on the
+/// simulated legs with the cadence and the crank on the Run page, and Review shows its metrics in
+/// rpm, the same as `stimloop review`.
+#[test]
+fn a_cyclist_rides_in_the_app_and_review_shows_the_cadence_in_rpm() {
+    let (dir, paths) = workspace();
+    std::fs::copy(
+        "profiles/demo-cycling.toml",
+        paths.profiles.join("demo-cycling.toml"),
+    )
+    .unwrap();
+    let mut h = app(paths.clone());
+    h.get_by_label("New cyclist").click();
+    h.run();
+    h.get_by_label_contains("Task: cycling");
+    h.get_by_label("Max cadence");
+    h.get_by_label("Max stall while stimulating");
+    assert!(h.query_by_label("Elbow min").is_none());
+    h.get_by_label_contains("Channel 6 — HamstringsL");
+    drop(h);
+
+    let mut h = app(paths);
+    h.get_by_label("demo-cycling — Demo cyclist").click();
+    h.run();
+    h.get_by_label("Use this patient ▶").click();
+    h.run();
+    h.get_by_label("Check connection").click();
+    h.step();
+    wait_until(&mut h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label_contains("Sensor: ✔ crank");
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    // The Run page offers the bike's tasks: its default task is a cadence task.
+    assert_eq!(
+        h.state().run.settings.task,
+        stimloop::task::builtin::TaskName::CadenceSteps
+    );
+    set_number(&mut h, "Episodes", 1.0);
+    set_number(&mut h, "Episode length", 20.0);
+    h.get_by_label("Simulated patient: run faster than real time")
+        .click();
+    h.run();
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    assert_eq!(view.ended(), Some(&EndReason::Completed));
+    assert_eq!(view.levels.len(), 6);
+    let rpm = view.tracked.last().unwrap();
+    assert!(rpm > 10.0, "the crank turns at {rpm} rpm");
+    h.get_by_label_contains("cadence ");
+    h.get_by_label_contains(" rpm, crank ");
+    h.get_by_label("Review this session").click();
+    h.run();
+    let recording = recording_path(&h);
+    let file = Recording::open(&recording).expect("the recording reads back");
+    let reviewed = &file.episodes()[0];
+    let rmse = format!("{:.2} rpm", reviewed.metrics.rmse_deg);
+    assert!(h.query_all_by_label(&rmse).next().is_some(), "{rmse} shown");
+    drop(dir);
+}

@@ -68,7 +68,7 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
-    let mut config = RlConfig::default();
+    let mut config = RlConfig::default().recipe_for(args.plant);
     if let Some(steps) = args.gradient_steps {
         config.gradient_steps = steps;
     }

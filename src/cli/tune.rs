@@ -60,7 +60,7 @@ const ARM: Grid = Grid {
 /// Cycling's: stimulation per rad/s of cadence error (1 rpm is 0.105 rad/s), the derivative per
 /// rad/s^2 of crank acceleration.
 const CYCLING: Grid = Grid {
-    kp: &[0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.2, 3.0],
+    kp: &[0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.2, 3.0, 4.5, 6.5],
     ki: &[0.003, 0.01, 0.03, 0.1, 0.3],
     kd: &[0.0, 0.01, 0.03, 0.1],
 };

@@ -53,10 +53,11 @@ pub struct PreparePage {
     pub policies: Vec<PolicyEntry>,
     loading: Option<(PathBuf, Receiver<Result<(), String>>)>,
     pub training: Option<Training>,
-    /// Mean absolute tracking error per training episode, deg.
+    /// Mean absolute tracking error per training episode, deg (rpm on the bike).
     pub curve: Vec<f64>,
     pub episodes: usize,
-    /// Learning settings of a pre-training (tests shorten them).
+    /// Learning settings of a pre-training (tests shorten them), before the plant's reward
+    /// recipe ([`RlConfig::recipe_for`]).
     pub config: RlConfig,
     /// Episodes the fatigue estimate is calibrated on after a pre-training.
     pub probe_episodes: usize,
@@ -184,7 +185,7 @@ impl PreparePage {
                     .map_or(0, |d| d.as_secs());
                 let job = TrainJob {
                     plant: profile.plant,
-                    config: self.config.clone(),
+                    config: self.config.clone().recipe_for(profile.plant),
                     episodes: self.episodes,
                     seed: stamp,
                     out_dir: crate::session::naming::new_policy_folder(
@@ -293,6 +294,10 @@ impl PreparePage {
             }
         }
         if !self.curve.is_empty() {
+            let unit = shared
+                .profile
+                .as_ref()
+                .map_or("deg", |p| p.plant.tracking().unit());
             let points: Vec<[f64; 2]> = self
                 .curve
                 .iter()
@@ -302,7 +307,7 @@ impl PreparePage {
             Plot::new("learning-curve")
                 .height(200.0)
                 .x_axis_label("episode")
-                .y_axis_label("mean |error|, deg")
+                .y_axis_label(format!("mean |error|, {unit}"))
                 .show(ui, |plot| {
                     plot.line(Line::new("learning curve", PlotPoints::new(points)));
                 });

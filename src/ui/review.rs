@@ -429,6 +429,7 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
             view.metrics(),
         )))
         .collect();
+    let unit = view.tracking().unit();
     egui::Grid::new(("metrics", slot as u8))
         .striped(true)
         .show(ui, |ui| {
@@ -446,7 +447,7 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
             ui.end_row();
             for (name, m) in rows {
                 ui.label(name);
-                ui.label(format!("{:.2} deg", m.rmse_deg));
+                ui.label(format!("{:.2} {unit}", m.rmse_deg));
                 ui.label(format!("{:.2}", m.rmse_first_half_deg));
                 ui.label(format!("{:.2}", m.rmse_second_half_deg));
                 ui.label(format!("{}", m.overshoot_count));

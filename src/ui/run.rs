@@ -321,16 +321,27 @@ impl RunPage {
 
     fn settings_ui(&mut self, ui: &mut Ui, shared: &Shared) {
         let s = &mut self.settings;
+        // The tasks of the patient's plant only (an elbow trajectory cannot be pedalled).
+        let plant = shared.profile.as_ref().map(|p| p.plant);
+        if let Some(plant) = plant.filter(|&p| !s.task.fits(p)) {
+            s.task = TaskName::default_for(plant);
+        }
         labelled(ui, "Task", |ui| {
             egui::ComboBox::from_id_salt("task")
                 .selected_text(s.task.name())
                 .show_ui(ui, |ui| {
-                    for t in [
+                    let tasks = [
                         TaskName::Periodic,
                         TaskName::Ramps,
                         TaskName::Random,
                         TaskName::Horizontal6Min,
-                    ] {
+                        TaskName::CadenceSteps,
+                        TaskName::CadenceRamps,
+                    ];
+                    for t in tasks
+                        .into_iter()
+                        .filter(|t| plant.is_none_or(|p| t.fits(p)))
+                    {
                         ui.selectable_value(&mut s.task, t, t.name());
                     }
                 })

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::PREVIEW_STEPS;
 use crate::task::builtin::TaskName;
+use crate::units::Plant;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -63,6 +64,10 @@ pub struct RlConfig {
     pub target_preview: bool,
 }
 
+/// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
+/// the legs (seven times the PID's stimulation, docs/RL.md "Cycling").
+pub const CYCLING_EFFORT_PENALTY: f64 = 0.5;
+
 fn paper_targets() -> TaskName {
     TaskName::Random
 }
@@ -105,6 +110,20 @@ impl RlConfig {
             spatial_smoothness: 0.0,
             target_preview: false,
             ..Self::default()
+        }
+    }
+
+    /// The settings with `plant`'s own reward recipe: on the bike the effort cost (0.5) and
+    /// random cadence steps as targets, the recipe that beats the pattern PID on unseen cyclists
+    /// (docs/RL.md "Cycling"); the arm's are the defaults.
+    pub fn recipe_for(self, plant: Plant) -> Self {
+        match plant {
+            Plant::Cycling => Self {
+                effort_penalty: CYCLING_EFFORT_PENALTY,
+                training_task: TaskName::Random,
+                ..self
+            },
+            _ => self,
         }
     }
 

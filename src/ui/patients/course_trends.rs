@@ -7,6 +7,7 @@ use egui_plot::{GridMark, Legend, Line, MarkerShape, Plot, PlotPoints, Points};
 use super::course::row_texts;
 use crate::session::review::index::IndexEntry;
 use crate::session::review::summary::{FatigueSource, SessionSummary};
+use crate::units::Tracking;
 
 const COLOURS: [Color32; 2] = [
     Color32::from_rgb(220, 60, 60),
@@ -51,11 +52,18 @@ fn series(
         .collect()
 }
 
+/// The unit of a session's errors: deg, or rpm on the bike.
+fn unit_of(session: Option<&SessionSummary>) -> &'static str {
+    session.map_or("deg", |s| Tracking::of_channels(&s.channels).unit())
+}
+
 /// What the trends plot: [session, value] points, session 1 the oldest.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Trends {
-    /// Whole-session RMSE, deg.
+    /// Whole-session RMSE, deg (rpm on the bike: [`Trends::unit`]).
     pub rmse: Vec<[f64; 2]>,
+    /// The RMSE's unit: a patient's sessions are all of one plant.
+    pub unit: &'static str,
     /// Per channel.
     pub highest_level: Vec<Vec<[f64; 2]>>,
     /// Per channel and source (estimated and true fatigue are different facts): (channel,
@@ -88,6 +96,7 @@ impl Trends {
             .collect();
         Trends {
             rmse: series(sessions, |s| s.rmse_deg),
+            unit: unit_of(sessions.first().copied()),
             highest_level: (0..channels)
                 .map(|c| series(sessions, |s| s.highest_level.get(c).map(|&l| f64::from(l))))
                 .collect(),
@@ -127,7 +136,7 @@ pub(super) fn trends_ui(ui: &mut Ui, trends: &Trends) {
     }
     let include_x = trends.sessions as f64 + 0.5;
     let circle = MarkerShape::Circle;
-    trend_plot("rmse", "RMSE, deg")
+    trend_plot("rmse", &format!("RMSE, {}", trends.unit))
         .include_x(include_x)
         .show(ui, |p| {
             line_and_points(p, "RMSE (whole session)", &trends.rmse, COLOURS[0], circle);
@@ -188,7 +197,7 @@ pub(super) fn comparison_ui(
         String::new(),
         String::new(),
         String::new(),
-        change(a.rmse_deg, b.rmse_deg, " deg"),
+        change(a.rmse_deg, b.rmse_deg, &format!(" {}", unit_of(Some(a)))),
         String::new(),
         String::new(),
         String::new(),

@@ -95,6 +95,9 @@ impl PatientsPage {
             if ui.button("New (arm on table)").clicked() {
                 act(out, Action::New(Plant::HorizontalArm));
             }
+            if ui.button("New cyclist").clicked() {
+                act(out, Action::New(Plant::Cycling));
+            }
             if ui.button("Refresh list").clicked() {
                 act(out, Action::Refresh);
             }
