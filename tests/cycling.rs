@@ -333,3 +333,34 @@ fn tune_pid_ranks_cadence_gains_in_rpm() {
     );
     assert!(best < 15.0, "{stdout}");
 }
+
+/// Fine-tuning judges each candidate on a twin fitted to an arm: a cycling session with a
+/// learning policy refuses it before anything runs, with the reason.
+#[test]
+fn a_cycling_session_refuses_to_fine_tune() {
+    use stimloop::model::patient::PatientSpec;
+    use stimloop::profile::Profile;
+    use stimloop::session::runner::{
+        ControllerChoice, RigChoice, SessionConfig, SessionHandle, TaskChoice,
+    };
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo-cycling.toml");
+    let profile = Profile::load(&path).unwrap();
+    let policy = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/cycling");
+    let mut config = SessionConfig::new(
+        profile,
+        ControllerChoice::Rl { policy },
+        TaskChoice::Builtin(stimloop::task::builtin::TaskName::CadenceSteps),
+    );
+    config.fine_tune = true;
+    let rig = RigChoice::Simulated {
+        patient: PatientSpec::typical(Plant::Cycling),
+    };
+    let Err(e) = SessionHandle::spawn(config, rig, || {}) else {
+        panic!("a cycling session fine-tuned")
+    };
+    assert!(
+        e.to_string()
+            .contains("fine-tuning between episodes is not available on the bike"),
+        "{e}"
+    );
+}

@@ -1408,16 +1408,25 @@ fn python_read_digests(path: &Path) -> serde_json::Value {
 /// StimLoop's reader) the first channel's value there is a number.
 #[test]
 fn the_foxglove_layout_plots_fields_of_the_recording() {
-    use std::collections::BTreeMap;
-    let layout: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(repo("assets/foxglove/stimloop-session.json")).expect("layout"),
-    )
-    .expect("the layout is JSON");
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("session.mcap");
     let (events, _) = simulate_session(1, 5.0, 0.0);
     record_all(&path, &events, &[]);
-    let bytes = std::fs::read(&path).expect("read");
+    // Angle, target, the level and the true fatigue of the first channel.
+    assert_eq!(
+        plotted_by_layout("assets/foxglove/stimloop-session.json", &path),
+        4
+    );
+}
+
+/// How many of a Foxglove layout's plot paths hold a number in `recording`'s first message of
+/// their topic (index 0 of an array); every path must be a field of its topic's schema.
+fn plotted_by_layout(layout: &str, recording: &Path) -> usize {
+    use std::collections::BTreeMap;
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo(layout)).expect("layout"))
+            .expect("the layout is JSON");
+    let bytes = std::fs::read(recording).expect("read");
     let mut first: BTreeMap<String, serde_json::Value> = BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes).expect("MCAP") {
         let m = message.expect("message");
@@ -1454,8 +1463,7 @@ fn the_foxglove_layout_plots_fields_of_the_recording() {
             }
         }
     }
-    // Angle, target, the level and the true fatigue of the first channel.
-    assert_eq!(plotted, 4, "{first:?}");
+    plotted
 }
 
 /// A cycling session through the one loop writes the crank's topics (`/crank`, `/crank/target`,

@@ -310,6 +310,13 @@ impl Profile {
                 }
             }
         }
+        if self.controller.fine_tune && self.plant == Plant::Cycling {
+            return Some(
+                "controller.fine_tune: not available on the bike yet (the twin that judges each \
+                 candidate is an arm's): set it to false"
+                    .into(),
+            );
+        }
         self.controller.problem()
     }
 

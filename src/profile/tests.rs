@@ -208,6 +208,13 @@ fn the_demo_cyclist_pedals_with_crank_limits_and_no_elbow_range() {
         assert!(p.problem().expect("refused").starts_with(elbow));
     }
     let mut p = cyclist.clone();
+    p.controller.fine_tune = true;
+    assert!(
+        p.problem()
+            .expect("refused")
+            .starts_with("controller.fine_tune: not available")
+    );
+    let mut p = cyclist.clone();
     p.channels.truncate(2);
     assert!(
         p.problem()

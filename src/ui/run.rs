@@ -357,10 +357,17 @@ impl RunPage {
             " s",
         );
         let rl = matches!(shared.controller, ControllerPick::Policy(_));
+        let bike = plant == Some(crate::units::Plant::Cycling);
+        s.fine_tune &= !bike;
         ui.add_enabled(
-            rl,
+            rl && !bike,
             egui::Checkbox::new(&mut s.fine_tune, "Fine-tune the policy between episodes"),
-        );
+        )
+        .on_disabled_hover_text(if bike {
+            crate::session::runner::NO_FINE_TUNING_ON_THE_BIKE
+        } else {
+            "Fine-tuning needs a learning policy (Prepare page)"
+        });
         ui.checkbox(&mut s.record, "Record the session (MCAP)");
         let simulated = matches!(shared.connection, Some(Connection::Simulated));
         ui.add_enabled(

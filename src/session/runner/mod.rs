@@ -52,6 +52,11 @@ use crate::closed_loop::step::{StepEnd, StepInput, step};
 use crate::units::CONTROL_PERIOD_S;
 use session::{Interrupt, Session};
 
+/// Why a cycling session cannot fine-tune: the learner's twin, which judges every candidate, is
+/// fitted to an arm's recordings only.
+pub const NO_FINE_TUNING_ON_THE_BIKE: &str = "fine-tuning between episodes is not available on \
+     the bike yet (the twin that judges each candidate is an arm's): run with fine-tuning off";
+
 /// How long a session waits for the sensor's first sample before it gives up.
 const SENSOR_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
@@ -241,6 +246,10 @@ impl SessionHandle {
     ) -> Result<Self, SessionError> {
         if let Some(problem) = config.profile.problem() {
             return Err(SessionError::Profile(problem));
+        }
+        let learns = config.fine_tune && matches!(config.controller, ControllerChoice::Rl { .. });
+        if learns && config.profile.plant == Plant::Cycling {
+            return Err(SessionError::Profile(NO_FINE_TUNING_ON_THE_BIKE.into()));
         }
         let trajectory = match &config.task {
             TaskChoice::Builtin(_) => None,
