@@ -95,6 +95,38 @@ fn shipped_cycling_policy_pedals_closer_to_the_cadence_than_the_pattern_pid() {
     assert_fatigue_head(&agent, &dir);
 }
 
+/// The demo cyclist's policy, trained through that profile's delivery: on the path its sessions
+/// deliver, it pedals an unseen cyclist closer to the cadence than the pattern PID tuned through
+/// the same profile (docs/RL.md: 0.66x over 12 cyclists and three tasks), changes its stimulation
+/// less per step on steps and ramps, and uses under 3x its stimulation (2.4x there).
+#[test]
+fn shipped_demo_cyclist_policy_beats_the_fair_pattern_pid_through_its_profile() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let profile = Profile::load(&root.join("profiles/demo-cycling.toml")).expect("the cyclist");
+    let dir = root.join(profile.controller.policy.as_ref().expect("a policy"));
+    let agent = Agent::load(&dir, Some(Plant::Cycling)).expect("the demo cyclist's policy loads");
+    assert_eq!(
+        agent.training.delivery.as_deref(),
+        Some(
+            "profile demo-cycling: levels up to 18 of 20, rise 3 per step, pulse-width resolution"
+        )
+    );
+    for task in [TaskName::CadenceSteps, TaskName::CadenceRamps] {
+        let (rl, pid) = rl_and_pid(&agent, task, Some(&profile));
+        assert!(rl.steps == 1800 && pid.steps == 1800, "no stop");
+        assert!(
+            rl.rmse_deg < 0.85 * pid.rmse_deg,
+            "{}: rl {} vs pid {} rpm",
+            task.name(),
+            rl.rmse_deg,
+            pid.rmse_deg
+        );
+        assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
+        assert!(rl.mean_stimulation < 3.0 * pid.mean_stimulation);
+    }
+    assert!(dir.join("fatigue_estimate.json").exists());
+}
+
 /// The policy has a trained fatigue head and its calibration: an estimate per channel, 0..1.
 fn assert_fatigue_head(agent: &Agent, dir: &std::path::Path) {
     assert!(agent.has_fatigue_head());

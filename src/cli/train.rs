@@ -12,7 +12,7 @@ use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// Which arm to train for.
+    /// Which plant to train for.
     #[arg(long, value_enum)]
     pub plant: Plant,
     /// Training episodes (3 min each, a new simulated patient and random targets every time).
@@ -24,14 +24,14 @@ pub struct TrainArgs {
     /// SAC gradient steps after each episode (default: the config's 1500).
     #[arg(long)]
     pub gradient_steps: Option<usize>,
-    /// Reward cost per unit of mean stimulation (default 0: the paper's reward).
+    /// Reward cost per unit of mean stimulation (default 0, the paper's reward; 0.5 on the bike).
     #[arg(long)]
     pub effort_penalty: Option<f64>,
     /// Reward cost per unit of stimulation change per step (default 0.05; 0: the paper's reward).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
-    /// Targets of the training episodes: `mixed` (steps, ramps and sinusoids; the default) or
-    /// `random` (the paper's random steps).
+    /// Targets of the training episodes: `mixed` (steps, ramps and sinusoids; the arm's default)
+    /// or `random` (the paper's random steps; the bike's default).
     #[arg(long, value_enum)]
     pub targets: Option<TaskName>,
     /// The agent does not observe the target's rate of change (the paper's observation).
@@ -97,6 +97,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         config.fatigue_weight = w;
     }
     // Bad input is refused before anything is written.
+    anyhow::ensure!(
+        args.twin.is_none() || args.plant != Plant::Cycling,
+        "--twin: a twin is an arm's (`stimloop twin` fits arm recordings); the bike has none yet"
+    );
     let twin = match &args.twin {
         Some(path) => Some((PatientParams::load(path)?, path.display().to_string())),
         None => None,
