@@ -579,16 +579,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     let (_dir, paths) = workspace();
     let policies = paths.policies.clone();
     let mut h = app(paths);
-    h.get_by_label("demo — Demo patient").click();
-    h.run();
-    h.get_by_label("Use this patient ▶").click();
-    h.run();
-    h.get_by_label("Check connection").click();
-    // The check runs on its own thread, repainting: step, then wait for it.
-    h.step();
-    wait_until(&mut h, "the connection check", |a| {
-        a.connect.check.as_ref().is_some_and(|c| c.passed())
-    });
+    choose_and_check_simulated(&mut h, "demo — Demo patient");
     h.get_by_label("Use this connection ▶").click();
     h.run();
     assert_eq!(h.state().shared.page, Page::Prepare);
@@ -858,8 +849,10 @@ fn a_saved_change_shows_in_the_history_and_an_older_version_is_restored() {
 
 /// Chooses the demo patient and the simulated patient, and runs a short session as fast as the
 /// computer can; returns its recording.
-fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
-    h.get_by_label("demo — Demo patient").click();
+/// Chooses the patient `label` on Patients and checks the simulated patient's connection, until
+/// the check passed.
+fn choose_and_check_simulated(h: &mut Harness<'_, StimLoopApp>, label: &str) {
+    h.get_by_label(label).click();
     h.run();
     h.get_by_label("Use this patient ▶").click();
     h.run();
@@ -869,6 +862,10 @@ fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
     wait_until(h, "the connection check", |a| {
         a.connect.check.as_ref().is_some_and(|c| c.passed())
     });
+}
+
+fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
+    choose_and_check_simulated(h, "demo — Demo patient");
     h.get_by_label("Use this connection ▶").click();
     h.run();
     h.get_by_label("Continue to Run ▶").click();
@@ -1154,15 +1151,7 @@ fn a_cyclist_rides_in_the_app_and_review_shows_the_cadence_in_rpm() {
     drop(h);
 
     let mut h = app(paths);
-    h.get_by_label("demo-cycling — Demo cyclist").click();
-    h.run();
-    h.get_by_label("Use this patient ▶").click();
-    h.run();
-    h.get_by_label("Check connection").click();
-    h.step();
-    wait_until(&mut h, "the connection check", |a| {
-        a.connect.check.as_ref().is_some_and(|c| c.passed())
-    });
+    choose_and_check_simulated(&mut h, "demo-cycling — Demo cyclist");
     h.get_by_label_contains("Sensor: ✔ crank");
     h.get_by_label("Use this connection ▶").click();
     h.run();

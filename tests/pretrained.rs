@@ -74,24 +74,7 @@ fn shipped_cycling_policy_pedals_closer_to_the_cadence_than_the_pattern_pid() {
     let agent = Agent::load(&dir, Some(Plant::Cycling)).expect("the shipped policy loads");
     assert_eq!(agent.training.episodes, 60);
     assert_eq!(agent.channels().len(), 6);
-    for task in [TaskName::CadenceSteps, TaskName::CadenceRamps] {
-        let (rl, pid) = rl_and_pid(&agent, task, None);
-        assert!(rl.steps == 1800 && pid.steps == 1800, "no stop");
-        assert!(
-            rl.rmse_deg < 0.85 * pid.rmse_deg,
-            "{}: rl {} vs pid {} rpm",
-            task.name(),
-            rl.rmse_deg,
-            pid.rmse_deg
-        );
-        assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
-        assert!(
-            rl.mean_stimulation < 2.5 * pid.mean_stimulation,
-            "{} vs {}",
-            rl.mean_stimulation,
-            pid.mean_stimulation
-        );
-    }
+    assert_pedals_better_than_the_pid(&agent, None, 2.5);
     assert_fatigue_head(&agent, &dir);
 }
 
@@ -111,8 +94,20 @@ fn shipped_demo_cyclist_policy_beats_the_fair_pattern_pid_through_its_profile() 
             "profile demo-cycling: levels up to 18 of 20, rise 3 per step, pulse-width resolution"
         )
     );
+    assert_pedals_better_than_the_pid(&agent, Some(&profile), 3.0);
+    assert!(dir.join("fatigue_estimate.json").exists());
+}
+
+/// On cadence steps and ramps, an unseen cyclist through `delivery` (or continuously): the cycling
+/// policy pedals to under 0.85x the pattern PID's RMSE without a stop, changes its stimulation
+/// less per step, and uses under `stimulation_ratio` times the PID's stimulation.
+fn assert_pedals_better_than_the_pid(
+    agent: &Agent,
+    delivery: Option<&Profile>,
+    stimulation_ratio: f64,
+) {
     for task in [TaskName::CadenceSteps, TaskName::CadenceRamps] {
-        let (rl, pid) = rl_and_pid(&agent, task, Some(&profile));
+        let (rl, pid) = rl_and_pid(agent, task, delivery);
         assert!(rl.steps == 1800 && pid.steps == 1800, "no stop");
         assert!(
             rl.rmse_deg < 0.85 * pid.rmse_deg,
@@ -122,9 +117,13 @@ fn shipped_demo_cyclist_policy_beats_the_fair_pattern_pid_through_its_profile() 
             pid.rmse_deg
         );
         assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
-        assert!(rl.mean_stimulation < 3.0 * pid.mean_stimulation);
+        assert!(
+            rl.mean_stimulation < stimulation_ratio * pid.mean_stimulation,
+            "{} vs {}",
+            rl.mean_stimulation,
+            pid.mean_stimulation
+        );
     }
-    assert!(dir.join("fatigue_estimate.json").exists());
 }
 
 /// The policy has a trained fatigue head and its calibration: an estimate per channel, 0..1.

@@ -225,6 +225,17 @@ fn simulate_session(
     (events, reference)
 }
 
+/// The steps among `events`, in order.
+fn steps_of(events: &[SessionEvent]) -> Vec<&StepSample> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect()
+}
+
 fn record_all(path: &Path, events: &[SessionEvent], attachments: &[Attachment]) {
     let SessionEvent::Started(info) = &events[0] else {
         panic!("a session starts with Started");
@@ -773,13 +784,7 @@ fn python_mcap_reads_the_recording() {
     record_all(&path, &events, &attachments);
     let out = python_read(&path);
 
-    let steps: Vec<&StepSample> = events
-        .iter()
-        .filter_map(|e| match e {
-            SessionEvent::Step(s) => Some(s),
-            _ => None,
-        })
-        .collect();
+    let steps = steps_of(&events);
     let safety = events
         .iter()
         .filter(|e| matches!(e, SessionEvent::Safety { .. }))
@@ -1494,13 +1499,7 @@ fn a_cycling_session_records_the_crank_and_review_reads_it_in_rpm() {
     let events: Vec<SessionEvent> = session.events().iter().collect();
     let outcome = session.join().expect("joins");
     assert_eq!(outcome.reason, EndReason::Completed);
-    let steps: Vec<&StepSample> = events
-        .iter()
-        .filter_map(|e| match e {
-            SessionEvent::Step(s) => Some(s),
-            _ => None,
-        })
-        .collect();
+    let steps = steps_of(&events);
     assert_eq!(steps.len(), 400);
     // The second episode starts from a crank stopped by the rest: pushed off again, it pedals.
     let late: Vec<f64> = steps[300..]
