@@ -33,8 +33,15 @@ struct Run {
 
 /// A real-time session of `profile` for `episode_s` against an emulator of `emulated`.
 fn ride(profile: Profile, emulated: Profile, episode_s: f64) -> Run {
+    ride_with_faults(profile, emulated, episode_s, &[])
+}
+
+/// As [`ride`], with the emulator's `faults` (`KIND@AT[:DURATION]`).
+fn ride_with_faults(profile: Profile, emulated: Profile, episode_s: f64, faults: &[&str]) -> Run {
     let patient = PatientSpec::typical(emulated.plant);
-    let emulator = Emulator::start(EmulatorConfig::new(emulated, patient)).unwrap();
+    let mut config = EmulatorConfig::new(emulated, patient);
+    config.faults = faults.iter().map(|f| f.parse().unwrap()).collect();
+    let emulator = Emulator::start(config).unwrap();
     let rig = open_rig(&profile, emulator.stimulator_path(), emulator.sensor_path()).unwrap();
     let task = TaskChoice::Builtin(TaskName::default_for(profile.plant));
     let mut config = SessionConfig::new(profile, ControllerChoice::Pid, task);
@@ -145,4 +152,37 @@ fn a_sensor_in_the_other_mode_is_refused_before_any_pulse() {
         assert!(matches!(cmds.last(), Some(Command::Stop)), "{cmds:?}");
         assert!(!run.stimulating_after);
     }
+}
+
+/// The gate's stop reason of a run that ended on it.
+fn safety_reason(run: &Run) -> &str {
+    match &run.reason {
+        EndReason::Safety(why) => why,
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A sensor fault mid-ride and a crank turning faster than the profile allows both stop
+/// stimulation, with a Stop on the wire.
+#[test]
+fn a_sensor_fault_and_a_crank_too_fast_stop_the_ride() {
+    let profile = demo_cyclist();
+    let run = ride_with_faults(profile.clone(), profile.clone(), 6.0, &["sensor-fault@2"]);
+    assert!(
+        safety_reason(&run).contains("the sensor reports a fault"),
+        "{:?}",
+        run.reason
+    );
+    assert_in_profile_and_stopped(&run, &profile);
+
+    // The cadence task asks 20 rpm and more: a 15 rpm limit is crossed.
+    let mut slow = profile.clone();
+    slow.limits.max_cadence_rpm = 15.0;
+    let run = ride(slow.clone(), profile, 10.0);
+    assert!(
+        safety_reason(&run).contains("above the profile's maximum"),
+        "{:?}",
+        run.reason
+    );
+    assert_in_profile_and_stopped(&run, &slow);
 }

@@ -132,3 +132,47 @@ fn train(
     }
     Ok(Some(job.out_dir.clone()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::rl::agent::Agent;
+    use std::path::Path;
+
+    /// Prepare's pre-training for a cyclist: through the cycling profile's levels, with the
+    /// bike's recipe, a six-channel policy that loads for the bike and says how it was trained.
+    #[test]
+    fn a_cyclist_is_pretrained_through_the_cycling_profile() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo-cycling.toml");
+        let profile = Profile::load(&path).unwrap();
+        let mut config = RlConfig::default().recipe_for(profile.plant);
+        (config.gradient_steps, config.model_steps) = (20, 2);
+        let out_dir = dir.path().join("policy");
+        let job = TrainJob {
+            plant: profile.plant,
+            config,
+            episodes: 1,
+            seed: 5,
+            out_dir: out_dir.clone(),
+            profile,
+            probe_episodes: 1,
+        };
+        let training = Training::spawn(job, || {});
+        let messages: Vec<TrainMsg> = training.rx.iter().collect();
+        assert!(
+            matches!(messages.first(), Some(TrainMsg::Episode { mean_abs_error_deg, .. }) if mean_abs_error_deg.is_finite()),
+            "{messages:?}"
+        );
+        assert_eq!(messages.last(), Some(&TrainMsg::Saved(out_dir.clone())));
+        let agent = Agent::load(&out_dir, Some(Plant::Cycling)).unwrap();
+        assert_eq!(agent.channels().len(), 6);
+        assert_eq!(agent.config.effort_penalty, 0.5);
+        assert_eq!(
+            agent.training.delivery.as_deref(),
+            Some(
+                "profile demo-cycling: levels up to 18 of 20, rise 3 per step, pulse-width resolution"
+            )
+        );
+    }
+}
