@@ -1576,4 +1576,26 @@ fn a_cycling_session_records_the_crank_and_review_reads_it_in_rpm() {
         header.contains("rect_fem_r") && header.contains("hamstrings_l"),
         "{header}"
     );
+    // The PDF report speaks of the crank and the cadence, in rpm.
+    let pdf = dir.path().join("ride.pdf");
+    review(&["--report".as_ref(), pdf.as_os_str()]);
+    let out = Command::new("pdftotext")
+        .args(["-layout".as_ref(), pdf.as_os_str(), "-".as_ref()])
+        .output()
+        .expect("pdftotext (Debian's poppler-utils, which .ci/run installs)");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for expected in [
+        "at most 60 rpm; stalled while stimulated at most 3.0 s",
+        "Errors in rpm, of the cadence reached",
+        "cadence, rpm",
+        "ch6 hamstrings_l",
+    ] {
+        assert!(text.contains(expected), "{expected:?} in\n{text}");
+    }
+    assert!(!text.contains("Elbow range"), "{text}");
+    // The ride's Foxglove layout plots the cadence, its target, a level and the true fatigue.
+    assert_eq!(
+        plotted_by_layout("assets/foxglove/stimloop-ride.json", &path),
+        4
+    );
 }

@@ -58,6 +58,14 @@ pub struct SafetyLine {
 }
 
 impl<'a> Digest<'a> {
+    /// What the errors are of, in a word: the angle, or the cadence.
+    pub fn tracked(&self) -> &'static str {
+        match self.tracking {
+            Tracking::ElbowAngle => "angle",
+            Tracking::Cadence => "cadence",
+        }
+    }
+
     /// The digest as `stimloop review --json` prints it: on the bike the episodes' metrics
     /// keys end in `_rpm` ([`Metrics::to_json`](crate::task::metrics::Metrics::to_json)), as
     /// `stimloop eval --json` writes them.
@@ -213,10 +221,7 @@ impl<'a> Digest<'a> {
                 t,
                 "  ({}; errors of the {} reached at each period's end)",
                 self.tracking.unit(),
-                match self.tracking {
-                    Tracking::ElbowAngle => "angle",
-                    Tracking::Cadence => "cadence",
-                }
+                self.tracked()
             );
         }
         let _ = writeln!(t, "final stop {}", self.final_stop);

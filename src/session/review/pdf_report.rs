@@ -336,7 +336,11 @@ fn episodes_section(flow: &mut Flow, d: &Digest) {
         ],
         &rows,
     );
-    flow.paragraph("Errors in deg, of the angle reached at each control period's end.");
+    flow.paragraph(&format!(
+        "Errors in {}, of the {} reached at each control period's end.",
+        d.tracking.unit(),
+        d.tracked()
+    ));
 }
 
 fn safety_section(flow: &mut Flow, d: &Digest) {
