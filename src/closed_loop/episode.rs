@@ -35,6 +35,7 @@ pub fn start_episode(
     gate: &mut SafetyGate,
 ) -> Result<(), RigFault> {
     rig.start()?;
+    rig.episode_begins();
     gate.delivered_off();
     controller.reset();
     Ok(())

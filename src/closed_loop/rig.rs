@@ -116,6 +116,12 @@ pub trait Rig: Send {
     /// refuses continuous stimulation, which no stimulator takes).
     fn apply(&mut self, stimuli: &[Stimulus], period_s: f64) -> Result<(), RigFault>;
 
+    /// A control episode begins (after `start`): the simulated patient's crank, if it stands
+    /// still, is pushed off, as a therapist pushes the pedals at the start of each ride. Nothing
+    /// to do on an arm, or on a wire (the real bike is pushed by hand). Calibration bursts are
+    /// no episode: their crank stays where it is.
+    fn episode_begins(&mut self) {}
+
     /// Lets one period pass with no stimulation (rests, pauses). A simulated rig advances its
     /// model; on hardware time passes by itself.
     fn idle(&mut self, _period_s: f64) {}

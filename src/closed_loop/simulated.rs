@@ -98,12 +98,15 @@ impl Rig for SimulatedRig {
         &self.channels
     }
 
+    fn start(&mut self) -> Result<(), RigFault> {
+        Ok(())
+    }
+
     /// A crank that stands still is pushed off (every ride starts so, see
     /// [`SimulatedPatient::push_off`]); an arm starts where it is.
-    fn start(&mut self) -> Result<(), RigFault> {
+    fn episode_begins(&mut self) {
         self.patient.push_off();
         self.seen = self.patient.observe();
-        Ok(())
     }
 
     /// Always fresh: the model's state is known at every instant of the loop's clock.

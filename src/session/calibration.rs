@@ -13,7 +13,7 @@ use crate::closed_loop::step::{StepEnd, StepInput, step};
 use crate::closed_loop::{Clock, Controller, Target};
 use crate::profile::Profile;
 use crate::safety::{EmergencyStop, SafetyGate, StopReason};
-use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Level, Observation};
+use crate::units::{CONTROL_PERIOD_S, Intensity, LEVELS, Level, Observation, Tracking};
 
 use super::clock::{Ticker, Wake};
 use super::runner::RigChoice;
@@ -30,18 +30,35 @@ const SENSOR_WAIT: Duration = Duration::from_secs(2);
 pub struct Burst {
     pub channel: usize,
     pub level: u8,
-    /// The elbow before the burst, deg.
+    /// The elbow (or the crank) before the burst, deg.
     pub start_deg: f64,
-    /// Its highest reading during the burst and shortly after, deg.
+    /// Its highest reading during the burst and shortly after, deg; on the bike the start plus
+    /// the crank's furthest turn from it either way (its angle followed through the wrap; a
+    /// crank at rest in the model's start pose rolls back under the legs' weight, so the turn is
+    /// what a clinician sees, not a measure of the contraction alone).
     pub peak_deg: f64,
     /// Set when the gate cut the burst short (emergency stop, elbow out of range, silent
     /// sensor); stimulation was stopped at once.
     pub stopped: Option<StopReason>,
+    /// What the sensor read: the elbow, or the crank.
+    pub joint: Tracking,
 }
 
 impl Burst {
     pub fn rise_deg(&self) -> f64 {
         self.peak_deg - self.start_deg
+    }
+
+    /// The movement in words: "elbow rose 12.3 deg", or "crank turned 40 deg".
+    pub fn movement(&self) -> String {
+        match self.joint {
+            Tracking::ElbowAngle => format!("elbow rose {:.1} deg", self.rise_deg()),
+            Tracking::Cadence => {
+                let turn = self.rise_deg();
+                let way = if turn < 0.0 { "back" } else { "forward" };
+                format!("crank turned {:.0} deg {way}", turn.abs())
+            }
+        }
     }
 }
 
@@ -123,12 +140,15 @@ fn stimulate(
     let mut outputs = vec![0.0; rig.channels().len()];
     outputs[channel] = Level::new(level).map_or(0.0, Level::fraction);
     let mut hold = Hold(outputs);
+    let crank = gate.tracking() == Tracking::Cadence;
+    let (mut turned_deg, mut last_deg) = (0.0, first.angle_deg);
     let mut burst = Burst {
         channel,
         level,
         start_deg: first.angle_deg,
         peak_deg: first.angle_deg,
         stopped: None,
+        joint: gate.tracking(),
     };
     let estop = gate.emergency_stop();
     let no_commands = crossbeam_channel::never::<()>();
@@ -141,7 +161,16 @@ fn stimulate(
         }
         let sample = rig.sample();
         if let Some(s) = sample {
-            burst.peak_deg = burst.peak_deg.max(s.angle_deg);
+            if crank {
+                // 359 -> 1 deg is 2 deg forward, not 358 back.
+                turned_deg += (s.angle_deg - last_deg + 180.0).rem_euclid(360.0) - 180.0;
+                last_deg = s.angle_deg;
+                if turned_deg.abs() > burst.rise_deg().abs() {
+                    burst.peak_deg = first.angle_deg + turned_deg;
+                }
+            } else {
+                burst.peak_deg = burst.peak_deg.max(s.angle_deg);
+            }
         }
         if k >= steps {
             // Stimulation is off (Stop was sent after the last pulse): only watch.
@@ -276,6 +305,7 @@ pub fn respace(profile: &mut Profile, channel: usize, first: u8, max: u8) -> Res
 mod tests {
     use super::*;
     use crate::closed_loop::simulated::SimulatedRig;
+    use crate::model::cycling::patient::CyclistParams;
     use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 
     fn demo() -> Profile {
@@ -308,6 +338,32 @@ mod tests {
             matches!(strongest.stopped, Some(StopReason::AngleOutOfRange { .. })),
             "{strongest:?}"
         );
+    }
+
+    /// On the bike a burst is read off the crank at rest (nothing pushes it off): in the
+    /// model's start pose the legs' weight rolls it back (69 deg in 1.5 s at level 1, a pulse
+    /// below the contraction), and the right rectus femoris at level 18 holds it (9 deg): the
+    /// burst follows the crank through the wrap and says which way it turned.
+    #[test]
+    fn a_cyclists_burst_is_read_off_the_crank_at_rest() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo-cycling.toml");
+        let profile = Profile::load(&path).unwrap();
+        let burst_of = |level| {
+            let patient = SimulatedPatient::cyclist(CyclistParams::typical(), false);
+            let clock = Clock::simulated();
+            let mut rig = SimulatedRig::new(patient, clock.clone());
+            let mut gate = SafetyGate::new(profile.clone());
+            burst(&mut rig, &mut gate, 0, level, &clock).unwrap()
+        };
+        let (weak, strong) = (burst_of(1), burst_of(18));
+        assert_eq!((&weak.stopped, &strong.stopped), (&None, &None));
+        assert!(weak.rise_deg() < -40.0, "{weak:?}");
+        assert!(
+            strong.rise_deg() > weak.rise_deg() + 30.0,
+            "{strong:?} vs {weak:?}"
+        );
+        assert!(weak.movement().starts_with("crank turned") && weak.movement().ends_with(" back"));
     }
 
     #[test]

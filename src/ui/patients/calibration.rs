@@ -240,22 +240,18 @@ pub(super) fn calibration_ui(
                     None if t.reached < l => warn_text(
                         ui,
                         format!(
-                            "level {l}: elbow rose {:.1} deg, but the ramp reached level {} only \
+                            "level {l}: {}, but the ramp reached level {} only \
                              (limits.max_rise_per_step)",
-                            b.rise_deg(),
+                            b.movement(),
                             t.reached
                         ),
                     ),
                     None => {
-                        ui.label(format!("level {l}: elbow rose {:.1} deg", b.rise_deg()));
+                        ui.label(format!("level {l}: {}", b.movement()));
                     }
-                    Some(why) => warn_text(
-                        ui,
-                        format!(
-                            "level {l}: stopped ({why}), elbow rose {:.1} deg",
-                            b.rise_deg()
-                        ),
-                    ),
+                    Some(why) => {
+                        warn_text(ui, format!("level {l}: stopped ({why}), {}", b.movement()))
+                    }
                 },
                 Err(e) => warn_text(ui, format!("level {l}: not stimulated: {e}")),
             }

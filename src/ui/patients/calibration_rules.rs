@@ -218,6 +218,7 @@ mod tests {
                     start_deg: 0.0,
                     peak_deg: 10.0,
                     stopped,
+                    joint: crate::units::Tracking::ElbowAngle,
                 })
                 .map_err(str::to_owned),
         }
