@@ -375,7 +375,19 @@ fn check_connection_to(
     h: &mut Harness<'_, StimLoopApp>,
     emulator: &stimloop::hw::emulator::EmulatorHandle,
 ) {
-    h.get_by_label("demo — Demo patient").click();
+    start_connection_check(h, emulator, "demo — Demo patient");
+    wait_until(h, "the connection check", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+}
+
+/// Chooses the patient `label`, types the emulator's ports on Connect and starts the check.
+fn start_connection_check(
+    h: &mut Harness<'_, StimLoopApp>,
+    emulator: &stimloop::hw::emulator::EmulatorHandle,
+    label: &str,
+) {
+    h.get_by_label(label).click();
     h.run();
     h.get_by_label("Use this patient ▶").click();
     h.run();
@@ -388,11 +400,8 @@ fn check_connection_to(
         .set_text_value_accesskit(&emulator.sensor_path().display().to_string());
     h.run();
     h.get_by_label("Check connection").click();
-    // The check runs on its own thread, repainting: step, then wait for it.
+    // The check runs on its own thread, repainting: step.
     h.step();
-    wait_until(h, "the connection check", |a| {
-        a.connect.check.as_ref().is_some_and(|c| c.passed())
-    });
 }
 
 /// A stimulator that stops answering mid-session never confirms the final Stop: the Run page
@@ -1185,4 +1194,41 @@ fn a_cyclist_rides_in_the_app_and_review_shows_the_cadence_in_rpm() {
     let rmse = format!("{:.2} rpm", reviewed.metrics.rmse_deg);
     assert!(h.query_all_by_label(&rmse).next().is_some(), "{rmse} shown");
     drop(dir);
+}
+
+/// A cyclist's Connect page with a sensor in elbow mode (an arm's emulator): the check says the
+/// mode is wrong and does not pass; `Switch the sensor to crank mode` sends `k` (the crank's
+/// samples arrive, not calibrated), and the crank's zero makes it pass.
+#[test]
+fn the_connect_page_puts_the_sensor_in_crank_mode_for_a_cyclist() {
+    use stimloop::ui::connect::{CRANK_MODE, SET_CRANK_ZERO};
+    let (_dir, paths) = workspace();
+    std::fs::copy(
+        "profiles/demo-cycling.toml",
+        paths.profiles.join("demo-cycling.toml"),
+    )
+    .unwrap();
+    let emulator = emulator();
+    let mut h = app(paths);
+    start_connection_check(&mut h, &emulator, "demo-cycling — Demo cyclist");
+    wait_until(&mut h, "a sample", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.samples > 0)
+    });
+    h.get_by_label_contains("Sensor mode: ✘ the sensor sends elbow angles");
+    assert!(!h.state().connect.check.as_ref().unwrap().passed());
+    h.get_by_label(CRANK_MODE).click();
+    h.run();
+    wait_until(&mut h, "crank samples", |a| {
+        let flags = a.connect.check.as_ref().and_then(|c| c.last_flags);
+        flags.is_some_and(|f| f.crank() && !f.calibrated())
+    });
+    h.get_by_label_contains("not calibrated: turn the right crank arm straight up");
+    h.get_by_label(SET_CRANK_ZERO).click();
+    h.run();
+    wait_until(&mut h, "the crank calibrated", |a| {
+        a.connect.check.as_ref().is_some_and(|c| c.passed())
+    });
+    h.get_by_label_contains("Sensor: ✔ crank");
+    assert_eq!(emulator.stats().sensor_commands, 2);
+    assert!(!emulator.stimulating());
 }

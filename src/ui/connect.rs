@@ -342,21 +342,12 @@ fn sensor_calibration(ui: &mut Ui, check: &Check, out: &mut Vec<Command>) {
     };
     let crank = check.tracking == Tracking::Cadence;
     if !check.mode_fits(flags) {
-        let (sends, needs, button, command) = if crank {
-            (
-                "elbow angles",
-                "the crank",
-                CRANK_MODE,
-                SensorCommand::CrankMode,
-            )
+        let (sends, needs, button) = if crank {
+            ("elbow angles", "the crank", CRANK_MODE)
         } else {
-            (
-                "crank angles",
-                "the elbow",
-                ELBOW_MODE,
-                SensorCommand::ElbowMode,
-            )
+            ("crank angles", "the elbow", ELBOW_MODE)
         };
+        let command = SensorCommand::mode_for(check.tracking);
         ui.colored_label(
             error,
             format!("Sensor mode: ✘ the sensor sends {sends}, this profile needs {needs}"),
