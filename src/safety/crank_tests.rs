@@ -62,3 +62,22 @@ fn a_stalled_crank_stops_stimulation_only_while_stimulated_and_only_after_the_li
         Some(StopReason::CrankStalled { seconds }) if *seconds > limit
     ));
 }
+
+/// A sensor measuring the other joint stops before any pulse, saying which mode is needed.
+#[test]
+fn a_sensor_in_the_wrong_mode_stops_before_any_pulse() {
+    for (plant, crank_needed) in [(Plant::Cycling, true), (Plant::VerticalArm, false)] {
+        let mut gate = SafetyGate::continuous(plant);
+        let n = plant.channels().len();
+        let reading = SensorReading {
+            wrong_mode: true,
+            ..SensorReading::healthy(30.0, 10)
+        };
+        let d = gate.step(&vec![0.3; n], Some(reading), 0.1);
+        assert!(d.stopped && d.stimulus.iter().all(|s| *s == Stimulus::Off));
+        assert_eq!(
+            gate.stop_reason(),
+            Some(&StopReason::SensorWrongMode { crank_needed })
+        );
+    }
+}

@@ -194,7 +194,8 @@ impl SafetyGate {
     fn joint_problem(&self, reading: &SensorReading) -> Option<StopReason> {
         let limits = self.limits();
         match self.tracking() {
-            // A profile on an arm has the range (`Profile::problem`); none is no range.
+            // A valid arm profile has the range (`Profile::problem`); without one every angle
+            // stops.
             Tracking::ElbowAngle => (!limits
                 .elbow_range()
                 .is_some_and(|range| range.contains(&reading.angle_deg)))
