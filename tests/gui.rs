@@ -625,14 +625,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     );
     h.get_by_label("Continue to Run ▶").click();
     h.run();
-    set_number(&mut h, "Episode length", 10.0);
-    set_number(&mut h, "Episodes", 1.0);
-    h.get_by_label("Simulated patient: run faster than real time")
-        .click();
-    h.run();
-    h.get_by_label("▶ Start session").click();
-    h.step();
-    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    run_fast_on_the_simulated_patient(&mut h, 1, 10.0);
     let view = &h.state().run.live.as_ref().unwrap().view;
     // Two tiny episodes teach little: the gate may end the session (elbow out of range); the
     // point is that the session ran the new policy, which stimulated.
@@ -879,15 +872,25 @@ fn run_a_short_session(h: &mut Harness<'_, StimLoopApp>) -> PathBuf {
     h.run();
     h.get_by_label("Continue to Run ▶").click();
     h.run();
-    set_number(h, "Episodes", 1.0);
-    set_number(h, "Episode length", 10.0);
+    run_fast_on_the_simulated_patient(h, 1, 10.0);
+    recording_path(h)
+}
+
+/// On Run: `episodes` episodes of `episode_s`, faster than real time, started and run to their
+/// end.
+fn run_fast_on_the_simulated_patient(
+    h: &mut Harness<'_, StimLoopApp>,
+    episodes: usize,
+    episode_s: f64,
+) {
+    set_number(h, "Episodes", episodes as f64);
+    set_number(h, "Episode length", episode_s);
     h.get_by_label("Simulated patient: run faster than real time")
         .click();
     h.run();
     h.get_by_label("▶ Start session").click();
     h.step();
     wait_until(h, "the session to end", |a| !a.run.session_live());
-    recording_path(h)
 }
 
 /// Chooses `option` in the combo box labelled `label`.
@@ -1171,14 +1174,7 @@ fn a_cyclist_rides_in_the_app_and_review_shows_the_cadence_in_rpm() {
         h.state().run.settings.task,
         stimloop::task::builtin::TaskName::CadenceSteps
     );
-    set_number(&mut h, "Episodes", 1.0);
-    set_number(&mut h, "Episode length", 20.0);
-    h.get_by_label("Simulated patient: run faster than real time")
-        .click();
-    h.run();
-    h.get_by_label("▶ Start session").click();
-    h.step();
-    wait_until(&mut h, "the session to end", |a| !a.run.session_live());
+    run_fast_on_the_simulated_patient(&mut h, 1, 20.0);
     let view = &h.state().run.live.as_ref().unwrap().view;
     assert_eq!(view.ended(), Some(&EndReason::Completed));
     assert_eq!(view.levels.len(), 6);
