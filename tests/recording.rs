@@ -227,13 +227,7 @@ fn simulate_session(
 
 /// The steps among `events`, in order.
 fn steps_of(events: &[SessionEvent]) -> Vec<&StepSample> {
-    events
-        .iter()
-        .filter_map(|e| match e {
-            SessionEvent::Step(s) => Some(s),
-            _ => None,
-        })
-        .collect()
+    events.iter().filter_map(SessionEvent::step).collect()
 }
 
 fn record_all(path: &Path, events: &[SessionEvent], attachments: &[Attachment]) {

@@ -36,13 +36,7 @@ fn config(episodes: usize, episode_s: f64, rest_s: f64) -> SessionConfig {
 }
 
 fn steps(events: &[SessionEvent]) -> Vec<&StepSample> {
-    events
-        .iter()
-        .filter_map(|e| match e {
-            SessionEvent::Step(s) => Some(s),
-            _ => None,
-        })
-        .collect()
+    events.iter().filter_map(SessionEvent::step).collect()
 }
 
 fn ended(events: &[SessionEvent]) -> &EndReason {

@@ -339,6 +339,16 @@ pub enum SessionEvent {
     },
 }
 
+impl SessionEvent {
+    /// The step this event is, if it is one.
+    pub fn step(&self) -> Option<&StepSample> {
+        match self {
+            SessionEvent::Step(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -34,10 +34,7 @@ pub fn metrics_of_steps(steps: &[&StepSample], tracking: Tracking) -> Metrics {
 
 impl Recording {
     pub fn steps(&self) -> impl Iterator<Item = &StepSample> {
-        self.events.iter().filter_map(|e| match e {
-            SessionEvent::Step(s) => Some(s),
-            _ => None,
-        })
+        self.events.iter().filter_map(SessionEvent::step)
     }
 
     /// The safety gate's events with their session time, s.
