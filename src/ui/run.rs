@@ -88,11 +88,11 @@ pub struct RunPage {
 }
 
 impl RunPage {
-    /// A session is running (the emergency stop is shown and armed).
+    /// A session is running (the emergency stop is shown and armed): until its thread has
+    /// finished, not only until its end was published, since the thread still sends the final
+    /// Stop (retried while unacknowledged), closes the recording and releases the ports.
     pub fn session_live(&self) -> bool {
-        self.live
-            .as_ref()
-            .is_some_and(|l| l.view.ended().is_none() && !l.handle.is_finished())
+        self.live.as_ref().is_some_and(|l| !l.handle.is_finished())
     }
 
     /// Presses the emergency stop now, not after the UI pass: the session thread sees it on its
