@@ -60,7 +60,7 @@ bench: setup
 # The demo profile's policy, trained through its levels (docs/RL.md; about 4 minutes).
 DEMO_POLICY := assets/pretrained/vertical-arm-demo
 pretrained-demo: setup
-	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 0 \
+	cargo run --release -- train --plant vertical-arm --episodes 90 --seed 0 --residual \
 	  --profile profiles/demo.toml --out $(DEMO_POLICY)
 	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
 

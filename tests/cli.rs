@@ -452,6 +452,69 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "nothing written on bad input"
     );
 
+    // Residual learning on the profile's PID: its gains go into the manifest with the policy,
+    // so every session of it runs the same PID; the bike's pattern PID takes none.
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml");
+    let residual = dir.path().join("residual");
+    ok(&[
+        "train",
+        "--plant",
+        "vertical-arm",
+        "--episodes",
+        "1",
+        "--gradient-steps",
+        "20",
+        "--residual",
+        "--fresh-patients",
+        "1",
+        "--profile",
+        s(&demo),
+        "--out",
+        s(&residual),
+    ]);
+    let manifest = read_json(residual.join("manifest.json"));
+    let profile = stimloop::profile::Profile::load(&demo).expect("demo profile");
+    let gains = stimloop::session::controller::pid_gains(&profile);
+    assert_eq!(manifest["config"]["residual_on"]["kp"], gains.kp);
+    assert_eq!(manifest["config"]["residual_on"]["lead_s"], gains.lead_s);
+    assert_eq!(manifest["config"]["fresh_patients"], 1.0);
+    assert_eq!(manifest["config"]["fatigue_dose"], true);
+    assert!(
+        manifest["config"].get("residual_on").is_some()
+            && read_json(policy.join("manifest.json"))["config"]
+                .get("residual_on")
+                .is_none(),
+        "only a residual policy names a PID"
+    );
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "cycling",
+            "--episodes",
+            "1",
+            "--residual",
+            "--out",
+            s(&dir.path().join("never")),
+        ],
+        "residual learning is for the arms",
+    );
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "vertical-arm",
+            "--episodes",
+            "1",
+            "--fresh-patients",
+            "2",
+            "--out",
+            s(&dir.path().join("never")),
+        ],
+        "expected a share from 0 to 1, got 2",
+    );
+    assert!(!dir.path().join("never").exists());
+
     // The vertical-arm policy refuses the horizontal arm, with the reason.
     fails_with(
         &[
@@ -651,8 +714,8 @@ fn tune_pid_through_a_profile_prints_gains_the_profile_takes() {
     assert!((0.0..=0.6).contains(&pid.lead_s), "{out}");
     assert!(out.contains("lead s"), "the ranking shows the lead: {out}");
     assert!(
-        out.contains("the profile's gains, kp 0.45 ki 1.2 kd 0.07 lead 0 s"),
-        "the demo's gains have no lead: {out}"
+        out.contains("the profile's gains, kp 0.3 ki 0.8 kd 0.04 lead 0.2 s"),
+        "the demo's own gains and lead are scored beside the search: {out}"
     );
 }
 
@@ -953,22 +1016,29 @@ fn review_report_is_a_pdf_with_the_facts_the_notes_and_the_plots() {
         "every time axis labelled"
     );
 
-    // The plot page drawn: the elbow angle's blue and the biceps level's red, in the plots' area.
+    // The plot page drawn: the elbow angle's blue and the biceps level's red, each a line across
+    // the session (in most of the plots' pixel columns, however steady the line is).
     let prefix = dir.path().join("page");
-    poppler("pdftoppm", &["-r", "60", "-png", s(&pdf), s(&prefix)]);
+    poppler("pdftoppm", &["-r", "150", "-png", s(&pdf), s(&prefix)]);
     let image = image::open(dir.path().join("page-2.png"))
         .expect("page 2 rendered")
         .to_rgb8();
-    let count = |want: [u8; 3]| {
-        image
-            .pixels()
-            .filter(|p| p.0.iter().zip(want).all(|(a, b)| a.abs_diff(b) < 40))
+    let columns = |want: [u8; 3]| {
+        (0..image.width())
+            .filter(|&x| {
+                (0..image.height()).any(|y| {
+                    let p = image.get_pixel(x, y);
+                    p.0.iter().zip(want).all(|(a, b)| a.abs_diff(b) < 40)
+                })
+            })
             .count()
     };
-    let (blue, red) = (count([41, 110, 219]), count([219, 61, 61]));
+    let (blue, red) = (columns([41, 110, 219]), columns([219, 61, 61]));
+    // The plots are about 950 of the page's 1240 columns wide (at 150 dpi), the 45 s session
+    // with a 5 s rest across them.
     assert!(
-        blue > 150 && red > 150,
-        "angle {blue} and level {red} pixels"
+        blue > 700 && red > 700,
+        "angle in {blue} and level in {red} pixel columns"
     );
     // The report is rewritten in place, and never over the recording.
     ok(&["review", s(&file), "--report", s(&pdf)]);

@@ -623,6 +623,17 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         manifest.contains("\"delivery\": \"profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution\""),
         "trained through the patient's levels: {manifest}"
     );
+    // Residual learning on the patient's own PID, which the policy carries.
+    let manifest: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+    let profile = h
+        .state()
+        .shared
+        .profile
+        .clone()
+        .expect("the patient's profile");
+    let gains = stimloop::session::controller::pid_gains(&profile);
+    assert_eq!(manifest["config"]["residual_on"]["kp"], gains.kp);
+    assert_eq!(manifest["config"]["residual_on"]["ki"], gains.ki);
     h.get_by_label("Continue to Run ▶").click();
     h.run();
     run_fast_on_the_simulated_patient(&mut h, 1, 10.0);

@@ -146,12 +146,13 @@ fn assert_fatigue_head(agent: &Agent, dir: &std::path::Path) {
     assert!(dir.join("fatigue_estimate.json").exists());
 }
 
-/// The demo profile's policy, trained through that profile's delivery: on the path sessions
-/// deliver (levels and pulse widths, cap, ramp), it tracks about as well as the PID tuned through
-/// the same profile on an unseen patient (it does not beat it by the 0.8x yet,
-/// docs/RL.md), and is as smooth: under 0.03 stimulation change per step.
+/// The demo profile's policy, residual learning on the profile's own PID (tuned through its
+/// table, with its lead) and trained through that profile's delivery: on the path sessions
+/// deliver (levels and pulse widths, cap, ramp), it tracks better than that PID alone on an
+/// unseen patient (0.85..0.96x over 30 runs, not the 0.8x; docs/RL.md), and smoothly:
+/// under 0.03 stimulation change per step.
 #[test]
-fn shipped_demo_policy_tracks_as_well_as_the_fair_pid_and_smoothly() {
+fn shipped_demo_policy_beats_the_fair_pid_it_corrects_and_smoothly() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let profile = Profile::load(&root.join("profiles/demo.toml")).expect("demo profile");
     let dir = root.join(
@@ -166,9 +167,14 @@ fn shipped_demo_policy_tracks_as_well_as_the_fair_pid_and_smoothly() {
         agent.training.delivery.as_deref(),
         Some("profile demo: levels up to 18 of 20, rise 3 per step, pulse-width resolution")
     );
+    assert_eq!(
+        agent.config.residual_on,
+        Some(pid_gains(&profile)),
+        "the policy corrects the profile's own PID"
+    );
     let (rl, pid) = rl_and_pid(&agent, TaskName::Mixed, Some(&profile));
     assert!(
-        rl.rmse_deg < 1.1 * pid.rmse_deg,
+        rl.rmse_deg < 0.95 * pid.rmse_deg,
         "rl {} vs pid {}",
         rl.rmse_deg,
         pid.rmse_deg

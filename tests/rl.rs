@@ -305,7 +305,7 @@ fn the_replay_rebuilds_what_the_controller_saw() {
     let series = SeriesTensors::from_log(&log).expect("series");
     let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
     let seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
-    assert_eq!(seen.size()[1], agent.config.observation_size(2));
+    assert_eq!(seen.size()[1], agent.config.observation_size(2, 1));
     let steps = series.steps();
     let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
     let taken = series.inputs.narrow(1, 2, 1);
@@ -344,4 +344,94 @@ fn a_snapshot_restores_the_policy_after_learning_and_the_temperature_is_saved() 
     assert!(loaded.has_saved_temperature());
     assert_eq!(loaded.sac.alpha(), alpha);
     assert_ne!(alpha, 0.1, "training moved the temperature");
+}
+
+/// A residual policy outputs its PID's ask plus a bounded correction, and the replay rebuilds
+/// both: the PID rerun over the recorded episode (through a profile's levels and rise limit,
+/// which its anti-windup hears about) asks what it asked live, and the actor's correction on the
+/// rebuilt observation gives the very output sent to the gate.
+#[test]
+fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
+    use stimloop::control::rl::replay::agent_observations;
+    use stimloop::control::rl::residual::{self, BaseSeries, RESIDUAL_RANGE};
+    use stimloop::control::rl::state_model::hidden_states;
+    use stimloop::profile::Profile;
+    use stimloop::session::controller::pid_gains;
+    tch::manual_seed(6);
+    let profile = Profile::load(std::path::Path::new("profiles/demo.toml")).expect("profile");
+    let gains = pid_gains(&profile);
+    let config = RlConfig {
+        residual_on: Some(gains),
+        ..RlConfig::default()
+    };
+    let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let trajectory = TaskName::Mixed.trajectory(Plant::VerticalArm, &mut rng);
+    let patient = SimulatedPatient::new(
+        Plant::VerticalArm,
+        PatientParams::sample(&mut rng),
+        rest_angle(Plant::VerticalArm),
+        true,
+    );
+    let mut controller = agent.controller(false);
+    let log = simulated_episode(patient, Some(&profile), &mut controller, &trajectory)
+        .expect("simulated");
+    let mut series = SeriesTensors::from_log(&log).expect("series");
+    let steps = series.steps();
+    let base = BaseSeries::of(gains, &log, steps as usize);
+    // The live PID, run beside it on what the policy saw, asked what the rerun says.
+    let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
+    let mut seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
+    seen = tch::Tensor::cat(&[seen, &base.own * 2.0 - 1.0], -1);
+    assert_eq!(
+        seen.size()[1],
+        agent.config.observation_size(2, 1),
+        "the observation ends with what the PID asks"
+    );
+    let correction = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
+    let asked: Vec<f64> = Vec::<f32>::try_from(base.own.narrow(0, 0, steps).view([-1]))
+        .expect("base")
+        .into_iter()
+        .map(f64::from)
+        .collect();
+    let corrections: Vec<f64> = Vec::<f32>::try_from(correction.view([-1]))
+        .expect("correction")
+        .into_iter()
+        .map(f64::from)
+        .collect();
+    let mut worst: f64 = 0.0;
+    for ((record, b), a) in log.records.iter().zip(&asked).zip(&corrections) {
+        let output = residual::combine(&[*b], &[*a]);
+        worst = worst.max((output[0] - record.action[0]).abs());
+        assert!((record.action[0] - b).abs() <= RESIDUAL_RANGE + 1e-6);
+    }
+    assert!(worst < 1e-4, "largest output difference {worst}");
+    // The PID did the lifting.
+    assert!(
+        asked.iter().any(|&b| b > 0.2),
+        "the PID asked for stimulation"
+    );
+    // The replay keeps every transition of the episode's own targets, as corrections that give
+    // what was sent (where the output was 0, any correction taking it there is the same one).
+    let asked = base.own.narrow(0, 0, steps).view([-1]);
+    series.residual_base = Some(base);
+    let replay = Replay::build(
+        &agent.model,
+        std::slice::from_ref(&series),
+        &RlConfig {
+            hindsight: false,
+            ..agent.config.clone()
+        },
+    );
+    assert_eq!(replay.len(), steps);
+    let reproduced = (asked + replay.actions().view([-1]) * RESIDUAL_RANGE).clamp(0.0, 1.0);
+    let sent: Vec<f32> = log.records[..steps as usize]
+        .iter()
+        .map(|r| r.action[0] as f32)
+        .collect();
+    let worst = (reproduced - tch::Tensor::from_slice(&sent))
+        .abs()
+        .max()
+        .double_value(&[]);
+    assert!(worst < 1e-4, "largest output difference {worst}");
 }

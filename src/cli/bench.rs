@@ -220,7 +220,7 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::sac::Sac;
     stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig::default();
-    let observation = config.observation_size(2);
+    let observation = config.observation_size(2, 1);
     let mut sac = Sac::new(observation, 1, &config)?;
     let replay = Replay::random(100_000, observation, 1);
     for _ in 0..20 {
@@ -275,6 +275,8 @@ fn state_model_throughput() -> Result<()> {
                 stimloop::units::Tracking::ElbowAngle,
             ),
             fatigue: Some(tch::Tensor::rand([steps, 1], opts)),
+            residual_base: None,
+            dose: tch::Tensor::rand([steps, 1], opts),
         })
         .collect();
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
@@ -296,14 +298,17 @@ fn state_model_throughput() -> Result<()> {
     Ok(())
 }
 
-/// Real-time inference: one control step (GRU step + actor mean), p50 and p99 over 5000 steps.
+/// Real-time inference: one control step of the shipped recipe (residual PID, GRU step, actor
+/// mean, what was sent, the fatigue estimate), p50 and p99 over 5000 steps.
 fn control_step_latency() -> Result<()> {
     use stimloop::closed_loop::{Controller, Target};
     use stimloop::control::rl::agent::Agent;
     use stimloop::control::rl::config::RlConfig;
     use stimloop::units::Observation;
-    use stimloop::units::Plant;
-    let agent = Agent::new(Plant::VerticalArm, RlConfig::default())?;
+    use stimloop::units::{PidGains, Plant};
+    let config = RlConfig::default()
+        .residual_on_arms(Plant::VerticalArm, PidGains::tuned(Plant::VerticalArm));
+    let agent = Agent::new(Plant::VerticalArm, config)?;
     let mut controller = agent.controller(false);
     let mut times: Vec<f64> = (0..5200)
         .map(|k| {
@@ -313,7 +318,9 @@ fn control_step_latency() -> Result<()> {
                 velocity_rad_s: 0.2,
             };
             let start = Instant::now();
-            std::hint::black_box(controller.act(&o, &Target::hold(1.2)));
+            let output = controller.act(&o, &Target::hold(1.2));
+            controller.delivered(&output);
+            std::hint::black_box(controller.estimated_fatigue());
             start.elapsed().as_secs_f64() * 1e3
         })
         .skip(200)
@@ -321,7 +328,8 @@ fn control_step_latency() -> Result<()> {
     times.sort_by(f64::total_cmp);
     let at = |q: f64| times[((times.len() - 1) as f64 * q) as usize];
     println!(
-        "control step (GRU step + actor mean): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        "control step (residual PID, GRU step, actor mean, fatigue estimate): p50 {:.3} ms, p99 \
+         {:.3} ms, max {:.3} ms",
         at(0.5),
         at(0.99),
         times[times.len() - 1]

@@ -7,8 +7,9 @@ use anyhow::{Context, Result};
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
 use stimloop::model::patient::PatientParams;
+use stimloop::session::controller::pid_gains;
 use stimloop::task::builtin::TaskName;
-use stimloop::units::Plant;
+use stimloop::units::{PidGains, Plant};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
@@ -52,6 +53,15 @@ pub struct TrainArgs {
     /// config's 1; 0: no fatigue estimate).
     #[arg(long)]
     pub fatigue_weight: Option<f64>,
+    /// Share of training patients who start rested, without initial fatigue (default 0.5; 0:
+    /// every patient as the population draws them, as before).
+    #[arg(long, value_parser = share)]
+    pub fresh_patients: Option<f64>,
+    /// Residual learning: the policy corrects the PID (the profile's gains with --profile, else
+    /// the plant's tuned ones) by at most a quarter of full stimulation, and sees what it asks.
+    /// The gains go into the policy's manifest. Arms only.
+    #[arg(long)]
+    pub residual: bool,
     /// Stimulate the training patients through this profile's levels and limits (rounded to its
     /// 20 levels, capped at max_level, ramped by max_rise_per_step, the table's pulses), as a
     /// session delivers them. Default: continuous stimulation.
@@ -96,6 +106,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(w) = args.fatigue_weight {
         config.fatigue_weight = w;
     }
+    if let Some(share) = args.fresh_patients {
+        config.fresh_patients = share;
+    }
     // Bad input is refused before anything is written.
     anyhow::ensure!(
         args.twin.is_none() || args.plant != Plant::Cycling,
@@ -105,14 +118,30 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         Some(path) => Some((PatientParams::load(path)?, path.display().to_string())),
         None => None,
     };
+    anyhow::ensure!(
+        !args.residual || args.plant != Plant::Cycling,
+        "--residual: residual learning is for the arms (the bike's PID switches muscles by the \
+         crank's angle)"
+    );
+    let profile = match &args.profile {
+        Some(path) => Some(stimloop::profile::Profile::load(path)?),
+        None => None,
+    };
+    if args.residual {
+        config.residual_on = Some(
+            profile
+                .as_ref()
+                .map_or(PidGains::tuned(args.plant), pid_gains),
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut trainer = Trainer::new(args.plant, config, args.seed)?;
     if let Some((twin, name)) = twin {
         trainer.personalise(twin, name);
     }
-    if let Some(path) = &args.profile {
-        trainer.deliver_through(stimloop::profile::Profile::load(path)?)?;
+    if let Some(profile) = profile {
+        trainer.deliver_through(profile)?;
     }
     let progress = indicatif::ProgressBar::new(args.episodes as u64);
     progress.set_style(
@@ -183,4 +212,12 @@ fn write_curve(path: &std::path::Path, unit: &str, reports: &[EpisodeReport]) ->
     }
     out.flush()?;
     Ok(())
+}
+
+/// A share, 0..=1.
+fn share(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("expected a share from 0 to 1, got {text}")),
+    }
 }

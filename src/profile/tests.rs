@@ -289,13 +289,23 @@ fn pid_gains_are_read_and_checked() {
 
 #[test]
 fn the_pid_lead_reads_as_none_when_absent_and_is_refused_beyond_the_preview() {
-    // The demo, like every profile written before the lead, has none: it loads as 0.
-    assert!(!DEMO_TOML.contains("lead_s"));
-    assert_eq!(demo().controller.pid.map(|g| g.lead_s), Some(0.0));
-    let with_lead =
-        |lead: &str| DEMO_TOML.replacen("kd = 0.07", &format!("kd = 0.07\nlead_s = {lead}"), 1);
+    // The demo leads by 0.2 s; the same profile as written before the lead existed has none,
+    // and loads as 0.
+    assert_eq!(demo().controller.pid.map(|g| g.lead_s), Some(0.2));
+    let before_lead = DEMO_TOML.replacen("\nlead_s = 0.2", "", 1);
+    assert!(!before_lead.contains("lead_s"));
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("lead.toml");
+    std::fs::write(&path, &before_lead).unwrap();
+    assert_eq!(
+        Profile::load(&path)
+            .unwrap()
+            .controller
+            .pid
+            .map(|g| g.lead_s),
+        Some(0.0)
+    );
+    let with_lead = |lead: &str| DEMO_TOML.replacen("lead_s = 0.2", &format!("lead_s = {lead}"), 1);
     std::fs::write(&path, with_lead("0.3")).unwrap();
     let p = Profile::load(&path).unwrap();
     assert_eq!(p.controller.pid.map(|g| g.lead_s), Some(0.3));

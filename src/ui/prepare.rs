@@ -14,6 +14,7 @@ use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
 use crate::services::learner::{TrainJob, TrainMsg, Training};
+use crate::session::controller::pid_gains;
 use crate::units::Plant;
 
 /// The controller sessions will use.
@@ -57,7 +58,8 @@ pub struct PreparePage {
     pub curve: Vec<f64>,
     pub episodes: usize,
     /// Learning settings of a pre-training (tests shorten them), before the plant's reward
-    /// recipe ([`RlConfig::recipe_for`]).
+    /// recipe ([`RlConfig::recipe_for`]) and, on an arm, residual learning on the profile's PID
+    /// ([`RlConfig::residual_on_arms`]).
     pub config: RlConfig,
     /// Episodes the fatigue estimate is calibrated on after a pre-training.
     pub probe_episodes: usize,
@@ -185,7 +187,11 @@ impl PreparePage {
                     .map_or(0, |d| d.as_secs());
                 let job = TrainJob {
                     plant: profile.plant,
-                    config: self.config.clone().recipe_for(profile.plant),
+                    config: self
+                        .config
+                        .clone()
+                        .recipe_for(profile.plant)
+                        .residual_on_arms(profile.plant, pid_gains(profile)),
                     episodes: self.episodes,
                     seed: stamp,
                     out_dir: crate::session::naming::new_policy_folder(

@@ -12,8 +12,9 @@ use tch::{Kind, Tensor, nn};
 
 use super::config::RlConfig;
 use super::features::{self, Features};
+use super::residual::{self, BasePid};
 use super::sac::Sac;
-use super::state_model::{FATIGUE_HEAD, StateModel};
+use super::state_model::{DOSE_SCALE_S, FATIGUE_HEAD, StateModel};
 use crate::closed_loop::{Controller, Target};
 use crate::units::{CONTROL_PERIOD_S, MuscleGroup, Observation, Plant};
 
@@ -47,6 +48,8 @@ pub enum PolicyError {
     },
     #[error(transparent)]
     Torch(#[from] tch::TchError),
+    #[error("residual learning is for a PID of one or two channels; the {0} has more")]
+    ResidualOnTheBike(Plant),
 }
 
 /// How a policy was trained: written into its manifest.
@@ -92,10 +95,17 @@ pub struct Agent {
 impl Agent {
     pub fn new(plant: Plant, config: RlConfig) -> Result<Self, PolicyError> {
         let channels = plant.channels().len() as i64;
+        if config.residual_on.is_some() && channels > 2 {
+            return Err(PolicyError::ResidualOnTheBike(plant));
+        }
         let state = Features::of(plant.tracking()).state_size() as i64;
         let model_vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = StateModel::new(&model_vs.root(), state, channels, config.hidden_size);
-        let sac = Sac::new(config.observation_size(state), channels, &config)?;
+        let model = if config.fatigue_dose {
+            StateModel::with_dose_head(&model_vs.root(), state, channels, config.hidden_size)
+        } else {
+            StateModel::new(&model_vs.root(), state, channels, config.hidden_size)
+        };
+        let sac = Sac::new(config.observation_size(state, channels), channels, &config)?;
         let fatigue_head = config.fatigue_weight > 0.0;
         Ok(Self {
             plant,
@@ -267,6 +277,11 @@ impl Agent {
             previous_input: None,
             previous_target: None,
             explore,
+            base: self
+                .config
+                .residual_on
+                .map(|gains| BasePid::new(gains, self.channels().len())),
+            dose: vec![0.0; self.channels().len()],
         }
     }
 }
@@ -280,6 +295,10 @@ pub struct AgentController<'a> {
     /// The last step's target (rad), for the target's rate of change.
     previous_target: Option<f64>,
     explore: bool,
+    /// A residual policy's PID.
+    base: Option<BasePid>,
+    /// Stimulation sent since the reset ([`state_model::dose`]), per channel.
+    dose: Vec<f64>,
 }
 
 impl AgentController<'_> {
@@ -294,7 +313,12 @@ impl AgentController<'_> {
         if !self.agent.fatigue_head {
             return None;
         }
-        let estimate = tch::no_grad(|| self.agent.model.fatigue(&self.state.value().view([-1])));
+        let dose: Vec<f32> = self.dose.iter().map(|&d| d as f32).collect();
+        let estimate = tch::no_grad(|| {
+            self.agent
+                .model
+                .fatigue(&self.state.value().view([-1]), &Tensor::from_slice(&dose))
+        });
         let estimate = Vec::<f32>::try_from(&estimate.to_kind(Kind::Float)).ok()?;
         Some(estimate.into_iter().map(f64::from).collect())
     }
@@ -309,6 +333,19 @@ impl Controller for AgentController<'_> {
         self.state = self.agent.model.zero_state();
         self.previous_input = None;
         self.previous_target = None;
+        if let Some(base) = &mut self.base {
+            base.reset();
+        }
+        self.dose.fill(0.0);
+    }
+
+    fn delivered(&mut self, stimulation: &[f64]) {
+        if let Some(base) = &mut self.base {
+            base.delivered(stimulation);
+        }
+        for (d, s) in self.dose.iter_mut().zip(stimulation) {
+            *d += s * CONTROL_PERIOD_S / DOSE_SCALE_S;
+        }
     }
 
     fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
@@ -335,6 +372,10 @@ impl Controller for AgentController<'_> {
                         .map(|&ahead| features.target_ahead(ahead, now)),
                 );
             }
+            let base = self.base.as_mut().map(|pid| pid.ask(observation, target));
+            if let Some(base) = &base {
+                seen.extend(base.iter().map(|&b| features::action(b)));
+            }
             let x = Tensor::cat(
                 &[
                     self.state.value().view([1, -1]),
@@ -347,15 +388,27 @@ impl Controller for AgentController<'_> {
             } else {
                 self.agent.sac.actor.mean_action(&x)
             };
-            let action: Vec<f32> =
-                Vec::try_from(&action.to_kind(Kind::Float).view([-1])).unwrap_or_default();
+            let action: Vec<f64> = Vec::<f32>::try_from(&action.to_kind(Kind::Float).view([-1]))
+                .unwrap_or_default()
+                .into_iter()
+                .map(f64::from)
+                .collect();
+            let output = match (&base, &mut self.base) {
+                (Some(base), Some(pid)) => {
+                    let output = residual::combine(base, &action);
+                    pid.output(base, &output);
+                    output
+                }
+                _ => action
+                    .iter()
+                    .map(|&a| ((a + 1.0) / 2.0).clamp(0.0, 1.0))
+                    .collect(),
+            };
+            // The state model learns what was asked of the plant: the output (2s - 1).
             let mut input = obs;
-            input.extend(&action);
+            input.extend(output.iter().map(|&s| features::action(s)));
             self.previous_input = Some(input);
-            action
-                .iter()
-                .map(|&a| ((f64::from(a) + 1.0) / 2.0).clamp(0.0, 1.0))
-                .collect()
+            output
         })
     }
 }

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::PREVIEW_STEPS;
 use crate::task::builtin::TaskName;
-use crate::units::Plant;
+use crate::units::{PidGains, Plant};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -62,6 +62,20 @@ pub struct RlConfig {
     /// to the current one): the trajectory is known in advance, so it can move before a step.
     #[serde(default)]
     pub target_preview: bool,
+    /// Share of training patients who start rested (no initial fatigue), as a session's first
+    /// episode usually does; the others as the population draws them (0..30 %). The fatigue
+    /// head learns what a fresh patient looks like only if it meets some.
+    #[serde(default)]
+    pub fresh_patients: f64,
+    /// Residual learning on this PID (`residual.rs`): the policy's output is the PID's plus a
+    /// correction of at most `RESIDUAL_RANGE`, and the agent sees what the PID asks. None: the
+    /// policy sets the stimulation itself. Arms only (the PID drives one or two channels).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual_on: Option<PidGains>,
+    /// The fatigue head also reads the dose of stimulation sent so far
+    /// (`state_model::dose`), through a small network. Off: a linear head of the hidden state.
+    #[serde(default)]
+    pub fatigue_dose: bool,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -94,6 +108,9 @@ impl Default for RlConfig {
             spatial_smoothness: 0.1,
             fatigue_weight: 1.0,
             target_preview: true,
+            fresh_patients: 0.5,
+            residual_on: None,
+            fatigue_dose: true,
         }
     }
 }
@@ -109,6 +126,8 @@ impl RlConfig {
             temporal_smoothness: 0.0,
             spatial_smoothness: 0.0,
             target_preview: false,
+            fresh_patients: 0.0,
+            fatigue_dose: false,
             ..Self::default()
         }
     }
@@ -127,14 +146,33 @@ impl RlConfig {
         }
     }
 
+    /// Residual learning on `gains` (a profile's PID) where the plant's PID can carry it, the
+    /// arms: what the app's pre-training does (docs/RL.md "Residual learning"). The bike's
+    /// policy sets its stimulation itself.
+    pub fn residual_on_arms(self, plant: Plant, gains: PidGains) -> Self {
+        match plant {
+            Plant::Cycling => self,
+            _ => Self {
+                residual_on: Some(gains),
+                ..self
+            },
+        }
+    }
+
     /// Size of the agent's observation: hidden state, the sample (`state` numbers,
-    /// [`super::features::Features::state_size`]), target (its rate and its preview).
-    pub fn observation_size(&self, state: i64) -> i64 {
+    /// [`super::features::Features::state_size`]), target (its rate and its preview), and on a
+    /// residual policy what its PID asks on each of the `channels`.
+    pub fn observation_size(&self, state: i64, channels: i64) -> i64 {
         let preview = if self.target_preview {
             PREVIEW_STEPS.len() as i64
         } else {
             0
         };
-        self.hidden_size + state + 1 + i64::from(self.target_rate_input) + preview
+        let base = if self.residual_on.is_some() {
+            channels
+        } else {
+            0
+        };
+        self.hidden_size + state + 1 + i64::from(self.target_rate_input) + preview + base
     }
 }

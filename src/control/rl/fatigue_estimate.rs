@@ -1,5 +1,5 @@
 //! Fatigue estimate: the state model's fatigue head (trained with the GRU where simulation knows
-//! the true fatigue, see `state_model.rs`) read live, and how far to trust it, measured on
+//! the true fatigue, see `state_model`) read live, and how far to trust it, measured on
 //! simulated patients the policy has not seen, half of them fresh (no initial fatigue).
 //!
 //! The GRU starts every episode from a zero state, so at first it knows nothing of the patient:

@@ -6,6 +6,7 @@ pub mod config;
 pub mod fatigue_estimate;
 pub mod features;
 pub mod replay;
+pub mod residual;
 pub mod sac;
 pub mod state_model;
 pub mod trainer;

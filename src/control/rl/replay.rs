@@ -16,6 +16,7 @@ use tch::{Kind, Tensor};
 
 use super::config::RlConfig;
 use super::features;
+use super::residual;
 use super::sac::Batch;
 use super::state_model::{SeriesTensors, StateModel, hidden_states};
 use crate::closed_loop::PREVIEW_STEPS;
@@ -81,17 +82,20 @@ struct Penalties {
     chatter: f64,
 }
 
-/// Transitions of one series for one choice of targets.
+/// Transitions of one series for one choice of targets; on a residual policy, `base` is what
+/// its PID asked along them ([T + 1, c]).
 fn transitions(
     hidden: &Tensor,
     series: &SeriesTensors,
     targets_si: &Tensor,
+    base: Option<&Tensor>,
     penalties: Penalties,
     config: &RlConfig,
 ) -> [Tensor; 4] {
     let steps = series.steps();
-    let x = agent_observations(hidden, series, targets_si, config);
+    let mut x = agent_observations(hidden, series, targets_si, config);
     let state = series.observations.size()[1];
+    // The output sent to the gate, 2s - 1 (what the state model learns from).
     let action = series.inputs.narrow(1, state, series.channels());
     let reached = series.tracked.narrow(0, 1, steps);
     // The error on the target's scale: a radian of elbow angle, or 15 rpm of cadence.
@@ -106,7 +110,21 @@ fn transitions(
             - stimulation.mean_dim(-1, true, Kind::Float) * penalties.effort
             - change.mean_dim(-1, true, Kind::Float) * penalties.chatter;
     }
-    [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)]
+    let Some(base) = base else {
+        return [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)];
+    };
+    // A residual policy sees what its PID asks, and its action is the correction on top.
+    x = Tensor::cat(&[x, base * 2.0 - 1.0], -1);
+    let output = (&action + 1.0) * 0.5;
+    let (correction, exact) = residual::corrections(&base.narrow(0, 0, steps), &output);
+    let keep = exact.nonzero().view([-1]);
+    let rows = |t: &Tensor| t.index_select(0, &keep);
+    [
+        rows(&x.narrow(0, 0, steps)),
+        rows(&correction),
+        rows(&reward),
+        rows(&x.narrow(0, 1, steps)),
+    ]
 }
 
 impl Replay {
@@ -133,10 +151,15 @@ impl Replay {
         let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
-                parts.push(transitions(hidden, s, &s.targets, penalties, config));
+                let base = s.residual_base.as_ref();
+                let own = base.map(|b| &b.own);
+                parts.push(transitions(hidden, s, &s.targets, own, penalties, config));
                 if config.hindsight {
                     let achieved = s.tracked.narrow(0, 1, s.steps());
-                    parts.push(transitions(hidden, s, &achieved, penalties, config));
+                    let hindsight = base.map(|b| &b.hindsight);
+                    parts.push(transitions(
+                        hidden, s, &achieved, hindsight, penalties, config,
+                    ));
                 }
             }
         });

@@ -5,13 +5,14 @@
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::nn::{self, OptimizerConfig};
 
 use super::agent::{Agent, PolicyError};
 use super::config::RlConfig;
 use super::replay::Replay;
+use super::residual::BaseSeries;
 use super::sac::UpdateStats;
 use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
@@ -266,16 +267,29 @@ impl Trainer {
     /// The next training patient, from the population or around the twin.
     fn draw_patient(&mut self) -> PatientSpec {
         match self.patients {
-            PatientSource::Population => PatientSpec::sample(self.agent.plant, &mut self.rng),
+            PatientSource::Population => {
+                let patient = PatientSpec::sample(self.agent.plant, &mut self.rng);
+                if self
+                    .rng
+                    .random_bool(self.agent.config.fresh_patients.clamp(0.0, 1.0))
+                {
+                    patient.fresh()
+                } else {
+                    patient
+                }
+            }
             PatientSource::Around(twin) => PatientSpec::Arm(sample_around(&twin, &mut self.rng)),
         }
     }
 
     /// Keeps an episode's series (one the gate stopped at its first step has none).
     fn keep(&mut self, log: &EpisodeLog) {
-        let Some(series) = SeriesTensors::from_log(log) else {
+        let Some(mut series) = SeriesTensors::from_log(log) else {
             return;
         };
+        if let Some(gains) = self.agent.config.residual_on {
+            series.residual_base = Some(BaseSeries::of(gains, log, series.steps() as usize));
+        }
         self.series.push_back(series);
         while self.series.len() > self.agent.config.kept_episodes {
             self.series.pop_front();

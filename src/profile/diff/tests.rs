@@ -65,7 +65,12 @@ fn gains_set_for_the_first_time_are_listed_one_by_one() {
 
 #[test]
 fn a_new_lead_is_listed_with_its_unit() {
-    let old = demo();
+    let mut old = demo();
+    old.controller
+        .pid
+        .as_mut()
+        .expect("the demo has gains")
+        .lead_s = 0.0;
     let mut new = old.clone();
     new.controller
         .pid

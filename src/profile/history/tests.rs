@@ -213,12 +213,19 @@ fn a_line_cut_before_its_newline_is_not_glued_to_the_next() {
 #[test]
 fn versions_saved_before_the_lead_read_as_no_lead() {
     let (_dir, path) = folder();
-    let v2 = raised(&Profile::demo());
+    // A demo without a lead (the shipped one leads by 0.2 s), on disk and saved once.
+    let mut v1 = Profile::demo();
+    v1.controller.pid.as_mut().unwrap().lead_s = 0.0;
+    v1.save(&path).unwrap();
+    let v2 = raised(&v1);
     save(&v2, &path, None, at(0)).unwrap();
     let history_path = path_of(&path);
     let text = std::fs::read_to_string(&history_path).unwrap();
     assert!(text.contains(",\"lead_s\":0.0"), "{text}");
-    std::fs::write(&history_path, text.replace(",\"lead_s\":0.0", "")).unwrap();
+    // As written before the lead existed.
+    let before_lead = text.replace(",\"lead_s\":0.0", "");
+    assert!(!before_lead.contains("lead_s"), "{before_lead}");
+    std::fs::write(&history_path, before_lead).unwrap();
     let old = History::load(&path).unwrap();
     assert_eq!(old.latest().map(|v| &v.profile), Some(&v2));
 
