@@ -431,6 +431,17 @@ fn the_learning_controller_fine_tunes_between_episodes() {
             .collect::<Vec<_>>()
     };
     assert_eq!(later(&a) != later(&b), round.accepted, "{round:?}");
+    // Review tells which version ran each episode: the second ran the kept candidate, if any.
+    let versions = stimloop::session::policy_version::PolicyVersions::of(&tuned);
+    assert_eq!(versions.of_episode(0).unwrap().to_string(), "as loaded");
+    assert_eq!(
+        versions.of_episode(1).unwrap().number,
+        usize::from(round.accepted)
+    );
+    assert_eq!(
+        stimloop::session::view::SessionView::from_events(&tuned).policy_versions,
+        versions
+    );
     // The shipped policy predates the fatigue head: no estimate. The hidden state is published.
     assert!(a.iter().all(|s| s.estimated_fatigue.is_none()));
     assert!(

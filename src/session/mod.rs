@@ -7,7 +7,8 @@
 //! twin), `calibration` single test bursts. `recorder` writes the events to
 //! an MCAP file (layout in `format`), `review` reads one back and recovers a file cut off by a
 //! crash, or writes an anonymised copy for research. `naming` gives recordings names a person can
-//! read; `notes` are the clinician's notes kept in a file beside a recording. `view` folds the
+//! read; `notes` are the clinician's notes kept in a file beside a recording; `policy_version` which
+//! version of the policy ran each episode. `view` folds the
 //! events into plottable series (the app's Run and Review pages, the PDF report); `synthetic`
 //! makes such events in one call, as fixtures.
 pub mod calibration;
@@ -19,6 +20,7 @@ pub mod format;
 pub mod hardware;
 pub mod naming;
 pub mod notes;
+pub mod policy_version;
 pub mod recorder;
 pub mod review;
 pub mod runner;

@@ -7,6 +7,7 @@ use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{
     EndReason, FinalStop, LearnerUpdate, SessionEvent, SessionInfo, StepSample, Timing,
 };
+use crate::session::policy_version::PolicyVersions;
 use crate::task::episode::StepRecord;
 use crate::task::metrics::Metrics;
 use crate::units::{MuscleGroup, Tracking};
@@ -142,6 +143,8 @@ pub struct SessionView {
     pub episodes: Vec<EpisodeSummary>,
     pub safety: Vec<SafetyNote>,
     pub learner: Vec<(f64, LearnerUpdate)>,
+    /// Which version of the policy ran each episode.
+    pub policy_versions: PolicyVersions,
     /// Every step's record, by episode in order: what the metrics are computed from (the same
     /// definition as `stimloop review` and the session's summary).
     pub records: Vec<(usize, Vec<StepRecord>)>,
@@ -261,6 +264,7 @@ impl SessionView {
     }
 
     pub fn apply(&mut self, event: &SessionEvent) {
+        self.policy_versions.apply(event);
         match event {
             SessionEvent::Started(info) => {
                 let n = info.channels.len();

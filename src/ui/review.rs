@@ -420,15 +420,21 @@ fn slot_tag(slot: Slot) -> &'static str {
 }
 
 fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
-    let rows: Vec<(String, Metrics)> = view
+    let versions = &view.policy_versions;
+    let rows: Vec<(String, Metrics, Option<String>)> = view
         .episode_metrics()
         .into_iter()
-        .map(|(episode, metrics)| (format!("episode {}", episode + 1), metrics))
+        .map(|(episode, metrics)| {
+            let version = versions.of_episode(episode).map(|v| v.to_string());
+            (format!("episode {}", episode + 1), metrics, version)
+        })
         .chain(std::iter::once((
             "whole session".to_owned(),
             view.metrics(),
+            None,
         )))
         .collect();
+    let policy = rows.iter().any(|r| r.2.is_some());
     let unit = view.tracking().unit();
     egui::Grid::new(("metrics", slot as u8))
         .striped(true)
@@ -444,8 +450,11 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
             ] {
                 ui.strong(h);
             }
+            if policy {
+                ui.strong("policy");
+            }
             ui.end_row();
-            for (name, m) in rows {
+            for (name, m, version) in rows {
                 ui.label(name);
                 ui.label(format!("{:.2} {unit}", m.rmse_deg));
                 ui.label(format!("{:.2}", m.rmse_first_half_deg));
@@ -453,6 +462,9 @@ fn metrics_table(ui: &mut Ui, view: &SessionView, slot: Slot) {
                 ui.label(format!("{}", m.overshoot_count));
                 ui.label(format!("{:.1}", m.overshoot_mean_deg));
                 ui.label(format!("{:.1}", m.overshoot_max_deg));
+                if let Some(version) = version {
+                    ui.label(version);
+                }
                 ui.end_row();
             }
         });

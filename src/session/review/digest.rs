@@ -8,6 +8,7 @@ use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
 use crate::session::format::utc;
 use crate::session::notes::{NotesError, SessionNotes};
+use crate::session::policy_version::PolicyVersion;
 use crate::units::Tracking;
 
 /// A recording's facts, with the notes beside it.
@@ -64,6 +65,27 @@ impl<'a> Digest<'a> {
             Tracking::ElbowAngle => "angle",
             Tracking::Cadence => "cadence",
         }
+    }
+
+    /// Which version of the policy ran each episode, in one line (None without a policy):
+    /// `episode 1: as loaded; episodes 2-3: fine-tuned #1 (after episode 1)`.
+    pub fn policy_line(&self) -> Option<String> {
+        let mut runs: Vec<(usize, usize, PolicyVersion)> = Vec::new();
+        for e in &self.episodes {
+            let Some(version) = e.policy else { continue };
+            match runs.last_mut() {
+                Some((_, last, v)) if *v == version => *last = e.episode,
+                _ => runs.push((e.episode, e.episode, version)),
+            }
+        }
+        let parts: Vec<String> = runs
+            .iter()
+            .map(|(first, last, v)| match first == last {
+                true => format!("episode {}: {v}", first + 1),
+                false => format!("episodes {}-{}: {v}", first + 1, last + 1),
+            })
+            .collect();
+        (!parts.is_empty()).then(|| parts.join("; "))
     }
 
     /// The digest as `stimloop review --json` prints it: on the bike the episodes' metrics
@@ -223,6 +245,9 @@ impl<'a> Digest<'a> {
                 self.tracking.unit(),
                 self.tracked()
             );
+            if let Some(line) = self.policy_line() {
+                let _ = writeln!(t, "policy     {line}");
+            }
         }
         let _ = writeln!(t, "final stop {}", self.final_stop);
         if self.final_stop.starts_with("NOT") {

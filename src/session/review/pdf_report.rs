@@ -341,6 +341,9 @@ fn episodes_section(flow: &mut Flow, d: &Digest) {
         d.tracking.unit(),
         d.tracked()
     ));
+    if let Some(line) = d.policy_line() {
+        flow.paragraph(&format!("Policy: {line}."));
+    }
 }
 
 fn safety_section(flow: &mut Flow, d: &Digest) {

@@ -9,6 +9,7 @@ use super::Recording;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::session::events::{EndReason, FinalStop, SessionEvent, StepSample, records_of};
 use crate::session::format;
+use crate::session::policy_version::{PolicyVersion, PolicyVersions};
 use crate::task::metrics::Metrics;
 use crate::units::Tracking;
 
@@ -24,6 +25,8 @@ pub struct EpisodeReview {
     pub metrics: Metrics,
     /// As the session computed them at the episode's end, if it got there.
     pub recorded: Option<Metrics>,
+    /// Which version of the policy ran it (None: no policy, the PID).
+    pub policy: Option<PolicyVersion>,
 }
 
 /// Metrics of consecutive steps of one episode: [`Metrics::of_steps`] of their records, the one
@@ -118,6 +121,7 @@ impl Recording {
                 _ => {}
             }
         }
+        let versions = PolicyVersions::of(&self.events);
         order
             .into_iter()
             .map(|episode| {
@@ -129,6 +133,7 @@ impl Recording {
                     steps: acc.steps.len(),
                     metrics: metrics_of_steps(&acc.steps, self.info.plant.tracking()),
                     recorded: acc.recorded,
+                    policy: versions.of_episode(episode),
                 }
             })
             .collect()
