@@ -34,8 +34,9 @@ pub struct SafetyLimits {
     /// default 300.
     #[serde(default = "default_sensor_timeout")]
     pub sensor_timeout_ms: u32,
-    /// Stimulation stops when a channel stays at `max_level` this long, s: the muscle is not
-    /// doing what it is asked (electrode off, skin resistance too high, muscle exhausted).
+    /// Stimulation stops when a channel stays at `max_level`, or above the level below it (with
+    /// pulse-width resolution), this long, s: the muscle is not doing what it is asked (electrode
+    /// off, skin resistance too high, muscle exhausted).
     /// 0.5..=60, default 5.
     #[serde(default = "default_max_saturated")]
     pub max_saturated_s: f64,

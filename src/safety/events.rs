@@ -121,7 +121,7 @@ impl std::fmt::Display for StopReason {
             }
             StopReason::Saturated { channel, seconds } => write!(
                 f,
-                "channel {} at its maximum level for {seconds:.1} s: check the electrodes (off, dry) and the muscle (exhausted)",
+                "channel {} at or just under its maximum level for {seconds:.1} s: check the electrodes (off, dry) and the muscle (exhausted)",
                 channel + 1
             ),
             StopReason::Stimulator(why) => write!(f, "stimulator: {why}"),

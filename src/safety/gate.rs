@@ -298,7 +298,16 @@ impl SafetyGate {
                 );
                 return self.off(events);
             }
-            self.saturated_s[c] = if level.get() >= limits.max_level {
+            // Saturated: in the top step of the channel's range, above the level below the cap.
+            // With pulse-width resolution the charge can sit just under the cap for good without
+            // reaching it; a muscle that needs that much is as unresponsive.
+            let saturated = match sent {
+                Stimulus::Pulse { .. } => {
+                    sent.position() > f64::from(limits.max_level.saturating_sub(1)) + 1e-9
+                }
+                _ => level.get() >= limits.max_level,
+            };
+            self.saturated_s[c] = if saturated {
                 self.saturated_s[c] + dt_s
             } else {
                 0.0

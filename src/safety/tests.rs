@@ -235,6 +235,24 @@ fn a_channel_held_at_its_maximum_level_stops_as_unresponsive() {
     for _ in 0..200 {
         assert!(!gate.step(&[0.85], ok_sensor(40.0), 0.1).stopped);
     }
+    // Just under it, between the two top levels (the demo's pulse-width resolution: level 17's
+    // current, the pulse widened toward 18's charge), is as saturated: a controller cannot
+    // dodge the rule by staying a hair under the cap.
+    let mut gate = SafetyGate::new(demo());
+    let mut stopped_at = None;
+    for k in 0..200 {
+        let d = gate.step(&[0.895], ok_sensor(40.0), 0.1);
+        // Up by the rise limit first, then there.
+        assert!(
+            d.stopped || k < 5 || d.stimulus[0].level().get() == 17,
+            "step {k}"
+        );
+        if d.stopped {
+            stopped_at = Some(k);
+            break;
+        }
+    }
+    assert_eq!(stopped_at, Some(55), "as at the maximum level itself");
 }
 
 proptest! {
