@@ -78,18 +78,24 @@ fn head_weights(vs: &nn::VarStore) -> Vec<f32> {
         .collect()
 }
 
-#[test]
-fn a_series_without_truth_trains_the_prediction_only() {
+/// Runs `check` on a model with each fatigue head: the linear one, and the one that reads the
+/// dose.
+fn with_each_head(hidden: i64, check: impl Fn(&nn::VarStore, &StateModel)) {
     for dose in [false, true] {
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let model = if dose {
-            StateModel::with_dose_head(&vs.root(), 2, 1, 8)
+            StateModel::with_dose_head(&vs.root(), 2, 1, hidden)
         } else {
-            StateModel::new(&vs.root(), 2, 1, 8)
+            StateModel::new(&vs.root(), 2, 1, hidden)
         };
-        without_truth_trains_the_prediction_only(&vs, &model);
+        check(&vs, &model);
     }
+}
+
+#[test]
+fn a_series_without_truth_trains_the_prediction_only() {
+    with_each_head(8, without_truth_trains_the_prediction_only);
 }
 
 fn without_truth_trains_the_prediction_only(vs: &nn::VarStore, model: &StateModel) {
@@ -120,16 +126,7 @@ fn without_truth_trains_the_prediction_only(vs: &nn::VarStore, model: &StateMode
 
 #[test]
 fn the_fatigue_head_learns_better_than_a_constant() {
-    for dose in [false, true] {
-        tch::manual_seed(0);
-        let vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = if dose {
-            StateModel::with_dose_head(&vs.root(), 2, 1, 16)
-        } else {
-            StateModel::new(&vs.root(), 2, 1, 16)
-        };
-        head_learns_better_than_a_constant(&vs, &model);
-    }
+    with_each_head(16, head_learns_better_than_a_constant);
 }
 
 fn head_learns_better_than_a_constant(vs: &nn::VarStore, model: &StateModel) {
