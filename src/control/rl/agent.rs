@@ -12,7 +12,7 @@ use tch::{Kind, Tensor, nn};
 
 use super::config::RlConfig;
 use super::features::{self, Features};
-use super::residual::{self, BasePid};
+use super::residual::BasePid;
 use super::sac::Sac;
 use super::state_model::{DOSE_SCALE_S, FATIGUE_HEAD, StateModel};
 use crate::closed_loop::{Controller, Target};
@@ -393,13 +393,9 @@ impl Controller for AgentController<'_> {
                 .into_iter()
                 .map(f64::from)
                 .collect();
-            let output = match (&base, &mut self.base) {
-                (Some(base), Some(pid)) => {
-                    let output = residual::combine(base, &action);
-                    pid.output(base, &output);
-                    output
-                }
-                _ => action
+            let output = match &mut self.base {
+                Some(pid) => pid.correct(&action),
+                None => action
                     .iter()
                     .map(|&a| ((a + 1.0) / 2.0).clamp(0.0, 1.0))
                     .collect(),

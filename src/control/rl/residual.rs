@@ -32,6 +32,8 @@ pub fn combine(base: &[f64], action: &[f64]) -> Vec<f64> {
 #[derive(Debug, Clone)]
 pub struct BasePid {
     pid: Pid,
+    /// What the PID asked this step, per channel.
+    asked: Vec<f64>,
     /// Output less the PID's share, per channel, of the last step.
     correction: Vec<f64>,
 }
@@ -40,23 +42,33 @@ impl BasePid {
     pub fn new(gains: PidGains, channels: usize) -> Self {
         Self {
             pid: Pid::new(gains, channels),
+            asked: vec![0.0; channels],
             correction: vec![0.0; channels],
         }
     }
 
     pub fn reset(&mut self) {
         self.pid.reset();
+        self.asked.fill(0.0);
         self.correction.fill(0.0);
     }
 
     /// What the PID asks for this step.
     pub fn ask(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
-        self.pid.act(observation, target)
+        self.asked = self.pid.act(observation, target);
+        self.asked.clone()
     }
 
-    /// The output sent to the gate, of which `base` was the PID's.
-    pub fn output(&mut self, base: &[f64], output: &[f64]) {
-        self.correction = output.iter().zip(base).map(|(o, b)| o - b).collect();
+    /// The output for this step: what the PID asked plus the correction `action` (-1..1).
+    pub fn correct(&mut self, action: &[f64]) -> Vec<f64> {
+        let output = combine(&self.asked, action);
+        self.sent_to_the_gate(&output);
+        output
+    }
+
+    /// The output that went to the gate this step (the PID's ask and a correction).
+    pub fn sent_to_the_gate(&mut self, output: &[f64]) {
+        self.correction = output.iter().zip(&self.asked).map(|(o, b)| o - b).collect();
     }
 
     /// What the gate sent: the PID hears it less the correction.
@@ -88,7 +100,7 @@ pub fn base_series(gains: PidGains, log: &EpisodeLog, targets_rad: &[f64]) -> Te
         let base = pid.ask(&observation, &Target::of_series(targets_rad, k));
         rows.extend(base.iter().map(|&b| b as f32));
         if let Some(record) = log.records.get(k).filter(|_| k < steps) {
-            pid.output(&base, &record.action);
+            pid.sent_to_the_gate(&record.action);
             pid.delivered(&record.delivered());
         }
     }
@@ -164,15 +176,15 @@ mod tests {
             let b = base.ask(&observation, &target);
             let p = plain.act(&observation, &target);
             assert_eq!(b, p, "the base PID is the PID");
-            let output = combine(&b, &[0.4]);
-            base.output(&b, &output);
+            let output = base.correct(&[0.4]);
+            assert_eq!(output, combine(&b, &[0.4]));
             base.delivered(&output);
             plain.delivered(&p);
         }
         // The gate sent less than the total: the integral stops growing.
-        let b = base.ask(&observation, &target);
+        base.ask(&observation, &target);
         let p = plain.act(&observation, &target);
-        base.output(&b, &combine(&b, &[0.4]));
+        base.correct(&[0.4]);
         base.delivered(&[0.0]);
         plain.delivered(&p);
         let held = base.ask(&observation, &target)[0];
