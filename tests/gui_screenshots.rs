@@ -10,11 +10,23 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Kills the X server when the test ends, however it ends.
+/// Stops the X server when the test ends, however it ends: SIGTERM first, so that it removes
+/// its lock file and socket (a SIGKILLed one leaves them behind, and after enough runs no
+/// display number looks free), SIGKILL if it has not gone within 2 s.
 struct Xvfb(Child);
 
 impl Drop for Xvfb {
     fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(2) {
+            if matches!(self.0.try_wait(), Ok(Some(_))) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
@@ -28,14 +40,24 @@ fn xvfb_path() -> Option<PathBuf> {
     })
 }
 
+/// Whether an X server holds display `display`: its lock file names a running process. (A lock
+/// left by a server that died is stale: Xvfb takes the display over.)
+fn display_in_use(display: u32) -> bool {
+    match std::fs::read_to_string(format!("/tmp/.X{display}-lock")) {
+        Ok(pid) => Path::new(&format!("/proc/{}", pid.trim())).exists(),
+        Err(_) => Path::new(&format!("/tmp/.X11-unix/X{display}")).exists(),
+    }
+}
+
 /// Starts Xvfb on a free display number; returns it with its number.
 fn start_xvfb(xvfb: &Path) -> (Xvfb, u32) {
     for display in 90..120 {
-        if Path::new(&format!("/tmp/.X11-unix/X{display}")).exists()
-            || Path::new(&format!("/tmp/.X{display}-lock")).exists()
-        {
+        if display_in_use(display) {
             continue;
         }
+        // A dead server's socket would read as this one being up before it is.
+        let socket = format!("/tmp/.X11-unix/X{display}");
+        let _ = std::fs::remove_file(&socket);
         let child = Command::new(xvfb)
             .args([
                 format!(":{display}").as_str(),
@@ -50,7 +72,6 @@ fn start_xvfb(xvfb: &Path) -> (Xvfb, u32) {
             .spawn()
             .expect("Xvfb starts");
         let server = Xvfb(child);
-        let socket = format!("/tmp/.X11-unix/X{display}");
         let start = Instant::now();
         while !Path::new(&socket).exists() {
             assert!(
