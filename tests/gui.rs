@@ -19,6 +19,7 @@ use stimloop::session::review::Recording;
 use stimloop::ui::anonymise_panel::{ANONYMISE, OUTPUT, WRITE, default_output};
 use stimloop::ui::app::Page;
 use stimloop::ui::notes_form::{COMFORT, SAVE_NOTES};
+use stimloop::ui::prepare::PERSONALISE;
 use stimloop::ui::widgets::EMERGENCY_STOP;
 use stimloop::ui::{AppPaths, StimLoopApp};
 
@@ -597,6 +598,19 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     config.gradient_steps = 40;
     config.model_steps = 3;
     h.state_mut().prepare.probe_episodes = 1;
+    // Nothing recorded yet: nothing to personalise from, and personalised training cannot start.
+    h.get_by_label(PERSONALISE).click();
+    wait_until(&mut h, "the recordings to be indexed", |a| {
+        a.prepare.personalise && !a.prepare.indexing()
+    });
+    h.get_by_label_contains("none of this patient's recordings has stimulation yet");
+    assert!(
+        h.get_by_label("Start pre-training")
+            .accesskit_node()
+            .is_disabled()
+    );
+    h.get_by_label(PERSONALISE).click();
+    h.run();
     set_number(&mut h, "Training episodes", 2.0);
     h.get_by_label("Start pre-training").click();
     h.step();
@@ -658,6 +672,44 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         view.info.as_ref().unwrap().policy.as_ref(),
         Some(&dir),
         "the session ran the new policy"
+    );
+
+    // Personalised: a twin fitted to the session just recorded, every training patient drawn
+    // around it.
+    h.get_by_label("Prepare").click();
+    h.run();
+    h.state_mut().prepare.twin_evaluations = 60;
+    h.get_by_label(PERSONALISE).click();
+    wait_until(&mut h, "the patient's recordings to be indexed", |a| {
+        !a.prepare.twin_recordings("demo").is_empty()
+    });
+    h.get_by_label_contains("fitted to their one recording with stimulation");
+    set_number(&mut h, "Training episodes", 1.0);
+    h.get_by_label("Start pre-training").click();
+    h.step();
+    let start = Instant::now();
+    while h.state().prepare.training.is_some() {
+        assert!(start.elapsed() < Duration::from_secs(240), "training");
+        h.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    h.run();
+    h.get_by_label_contains("twin fitted to 1 recording in");
+    let stimloop::ui::prepare::ControllerPick::Policy(personal) =
+        h.state().shared.controller.clone()
+    else {
+        panic!("{:?}", h.state().prepare.message)
+    };
+    assert_ne!(personal, dir, "a new policy");
+    let twin = personal.join("twin.toml");
+    stimloop::model::patient::PatientParams::load(&twin).expect("the twin is saved with it");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(personal.join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        manifest["training"]["around_twin"],
+        twin.display().to_string(),
+        "trained around the twin"
     );
 }
 

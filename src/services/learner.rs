@@ -1,5 +1,6 @@
 //! Pre-training a controller in simulation on its own thread (tch tensors stay on it): one
-//! message per episode, cancel between episodes, the policy saved at the end. No egui.
+//! message per episode, cancel between episodes, the policy saved at the end. Personalised, it
+//! first fits the patient's twin to their recordings and trains around it. No egui.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,7 +10,10 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use crate::control::rl::config::RlConfig;
 use crate::control::rl::fatigue_estimate::{self, Calibration, DEFAULT_TOLERANCE};
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
+use crate::model::patient::PatientParams;
 use crate::profile::Profile;
+use crate::session::review::Recording;
+use crate::session::review::twin::{fit_recordings, replay_of};
 use crate::units::Plant;
 
 /// What to train.
@@ -28,10 +32,42 @@ pub struct TrainJob {
     /// estimate is calibrated on after training (when sessions may show it, as `stimloop
     /// fatigue-probe` measures it); 0: no calibration, hence no estimate shown.
     pub probe_episodes: usize,
+    /// Personalised pre-training; None: patients drawn from the training population.
+    pub personalise: Option<Personalise>,
+}
+
+/// Personalised pre-training: a twin is fitted to the patient's recordings (as `stimloop twin`
+/// does) and every training patient is drawn around it (as `stimloop train --twin`). The twin
+/// is saved in the policy folder as [`TWIN_FILE`], which the manifest names.
+#[derive(Debug, Clone)]
+pub struct Personalise {
+    /// The patient's recordings, newest first: the newest [`TWIN_RECORDINGS`] of the training's
+    /// plant that hold stimulation are fitted; others are passed over.
+    pub recordings: Vec<PathBuf>,
+    /// Replays the fit may use (`stimloop twin --evaluations`).
+    pub evaluations: usize,
+}
+
+/// At most this many recordings are fitted: the patient as they are now, in a few seconds.
+pub const TWIN_RECORDINGS: usize = 3;
+/// The twin's file in a personalised policy's folder.
+pub const TWIN_FILE: &str = "twin.toml";
+
+/// What a personalised pre-training fitted its twin to, and how well.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwinFitted {
+    /// Oldest first.
+    pub recordings: Vec<PathBuf>,
+    /// Angle RMSE on the fitted episodes, deg: the twin's and the population-mean patient's.
+    pub fit_rmse_deg: f64,
+    pub population_fit_rmse_deg: f64,
+    pub seconds: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum TrainMsg {
+    /// Personalised: the twin is fitted (before the first episode).
+    Twin(TwinFitted),
     Episode {
         episode: usize,
         mean_abs_error_deg: f64,
@@ -93,6 +129,19 @@ fn train(
     trainer
         .deliver_through(job.profile.clone())
         .map_err(|e| e.to_string())?;
+    let twin = match &job.personalise {
+        Some(p) => {
+            let (twin, fitted) = fit_twin(p, job.plant)?;
+            let name = job.out_dir.join(TWIN_FILE).display().to_string();
+            trainer.personalise(twin, name);
+            if tx.send(TrainMsg::Twin(fitted)).is_err() {
+                return Ok(None);
+            }
+            wake();
+            Some(twin)
+        }
+        None => None,
+    };
     for _ in 0..job.episodes {
         if stop.load(Ordering::SeqCst) {
             return Ok(None);
@@ -113,6 +162,11 @@ fn train(
     }
     let agent = trainer.into_agent();
     agent.save(&job.out_dir).map_err(|e| e.to_string())?;
+    if let Some(twin) = &twin {
+        let path = job.out_dir.join(TWIN_FILE);
+        crate::output::replace(&path, twin.to_toml().as_bytes())
+            .map_err(|e| format!("writing {}: {e}", path.display()))?;
+    }
     if job.probe_episodes > 0 {
         // When the live fatigue estimate may be shown: measured where the true fatigue is known.
         let seed = job.seed.wrapping_add(1);
@@ -131,6 +185,42 @@ fn train(
         }
     }
     Ok(Some(job.out_dir.clone()))
+}
+
+/// The twin of the newest recordings in `p` of `plant` that hold stimulation.
+fn fit_twin(p: &Personalise, plant: Plant) -> Result<(PatientParams, TwinFitted), String> {
+    let mut fitted = Vec::new();
+    for path in &p.recordings {
+        if fitted.len() == TWIN_RECORDINGS {
+            break;
+        }
+        // Another plant's, cut off or never stimulated: not this twin's data.
+        if let Ok(r) = Recording::open(path)
+            && r.info.plant == plant
+            && replay_of(&r).is_ok()
+        {
+            fitted.push(r);
+        }
+    }
+    if fitted.is_empty() {
+        return Err(format!(
+            "cannot personalise: none of the patient's {} recordings is a {plant} session \
+             with stimulation to fit a twin to",
+            p.recordings.len()
+        ));
+    }
+    fitted.reverse();
+    let report = fit_recordings(&fitted, false, p.evaluations).map_err(|e| e.to_string())?;
+    let fit = report.fit;
+    Ok((
+        fit.params,
+        TwinFitted {
+            recordings: fitted.iter().map(|r| r.path.clone()).collect(),
+            fit_rmse_deg: fit.fit_rmse_deg,
+            population_fit_rmse_deg: fit.population_fit_rmse_deg,
+            seconds: fit.seconds,
+        },
+    ))
 }
 
 #[cfg(test)]
@@ -157,6 +247,7 @@ mod tests {
             out_dir: out_dir.clone(),
             profile,
             probe_episodes: 1,
+            personalise: None,
         };
         let training = Training::spawn(job, || {});
         let messages: Vec<TrainMsg> = training.rx.iter().collect();
@@ -174,5 +265,38 @@ mod tests {
                 "profile demo-cycling: levels up to 18 of 20, rise 3 per step, pulse-width resolution"
             )
         );
+    }
+
+    /// Personalising from files that hold no stimulated recording of the arm fails before any
+    /// training, in words, and writes nothing.
+    #[test]
+    fn personalising_without_a_usable_recording_says_so_and_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let not_a_recording = dir.path().join("notes.mcap");
+        std::fs::write(&not_a_recording, b"not an MCAP file").unwrap();
+        let out_dir = dir.path().join("policy");
+        let job = TrainJob {
+            plant: Plant::VerticalArm,
+            config: RlConfig::default(),
+            episodes: 1,
+            seed: 5,
+            out_dir: out_dir.clone(),
+            profile: Profile::demo(),
+            probe_episodes: 0,
+            personalise: Some(Personalise {
+                recordings: vec![not_a_recording, dir.path().join("gone.mcap")],
+                evaluations: 10,
+            }),
+        };
+        let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
+        assert_eq!(
+            messages,
+            [TrainMsg::Failed(
+                "cannot personalise: none of the patient's 2 recordings is a vertical-arm \
+                 session with stimulation to fit a twin to"
+                    .into()
+            )]
+        );
+        assert!(!out_dir.exists());
     }
 }

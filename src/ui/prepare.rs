@@ -1,6 +1,7 @@
 //! Prepare: choose the controller. PID is always available; a saved policy (shipped or trained
 //! here) is loaded and checked on a background thread; or a new one is pre-trained in simulation
-//! for this patient's arm, with progress, a learning curve and cancel.
+//! for this patient's arm, with progress, a learning curve and cancel; personalised, around a
+//! twin fitted to the patient's own recordings.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, channel};
@@ -13,8 +14,12 @@ use super::file_dialog::{PathField, Pick};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
-use crate::services::learner::{TrainJob, TrainMsg, Training};
+use crate::services::learner::{
+    Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted,
+};
+use crate::services::recordings_index::IndexJob;
 use crate::session::controller::pid_gains;
+use crate::session::review::index::RecordingsIndex;
 use crate::units::Plant;
 
 /// The controller sessions will use.
@@ -44,6 +49,8 @@ pub struct PolicyEntry {
 pub enum Action {
     UsePid,
     Load(PathBuf),
+    /// Tick or untick "Personalise from this patient's recordings" (ticking indexes them).
+    Personalise(bool),
     StartTraining,
     CancelTraining,
     Refresh,
@@ -66,9 +73,20 @@ pub struct PreparePage {
     pub message: Option<String>,
     /// A policy folder elsewhere (another computer's training, a colleague's).
     pub other: PathField,
+    /// Pre-train around a twin fitted to the patient's recordings.
+    pub personalise: bool,
+    /// Replays the twin's fit may use (tests shorten it).
+    pub twin_evaluations: usize,
+    /// How the last personalised pre-training's twin fitted.
+    pub twin_fit: Option<String>,
+    /// The recordings folder, indexed when personalising is ticked or refreshed (only new
+    /// files are read).
+    index_job: Option<IndexJob>,
+    index: Option<RecordingsIndex>,
 }
 
 pub const OTHER_POLICY: &str = "Policy folder";
+pub const PERSONALISE: &str = "Personalise from this patient's recordings";
 
 impl PreparePage {
     pub fn new(shared: &Shared) -> Self {
@@ -82,6 +100,11 @@ impl PreparePage {
             probe_episodes: 10,
             message: None,
             other: PathField::new(OTHER_POLICY, Pick::Folder, ""),
+            personalise: false,
+            twin_evaluations: 1500,
+            twin_fit: None,
+            index_job: None,
+            index: None,
         };
         page.refresh(shared);
         page
@@ -108,11 +131,40 @@ impl PreparePage {
         self.policies = found;
     }
 
+    fn index_recordings(&mut self, shared: &Shared) {
+        let ctx = shared.ctx.clone();
+        let folder = shared.paths.recordings.clone();
+        self.index_job = Some(IndexJob::start(folder, move || ctx.request_repaint()));
+    }
+
+    /// The patient's recordings that stimulated, newest first: what a twin can be fitted to
+    /// (the learner passes over those of another plant).
+    pub fn twin_recordings(&self, patient_id: &str) -> Vec<PathBuf> {
+        let Some(index) = &self.index else {
+            return Vec::new();
+        };
+        index
+            .of_patient(patient_id)
+            .into_iter()
+            .filter(|e| e.session().is_some_and(|s| s.stimulated_s > 0.0))
+            .map(|e| e.path.clone())
+            .collect()
+    }
+
+    /// The recordings folder is being indexed for personalising.
+    pub fn indexing(&self) -> bool {
+        self.index_job.is_some()
+    }
+
     pub fn busy(&self) -> bool {
         self.training.is_some() || self.loading.is_some()
     }
 
     pub fn poll(&mut self, shared: &mut Shared) {
+        if let Some(index) = self.index_job.as_mut().and_then(IndexJob::poll) {
+            self.index = Some(index);
+            self.index_job = None;
+        }
         if let Some((dir, rx)) = &self.loading
             && let Ok(result) = rx.try_recv()
         {
@@ -134,6 +186,7 @@ impl PreparePage {
                 TrainMsg::Episode {
                     mean_abs_error_deg, ..
                 } => self.curve.push(mean_abs_error_deg),
+                TrainMsg::Twin(fitted) => self.twin_fit = Some(twin_fit_text(&fitted)),
                 TrainMsg::Saved(dir) => {
                     self.message = Some(format!("trained and saved {}", dir.display()));
                     shared.controller = ControllerPick::Policy(dir);
@@ -158,7 +211,12 @@ impl PreparePage {
     pub fn apply(&mut self, action: Action, shared: &mut Shared) {
         match action {
             Action::UsePid => shared.controller = ControllerPick::Pid,
-            Action::Refresh => self.refresh(shared),
+            Action::Refresh => {
+                self.refresh(shared);
+                if self.personalise {
+                    self.index_recordings(shared);
+                }
+            }
             Action::Load(dir) => {
                 let Some(profile) = &shared.profile else {
                     return;
@@ -175,6 +233,12 @@ impl PreparePage {
                 });
                 self.loading = Some((dir, rx));
             }
+            Action::Personalise(on) => {
+                self.personalise = on;
+                if on {
+                    self.index_recordings(shared);
+                }
+            }
             Action::StartTraining => {
                 let Some(profile) = &shared.profile else {
                     return;
@@ -182,6 +246,22 @@ impl PreparePage {
                 if self.training.is_some() {
                     return;
                 }
+                let personalise = if self.personalise && profile.plant != Plant::Cycling {
+                    let recordings = self.twin_recordings(&profile.id);
+                    if recordings.is_empty() {
+                        self.message = Some(format!(
+                            "no recording of {} with stimulation to personalise from",
+                            profile.id
+                        ));
+                        return;
+                    }
+                    Some(Personalise {
+                        recordings,
+                        evaluations: self.twin_evaluations,
+                    })
+                } else {
+                    None
+                };
                 let stamp = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_secs());
@@ -202,9 +282,11 @@ impl PreparePage {
                     ),
                     profile: profile.clone(),
                     probe_episodes: self.probe_episodes,
+                    personalise,
                 };
                 self.curve.clear();
                 self.message = None;
+                self.twin_fit = None;
                 let ctx = shared.ctx.clone();
                 self.training = Some(Training::spawn(job, move || ctx.request_repaint()));
             }
@@ -280,8 +362,12 @@ impl PreparePage {
         match &self.training {
             None => {
                 number_field(ui, "Training episodes", &mut self.episodes, 1..=500, "");
+                let ready = self.personalise_ui(ui, profile, out);
                 if ui
-                    .add_enabled(!self.busy(), egui::Button::new("Start pre-training"))
+                    .add_enabled(
+                        ready && !self.busy(),
+                        egui::Button::new("Start pre-training"),
+                    )
                     .clicked()
                 {
                     act(out, Action::StartTraining);
@@ -298,6 +384,9 @@ impl PreparePage {
                     act(out, Action::CancelTraining);
                 }
             }
+        }
+        if let Some(fit) = &self.twin_fit {
+            ui.label(fit.as_str());
         }
         if !self.curve.is_empty() {
             let unit = shared
@@ -323,6 +412,65 @@ impl PreparePage {
             act(out, Action::Continue);
         }
     }
+}
+
+impl PreparePage {
+    /// The personalise choice, with what it will fit (an arm's only: the bike has no twin);
+    /// false while a ticked one has nothing to fit yet.
+    fn personalise_ui(
+        &self,
+        ui: &mut Ui,
+        profile: &crate::profile::Profile,
+        out: &mut Vec<Command>,
+    ) -> bool {
+        if profile.plant == Plant::Cycling {
+            return true;
+        }
+        let mut ticked = self.personalise;
+        if ui
+            .add_enabled(!self.busy(), egui::Checkbox::new(&mut ticked, PERSONALISE))
+            .changed()
+        {
+            out.push(Command::Prepare(Action::Personalise(ticked)));
+        }
+        if !self.personalise {
+            return true;
+        }
+        let usable = self.twin_recordings(&profile.id).len();
+        let what = match (usable, self.index_job.is_some()) {
+            (0, true) => "looking for this patient's recordings…".to_owned(),
+            (0, false) => "none of this patient's recordings has stimulation yet: run a \
+                           session first"
+                .to_owned(),
+            (n, _) => {
+                let which = match n {
+                    1 => "their one recording".to_owned(),
+                    n if n <= TWIN_RECORDINGS => format!("their {n} recordings"),
+                    n => format!("the newest {TWIN_RECORDINGS} of their {n} recordings"),
+                };
+                format!(
+                    "a twin of the patient is fitted to {which} with stimulation, and every \
+                     training patient is drawn around it"
+                )
+            }
+        };
+        ui.weak(what);
+        usable > 0
+    }
+}
+
+fn twin_fit_text(f: &TwinFitted) -> String {
+    format!(
+        "twin fitted to {} in {:.1} s: angle RMSE {:.2} deg (the population-mean patient's \
+         {:.2} deg)",
+        match f.recordings.len() {
+            1 => "1 recording".to_owned(),
+            n => format!("{n} recordings"),
+        },
+        f.seconds,
+        f.fit_rmse_deg,
+        f.population_fit_rmse_deg
+    )
 }
 
 fn read_manifest(dir: &Path) -> Option<Manifest> {
