@@ -135,6 +135,58 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     );
 }
 
+/// Biceps and triceps each babbling on their own (held 1 s each): both on at once at times.
+struct Antagonists(rand_chacha::ChaCha8Rng, [f64; 2], usize);
+
+impl Controller for Antagonists {
+    fn name(&self) -> &str {
+        "antagonists"
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &Observation, _: &Target) -> Vec<f64> {
+        use rand::RngExt;
+        if self.2.is_multiple_of(10) {
+            self.1 = [self.0.random_range(0.0..0.6), self.0.random_range(0.0..0.6)];
+        }
+        self.2 += 1;
+        self.1.to_vec()
+    }
+}
+
+#[test]
+fn co_contraction_costs_what_both_antagonists_get_at_once() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let plant = Plant::HorizontalArm;
+    let patient = SimulatedPatient::new(
+        plant,
+        PatientParams::sample(&mut rng),
+        rest_angle(plant),
+        true,
+    );
+    let trajectory = TaskName::Random.trajectory(plant, &mut rng);
+    let mut controller = Antagonists(rand_chacha::ChaCha8Rng::seed_from_u64(9), [0.0; 2], 0);
+    let log = simulated_episode(patient, None, &mut controller, &trajectory).expect("simulated");
+    let series = [SeriesTensors::from_log(&log).expect("a whole episode")];
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 2, 2, 20);
+    let config = |co_contraction_penalty| RlConfig {
+        hindsight: false,
+        co_contraction_penalty,
+        ..RlConfig::paper()
+    };
+    let free = Replay::build(&model, &series, &config(0.0));
+    let costed = Replay::build(&model, &series, &config(0.7));
+    // Actions are what was sent, 2s - 1 per channel.
+    let sent = (costed.actions() + 1.0) * 0.5;
+    let both = sent.narrow(1, 0, 1).minimum(&sent.narrow(1, 1, 1));
+    assert!(
+        both.max().double_value(&[]) > 0.1,
+        "both on at once at times"
+    );
+    let cost = free.rewards() - costed.rewards();
+    assert!((cost - both * 0.7).abs().max().double_value(&[]) < 1e-6);
+}
+
 #[test]
 fn replay_regenerates_hidden_states_after_a_state_model_update() {
     tch::manual_seed(1);

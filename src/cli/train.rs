@@ -31,6 +31,10 @@ pub struct TrainArgs {
     /// Reward cost per unit of stimulation change per step (default 0.05; 0: the paper's reward).
     #[arg(long)]
     pub chatter_penalty: Option<f64>,
+    /// Reward cost per unit of co-contraction on a two-channel arm: the stimulation both
+    /// antagonists get at once (default 0).
+    #[arg(long)]
+    pub co_contraction_penalty: Option<f64>,
     /// Targets of the training episodes: `mixed` (steps, ramps and sinusoids; the arm's default)
     /// or `random` (the paper's random steps; the bike's default).
     #[arg(long, value_enum)]
@@ -87,6 +91,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(p) = args.chatter_penalty {
         config.chatter_penalty = p;
+    }
+    if let Some(p) = args.co_contraction_penalty {
+        config.co_contraction_penalty = p;
     }
     if let Some(task) = args.targets {
         anyhow::ensure!(

@@ -76,6 +76,11 @@ pub struct RlConfig {
     /// (`state_model::dose`), through a small network. Off: a linear head of the hidden state.
     #[serde(default)]
     pub fatigue_dose: bool,
+    /// Reward cost per unit of co-contraction on a two-channel arm: the stimulation both
+    /// antagonists get at once (the smaller of the two), which moves nothing and tires both.
+    /// 0 (the default, and what older manifests read): no such cost.
+    #[serde(default)]
+    pub co_contraction_penalty: f64,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -111,6 +116,7 @@ impl Default for RlConfig {
             fresh_patients: 0.5,
             residual_on: None,
             fatigue_dose: true,
+            co_contraction_penalty: 0.0,
         }
     }
 }

@@ -80,6 +80,7 @@ pub fn agent_observations(
 struct Penalties {
     effort: f64,
     chatter: f64,
+    co_contraction: f64,
 }
 
 /// Transitions of one series for one choice of targets; on a residual policy, `base` is what
@@ -109,6 +110,13 @@ fn transitions(
         reward = reward
             - stimulation.mean_dim(-1, true, Kind::Float) * penalties.effort
             - change.mean_dim(-1, true, Kind::Float) * penalties.chatter;
+    }
+    if penalties.co_contraction > 0.0 && series.channels() == 2 {
+        let stimulation = (&action + 1.0) * 0.5;
+        let both = stimulation
+            .narrow(1, 0, 1)
+            .minimum(&stimulation.narrow(1, 1, 1));
+        reward -= both * penalties.co_contraction;
     }
     let Some(base) = base else {
         return [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)];
@@ -146,6 +154,7 @@ impl Replay {
         let penalties = Penalties {
             effort: config.effort_penalty,
             chatter: config.chatter_penalty,
+            co_contraction: config.co_contraction_penalty,
         };
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
         let hidden_all = hidden_states(model, series);
