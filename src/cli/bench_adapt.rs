@@ -107,10 +107,14 @@ pub fn run(args: &AdaptBenchArgs) -> Result<()> {
 
 fn progress(patient: usize, way: Way, run: &SessionRun) {
     let rmse: Vec<String> = run.rmse_deg.iter().map(|r| format!("{r:.2}")).collect();
+    let rmse = if rmse.is_empty() {
+        "no episode completed".to_owned()
+    } else {
+        format!("RMSE {} deg", rmse.join(" "))
+    };
     eprintln!(
-        "patient {patient} {:>10}: RMSE {} deg; {}{}",
+        "patient {patient} {:>10}: {rmse}; {}{}",
         way.name(),
-        rmse.join(" "),
         run.end,
         if run.learner.is_empty() {
             String::new()
