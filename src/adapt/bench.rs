@@ -60,7 +60,8 @@ impl Way {
 /// How one session went.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SessionRun {
-    /// Angle RMSE of each episode that ran, deg (a stopped one: up to the stop).
+    /// Angle RMSE of each episode the session completed, deg (the gate's stop ends one
+    /// without any).
     pub rmse_deg: Vec<f64>,
     pub end: String,
     pub stopped_by_gate: bool,
@@ -128,6 +129,19 @@ pub struct GateStops {
     pub pid: usize,
     /// Fine-tuned sessions the gate stopped where the frozen one of the same patient ran on.
     pub fine_tuned_only: usize,
+    /// Fine-tuned sessions that ran on where the gate stopped the frozen one: their later
+    /// episodes have no pair, so only this says how they went.
+    pub fine_tuned_ran_on: Vec<RanOn>,
+}
+
+/// A fine-tuned session's episodes past the frozen session's stop.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RanOn {
+    pub patient: usize,
+    /// 1-based, with their RMSE, deg.
+    pub episodes: Vec<(usize, f64)>,
+    /// The frozen session's last completed episode's RMSE, deg (None: it completed none).
+    pub frozen_last_rmse_deg: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -320,11 +334,80 @@ pub fn summarise(setup: &AdaptSetup, patients: Vec<PatientRun>) -> AdaptReport {
                 .iter()
                 .filter(|p| p.fine_tuned.stopped_by_gate && !p.frozen.stopped_by_gate)
                 .count(),
+            fine_tuned_ran_on: patients.iter().filter_map(ran_on).collect(),
         },
         learner_mean_s: mean(&learner),
         learner_max_s: learner.iter().copied().fold(f64::NAN, f64::max),
         learner_accepted: rounds.iter().filter(|r| r.accepted).count(),
         learner_rounds: learner.len(),
         patients,
+    }
+}
+
+fn ran_on(p: &PatientRun) -> Option<RanOn> {
+    let (frozen, tuned) = (&p.frozen.rmse_deg, &p.fine_tuned.rmse_deg);
+    (p.frozen.stopped_by_gate && tuned.len() > frozen.len()).then(|| RanOn {
+        patient: p.patient,
+        episodes: (frozen.len()..tuned.len())
+            .map(|e| (e + 1, tuned[e]))
+            .collect(),
+        frozen_last_rmse_deg: frozen.last().copied(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn session(rmse_deg: &[f64], stopped_by_gate: bool) -> SessionRun {
+        SessionRun {
+            rmse_deg: rmse_deg.to_vec(),
+            end: String::new(),
+            stopped_by_gate,
+            learner: Vec::new(),
+        }
+    }
+
+    /// Episodes a fine-tuned session ran past the frozen one's stop have no pair: they are
+    /// reported on their own, not dropped.
+    #[test]
+    fn a_fine_tuned_session_that_ran_on_past_the_frozen_stop_is_reported() {
+        let setup = AdaptSetup {
+            policy: PathBuf::from("policy"),
+            profile: Profile::demo(),
+            population: Population::Clinic,
+            patients: 2,
+            episodes: 3,
+            episode_s: 180.0,
+            rest_s: 60.0,
+            task: TaskName::Periodic,
+            seed: 1,
+        };
+        let patients = vec![
+            PatientRun {
+                patient: 0,
+                frozen: session(&[4.0], true),
+                fine_tuned: session(&[4.0, 14.0, 25.0], false),
+                pid: session(&[5.0], true),
+            },
+            PatientRun {
+                patient: 1,
+                frozen: session(&[4.0, 4.0, 4.0], false),
+                fine_tuned: session(&[4.0, 3.5, 3.0], false),
+                pid: session(&[5.0, 5.0, 5.0], false),
+            },
+        ];
+        let r = summarise(&setup, patients);
+        assert_eq!(
+            r.gate_stops.fine_tuned_ran_on,
+            [RanOn {
+                patient: 0,
+                episodes: vec![(2, 14.0), (3, 25.0)],
+                frozen_last_rmse_deg: Some(4.0),
+            }]
+        );
+        assert_eq!(r.gate_stops.fine_tuned_only, 0);
+        // The pairs alone: patient 1's third episode.
+        assert_eq!(r.later_ratio, 0.75);
     }
 }

@@ -174,6 +174,22 @@ fn print_report(r: &AdaptReport) {
         "stopped by the gate: frozen {}, fine-tuned {} ({} where frozen was not), pid {}",
         g.frozen, g.fine_tuned, g.fine_tuned_only, g.pid
     );
+    for ran in &g.fine_tuned_ran_on {
+        let episodes: Vec<String> = ran
+            .episodes
+            .iter()
+            .map(|(e, rmse)| format!("{e}: {rmse:.2}"))
+            .collect();
+        let frozen = ran
+            .frozen_last_rmse_deg
+            .map_or_else(|| "none completed".to_owned(), |r| format!("{r:.2} deg"));
+        println!(
+            "fine-tuned ran on where the gate stopped frozen: patient {}, episodes {} deg \
+             (frozen's last: {frozen})",
+            ran.patient,
+            episodes.join(", ")
+        );
+    }
     println!(
         "learner: {} of {} rounds kept; {:.1} s per rest on average, {:.1} s at most",
         r.learner_accepted, r.learner_rounds, r.learner_mean_s, r.learner_max_s
