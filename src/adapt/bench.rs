@@ -84,6 +84,8 @@ pub struct LearnerRound {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PatientRun {
     pub patient: usize,
+    /// Who they were (`params` is the patient file `--patient` takes) and their sensor.
+    pub subject: Subject,
     pub frozen: SessionRun,
     pub fine_tuned: SessionRun,
     pub pid: SessionRun,
@@ -186,6 +188,7 @@ pub fn run(
         let [frozen, fine_tuned, pid] = <[SessionRun; 3]>::try_from(runs).expect("three ways");
         patients.push(PatientRun {
             patient,
+            subject,
             frozen,
             fine_tuned,
             pid,
@@ -383,15 +386,18 @@ mod tests {
             task: TaskName::Periodic,
             seed: 1,
         };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
         let patients = vec![
             PatientRun {
                 patient: 0,
+                subject: Population::Clinic.sample(&mut rng),
                 frozen: session(&[4.0], true),
                 fine_tuned: session(&[4.0, 14.0, 25.0], false),
                 pid: session(&[5.0], true),
             },
             PatientRun {
                 patient: 1,
+                subject: Population::Clinic.sample(&mut rng),
                 frozen: session(&[4.0, 4.0, 4.0], false),
                 fine_tuned: session(&[4.0, 3.5, 3.0], false),
                 pid: session(&[5.0, 5.0, 5.0], false),

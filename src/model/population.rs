@@ -28,7 +28,7 @@ pub enum Population {
 }
 
 /// The elbow sensor of a simulated patient: what it adds to the true angle.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct SensorModel {
     /// Standard deviation of the angle's white noise, deg (the velocity's is 5x, deg/s).
     pub noise_deg: f64,
@@ -47,7 +47,7 @@ impl SensorModel {
 }
 
 /// One simulated patient with their sensor.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Subject {
     pub params: PatientParams,
     pub sensor: SensorModel,
