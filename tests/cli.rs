@@ -1224,7 +1224,10 @@ fn bench_adapt_pairs_frozen_fine_tuned_and_pid_sessions_from_one_start() {
         assert!(p["frozen"]["learner"].as_array().expect("list").is_empty());
         // Who the patient was: enough to run them again.
         let strength = &p["subject"]["params"]["biceps"]["strength"];
-        assert!((0.7..=1.3).contains(&strength.as_f64().expect("strength")), "{p}");
+        assert!(
+            (0.7..=1.3).contains(&strength.as_f64().expect("strength")),
+            "{p}"
+        );
         assert!(p["subject"]["sensor"]["noise_deg"].as_f64().expect("noise") >= 0.2);
         if p["fine_tuned"]["rmse_deg"].as_array().expect("list").len() == 2 {
             let rounds = p["fine_tuned"]["learner"].as_array().expect("list");

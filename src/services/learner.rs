@@ -13,6 +13,7 @@ use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::model::patient::PatientParams;
 use crate::profile::Profile;
 use crate::session::review::Recording;
+use crate::session::review::index::RecordingsIndex;
 use crate::session::review::twin::{fit_recordings, replay_of};
 use crate::units::Plant;
 
@@ -41,11 +42,24 @@ pub struct TrainJob {
 /// is saved in the policy folder as [`TWIN_FILE`], which the manifest names.
 #[derive(Debug, Clone)]
 pub struct Personalise {
-    /// The patient's recordings, newest first: the newest [`TWIN_RECORDINGS`] of the training's
-    /// plant that hold stimulation are fitted; others are passed over.
-    pub recordings: Vec<PathBuf>,
+    /// The recordings folder, indexed when training starts (so the latest session counts): the
+    /// newest [`TWIN_RECORDINGS`] of the patient's recordings of the training's plant that hold
+    /// stimulation are fitted.
+    pub recordings: PathBuf,
+    pub patient_id: String,
     /// Replays the fit may use (`stimloop twin --evaluations`).
     pub evaluations: usize,
+}
+
+/// The patient's recordings in `index` that stimulated, newest first: what a twin can be
+/// fitted to (of any plant: the fit passes over another plant's).
+pub fn twin_candidates(index: &RecordingsIndex, patient_id: &str) -> Vec<PathBuf> {
+    index
+        .of_patient(patient_id)
+        .into_iter()
+        .filter(|e| e.session().is_some_and(|s| s.stimulated_s > 0.0))
+        .map(|e| e.path.clone())
+        .collect()
 }
 
 /// At most this many recordings are fitted: the patient as they are now, in a few seconds.
@@ -131,7 +145,12 @@ fn train(
         .map_err(|e| e.to_string())?;
     let twin = match &job.personalise {
         Some(p) => {
-            let (twin, fitted) = fit_twin(p, job.plant)?;
+            let (twin, fitted) = match fit_twin(p, job.plant, stop) {
+                Ok(fit) => fit,
+                // Cancelled while indexing: nothing was found because nothing more was read.
+                Err(_) if stop.load(Ordering::SeqCst) => return Ok(None),
+                Err(e) => return Err(e),
+            };
             let name = job.out_dir.join(TWIN_FILE).display().to_string();
             trainer.personalise(twin, name);
             if tx.send(TrainMsg::Twin(fitted)).is_err() {
@@ -187,15 +206,20 @@ fn train(
     Ok(Some(job.out_dir.clone()))
 }
 
-/// The twin of the newest recordings in `p` of `plant` that hold stimulation.
-fn fit_twin(p: &Personalise, plant: Plant) -> Result<(PatientParams, TwinFitted), String> {
+/// The twin of the patient's newest recordings of `plant` that hold stimulation.
+fn fit_twin(
+    p: &Personalise,
+    plant: Plant,
+    stop: &AtomicBool,
+) -> Result<(PatientParams, TwinFitted), String> {
+    let index = RecordingsIndex::build(&p.recordings, &mut |_| {}, stop);
     let mut fitted = Vec::new();
-    for path in &p.recordings {
+    for path in twin_candidates(&index, &p.patient_id) {
         if fitted.len() == TWIN_RECORDINGS {
             break;
         }
         // Another plant's, cut off or never stimulated: not this twin's data.
-        if let Ok(r) = Recording::open(path)
+        if let Ok(r) = Recording::open(&path)
             && r.info.plant == plant
             && replay_of(&r).is_ok()
         {
@@ -204,9 +228,10 @@ fn fit_twin(p: &Personalise, plant: Plant) -> Result<(PatientParams, TwinFitted)
     }
     if fitted.is_empty() {
         return Err(format!(
-            "cannot personalise: none of the patient's {} recordings is a {plant} session \
-             with stimulation to fit a twin to",
-            p.recordings.len()
+            "cannot personalise: {} holds no {plant} session of {} with stimulation to fit a \
+             twin to",
+            p.recordings.display(),
+            p.patient_id
         ));
     }
     fitted.reverse();
@@ -272,8 +297,9 @@ mod tests {
     #[test]
     fn personalising_without_a_usable_recording_says_so_and_writes_nothing() {
         let dir = tempfile::tempdir().unwrap();
-        let not_a_recording = dir.path().join("notes.mcap");
-        std::fs::write(&not_a_recording, b"not an MCAP file").unwrap();
+        let recordings = dir.path().join("recordings");
+        std::fs::create_dir(&recordings).unwrap();
+        std::fs::write(recordings.join("notes.mcap"), b"not an MCAP file").unwrap();
         let out_dir = dir.path().join("policy");
         let job = TrainJob {
             plant: Plant::VerticalArm,
@@ -284,18 +310,19 @@ mod tests {
             profile: Profile::demo(),
             probe_episodes: 0,
             personalise: Some(Personalise {
-                recordings: vec![not_a_recording, dir.path().join("gone.mcap")],
+                recordings: recordings.clone(),
+                patient_id: "demo".into(),
                 evaluations: 10,
             }),
         };
         let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
         assert_eq!(
             messages,
-            [TrainMsg::Failed(
-                "cannot personalise: none of the patient's 2 recordings is a vertical-arm \
-                 session with stimulation to fit a twin to"
-                    .into()
-            )]
+            [TrainMsg::Failed(format!(
+                "cannot personalise: {} holds no vertical-arm session of demo with stimulation \
+                 to fit a twin to",
+                recordings.display()
+            ))]
         );
         assert!(!out_dir.exists());
     }

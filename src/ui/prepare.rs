@@ -15,7 +15,7 @@ use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
 use crate::services::learner::{
-    Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted,
+    Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted, twin_candidates,
 };
 use crate::services::recordings_index::IndexJob;
 use crate::session::controller::pid_gains;
@@ -140,15 +140,9 @@ impl PreparePage {
     /// The patient's recordings that stimulated, newest first: what a twin can be fitted to
     /// (the learner passes over those of another plant).
     pub fn twin_recordings(&self, patient_id: &str) -> Vec<PathBuf> {
-        let Some(index) = &self.index else {
-            return Vec::new();
-        };
-        index
-            .of_patient(patient_id)
-            .into_iter()
-            .filter(|e| e.session().is_some_and(|s| s.stimulated_s > 0.0))
-            .map(|e| e.path.clone())
-            .collect()
+        self.index
+            .as_ref()
+            .map_or_else(Vec::new, |index| twin_candidates(index, patient_id))
     }
 
     /// The recordings folder is being indexed for personalising.
@@ -247,8 +241,7 @@ impl PreparePage {
                     return;
                 }
                 let personalise = if self.personalise && profile.plant != Plant::Cycling {
-                    let recordings = self.twin_recordings(&profile.id);
-                    if recordings.is_empty() {
+                    if self.twin_recordings(&profile.id).is_empty() {
                         self.message = Some(format!(
                             "no recording of {} with stimulation to personalise from",
                             profile.id
@@ -256,7 +249,8 @@ impl PreparePage {
                         return;
                     }
                     Some(Personalise {
-                        recordings,
+                        recordings: shared.paths.recordings.clone(),
+                        patient_id: profile.id.clone(),
                         evaluations: self.twin_evaluations,
                     })
                 } else {
