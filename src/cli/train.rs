@@ -35,6 +35,10 @@ pub struct TrainArgs {
     /// antagonists get at once (default 0).
     #[arg(long)]
     pub co_contraction_penalty: Option<f64>,
+    /// On an arm, move each training patient's recruitment curve: threshold, midpoint gap and
+    /// spread each scaled within 1 +- SHARE (default 0: the typical curve for every patient).
+    #[arg(long, value_name = "SHARE")]
+    pub recruitment_spread: Option<f64>,
     /// Targets of the training episodes: `mixed` (steps, ramps and sinusoids; the arm's default)
     /// or `random` (the paper's random steps; the bike's default).
     #[arg(long, value_enum)]
@@ -94,6 +98,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(p) = args.co_contraction_penalty {
         config.co_contraction_penalty = p;
+    }
+    if let Some(share) = args.recruitment_spread {
+        anyhow::ensure!(
+            (0.0..=0.9).contains(&share),
+            "--recruitment-spread must be 0..0.9 (a share of each curve's figures), not {share}"
+        );
+        config.recruitment_spread = share;
     }
     if let Some(task) = args.targets {
         anyhow::ensure!(

@@ -105,6 +105,26 @@ impl std::fmt::Display for Population {
 /// recruitment curve within +-this share of the twin's (what its fit cannot pin down).
 pub const AROUND_TWIN_SPREAD: f64 = 0.1;
 
+/// `params` with each group's recruitment curve moved: its threshold, the gap from threshold to
+/// midpoint and its spread each scaled by a factor within 1 +- `share` (training on other
+/// electrode placements than the typical one; the reach is the population's already).
+pub fn vary_recruitment(params: PatientParams, share: f64, rng: &mut impl Rng) -> PatientParams {
+    let mut factor = || rng.random_range(1.0 - share..=1.0 + share);
+    let mut curve = |r: Recruitment| {
+        let threshold_nc = r.threshold_nc * factor();
+        Recruitment {
+            threshold_nc,
+            half_nc: threshold_nc + (r.half_nc - r.threshold_nc) * factor(),
+            spread_nc: r.spread_nc * factor(),
+            ..r
+        }
+    };
+    let mut varied = params;
+    varied.biceps.recruitment = curve(params.biceps.recruitment);
+    varied.triceps.recruitment = curve(params.triceps.recruitment);
+    varied
+}
+
 /// A patient near `twin` (personalised pre-training, fine-tuning's rehearsal): every parameter
 /// within [`AROUND_TWIN_SPREAD`] of the twin's, initial fatigue within 0.1.
 pub fn sample_around(twin: &PatientParams, rng: &mut impl Rng) -> PatientParams {

@@ -81,6 +81,13 @@ pub struct RlConfig {
     /// 0 (the default, and what older manifests read): no such cost.
     #[serde(default)]
     pub co_contraction_penalty: f64,
+    /// On an arm, training patients' recruitment curves move: threshold, midpoint gap and
+    /// spread each scaled within 1 +- this share ([`vary_recruitment`]). 0 (the default, and
+    /// what older manifests read): every training patient has the typical curve.
+    ///
+    /// [`vary_recruitment`]: crate::model::population::vary_recruitment
+    #[serde(default)]
+    pub recruitment_spread: f64,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -117,6 +124,7 @@ impl Default for RlConfig {
             residual_on: None,
             fatigue_dose: true,
             co_contraction_penalty: 0.0,
+            recruitment_spread: 0.0,
         }
     }
 }

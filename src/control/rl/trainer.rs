@@ -18,7 +18,7 @@ use super::state_model::{CHUNK_STEPS, ChunkBatch, SeriesTensors};
 use crate::closed_loop::RigFault;
 use crate::closed_loop::episode::simulated_episode;
 use crate::model::patient::{PatientParams, PatientSpec, rest_angle};
-use crate::model::population::sample_around;
+use crate::model::population::{sample_around, vary_recruitment};
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
 use crate::units::Plant;
@@ -268,7 +268,13 @@ impl Trainer {
     fn draw_patient(&mut self) -> PatientSpec {
         match self.patients {
             PatientSource::Population => {
-                let patient = PatientSpec::sample(self.agent.plant, &mut self.rng);
+                let mut patient = PatientSpec::sample(self.agent.plant, &mut self.rng);
+                let share = self.agent.config.recruitment_spread;
+                if let PatientSpec::Arm(params) = &mut patient
+                    && share > 0.0
+                {
+                    *params = vary_recruitment(*params, share.min(0.9), &mut self.rng);
+                }
                 if self
                     .rng
                     .random_bool(self.agent.config.fresh_patients.clamp(0.0, 1.0))
@@ -353,6 +359,44 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn training_patients_recruitment_curves_move_only_when_asked() {
+        let curves = |share| {
+            let config = RlConfig {
+                recruitment_spread: share,
+                ..RlConfig::default()
+            };
+            let mut trainer = Trainer::new(Plant::VerticalArm, config, 3).expect("trainer");
+            (0..40)
+                .map(|_| match trainer.draw_patient() {
+                    PatientSpec::Arm(p) => p.biceps.recruitment,
+                    PatientSpec::Cyclist(_) => panic!("an arm patient"),
+                })
+                .collect::<Vec<_>>()
+        };
+        let typical = crate::model::recruitment::Recruitment::default();
+        assert!(
+            curves(0.0)
+                .iter()
+                .all(|r| r.threshold_nc == typical.threshold_nc
+                    && r.half_nc == typical.half_nc
+                    && r.spread_nc == typical.spread_nc)
+        );
+        let moved = curves(0.25);
+        for r in &moved {
+            assert!((1500.0..=2500.0).contains(&r.threshold_nc), "{r:?}");
+            let gap = r.half_nc - r.threshold_nc;
+            assert!((2250.0..=3750.0).contains(&gap), "{r:?}");
+            assert!((750.0..=1250.0).contains(&r.spread_nc), "{r:?}");
+        }
+        let lowest = moved
+            .iter()
+            .map(|r| r.threshold_nc)
+            .fold(f64::MAX, f64::min);
+        let highest = moved.iter().map(|r| r.threshold_nc).fold(0.0, f64::max);
+        assert!(lowest < 1700.0 && highest > 2300.0, "{lowest}..{highest}");
+    }
 
     #[test]
     fn personalised_training_draws_every_patient_around_the_twin_and_says_so() {
