@@ -506,6 +506,20 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
             "vertical-arm",
             "--episodes",
             "1",
+            "--recruitment-spread",
+            "1.5",
+            "--out",
+            s(&dir.path().join("never")),
+        ],
+        "--recruitment-spread must be 0..0.9 (a share of each curve's figures), not 1.5",
+    );
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "vertical-arm",
+            "--episodes",
+            "1",
             "--fresh-patients",
             "2",
             "--out",
