@@ -616,13 +616,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     h.step();
     h.step();
     h.get_by_label("Cancel training");
-    let start = Instant::now();
-    while h.state().prepare.training.is_some() {
-        assert!(start.elapsed() < Duration::from_secs(240), "training");
-        h.step();
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    h.run();
+    await_training(&mut h);
     assert_eq!(h.state().prepare.curve.len(), 2, "one point per episode");
     let stimloop::ui::prepare::ControllerPick::Policy(dir) = h.state().shared.controller.clone()
     else {
@@ -687,13 +681,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     set_number(&mut h, "Training episodes", 1.0);
     h.get_by_label("Start pre-training").click();
     h.step();
-    let start = Instant::now();
-    while h.state().prepare.training.is_some() {
-        assert!(start.elapsed() < Duration::from_secs(240), "training");
-        h.step();
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    h.run();
+    await_training(&mut h);
     h.get_by_label_contains("twin fitted to 1 recording in");
     let stimloop::ui::prepare::ControllerPick::Policy(personal) =
         h.state().shared.controller.clone()
@@ -711,6 +699,17 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         twin.display().to_string(),
         "trained around the twin"
     );
+}
+
+/// Steps the app until Prepare's pre-training has ended (saved, cancelled or failed).
+fn await_training(h: &mut Harness<'_, StimLoopApp>) {
+    let start = Instant::now();
+    while h.state().prepare.training.is_some() {
+        assert!(start.elapsed() < Duration::from_secs(240), "training");
+        h.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    h.run();
 }
 
 /// A patient whose table can be re-spaced between nearby levels (20 mA, 100..480 us): the
