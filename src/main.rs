@@ -37,8 +37,10 @@ enum Command {
     Emulate(cli::emulate::EmulateArgs),
     /// A recorded session: summary, CSV of its steps, or recovery of a file cut off by a crash.
     Review(cli::review::ReviewArgs),
-    /// Fit a patient's twin (a simulated patient) to their recordings.
+    /// Fit a patient's twin (a simulated patient) to their recordings and calibrations.
     Twin(cli::twin::TwinArgs),
+    /// Calibration bursts, level after level, on a simulated patient: a calibration record.
+    Calibrate(cli::calibrate::CalibrateArgs),
     /// A patient profile's saved versions.
     #[command(subcommand)]
     Profile(cli::profile::ProfileCommand),
@@ -78,6 +80,7 @@ fn main() -> std::process::ExitCode {
         Command::Emulate(a) => cli::emulate::run(&a),
         Command::Review(a) => cli::review::run(&a),
         Command::Twin(a) => cli::twin::run(&a),
+        Command::Calibrate(a) => cli::calibrate::run(&a),
         Command::Profile(c) => cli::profile::run(&c),
         Command::Bench(c) => cli::bench::run(&c),
     };

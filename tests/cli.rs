@@ -1180,6 +1180,85 @@ fn a_twin_fitted_on_one_episode_predicts_the_next_better_than_the_population() {
     assert!(!other.exists());
 }
 
+/// `stimloop calibrate` sweeps the levels as the app's calibration does; a twin fitted to the
+/// bursts alone (no session yet) predicts a session of the patient it never saw far better than
+/// the population-mean patient; the patient that made the bursts replays them; a file that is
+/// not a calibration record is refused with nothing written.
+#[test]
+fn a_twin_fitted_to_calibration_bursts_alone_predicts_a_session() {
+    use stimloop::model::patient::PatientParams;
+    use stimloop::session::calibration_record::CalibrationRecord;
+    use stimloop::session::review::Recording;
+    use stimloop::session::review::twin::{replay_of, replay_of_calibration};
+    use stimloop::twin::population_mean;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let calibration = dir.path().join("calibration.json");
+    let text = ok(&[
+        "calibrate",
+        "--profile",
+        "profiles/demo.toml",
+        "--patient",
+        OUTSIDE_POPULATION,
+        "--out",
+        s(&calibration),
+    ]);
+    let record = CalibrationRecord::load(&calibration).expect("a calibration record");
+    assert_eq!(record.patient_id, "demo");
+    let rise = |b: &stimloop::session::calibration_record::RecordedBurst| {
+        let start = b.steps[0].angle_deg;
+        b.steps
+            .iter()
+            .map(|s| s.angle_deg - start)
+            .fold(0.0, f64::max)
+    };
+    // Level 1 is under this patient's threshold (3.5 uC); the sweep climbs until the gate
+    // stops a burst that lifts the forearm out of the profile's range, and goes no higher.
+    let (first, last) = (&record.bursts[0], record.bursts.last().expect("bursts"));
+    assert_eq!(first.level, 1);
+    assert!(rise(first) < 0.5, "{text}");
+    assert!(last.stopped.is_some() && rise(last) > 60.0, "{text}");
+    let replay = replay_of_calibration(&record, "calibration").expect("pulses");
+    let patient = PatientParams::load(Path::new(OUTSIDE_POPULATION)).expect("patient");
+    let all: Vec<usize> = (0..replay.episodes.len()).collect();
+    let replayed = replay.rmse_deg(&patient, &all);
+    assert!(
+        replayed < 0.5,
+        "the patient replays its bursts to {replayed} deg"
+    );
+
+    let twin = dir.path().join("twin.toml");
+    ok(&[
+        "twin",
+        "--calibration",
+        s(&calibration),
+        "--out",
+        s(&twin),
+        "--evaluations",
+        "600",
+    ]);
+    let session = dir.path().join("s.mcap");
+    record_pid_session(&session, Some(OUTSIDE_POPULATION), 1, 40.0, 0.0);
+    let replay = replay_of(&Recording::open(&session).expect("reads")).expect("pulses");
+    let twin = PatientParams::load(&twin).expect("the twin is a patient file");
+    let (twin_rmse, population_rmse) = (
+        replay.rmse_deg(&twin, &[0]),
+        replay.rmse_deg(&population_mean(), &[0]),
+    );
+    assert!(
+        twin_rmse < 0.3 * population_rmse,
+        "the session: twin {twin_rmse} deg, population-mean patient {population_rmse} deg"
+    );
+
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, b"{\"format\": 1}").expect("write");
+    let other = dir.path().join("other.toml");
+    fails_with(
+        &["twin", "--calibration", s(&bad), "--out", s(&other)],
+        "not a calibration record",
+    );
+    assert!(!other.exists());
+}
+
 /// The replay is the simulator the session ran: the patient that made a recording, replayed
 /// under its recorded pulses, shows the recorded angles again (rests included).
 #[test]

@@ -464,6 +464,7 @@ fn an_unconfirmed_final_stop_shows_the_red_banner_not_stimulation_off() {
 fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
     use stimloop::hw::sciencemode::Command;
     let (_dir, paths) = workspace();
+    let recordings = paths.recordings.clone();
     let emulator = emulator();
     let mut h = app(paths);
     check_connection_to(&mut h, &emulator);
@@ -505,6 +506,44 @@ fn the_app_calibrates_and_runs_a_session_on_the_emulated_stimulator() {
         "one second of 100 ms updates"
     );
     assert_safe_and_stopped(&burst);
+    // The burst is kept beside the patient's recordings for their twin: what was sent (level
+    // 4's charge at most, reached through the ramp) and the elbow that followed.
+    let kept: Vec<_> = std::fs::read_dir(&recordings)
+        .expect("the recordings folder")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    assert_eq!(kept.len(), 1, "{kept:?}");
+    let name = kept[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(
+        name.starts_with("calibration demo ") && name.ends_with(".json"),
+        "{name}"
+    );
+    let record = stimloop::session::calibration_record::CalibrationRecord::load(&kept[0])
+        .expect("a calibration record");
+    assert_eq!(record.bursts.len(), 1);
+    let b = &record.bursts[0];
+    assert_eq!((b.channel, b.level, b.stopped.as_deref()), (1, 4, None));
+    let level_4 = f64::from(stimloop::profile::Profile::demo().channels[0].levels[3].charge_nc());
+    let charges: Vec<f64> = b.steps.iter().map(|s| s.charge_nc[0]).collect();
+    assert_eq!(
+        charges.iter().filter(|q| **q > 0.0).count(),
+        10,
+        "{charges:?}"
+    );
+    assert!(charges.iter().all(|q| *q <= level_4), "{charges:?}");
+    assert_eq!(charges[9], level_4, "{charges:?}");
+    assert!(b.steps.len() > 10, "the watch after the burst is kept too");
+    // Prepare can personalise from it before any session.
+    h.get_by_label("Prepare").click();
+    h.run();
+    h.get_by_label(PERSONALISE).click();
+    wait_until(&mut h, "the recordings to be indexed", |a| {
+        a.prepare.personalise && !a.prepare.indexing()
+    });
+    h.get_by_label_contains("fitted to their newest calibration's bursts");
+    assert_eq!(h.state().prepare.calibration.as_ref(), Some(&kept[0]));
+    h.get_by_label(PERSONALISE).click();
+    h.run();
 
     // A session on the stimulator: the PID lifts the forearm; the emergency stop ends it.
     h.get_by_label("Run").click();

@@ -7,14 +7,23 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use stimloop::output::PendingFile;
+use stimloop::session::calibration_record::CalibrationRecord;
 use stimloop::session::review::Recording;
-use stimloop::session::review::twin::{self, TwinReport};
+use stimloop::session::review::twin::{self, TwinData, TwinReport};
 
 #[derive(clap::Args, Debug)]
 pub struct TwinArgs {
     /// A recording of the patient (MCAP); give several for several sessions, oldest first.
-    #[arg(long = "recording", value_name = "FILE.mcap", required = true)]
+    #[arg(
+        long = "recording",
+        value_name = "FILE.mcap",
+        required_unless_present = "calibrations"
+    )]
     pub recordings: Vec<PathBuf>,
+    /// A calibration of the patient (the app's `calibration <patient> <time>.json`, or
+    /// `stimloop calibrate`'s); its bursts are fitted before the recordings, oldest first.
+    #[arg(long = "calibration", value_name = "FILE.json")]
+    pub calibrations: Vec<PathBuf>,
     /// Where to write the twin (simulated-patient TOML, as `--patient` takes; replaced if there).
     #[arg(long, value_name = "patient.toml")]
     pub out: PathBuf,
@@ -36,7 +45,16 @@ pub fn run(args: &TwinArgs) -> Result<()> {
         .iter()
         .map(|p| Recording::open(p))
         .collect::<Result<Vec<_>, _>>()?;
-    let report = twin::fit_recordings(&recordings, args.hold_out, args.evaluations)?;
+    let calibrations = args
+        .calibrations
+        .iter()
+        .map(|p| Ok((CalibrationRecord::load(p)?, p.display().to_string())))
+        .collect::<Result<Vec<_>>>()?;
+    let data = TwinData {
+        calibrations: calibrations.iter().map(|(r, f)| (r, f.clone())).collect(),
+        recordings: &recordings,
+    };
+    let report = twin::fit_recordings(&data, args.hold_out, args.evaluations)?;
     let mut file = PendingFile::beside(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     file.file()

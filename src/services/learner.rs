@@ -12,9 +12,10 @@ use crate::control::rl::fatigue_estimate::{self, Calibration, DEFAULT_TOLERANCE}
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::model::patient::PatientParams;
 use crate::profile::Profile;
+use crate::session::calibration_record::CalibrationRecord;
 use crate::session::review::Recording;
 use crate::session::review::index::RecordingsIndex;
-use crate::session::review::twin::{fit_recordings, replay_of};
+use crate::session::review::twin::{TwinData, fit_recordings, replay_of};
 use crate::units::Plant;
 
 /// What to train.
@@ -72,6 +73,8 @@ pub const TWIN_FILE: &str = "twin.toml";
 pub struct TwinFitted {
     /// Oldest first.
     pub recordings: Vec<PathBuf>,
+    /// The patient's newest calibration, fitted with them.
+    pub calibration: Option<PathBuf>,
     /// Angle RMSE on the fitted episodes, deg: the twin's and the population-mean patient's.
     pub fit_rmse_deg: f64,
     pub population_fit_rmse_deg: f64,
@@ -206,7 +209,8 @@ fn train(
     Ok(Some(job.out_dir.clone()))
 }
 
-/// The twin of the patient's newest recordings of `plant` that hold stimulation.
+/// The twin of the patient's newest recordings of `plant` that hold stimulation, and of their
+/// newest calibration.
 fn fit_twin(
     p: &Personalise,
     plant: Plant,
@@ -226,21 +230,30 @@ fn fit_twin(
             fitted.push(r);
         }
     }
-    if fitted.is_empty() {
+    let calibration = CalibrationRecord::newest_of(&p.recordings, &p.patient_id, plant);
+    if fitted.is_empty() && calibration.is_none() {
         return Err(format!(
-            "cannot personalise: {} holds no {plant} session of {} with stimulation to fit a \
-             twin to",
+            "cannot personalise: {} holds no {plant} session or calibration of {} with \
+             stimulation to fit a twin to",
             p.recordings.display(),
             p.patient_id
         ));
     }
     fitted.reverse();
-    let report = fit_recordings(&fitted, false, p.evaluations).map_err(|e| e.to_string())?;
+    let data = TwinData {
+        calibrations: calibration
+            .iter()
+            .map(|(path, r)| (r, path.display().to_string()))
+            .collect(),
+        recordings: &fitted,
+    };
+    let report = fit_recordings(&data, false, p.evaluations).map_err(|e| e.to_string())?;
     let fit = report.fit;
     Ok((
         fit.params,
         TwinFitted {
             recordings: fitted.iter().map(|r| r.path.clone()).collect(),
+            calibration: calibration.map(|(path, _)| path),
             fit_rmse_deg: fit.fit_rmse_deg,
             population_fit_rmse_deg: fit.population_fit_rmse_deg,
             seconds: fit.seconds,
@@ -319,11 +332,65 @@ mod tests {
         assert_eq!(
             messages,
             [TrainMsg::Failed(format!(
-                "cannot personalise: {} holds no vertical-arm session of demo with stimulation \
-                 to fit a twin to",
+                "cannot personalise: {} holds no vertical-arm session or calibration of demo \
+                 with stimulation to fit a twin to",
                 recordings.display()
             ))]
         );
         assert!(!out_dir.exists());
+    }
+
+    /// Calibration bursts are a twin's data: with no session recorded yet, the patient's
+    /// newest calibration is fitted alone; another patient's calibration is passed over.
+    #[test]
+    fn a_twin_is_fitted_to_the_patients_calibration_before_any_session() {
+        use crate::closed_loop::{Clock, SimulatedRig};
+        use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
+        use crate::safety::SafetyGate;
+        use crate::session::calibration::burst;
+        let dir = tempfile::tempdir().unwrap();
+        let mut profile = Profile::demo();
+        profile.limits.max_level = 8;
+        let clock = Clock::simulated();
+        let plant = Plant::VerticalArm;
+        let patient =
+            SimulatedPatient::new(plant, PatientParams::typical(), rest_angle(plant), true);
+        let mut rig = SimulatedRig::new(patient, clock.clone());
+        let mut record = CalibrationRecord::new("demo", plant);
+        let mut first = None;
+        for level in 1..=8 {
+            let b = burst(
+                &mut rig,
+                &mut SafetyGate::new(profile.clone()),
+                0,
+                level,
+                &clock,
+            )
+            .unwrap();
+            record.push(&b, first);
+            first.get_or_insert(b.at);
+        }
+        let mine = dir.path().join("calibration demo 2026-12-18 10-00.json");
+        record.save(&mine).unwrap();
+        let mut other = record.clone();
+        other.patient_id = "someone else".into();
+        other
+            .save(
+                &dir.path()
+                    .join("calibration someone else 2026-12-18 11-00.json"),
+            )
+            .unwrap();
+        let p = Personalise {
+            recordings: dir.path().into(),
+            patient_id: "demo".into(),
+            evaluations: 40,
+        };
+        let (_, fitted) = fit_twin(&p, plant, &AtomicBool::new(false)).unwrap();
+        assert_eq!(fitted.calibration, Some(mine));
+        assert!(fitted.recordings.is_empty());
+        assert!(
+            fitted.fit_rmse_deg < fitted.population_fit_rmse_deg,
+            "{fitted:?}"
+        );
     }
 }

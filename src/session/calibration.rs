@@ -4,7 +4,7 @@
 //! watched. The clinician marks the first level with a visible contraction and the highest level
 //! the patient tolerates, and the table is re-spaced between the two.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::Receiver;
 
@@ -42,6 +42,22 @@ pub struct Burst {
     pub stopped: Option<StopReason>,
     /// What the sensor read: the elbow, or the crank.
     pub joint: Tracking,
+    /// When the burst's first step began, on the clock it ran on.
+    pub at: Instant,
+    /// Every period of the burst and of the watch after it, as sent and seen: what a twin
+    /// fits (`session::calibration_record`).
+    pub trace: Vec<BurstStep>,
+}
+
+/// One control period of a burst.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BurstStep {
+    /// From the burst's start, s.
+    pub time_s: f64,
+    /// The reading at the period's start, deg.
+    pub angle_deg: f64,
+    /// The charge sent per channel for the period, nC (0: off).
+    pub charge_nc: Vec<f64>,
 }
 
 impl Burst {
@@ -149,7 +165,10 @@ fn stimulate(
         peak_deg: first.angle_deg,
         stopped: None,
         joint: gate.tracking(),
+        at: clock.now(),
+        trace: Vec::new(),
     };
+    let off = vec![0.0; rig.channels().len()];
     let estop = gate.emergency_stop();
     let no_commands = crossbeam_channel::never::<()>();
     let mut ticker = Ticker::new(clock.clone(), CONTROL_PERIOD_S);
@@ -172,11 +191,19 @@ fn stimulate(
                 burst.peak_deg = burst.peak_deg.max(s.angle_deg);
             }
         }
+        let time_s = k as f64 * CONTROL_PERIOD_S;
         if k >= steps {
             // Stimulation is off (Stop was sent after the last pulse): only watch.
             if let Some(reason) = gate.stop_reason() {
                 burst.stopped = Some(reason.clone());
                 break;
+            }
+            if let Some(s) = sample {
+                burst.trace.push(BurstStep {
+                    time_s,
+                    angle_deg: s.angle_deg,
+                    charge_nc: off.clone(),
+                });
             }
             rig.idle(CONTROL_PERIOD_S);
             continue;
@@ -188,7 +215,16 @@ fn stimulate(
             now: clock.now(),
         };
         match step(rig, &mut hold, gate, input) {
-            Ok(_) => {}
+            Ok(done) => burst.trace.push(BurstStep {
+                time_s,
+                angle_deg: done.record.angle_deg,
+                charge_nc: done
+                    .record
+                    .stimulus
+                    .iter()
+                    .map(|s| s.intensity().map_or(0.0, |i| f64::from(i.charge_nc())))
+                    .collect(),
+            }),
             Err(StepEnd::Stopped { reason, .. }) => {
                 rig.stop()?;
                 burst.stopped = Some(reason);

@@ -192,9 +192,10 @@ fn sse(r: &[f64]) -> f64 {
 struct Search<'a> {
     data: &'a FitData<'a>,
     base: PatientParams,
-    axes: Vec<Axis>,
+    axes: &'a [Axis],
     /// The population mean in the unit box.
-    prior: Vec<f64>,
+    prior: &'a [f64],
+    /// Replays of the whole data so far.
     replays: usize,
 }
 
@@ -210,11 +211,11 @@ impl Search<'_> {
     /// The angle residuals, deg, then the prior's: each axis's distance from the population
     /// mean in units of PRIOR_WIDTH of its box.
     fn residuals(&mut self, u: &[f64]) -> Vec<f64> {
-        self.replays += self.data.sessions.len();
-        let mut r = residuals(self.data, &self.base, &self.axes, &self.x(u));
+        self.replays += 1;
+        let mut r = residuals(self.data, &self.base, self.axes, &self.x(u));
         r.extend(
             u.iter()
-                .zip(&self.prior)
+                .zip(self.prior)
                 .map(|(u, p)| (u.clamp(0.0, 1.0) - p) / PRIOR_WIDTH),
         );
         r
@@ -282,6 +283,17 @@ impl Search<'_> {
         u
     }
 
+    /// A short Nelder-Mead from `from`, then Levenberg-Marquardt from its best, within `budget`
+    /// replays: the point reached and its cost.
+    fn descend(&mut self, from: &[f64], budget: usize) -> (f64, Vec<f64>) {
+        let near = {
+            let mut cost = |u: &[f64]| sse(&self.residuals(u));
+            nelder_mead(&mut cost, from, 0.2, budget / 3)
+        };
+        let u = self.levenberg_marquardt(near, budget - budget / 3);
+        (sse(&self.residuals(&u)), u)
+    }
+
     /// One standard deviation per parameter (natural units) at `u`: the residual variance times
     /// the inverse of J'J.
     fn uncertainty(&mut self, u: &[f64], r: &[f64]) -> Vec<Option<f64>> {
@@ -313,8 +325,9 @@ const STARTS: usize = 6;
 /// deviation is this share of each box, weighed as one degree of angle error.
 const PRIOR_WIDTH: f64 = 0.25;
 
-/// Fits the twin with about `evaluations` replays of the data, shared by [`STARTS`] starts: a
-/// third of each for Nelder-Mead, the rest for Levenberg-Marquardt from its best.
+/// Fits the twin with about `evaluations` replays of all the data, shared by [`STARTS`] starts
+/// (the machine's cores share them): a third of each for Nelder-Mead, the rest for
+/// Levenberg-Marquardt from its best.
 pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
     let started = Instant::now();
     let plant = data.sessions[0].0.plant;
@@ -324,38 +337,41 @@ pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
         .iter()
         .map(|a| (value_of(&base, a) - a.low) / (a.high - a.low))
         .collect();
-    let mut search = Search {
+    let searcher = |replays| Search {
         data,
         base,
-        axes,
-        prior: start.clone(),
-        replays: 0,
+        axes: &axes,
+        prior: &start,
+        replays,
     };
     // Several starts, since the recruitment curve, the reach and the strength trade off against
     // each other: the population mean, then points spread over the box (a fixed sequence, so a
-    // fit is reproducible). Each gets a short Nelder-Mead, then Levenberg-Marquardt.
+    // fit is reproducible however many cores share the starts).
     let per_start = (evaluations / STARTS).max(2 * start.len() + 2);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let mut best: Option<(f64, Vec<f64>)> = None;
-    for k in 0..STARTS {
-        let from: Vec<f64> = if k == 0 {
-            start.clone()
-        } else {
-            (0..start.len())
-                .map(|_| rng.random_range(0.05..0.95))
-                .collect()
-        };
-        let near = {
-            let mut cost = |u: &[f64]| sse(&search.residuals(u));
-            nelder_mead(&mut cost, &from, 0.2, per_start / 3)
-        };
-        let u = search.levenberg_marquardt(near, per_start - per_start / 3);
-        let cost = sse(&search.residuals(&u));
-        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
-            best = Some((cost, u));
-        }
-    }
-    let best = best.map_or(start.clone(), |(_, u)| u);
+    let starts: Vec<Vec<f64>> = (0..STARTS)
+        .map(|k| {
+            if k == 0 {
+                start.clone()
+            } else {
+                (0..start.len())
+                    .map(|_| rng.random_range(0.05..0.95))
+                    .collect()
+            }
+        })
+        .collect();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (ends, replays) = descend_all(&starts, cores, |from| {
+        let mut s = searcher(0);
+        let end = s.descend(from, per_start);
+        (end, s.replays)
+    });
+    // The best end; the first of equals, whatever order the cores finished in.
+    let best = ends
+        .into_iter()
+        .reduce(|a, b| if b.0 < a.0 { b } else { a })
+        .map_or(start.clone(), |(_, u)| u);
+    let mut search = searcher(replays);
     let mut r = search.residuals(&best);
     let sd = search.uncertainty(&best, &r);
     let x = search.x(&best);
@@ -380,13 +396,35 @@ pub fn fit(data: &FitData<'_>, evaluations: usize) -> TwinFit {
         .collect();
     let zero = vec![0.0; r.len()];
     TwinFit {
-        params: patient_at(&base, &search.axes, &x, data.sessions.len() - 1),
+        params: patient_at(&base, &axes, &x, data.sessions.len() - 1),
         parameters,
         fit_rmse_deg: rmse(&r, &zero),
         population_fit_rmse_deg: rmse(&population, &zero),
         evaluations: search.replays,
         seconds: started.elapsed().as_secs_f64(),
     }
+}
+
+/// Runs `descend` from every start, the starts shared among `cores` threads: the ends in the
+/// starts' order, and the replays they used together.
+fn descend_all(
+    starts: &[Vec<f64>],
+    cores: usize,
+    descend: impl Fn(&[f64]) -> ((f64, Vec<f64>), usize) + Sync,
+) -> (Vec<(f64, Vec<f64>)>, usize) {
+    let per_core = starts.len().div_ceil(cores.clamp(1, starts.len().max(1)));
+    let done: Vec<((f64, Vec<f64>), usize)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = starts
+            .chunks(per_core.max(1))
+            .map(|chunk| scope.spawn(|| chunk.iter().map(|u| descend(u)).collect::<Vec<_>>()))
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a twin search start panicked"))
+            .collect()
+    });
+    let replays = done.iter().map(|(_, n)| n).sum();
+    (done.into_iter().map(|(end, _)| end).collect(), replays)
 }
 
 /// Nelder-Mead minimisation of `f` from `start` with an initial simplex of `step`, within
@@ -471,6 +509,21 @@ fn nelder_mead(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_starts_end_the_same_however_many_cores_share_them() {
+        let starts: Vec<Vec<f64>> = (0..5).map(|k| vec![0.1 * k as f64, 0.9]).collect();
+        let descend = |u: &[f64]| {
+            let mut f = |v: &[f64]| (v[0] - 0.3).powi(2) + (v[1] - 0.6).powi(4);
+            let best = nelder_mead(&mut f, u, 0.2, 60);
+            ((f(&best), best), 60)
+        };
+        let one = descend_all(&starts, 1, descend);
+        assert_eq!(one.1, 300);
+        for cores in [2, 3, 8] {
+            assert_eq!(descend_all(&starts, cores, descend), one, "{cores} cores");
+        }
+    }
 
     #[test]
     fn nelder_mead_finds_the_minimum_of_a_bowl_in_the_box() {

@@ -18,6 +18,7 @@ use crate::services::learner::{
     Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted, twin_candidates,
 };
 use crate::services::recordings_index::IndexJob;
+use crate::session::calibration_record::CalibrationRecord;
 use crate::session::controller::pid_gains;
 use crate::session::review::index::RecordingsIndex;
 use crate::units::Plant;
@@ -83,6 +84,8 @@ pub struct PreparePage {
     /// files are read).
     index_job: Option<IndexJob>,
     index: Option<RecordingsIndex>,
+    /// The patient's newest calibration in the recordings folder, looked for with the index.
+    pub calibration: Option<PathBuf>,
 }
 
 pub const OTHER_POLICY: &str = "Policy folder";
@@ -105,6 +108,7 @@ impl PreparePage {
             twin_fit: None,
             index_job: None,
             index: None,
+            calibration: None,
         };
         page.refresh(shared);
         page
@@ -134,6 +138,9 @@ impl PreparePage {
     fn index_recordings(&mut self, shared: &Shared) {
         let ctx = shared.ctx.clone();
         let folder = shared.paths.recordings.clone();
+        self.calibration = shared.profile.as_ref().and_then(|p| {
+            CalibrationRecord::newest_of(&folder, &p.id, p.plant).map(|(path, _)| path)
+        });
         self.index_job = Some(IndexJob::start(folder, move || ctx.request_repaint()));
     }
 
@@ -241,9 +248,10 @@ impl PreparePage {
                     return;
                 }
                 let personalise = if self.personalise && profile.plant != Plant::Cycling {
-                    if self.twin_recordings(&profile.id).is_empty() {
+                    if self.twin_recordings(&profile.id).is_empty() && self.calibration.is_none() {
                         self.message = Some(format!(
-                            "no recording of {} with stimulation to personalise from",
+                            "no recording or calibration of {} with stimulation to personalise \
+                             from",
                             profile.id
                         ));
                         return;
@@ -431,25 +439,34 @@ impl PreparePage {
             return true;
         }
         let usable = self.twin_recordings(&profile.id).len();
-        let what = match (usable, self.index_job.is_some()) {
-            (0, true) => "looking for this patient's recordings…".to_owned(),
-            (0, false) => "none of this patient's recordings has stimulation yet: run a \
-                           session first"
+        let calibrated = self.calibration.is_some();
+        let what = match (usable, calibrated, self.index_job.is_some()) {
+            (0, _, true) => "looking for this patient's recordings…".to_owned(),
+            (0, false, false) => "none of this patient's recordings has stimulation yet: \
+                                  calibrate or run a session first"
                 .to_owned(),
-            (n, _) => {
+            (n, _, _) => {
                 let which = match n {
-                    1 => "their one recording".to_owned(),
-                    n if n <= TWIN_RECORDINGS => format!("their {n} recordings"),
-                    n => format!("the newest {TWIN_RECORDINGS} of their {n} recordings"),
+                    0 => "their newest calibration's bursts".to_owned(),
+                    1 => "their one recording with stimulation".to_owned(),
+                    n if n <= TWIN_RECORDINGS => format!("their {n} recordings with stimulation"),
+                    n => format!(
+                        "the newest {TWIN_RECORDINGS} of their {n} recordings with stimulation"
+                    ),
+                };
+                let also = if n > 0 && calibrated {
+                    " and their newest calibration's bursts"
+                } else {
+                    ""
                 };
                 format!(
-                    "a twin of the patient is fitted to {which} with stimulation, and every \
-                     training patient is drawn around it"
+                    "a twin of the patient is fitted to {which}{also}, and every training \
+                     patient is drawn around it"
                 )
             }
         };
         ui.weak(what);
-        usable > 0
+        usable > 0 || calibrated
     }
 }
 
@@ -457,9 +474,12 @@ fn twin_fit_text(f: &TwinFitted) -> String {
     format!(
         "twin fitted to {} in {:.1} s: angle RMSE {:.2} deg (the population-mean patient's \
          {:.2} deg)",
-        match f.recordings.len() {
-            1 => "1 recording".to_owned(),
-            n => format!("{n} recordings"),
+        match (f.recordings.len(), f.calibration.is_some()) {
+            (0, _) => "their calibration".to_owned(),
+            (1, false) => "1 recording".to_owned(),
+            (1, true) => "1 recording and their calibration".to_owned(),
+            (n, false) => format!("{n} recordings"),
+            (n, true) => format!("{n} recordings and their calibration"),
         },
         f.seconds,
         f.fit_rmse_deg,

@@ -7,7 +7,8 @@ use super::calibration_rules::{
     ChannelCalibration, MARK_BOTH, Tried, apply_calibration, burst_reach,
 };
 use super::{Action, PatientsPage, act};
-use crate::session::calibration::BurstHandle;
+use crate::session::calibration::{Burst, BurstHandle};
+use crate::session::calibration_record::CalibrationRecord;
 use crate::session::runner::RigChoice;
 use crate::ui::app::{Command, Shared};
 use crate::ui::connect::Connection;
@@ -21,6 +22,16 @@ pub(super) struct Running {
     pub(super) intensity: Intensity,
     pub(super) reached: u8,
     pub(super) handle: BurstHandle,
+    /// Where the patient's recordings go: the calibration record is kept there.
+    pub(super) folder: std::path::PathBuf,
+}
+
+/// The calibration record of the patient open, rewritten whole after every burst, so that a
+/// twin can be fitted to the bursts (`stimloop twin --calibration`, Prepare's personalising).
+pub(super) struct KeptCalibration {
+    path: std::path::PathBuf,
+    record: CalibrationRecord,
+    first: std::time::Instant,
 }
 
 /// The channel a calibration section is for, as the table stands now.
@@ -37,6 +48,22 @@ impl PatientsPage {
     pub(super) fn forget_calibration(&mut self) {
         self.calibration.clear();
         self.burst = None;
+        self.kept = None;
+    }
+
+    /// Adds `burst` to the patient's calibration record and writes it; says so if it cannot.
+    fn keep(&mut self, burst: &Burst, folder: &std::path::Path) {
+        let Some(e) = &self.editor else { return };
+        let (id, plant) = (e.draft.id.clone(), e.draft.plant);
+        let kept = self.kept.get_or_insert_with(|| KeptCalibration {
+            path: CalibrationRecord::new_path(folder, &id, &chrono::Local::now()),
+            record: CalibrationRecord::new(&id, plant),
+            first: burst.at,
+        });
+        kept.record.push(burst, Some(kept.first));
+        if let Err(e) = kept.record.save(&kept.path) {
+            self.message = Some(format!("the burst is not kept for the patient's twin: {e}"));
+        }
     }
 
     /// Starts a one-second burst at `level` of `channel` (one at a time, of a valid profile).
@@ -71,6 +98,7 @@ impl PatientsPage {
             intensity,
             reached,
             handle,
+            folder: shared.paths.recordings.clone(),
         });
     }
 
@@ -148,6 +176,9 @@ impl PatientsPage {
         if let Ok(outcome) = running.handle.result.try_recv()
             && let Some(r) = self.burst.take()
         {
+            if let Ok(burst) = &outcome {
+                self.keep(burst, &r.folder);
+            }
             self.calibration_of(r.channel).tried.push(Tried {
                 level: r.level,
                 intensity: r.intensity,

@@ -219,6 +219,8 @@ mod tests {
                     peak_deg: 10.0,
                     stopped,
                     joint: crate::units::Tracking::ElbowAngle,
+                    at: std::time::Instant::now(),
+                    trace: Vec::new(),
                 })
                 .map_err(str::to_owned),
         }

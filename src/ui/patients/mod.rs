@@ -21,7 +21,7 @@ use eframe::egui::{self, Ui};
 use super::app::{Command, Page, Shared};
 use crate::services::profile_store::{Entry, ProfileStore};
 use crate::units::Plant;
-use calibration::Running;
+use calibration::{KeptCalibration, Running};
 
 pub use calibration_rules::{ChannelCalibration, Tried, apply_calibration};
 pub use course::{Action as CourseAction, Course};
@@ -95,6 +95,8 @@ pub struct PatientsPage {
     pub calibration: Vec<ChannelCalibration>,
     /// The burst under way, for the patient open in the editor.
     burst: Option<Running>,
+    /// Their bursts so far, as kept on disk.
+    kept: Option<KeptCalibration>,
     pub course: Course,
 }
 
@@ -110,6 +112,7 @@ impl PatientsPage {
             message: None,
             calibration: Vec::new(),
             burst: None,
+            kept: None,
             course: Course::default(),
         };
         page.refresh();
