@@ -52,6 +52,7 @@ fn every_subcommand_has_help() {
         vec!["emulate", "--help"],
         vec!["review", "--help"],
         vec!["twin", "--help"],
+        vec!["calibrate", "--help"],
     ] {
         let text = ok(&args);
         assert!(text.contains("Usage"), "{args:?}: {text}");
@@ -1249,6 +1250,26 @@ fn a_twin_fitted_to_calibration_bursts_alone_predicts_a_session() {
         "the session: twin {twin_rmse} deg, population-mean patient {population_rmse} deg"
     );
 
+    let nothing = dir.path().join("nothing.json");
+    for (flag, value, why) in [
+        ("--levels", "5-3", "the first level is above the last"),
+        ("--levels", "0-4", "levels are 1..=20"),
+        ("--channel", "2", "--channel 2: the profile has 1"),
+    ] {
+        fails_with(
+            &[
+                "calibrate",
+                "--profile",
+                "profiles/demo.toml",
+                flag,
+                value,
+                "--out",
+                s(&nothing),
+            ],
+            why,
+        );
+    }
+    assert!(!nothing.exists());
     let bad = dir.path().join("bad.json");
     std::fs::write(&bad, b"{\"format\": 1}").expect("write");
     let other = dir.path().join("other.toml");
