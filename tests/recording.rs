@@ -422,6 +422,7 @@ fn every_event_kind_round_trips() {
                 trusted: true,
                 current_twin_rmse_deg: 3.5,
                 candidate_twin_rmse_deg: 3.75,
+                twin: Some(stimloop::model::patient::PatientParams::typical()),
             },
         },
         SessionEvent::RestStarted {
@@ -445,6 +446,23 @@ fn every_event_kind_round_trips() {
     let r = Recording::open(&path).expect("open");
     assert!(r.problems.is_empty(), "{:?}", r.problems);
     assert_eq!(r.events, events);
+    // Review names the twin each fine-tuning round judged on.
+    let notes = Ok(None);
+    let digest = stimloop::session::review::Digest::of(&r, &notes);
+    let text = digest.text();
+    assert!(
+        text.contains(
+            "learner    Fine-tuning after episode 1: candidate rejected (3.75 deg on the twin, \
+             the policy 3.50): policy unchanged (2.2 s)\n  twin     biceps threshold 2.00 uC, \
+             midpoint 5.00 uC"
+        ),
+        "{text}"
+    );
+    let json = digest.to_json();
+    assert_eq!(
+        json["learner"][0]["twin"]["biceps"]["recruitment"]["half_nc"],
+        5000.0
+    );
 
     // A controller that outputs NaN is recorded (the gate stops on it) and reads back as NaN.
     let nan = dir.path().join("nan.mcap");

@@ -413,6 +413,12 @@ fn the_learning_controller_fine_tunes_between_episodes() {
     );
     // (Kept also needs the rerun to finish without a gate stop and away from the top level.)
     assert!(round.trusted, "{round:?}");
+    // The round names the twin it judged on: a patient the simulator takes.
+    let twin = round.twin.expect("the round's twin");
+    assert_eq!(
+        stimloop::model::patient::PatientSpec::from(twin).problem(),
+        None
+    );
     assert!(
         !round.accepted || round.candidate_twin_rmse_deg < round.current_twin_rmse_deg,
         "{round:?}"

@@ -38,7 +38,7 @@ impl MuscleCondition {
 }
 
 /// One muscle group's condition.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct GroupCondition {
     /// Fatigued fraction of motor units at the start, 0..1 (0.3 = 70 % of maximal force left).

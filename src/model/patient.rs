@@ -27,7 +27,7 @@ use crate::input::{InputError, parse_toml, read_text};
 use crate::units::{MuscleGroup, Observation, Plant};
 
 /// Everything that makes one simulated patient: reproduces a run exactly. Stored as TOML.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PatientParams {
     pub biceps: GroupCondition,

@@ -11,7 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Recruitment curve: excitation (0..saturation) as a function of charge per pulse (nC = mA x us).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Recruitment {
     /// Charge below which nothing contracts, nC.

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::RigFault;
+use crate::model::patient::PatientParams;
 use crate::profile::Profile;
 use crate::safety::{LimitCounts, SafetyEvent};
 use crate::task::episode::{CsvStep, StepRecord};
@@ -258,6 +259,9 @@ pub struct LearnerUpdate {
     /// where the round was not judged on a twin).
     pub current_twin_rmse_deg: f64,
     pub candidate_twin_rmse_deg: f64,
+    /// The patient's twin the round refitted and judged on (None: none was fitted, and in
+    /// recordings from before rounds kept it).
+    pub twin: Option<PatientParams>,
 }
 
 impl LearnerUpdate {
@@ -368,6 +372,7 @@ mod tests {
             trusted: false,
             current_twin_rmse_deg: 4.0,
             candidate_twin_rmse_deg: 4.0,
+            twin: None,
         };
         assert!(!update.learnt());
         assert!(update.alpha.is_nan(), "not a temperature of 0");

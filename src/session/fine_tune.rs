@@ -66,6 +66,8 @@ pub struct RoundReport {
     pub candidate_twin_rmse_deg: f64,
     /// The twin's angle RMSE on the session's episodes.
     pub twin_fit_rmse_deg: f64,
+    /// The twin the round fitted (None: none could be fitted).
+    pub twin: Option<PatientParams>,
     /// The whole round, s (twin, rehearsals, learning).
     pub seconds: f64,
 }
@@ -133,6 +135,7 @@ impl FineTuner {
             current_twin_rmse_deg: current.rmse_deg,
             candidate_twin_rmse_deg: candidate.rmse_deg,
             twin_fit_rmse_deg,
+            twin: self.twin,
             seconds: start.elapsed().as_secs_f64(),
         };
         if !trusted {

@@ -98,6 +98,7 @@ mod tests {
                 trusted: true,
                 current_twin_rmse_deg: 3.0,
                 candidate_twin_rmse_deg: 2.0,
+                twin: None,
             },
         }
     }

@@ -94,6 +94,7 @@ pub fn decode_event(topic: Topic, data: &[u8]) -> Result<SessionEvent, DecodeErr
                     trusted: m.trusted,
                     current_twin_rmse_deg: m.current_twin_rmse_deg,
                     candidate_twin_rmse_deg: m.candidate_twin_rmse_deg,
+                    twin: m.twin,
                 },
             }
         }

@@ -121,6 +121,7 @@ pub fn encode(
                 trusted: update.trusted,
                 current_twin_rmse_deg: update.current_twin_rmse_deg,
                 candidate_twin_rmse_deg: update.candidate_twin_rmse_deg,
+                twin: update.twin,
             }),
         ),
         SessionEvent::Safety { time_s, event } => {

@@ -398,6 +398,10 @@ pub struct LearnerMsg {
     #[serde(with = "nan_null", default = "not_judged")]
     #[schemars(schema_with = "nan_null::schema")]
     pub candidate_twin_rmse_deg: f64,
+    /// The twin the round refitted and judged on, as a patient file holds it (absent: none, or
+    /// a recording from before rounds kept it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin: Option<crate::model::patient::PatientParams>,
 }
 
 fn yes() -> bool {

@@ -272,6 +272,7 @@ fn every_event() -> Vec<SessionEvent> {
                 trusted: !accepted,
                 current_twin_rmse_deg: x,
                 candidate_twin_rmse_deg: 2.0 * x,
+                twin: accepted.then(crate::model::patient::PatientParams::typical),
             },
         });
     }

@@ -4,12 +4,13 @@
 use serde::Serialize;
 
 use super::{EpisodeReview, Recording, RecoveredFrom};
+use crate::model::patient::PatientParams;
 use crate::safety::{LimitCounts, SafetyEvent};
-use crate::session::events::{FinalStop, UNCONFIRMED_STOP_ADVICE};
+use crate::session::events::{FinalStop, SessionEvent, UNCONFIRMED_STOP_ADVICE};
 use crate::session::format::utc;
 use crate::session::notes::{NotesError, SessionNotes};
 use crate::session::policy_version::PolicyVersion;
-use crate::units::Tracking;
+use crate::units::{MuscleGroup, Tracking};
 
 /// A recording's facts, with the notes beside it.
 #[derive(Debug, Serialize)]
@@ -38,6 +39,8 @@ pub struct Digest<'a> {
     pub events: usize,
     pub steps: usize,
     pub episodes: Vec<EpisodeReview>,
+    /// The fine-tuning rounds, each with the twin it judged on.
+    pub learner: Vec<LearnerLine>,
     pub safety_events: Vec<SafetyLine>,
     pub attachments: Vec<String>,
     pub recovered: Option<&'a RecoveredFrom>,
@@ -49,6 +52,49 @@ pub struct Digest<'a> {
     /// What the errors are of: the elbow angle (deg) or the cadence (rpm).
     #[serde(skip)]
     pub tracking: Tracking,
+    #[serde(skip)]
+    pub groups: Vec<MuscleGroup>,
+}
+
+/// One fine-tuning round between episodes.
+#[derive(Debug, Serialize)]
+pub struct LearnerLine {
+    pub time_s: f64,
+    /// 0-based, as the episodes' `learnt_after_episode`.
+    pub after_episode: usize,
+    /// The learner's status line, as the session showed it.
+    pub status: String,
+    /// The patient's twin the round fitted and judged on (a patient file's fields; null when
+    /// none was fitted, or the recording is older than twins in rounds).
+    pub twin: Option<PatientParams>,
+}
+
+impl LearnerLine {
+    /// The twin in a line: per channel its recruitment curve, reach, strength and rates.
+    pub fn twin_text(&self, channels: &[MuscleGroup]) -> Option<String> {
+        let twin = self.twin.as_ref()?;
+        let groups: Vec<String> = channels
+            .iter()
+            .filter_map(|&g| {
+                let c = twin.group(g)?;
+                let r = &c.recruitment;
+                Some(format!(
+                    "{} threshold {:.2} uC, midpoint {:.2} uC, spread {:.2} uC, reach {:.2}, \
+                     strength {:.2}, fatigue {:.4}/s, recovery {:.5}/s, initial fatigue {:.2}",
+                    g.name(),
+                    r.threshold_nc / 1000.0,
+                    r.half_nc / 1000.0,
+                    r.spread_nc / 1000.0,
+                    r.saturation,
+                    c.strength,
+                    c.fatigue_rate,
+                    c.recovery_rate,
+                    c.initial_fatigue
+                ))
+            })
+            .collect();
+        Some(groups.join("; "))
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -113,6 +159,7 @@ impl<'a> Digest<'a> {
             plant: info.plant.name(),
             tracking: info.plant.tracking(),
             channels: info.channels.iter().map(|g| g.name()).collect(),
+            groups: info.channels.clone(),
             controller: info.controller.name(),
             policy: info.policy.as_ref().map(|p| p.display().to_string()),
             simulated: info.simulated,
@@ -133,6 +180,19 @@ impl<'a> Digest<'a> {
             events: r.events.len(),
             steps: r.steps().count(),
             episodes: r.episodes(),
+            learner: r
+                .events
+                .iter()
+                .filter_map(|e| match e {
+                    SessionEvent::Learner { time_s, update } => Some(LearnerLine {
+                        time_s: *time_s,
+                        after_episode: update.after_episode,
+                        status: update.describe(),
+                        twin: update.twin,
+                    }),
+                    _ => None,
+                })
+                .collect(),
             safety_events: r
                 .safety_events()
                 .into_iter()
@@ -247,6 +307,12 @@ impl<'a> Digest<'a> {
             );
             if let Some(line) = self.policy_line() {
                 let _ = writeln!(t, "policy     {line}");
+            }
+        }
+        for l in &self.learner {
+            let _ = writeln!(t, "learner    {}", l.status);
+            if let Some(twin) = l.twin_text(&self.groups) {
+                let _ = writeln!(t, "  twin     {twin}");
             }
         }
         let _ = writeln!(t, "final stop {}", self.final_stop);

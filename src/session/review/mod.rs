@@ -24,7 +24,7 @@ pub mod summary;
 pub mod twin;
 
 pub use anonymise::{AnonymiseReport, anonymise, anonymised_info, anonymised_profile};
-pub use digest::{Digest, SafetyLine};
+pub use digest::{Digest, LearnerLine, SafetyLine};
 pub use pdf_report::{ReportWritten, report_pdf, write_report};
 pub use read::{Recording, RecoveredFrom};
 pub use recover::{RecoverReport, recover};

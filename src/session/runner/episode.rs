@@ -191,6 +191,7 @@ impl Session {
                             trusted: round.trusted,
                             current_twin_rmse_deg: round.current_twin_rmse_deg,
                             candidate_twin_rmse_deg: round.candidate_twin_rmse_deg,
+                            twin: round.twin,
                         },
                     }),
                     Ok(Err(e)) => tracing::warn!("fine-tuning failed, weights kept: {e}"),
