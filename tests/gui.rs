@@ -318,6 +318,59 @@ fn plots_of_a_30_minute_session_draw_within_a_frame() {
     }
 }
 
+/// Issue 11's figure: the learner's time per rest while the app's UI thread draws the Run page
+/// about 60 times a second (each frame tessellated, as the window's are) and the session runs:
+/// the demo patient, the shipped demo policy fine-tuned between four 180 s episodes.
+#[test]
+#[ignore = "four 180 s episodes with fine-tuning (a minute or two); prints the learner's time per rest"]
+fn learner_time_per_rest_while_the_app_draws() {
+    let (_dir, paths) = workspace();
+    let mut h = app(paths);
+    choose_and_check_simulated(&mut h, "demo — Demo patient");
+    h.get_by_label("Use this connection ▶").click();
+    h.run();
+    h.get_by_label("Continue to Run ▶").click();
+    h.run();
+    h.get_by_label("Fine-tune the policy between episodes")
+        .click();
+    set_number(&mut h, "Episodes", 4.0);
+    set_number(&mut h, "Episode length", 180.0);
+    h.get_by_label("Simulated patient: run faster than real time")
+        .click();
+    h.run();
+    h.get_by_label("▶ Start session").click();
+    h.step();
+    let start = Instant::now();
+    let mut frames = 0u32;
+    while h.state().run.session_live() {
+        assert!(
+            start.elapsed() < Duration::from_secs(900),
+            "the session never ended"
+        );
+        let frame = Instant::now();
+        h.step();
+        let out = h.output();
+        let _ = h.ctx.tessellate(out.shapes.clone(), out.pixels_per_point);
+        frames += 1;
+        if let Some(rest) = Duration::from_millis(16).checked_sub(frame.elapsed()) {
+            std::thread::sleep(rest);
+        }
+    }
+    let view = &h.state().run.live.as_ref().unwrap().view;
+    let times: Vec<f64> = view.learner.iter().map(|(_, u)| u.learning_s).collect();
+    let fps = f64::from(frames) / start.elapsed().as_secs_f64();
+    eprintln!(
+        "learner per rest with the UI drawing ({fps:.0} frames/s): {}; ended: {:?}",
+        times
+            .iter()
+            .map(|t| format!("{t:.1} s"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        view.ended()
+    );
+    assert!(!times.is_empty(), "no fine-tuning round ran");
+}
+
 /// The emulated RehaStim 1 and elbow sensor (real pseudo-terminals), the demo patient behind
 /// them.
 fn emulator() -> stimloop::hw::emulator::EmulatorHandle {
