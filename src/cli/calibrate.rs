@@ -3,16 +3,15 @@
 //! recordings) for `stimloop twin --calibration`.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use anyhow::{Result, bail};
 use stimloop::closed_loop::Clock;
 use stimloop::profile::Profile;
 use stimloop::safety::SafetyGate;
-use stimloop::session::calibration::burst;
+use stimloop::session::calibration::{SIMULATED_SETTLE_S, burst, rest};
 use stimloop::session::calibration_record::CalibrationRecord;
 use stimloop::session::runner::RigChoice;
-use stimloop::units::{CONTROL_PERIOD_S, LEVELS};
+use stimloop::units::LEVELS;
 
 use super::patient_choice::PatientChoice;
 
@@ -72,8 +71,8 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut started = None;
     for &channel in &channels {
         for level in first..=last {
-            // The arm settles first (a simulated one starts wherever its model does).
-            rest(rig.as_mut(), &clock, args.rest_s.max(SETTLE_S));
+            // The arm comes to rest first (a simulated one starts straight).
+            rest(rig.as_mut(), &clock, args.rest_s.max(SIMULATED_SETTLE_S));
             // A fresh gate per burst, as the app's: one burst's stop does not carry over.
             let mut gate = SafetyGate::new(profile.clone());
             let b = burst(rig.as_mut(), &mut gate, channel, level, &clock)?;
@@ -111,16 +110,4 @@ fn levels(text: &str) -> Result<(u8, u8)> {
         bail!("--levels {text}: the first level is above the last");
     }
     Ok((a, b))
-}
-
-/// The least rest before each burst, s: enough for an arm to come to rest.
-const SETTLE_S: f64 = 3.0;
-
-/// The patient rests `seconds` with stimulation off.
-fn rest(rig: &mut dyn stimloop::closed_loop::Rig, clock: &Clock, seconds: f64) {
-    let periods = (seconds / CONTROL_PERIOD_S).round() as usize;
-    for _ in 0..periods {
-        rig.idle(CONTROL_PERIOD_S);
-        clock.advance(Duration::from_secs_f64(CONTROL_PERIOD_S));
-    }
 }

@@ -239,6 +239,19 @@ fn stimulate(
     Ok(burst)
 }
 
+/// How long a freshly opened simulated arm takes to come to rest, s: it starts straight and
+/// hangs at its own angle (about 20 deg for the typical patient), where a real arm already is.
+pub const SIMULATED_SETTLE_S: f64 = 3.0;
+
+/// `seconds` with stimulation off (the patient rests); a simulated `clock` moves on with them.
+pub fn rest(rig: &mut dyn Rig, clock: &Clock, seconds: f64) {
+    let periods = (seconds / CONTROL_PERIOD_S).round() as usize;
+    for _ in 0..periods {
+        rig.idle(CONTROL_PERIOD_S);
+        clock.advance(Duration::from_secs_f64(CONTROL_PERIOD_S));
+    }
+}
+
 /// A burst running on its own thread, which opens the rig (ports included) and closes it after.
 pub struct BurstHandle {
     pub result: Receiver<Result<Burst, String>>,
@@ -258,6 +271,12 @@ impl BurstHandle {
         let estop = gate.emergency_stop();
         let registration = crate::hw::shutdown::register_emergency_stop(estop.clone());
         let (tx, result) = crossbeam_channel::bounded(1);
+        // A simulated patient is opened afresh for each burst: its arm first comes to rest
+        // (computed at once, not waited for), or the burst would show it settling.
+        let settle_s = match rig {
+            RigChoice::Simulated { .. } => SIMULATED_SETTLE_S,
+            _ => 0.0,
+        };
         let thread = std::thread::Builder::new()
             .name("calibration".into())
             .spawn(move || {
@@ -267,6 +286,7 @@ impl BurstHandle {
                     .open(&profile, &gate.emergency_stop(), &clock)
                     .and_then(|rig| {
                         let mut rig = StopOnDrop(rig);
+                        rest(rig.0.as_mut(), &clock, settle_s);
                         burst(rig.0.as_mut(), &mut gate, channel, level, &clock)
                             .map_err(|e| e.to_string())
                     });
@@ -400,6 +420,28 @@ mod tests {
             "{strong:?} vs {weak:?}"
         );
         assert!(weak.movement().starts_with("crank turned") && weak.movement().ends_with(" back"));
+    }
+
+    /// The app's simulated patient, opened afresh for a burst, is at rest when it begins: a
+    /// level just above the typical threshold barely moves the arm (without the rest, the arm
+    /// settling from straight to its hanging angle read as a 20 deg rise).
+    #[test]
+    fn a_burst_on_the_apps_simulated_patient_starts_from_an_arm_at_rest() {
+        let handle = BurstHandle::spawn(
+            demo(),
+            RigChoice::Simulated {
+                patient: crate::model::patient::PatientSpec::typical(
+                    crate::units::Plant::VerticalArm,
+                ),
+            },
+            0,
+            1,
+            || {},
+        );
+        let b = handle.result.recv().unwrap().unwrap();
+        assert_eq!(b.stopped, None);
+        assert!(b.start_deg > 10.0, "{b:?}");
+        assert!(b.rise_deg() < 1.0, "{b:?}");
     }
 
     #[test]
