@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use chrono::{DateTime, TimeZone};
 use serde::{Deserialize, Serialize};
 
 use super::calibration::{Burst, BurstStep};
@@ -86,25 +85,6 @@ impl CalibrationRecord {
             stopped: burst.stopped.as_ref().map(ToString::to_string),
             steps: burst.trace.clone(),
         });
-    }
-
-    /// Where a calibration of `patient_id` started at `at` is kept in `folder`; a name in use
-    /// gets ` (2)`, ` (3)`, ...
-    pub fn new_path<Tz: TimeZone>(folder: &Path, patient_id: &str, at: &DateTime<Tz>) -> PathBuf
-    where
-        Tz::Offset: std::fmt::Display,
-    {
-        let stem = format!(
-            "{CALIBRATION_PREFIX}{}",
-            super::naming::stem(patient_id, at)
-        );
-        let mut path = folder.join(format!("{stem}.json"));
-        let mut n = 2;
-        while path.symlink_metadata().is_ok() {
-            path = folder.join(format!("{stem} ({n}).json"));
-            n += 1;
-        }
-        path
     }
 
     /// Writes the record whole (a crash leaves the previous version, never half a file).

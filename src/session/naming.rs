@@ -1,6 +1,7 @@
 //! Names a person can read for what a patient's sessions leave on disk, in local time to the
-//! minute: recordings `<patient id> YYYY-MM-DD HH-MM.mcap` (`demo 2026-12-15 15-15.mcap`) and
-//! policies pre-trained in the app `<patient id> YYYY-MM-DD HH-MM (N episodes)`. When the name is
+//! minute: recordings `<patient id> YYYY-MM-DD HH-MM.mcap` (`demo 2026-12-15 15-15.mcap`),
+//! calibration records `calibration <patient id> YYYY-MM-DD HH-MM.json` and policies
+//! pre-trained in the app `<patient id> YYYY-MM-DD HH-MM (N episodes)`. When the name is
 //! taken (two in the same minute) ` (2)`, ` (3)`, ... is added: a name in use is never returned,
 //! so nothing is overwritten. Hyphens, not colons, in the time: the names are valid on every
 //! desktop file system.
@@ -11,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use chrono::{DateTime, TimeZone};
 
+use super::calibration_record::CALIBRATION_PREFIX;
 use super::notes::SessionNotes;
 
 /// Extension of a recording.
@@ -53,6 +55,17 @@ where
     let plural = if episodes == 1 { "" } else { "s" };
     let base = format!("{} ({episodes} episode{plural})", stem(patient_id, at));
     folder.join(first_free(&base, |name| exists(&folder.join(name))))
+}
+
+/// A new calibration record's path in `folder`: `calibration <stem>.json`, or `calibration
+/// <stem> (N).json` with the lowest free N from 2.
+pub fn new_calibration<Tz: TimeZone>(folder: &Path, patient_id: &str, at: &DateTime<Tz>) -> PathBuf
+where
+    Tz::Offset: std::fmt::Display,
+{
+    let path = |name: &str| folder.join(format!("{name}.json"));
+    let base = format!("{CALIBRATION_PREFIX}{}", stem(patient_id, at));
+    path(&first_free(&base, |name| exists(&path(name))))
 }
 
 /// Anything at `path`, a dangling link included.
@@ -153,6 +166,19 @@ mod tests {
         assert_eq!(
             name(&new_policy_folder(dir.path(), "demo", 1, &at)),
             "demo 2026-12-15 15-15 (1 episode)"
+        );
+    }
+
+    #[test]
+    fn calibrations_are_named_for_the_patient_and_never_replace_one() {
+        let dir = tempfile::tempdir().expect("dir");
+        let at = afternoon();
+        let first = new_calibration(dir.path(), "demo", &at);
+        assert_eq!(name(&first), "calibration demo 2026-12-15 15-15.json");
+        std::fs::write(&first, "{}").expect("write");
+        assert_eq!(
+            name(&new_calibration(dir.path(), "demo", &at)),
+            "calibration demo 2026-12-15 15-15 (2).json"
         );
     }
 }

@@ -56,7 +56,7 @@ impl PatientsPage {
         let Some(e) = &self.editor else { return };
         let (id, plant) = (e.draft.id.clone(), e.draft.plant);
         let kept = self.kept.get_or_insert_with(|| KeptCalibration {
-            path: CalibrationRecord::new_path(folder, &id, &chrono::Local::now()),
+            path: crate::session::naming::new_calibration(folder, &id, &chrono::Local::now()),
             record: CalibrationRecord::new(&id, plant),
             first: burst.at,
         });
