@@ -9,22 +9,47 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use crossbeam_channel::{Receiver, TryRecvError};
 
+use crate::session::calibration_record::CalibrationRecord;
 use crate::session::review::index::{Progress, RecordingsIndex};
+use crate::units::Plant;
 
 pub enum IndexUpdate {
     Progress(Progress),
-    Done(RecordingsIndex),
+    /// The index, and the newest calibration asked for, if any was found.
+    Done(RecordingsIndex, Option<PathBuf>),
 }
 
 pub struct IndexJob {
     rx: Receiver<IndexUpdate>,
     cancel: Arc<AtomicBool>,
     pub progress: Progress,
+    /// The newest calibration of the patient asked for ([`IndexJob::start_with_calibration`]),
+    /// once the job is done.
+    pub calibration: Option<PathBuf>,
 }
 
 impl IndexJob {
     /// Starts indexing `folder`; `wake` is called after each message is sent.
     pub fn start(folder: PathBuf, wake: impl Fn() + Send + 'static) -> Self {
+        Self::spawn(folder, None, wake)
+    }
+
+    /// As [`IndexJob::start`], and looks for the newest calibration of `patient_id` on `plant`
+    /// in the folder too (what personalising fits besides the recordings).
+    pub fn start_with_calibration(
+        folder: PathBuf,
+        patient_id: String,
+        plant: Plant,
+        wake: impl Fn() + Send + 'static,
+    ) -> Self {
+        Self::spawn(folder, Some((patient_id, plant)), wake)
+    }
+
+    fn spawn(
+        folder: PathBuf,
+        calibration_of: Option<(String, Plant)>,
+        wake: impl Fn() + Send + 'static,
+    ) -> Self {
         let (tx, rx) = crossbeam_channel::unbounded();
         let cancel = Arc::new(AtomicBool::new(false));
         let stop = cancel.clone();
@@ -44,7 +69,10 @@ impl IndexJob {
                     },
                     &stop,
                 );
-                let _ = tx.send(IndexUpdate::Done(index));
+                let calibration = calibration_of.and_then(|(id, plant)| {
+                    CalibrationRecord::newest_of(&folder, &id, plant).map(|(path, _)| path)
+                });
+                let _ = tx.send(IndexUpdate::Done(index, calibration));
                 wake();
             })
             .expect("spawning the recordings index thread");
@@ -52,6 +80,7 @@ impl IndexJob {
             rx,
             cancel,
             progress: Progress::default(),
+            calibration: None,
         }
     }
 
@@ -60,7 +89,10 @@ impl IndexJob {
         loop {
             match self.rx.try_recv() {
                 Ok(IndexUpdate::Progress(p)) => self.progress = p,
-                Ok(IndexUpdate::Done(index)) => return Some(index),
+                Ok(IndexUpdate::Done(index, calibration)) => {
+                    self.calibration = calibration;
+                    return Some(index);
+                }
                 Err(TryRecvError::Empty) => return None,
                 // The thread is gone without an index (it panicked): an empty one says so.
                 Err(TryRecvError::Disconnected) => {

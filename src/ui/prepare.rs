@@ -18,7 +18,6 @@ use crate::services::learner::{
     Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted, twin_candidates,
 };
 use crate::services::recordings_index::IndexJob;
-use crate::session::calibration_record::CalibrationRecord;
 use crate::session::controller::pid_gains;
 use crate::session::review::index::RecordingsIndex;
 use crate::units::Plant;
@@ -138,10 +137,11 @@ impl PreparePage {
     fn index_recordings(&mut self, shared: &Shared) {
         let ctx = shared.ctx.clone();
         let folder = shared.paths.recordings.clone();
-        self.calibration = shared.profile.as_ref().and_then(|p| {
-            CalibrationRecord::newest_of(&folder, &p.id, p.plant).map(|(path, _)| path)
+        let wake = move || ctx.request_repaint();
+        self.index_job = Some(match &shared.profile {
+            Some(p) => IndexJob::start_with_calibration(folder, p.id.clone(), p.plant, wake),
+            None => IndexJob::start(folder, wake),
         });
-        self.index_job = Some(IndexJob::start(folder, move || ctx.request_repaint()));
     }
 
     /// The patient's recordings that stimulated, newest first: what a twin can be fitted to
@@ -162,8 +162,11 @@ impl PreparePage {
     }
 
     pub fn poll(&mut self, shared: &mut Shared) {
-        if let Some(index) = self.index_job.as_mut().and_then(IndexJob::poll) {
+        if let Some(job) = &mut self.index_job
+            && let Some(index) = job.poll()
+        {
             self.index = Some(index);
+            self.calibration = job.calibration.take();
             self.index_job = None;
         }
         if let Some((dir, rx)) = &self.loading
