@@ -20,6 +20,66 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// `fatigue-probe --refit-episodes` rewrites the state model and the manifest (which says how the
+/// head was refitted), nothing else, then scores the policy and saves its calibration.
+fn the_probe_refits_the_fatigue_head_alone(policy: &Path) {
+    let bytes = |name: &str| std::fs::read(policy.join(name)).expect(name);
+    let before: Vec<Vec<u8>> = [
+        "actor.safetensors",
+        "critics.safetensors",
+        "state_model.safetensors",
+    ]
+    .map(bytes)
+    .into();
+    fails_with(
+        &[
+            "fatigue-probe",
+            "--policy",
+            s(policy),
+            "--refit-episodes",
+            "1",
+            "--refit-seed",
+            "6000",
+        ],
+        "--refit-seed 6000 is the test patients' seed: choose another",
+    );
+    assert_eq!(
+        bytes("state_model.safetensors"),
+        before[2],
+        "a refused refit writes nothing"
+    );
+    let stdout = ok(&[
+        "fatigue-probe",
+        "--policy",
+        s(policy),
+        "--refit-episodes",
+        "2",
+        "--test-episodes",
+        "2",
+    ]);
+    assert!(
+        stdout.contains("refitted the fatigue head on 2 patients (seed 7000)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("2 unseen patients (1 fresh), seed 6000"),
+        "{stdout}"
+    );
+    assert_eq!(bytes("actor.safetensors"), before[0]);
+    assert_eq!(bytes("critics.safetensors"), before[1]);
+    assert_ne!(bytes("state_model.safetensors"), before[2]);
+    let manifest = read_json(policy.join("manifest.json"));
+    let refit = manifest["training"]["fatigue_head_refit"]
+        .as_str()
+        .expect("the manifest says how the head was refitted");
+    assert!(
+        refit.starts_with("to the absolute error on 2 simulated patients (seed 7000): "),
+        "{refit}"
+    );
+    let calibration = read_json(policy.join("fatigue_estimate.json"));
+    assert_eq!(calibration["patients"], 2);
+}
+
 /// Runs stimloop expecting failure with `expected` in its error output.
 fn fails_with(args: &[&str], expected: &str) {
     let out = stimloop(args);
@@ -347,10 +407,16 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "50",
         "--seed",
         "4",
+        "--head-refit-episodes",
+        "1",
         "--out",
         s(&policy),
     ]);
     assert!(stdout.contains("episode   1  mean abs error"), "{stdout}");
+    assert!(
+        stdout.contains("refitted the fatigue head on 1 patients: mean |estimate - true|"),
+        "{stdout}"
+    );
     for file in [
         "manifest.json",
         "state_model.safetensors",
@@ -365,6 +431,8 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         curve.starts_with("episode,mean_abs_error_deg,gru_loss,critic_loss,alpha,learning_s\n1,"),
         "{curve}"
     );
+
+    the_probe_refits_the_fatigue_head_alone(&policy);
 
     let json = dir.path().join("cmp.json");
     let plot = dir.path().join("cmp.png");
@@ -427,6 +495,8 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "20",
         "--twin",
         s(&twin),
+        "--head-refit-episodes",
+        "0",
         "--out",
         s(&personal),
     ]);
@@ -470,6 +540,8 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "1",
         "--profile",
         s(&demo),
+        "--head-refit-episodes",
+        "0",
         "--out",
         s(&residual),
     ]);

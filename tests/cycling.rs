@@ -234,6 +234,8 @@ fn a_cycling_policy_trains_and_is_evaluated_against_the_pattern_pid() {
         "random",
         "--seed",
         "5",
+        "--head-refit-episodes",
+        "0",
         "--out",
         s(&policy),
     ]);

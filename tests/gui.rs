@@ -690,6 +690,7 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     config.gradient_steps = 40;
     config.model_steps = 3;
     h.state_mut().prepare.probe_episodes = 1;
+    h.state_mut().prepare.head_refit_episodes = 1;
     // Nothing recorded yet: nothing to personalise from, and personalised training cannot start.
     h.get_by_label(PERSONALISE).click();
     wait_until(&mut h, "the recordings to be indexed", |a| {

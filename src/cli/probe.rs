@@ -8,6 +8,7 @@ use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_estimate::{
     self, CALIBRATION_FILE, Calibration, DEFAULT_TOLERANCE,
 };
+use stimloop::control::rl::state_model::HeadFit;
 use stimloop::report::{CalibrationPoint, plot_fatigue_calibration};
 
 #[derive(clap::Args, Debug)]
@@ -17,7 +18,7 @@ pub struct ProbeArgs {
     pub policy: PathBuf,
     /// Random-target episodes on unseen simulated patients (every other one fresh: no initial
     /// fatigue) to score on.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 40)]
     pub test_episodes: usize,
     /// Seed of the test patients.
     #[arg(long, default_value_t = 6000)]
@@ -30,13 +31,20 @@ pub struct ProbeArgs {
     /// episode time, on fresh and on other patients alike.
     #[arg(long, default_value_t = DEFAULT_TOLERANCE)]
     pub tolerance: f64,
+    /// First refit the fatigue head (the GRU and the actor as they are) on this many other
+    /// simulated patients, every other one fresh, and save it into the policy.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub refit_episodes: usize,
+    /// Seed of the refit's patients (never the test's).
+    #[arg(long, default_value_t = fatigue_estimate::REFIT_SEED)]
+    pub refit_seed: u64,
     /// Writes a calibration plot (estimate against truth) here.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
 }
 
 pub fn run(args: &ProbeArgs) -> Result<()> {
-    let agent = Agent::load(&args.policy, None)?;
+    let mut agent = Agent::load(&args.policy, None)?;
     if !agent.has_fatigue_head() {
         bail!(
             "{}: the policy has no trained fatigue head (saved before it existed, or trained \
@@ -49,6 +57,27 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
         .as_ref()
         .map(|p| stimloop::profile::Profile::load(p))
         .transpose()?;
+    if args.refit_episodes > 0 {
+        if args.refit_seed == args.seed {
+            bail!(
+                "--refit-seed {} is the test patients' seed: choose another",
+                args.seed
+            );
+        }
+        let (before, after) = fatigue_estimate::refit_head(
+            &mut agent,
+            args.refit_episodes,
+            args.refit_seed,
+            profile.as_ref(),
+            &HeadFit::default(),
+        )?;
+        println!(
+            "refitted the fatigue head on {} patients (seed {}): mean |estimate - true| {before:.3} \
+             -> {after:.3} on them",
+            args.refit_episodes, args.refit_seed
+        );
+        agent.save_state_model(&args.policy)?;
+    }
     let samples =
         fatigue_estimate::collect(&agent, args.test_episodes, args.seed, profile.as_ref())?;
     let Some(calibration) = Calibration::measure(

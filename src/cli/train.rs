@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use stimloop::control::rl::config::RlConfig;
+use stimloop::control::rl::fatigue_estimate;
+use stimloop::control::rl::state_model::HeadFit;
 use stimloop::control::rl::trainer::{EpisodeReport, Trainer};
 use stimloop::model::patient::PatientParams;
 use stimloop::session::controller::pid_gains;
@@ -80,6 +82,11 @@ pub struct TrainArgs {
     /// instead of from the training population. The manifest names the file.
     #[arg(long, value_name = "PATIENT.toml")]
     pub twin: Option<PathBuf>,
+    /// After training, refit the fatigue head (GRU and actor as they are) to the absolute error
+    /// on whole episodes of this many other simulated patients, every other one fresh (0: keep
+    /// the head as the joint training left it).
+    #[arg(long, default_value_t = fatigue_estimate::REFIT_EPISODES, value_name = "N")]
+    pub head_refit_episodes: usize,
     /// Output directory: the policy, learning_curve.csv and learning_curve.png.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -191,6 +198,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         reports.push(r);
     }
     progress.finish_and_clear();
+    if args.head_refit_episodes > 0 && trainer.agent().has_fatigue_head() {
+        let delivery = trainer.delivery().cloned();
+        let (before, after) = fatigue_estimate::refit_head(
+            trainer.agent_mut(),
+            args.head_refit_episodes,
+            fatigue_estimate::REFIT_SEED,
+            delivery.as_ref(),
+            &HeadFit::default(),
+        )?;
+        println!(
+            "refitted the fatigue head on {} patients: mean |estimate - true| {before:.3} -> \
+             {after:.3} on them",
+            args.head_refit_episodes
+        );
+    }
     trainer.agent().save(&args.out)?;
     write_curve(&args.out.join("learning_curve.csv"), unit, &reports)?;
     let errors: Vec<f64> = reports.iter().map(|r| r.mean_abs_error_deg).collect();

@@ -9,6 +9,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::control::rl::config::RlConfig;
 use crate::control::rl::fatigue_estimate::{self, Calibration, DEFAULT_TOLERANCE};
+use crate::control::rl::state_model::HeadFit;
 use crate::control::rl::trainer::{Trainer, use_one_torch_thread};
 use crate::model::patient::PatientParams;
 use crate::profile::Profile;
@@ -34,6 +35,9 @@ pub struct TrainJob {
     /// estimate is calibrated on after training (when sessions may show it, as `stimloop
     /// fatigue-probe` measures it); 0: no calibration, hence no estimate shown.
     pub probe_episodes: usize,
+    /// Simulated patients the fatigue head is refitted on after training, before it is
+    /// calibrated ([`fatigue_estimate::refit_head`], as `stimloop train` does); 0: none.
+    pub head_refit_episodes: usize,
     /// Personalised pre-training; None: patients drawn from the training population.
     pub personalise: Option<Personalise>,
 }
@@ -182,6 +186,19 @@ fn train(
     if stop.load(Ordering::SeqCst) {
         return Ok(None);
     }
+    if job.head_refit_episodes > 0 && trainer.agent().has_fatigue_head() {
+        fatigue_estimate::refit_head(
+            trainer.agent_mut(),
+            job.head_refit_episodes,
+            fatigue_estimate::REFIT_SEED,
+            Some(&job.profile),
+            &HeadFit::default(),
+        )
+        .map_err(|e| e.to_string())?;
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+    }
     let agent = trainer.into_agent();
     agent.save(&job.out_dir).map_err(|e| e.to_string())?;
     if let Some(twin) = &twin {
@@ -285,6 +302,7 @@ mod tests {
             out_dir: out_dir.clone(),
             profile,
             probe_episodes: 1,
+            head_refit_episodes: 1,
             personalise: None,
         };
         let training = Training::spawn(job, || {});
@@ -322,6 +340,7 @@ mod tests {
             out_dir: out_dir.clone(),
             profile: Profile::demo(),
             probe_episodes: 0,
+            head_refit_episodes: 0,
             personalise: Some(Personalise {
                 recordings: recordings.clone(),
                 patient_id: "demo".into(),

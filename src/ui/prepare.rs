@@ -70,6 +70,8 @@ pub struct PreparePage {
     pub config: RlConfig,
     /// Episodes the fatigue estimate is calibrated on after a pre-training.
     pub probe_episodes: usize,
+    /// Episodes the fatigue head is refitted on after a pre-training, before its calibration.
+    pub head_refit_episodes: usize,
     pub message: Option<String>,
     /// A policy folder elsewhere (another computer's training, a colleague's).
     pub other: PathField,
@@ -100,6 +102,7 @@ impl PreparePage {
             episodes: 30,
             config: RlConfig::default(),
             probe_episodes: 10,
+            head_refit_episodes: crate::control::rl::fatigue_estimate::REFIT_EPISODES,
             message: None,
             other: PathField::new(OTHER_POLICY, Pick::Folder, ""),
             personalise: false,
@@ -287,6 +290,7 @@ impl PreparePage {
                     ),
                     profile: profile.clone(),
                     probe_episodes: self.probe_episodes,
+                    head_refit_episodes: self.head_refit_episodes,
                     personalise,
                 };
                 self.curve.clear();

@@ -67,6 +67,10 @@ pub struct TrainingRecord {
     /// or None for the training population.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub around_twin: Option<String>,
+    /// How the fatigue head was refitted after training (`fatigue_estimate::refit_head`), or
+    /// None: as the joint training left it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fatigue_head_refit: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -144,23 +148,24 @@ impl Agent {
     }
 
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        let io = |path: &Path| {
-            let path = path.to_owned();
-            move |source| PolicyError::Io { path, source }
-        };
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
-        let weights = |vs: &nn::VarStore, name: &str| {
-            let path = dir.join(name);
-            vs.save(&path)
-                .map_err(|source| PolicyError::Weights { path, source })
-        };
-        weights(&self.model_vs, "state_model.safetensors")?;
-        weights(&self.sac.actor_vs, "actor.safetensors")?;
-        weights(self.sac.critic_vs(), "critics.safetensors")?;
-        weights(self.sac.alpha_vs(), TEMPERATURE_FILE)?;
-        let manifest = dir.join("manifest.json");
+        std::fs::create_dir_all(dir).map_err(|source| PolicyError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+        save_weights(&self.sac.actor_vs, &dir.join("actor.safetensors"))?;
+        save_weights(self.sac.critic_vs(), &dir.join("critics.safetensors"))?;
+        save_weights(self.sac.alpha_vs(), &dir.join(TEMPERATURE_FILE))?;
+        self.save_state_model(dir)
+    }
+
+    /// Saves the state model and the manifest alone, into a policy directory that holds the
+    /// rest: what changes when the fatigue head is refitted (the actor, the critics and the
+    /// temperature, or its absence, stay as they were saved).
+    pub fn save_state_model(&self, dir: &Path) -> Result<(), PolicyError> {
+        save_weights(&self.model_vs, &dir.join("state_model.safetensors"))?;
+        let path = dir.join("manifest.json");
         let text = serde_json::to_string_pretty(&self.manifest()).expect("manifest serializes");
-        std::fs::write(&manifest, text + "\n").map_err(io(&manifest))
+        std::fs::write(&path, text + "\n").map_err(|source| PolicyError::Io { path, source })
     }
 
     /// Loads a policy; `expected` refuses a policy for another plant.
@@ -286,6 +291,13 @@ impl Agent {
     }
 }
 
+fn save_weights(vs: &nn::VarStore, path: &Path) -> Result<(), PolicyError> {
+    vs.save(path).map_err(|source| PolicyError::Weights {
+        path: path.to_owned(),
+        source,
+    })
+}
+
 /// Runs an [`Agent`] step by step: feeds the last observation and action to the GRU, then asks
 /// the actor for the next stimulation.
 pub struct AgentController<'a> {
@@ -305,6 +317,11 @@ impl AgentController<'_> {
     /// The GRU's current hidden state.
     pub fn hidden(&self) -> Vec<f32> {
         Vec::<f32>::try_from(&self.state.value().view([-1])).unwrap_or_default()
+    }
+
+    /// Stimulation sent since the reset, per channel: the dose the fatigue head reads.
+    pub fn dose(&self) -> &[f64] {
+        &self.dose
     }
 
     /// The fatigue head's estimate (0..1 per channel) for the current hidden state: the fatigue

@@ -15,6 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::agent::{Agent, AgentController, PolicyError};
+use tch::Tensor;
+
+use super::state_model::HeadFit;
 use crate::closed_loop::episode::simulated_episode;
 use crate::closed_loop::{Controller, RigFault, Target};
 use crate::model::patient::{PatientSpec, rest_angle};
@@ -28,6 +31,14 @@ pub const CALIBRATION_FILE: &str = "fatigue_estimate.json";
 /// Default tolerance of a trusted estimate: mean absolute error, fatigue 0..1.
 pub const DEFAULT_TOLERANCE: f64 = 0.05;
 
+/// Seed of the patients the fatigue head is refitted on after training ([`refit_head`]); the
+/// probe's test patients (`stimloop fatigue-probe --seed`, default 6000) are others.
+pub const REFIT_SEED: u64 = 7000;
+
+/// Episodes the fatigue head is refitted on after training: more changed the error on unseen
+/// patients by less than its spread between test sets.
+pub const REFIT_EPISODES: usize = 100;
+
 /// Width of the episode-time bins the error is measured over, s.
 pub const BIN_S: f64 = 10.0;
 
@@ -40,6 +51,9 @@ pub struct Sample {
     pub truth: Vec<f64>,
     /// The patient started the episode without fatigue.
     pub fresh: bool,
+    /// What the head read for the estimate: the GRU's hidden state and the dose so far.
+    pub hidden: Vec<f32>,
+    pub dose: Vec<f64>,
 }
 
 /// Runs the agent (mean actions) on `episodes` simulated patients with random targets, every
@@ -74,13 +88,16 @@ pub fn collect(
             estimates: Vec::new(),
         };
         let log = simulated_episode(patient, delivery, &mut controller, &trajectory)?;
-        for (estimate, record) in controller.estimates.into_iter().zip(&log.records) {
+        for ((estimate, hidden, dose), record) in controller.estimates.into_iter().zip(&log.records)
+        {
             if let (Some(estimate), Some(truth)) = (estimate, record.true_fatigue.clone()) {
                 samples.push(Sample {
                     time_s: record.time_s(),
                     estimate,
                     truth,
                     fresh,
+                    hidden,
+                    dose,
                 });
             }
         }
@@ -88,12 +105,57 @@ pub fn collect(
     Ok(samples)
 }
 
+/// Refits the agent's fatigue head ([`super::state_model::StateModel::refit_fatigue_head`]) on the hidden states
+/// of `episodes` simulated patients (every other one fresh, from `seed`: choose one no probe
+/// uses), run as [`collect`] runs them. Returns the mean absolute error on them before and
+/// after, and notes the refit in the agent's training record; an agent without a fatigue head
+/// is left as it is (NaN, NaN).
+pub fn refit_head(
+    agent: &mut Agent,
+    episodes: usize,
+    seed: u64,
+    delivery: Option<&Profile>,
+    fit: &HeadFit,
+) -> Result<(f64, f64), RefitError> {
+    let samples = collect(agent, episodes, seed, delivery)?;
+    if samples.is_empty() {
+        return Ok((f64::NAN, f64::NAN));
+    }
+    let rows = samples.len() as i64;
+    let matrix = |row: fn(&Sample) -> Vec<f32>| {
+        let values: Vec<f32> = samples.iter().flat_map(row).collect();
+        Tensor::from_slice(&values).view([rows, -1])
+    };
+    let hidden = matrix(|s| s.hidden.clone());
+    let dose = matrix(|s| s.dose.iter().map(|&d| d as f32).collect());
+    let truth = matrix(|s| s.truth.iter().map(|&t| t as f32).collect());
+    let (before, after) = agent
+        .model
+        .refit_fatigue_head(&hidden, &dose, &truth, fit)?;
+    agent.training.fatigue_head_refit = Some(format!(
+        "to the absolute error on {episodes} simulated patients (seed {seed}): {before:.3} -> \
+         {after:.3}"
+    ));
+    Ok((before, after))
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RefitError {
+    #[error(transparent)]
+    Episode(#[from] RigFault),
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+}
+
 /// The agent's controller, keeping its estimate after every action (of the fatigue at the
-/// observation that action answered).
+/// observation that action answered) and what the head read for it.
 struct Estimates<'a> {
     controller: AgentController<'a>,
-    estimates: Vec<Option<Vec<f64>>>,
+    estimates: Vec<Read>,
 }
+
+/// One step's estimate (None: no trained head), and the hidden state and dose it was read from.
+type Read = (Option<Vec<f64>>, Vec<f32>, Vec<f64>);
 
 impl Controller for Estimates<'_> {
     fn name(&self) -> &str {
@@ -107,7 +169,11 @@ impl Controller for Estimates<'_> {
 
     fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
         let action = self.controller.act(observation, target);
-        self.estimates.push(self.controller.estimated_fatigue());
+        self.estimates.push((
+            self.controller.estimated_fatigue(),
+            self.controller.hidden(),
+            self.controller.dose().to_vec(),
+        ));
         action
     }
 
@@ -337,6 +403,8 @@ mod tests {
             estimate: vec![estimate],
             truth: vec![if fresh { 0.0 } else { 0.2 }],
             fresh,
+            hidden: Vec::new(),
+            dose: Vec::new(),
         };
         // Fresh patients read 0.15 for the first 10 s, then the truth to within 0.01.
         let samples: Vec<Sample> = (0..300)

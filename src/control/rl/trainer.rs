@@ -191,6 +191,11 @@ impl Trainer {
         &mut self.agent
     }
 
+    /// The profile training stimulates through (None: continuously).
+    pub fn delivery(&self) -> Option<&Profile> {
+        self.delivery.as_ref()
+    }
+
     /// Stimulates the training patients through `profile`'s levels, ramp and cap (what a
     /// session delivers) instead of continuously.
     pub fn deliver_through(&mut self, profile: Profile) -> Result<(), TrainError> {

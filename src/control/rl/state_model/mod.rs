@@ -10,7 +10,7 @@
 //! state: a sigmoid of a linear layer, trained jointly with the prediction where the truth is known
 //! (simulation); a series without truth (a real episode) trains the prediction only.
 
-use tch::nn::{self, Module, RNN};
+use tch::nn::{self, Module, OptimizerConfig, RNN};
 use tch::{Kind, Tensor};
 
 use super::features::{self, Features};
@@ -35,6 +35,74 @@ enum FatigueHead {
     /// grows with the dose at a rate the patient's response tells, a product a linear layer
     /// cannot form, and a GRU trained on 6 s chunks cannot count minutes of stimulation itself.
     Dose { hidden: nn::Linear, out: nn::Linear },
+}
+
+impl FatigueHead {
+    fn build(path: &nn::Path, hidden_size: i64, channels: i64, dose: bool) -> Self {
+        // Zero start (an estimate of 0.5): draws nothing from the random generator, so the other
+        // networks start as they did before the head existed.
+        let zero = nn::LinearConfig {
+            ws_init: nn::Init::Const(0.0),
+            bs_init: Some(nn::Init::Const(0.0)),
+            bias: true,
+        };
+        if dose {
+            Self::Dose {
+                hidden: nn::linear(
+                    path / "hidden",
+                    hidden_size + channels,
+                    DOSE_HEAD_WIDTH,
+                    Default::default(),
+                ),
+                out: nn::linear(path / "out", DOSE_HEAD_WIDTH, channels, zero),
+            }
+        } else {
+            Self::Linear(nn::linear(path, hidden_size, channels, zero))
+        }
+    }
+
+    fn forward(&self, hidden: &Tensor, dose: &Tensor) -> Tensor {
+        match self {
+            Self::Linear(head) => head.forward(hidden).sigmoid(),
+            Self::Dose { hidden: h, out } => out
+                .forward(&h.forward(&Tensor::cat(&[hidden, dose], -1)).tanh())
+                .sigmoid(),
+        }
+    }
+
+    /// Every weight, in a fixed order.
+    fn variables(&self) -> Vec<Tensor> {
+        let layers: Vec<&nn::Linear> = match self {
+            Self::Linear(head) => vec![head],
+            Self::Dose { hidden, out } => vec![hidden, out],
+        };
+        layers
+            .into_iter()
+            .flat_map(|l| {
+                std::iter::once(l.ws.shallow_clone())
+                    .chain(l.bs.as_ref().map(Tensor::shallow_clone))
+            })
+            .collect()
+    }
+}
+
+/// How the fatigue head is refitted ([`StateModel::refit_fatigue_head`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadFit {
+    pub steps: usize,
+    /// Rows (steps of episodes) per update.
+    pub batch: i64,
+    pub learning_rate: f64,
+}
+
+impl Default for HeadFit {
+    fn default() -> Self {
+        Self {
+            steps: 3000,
+            batch: 4096,
+            learning_rate: 1e-3,
+        }
+    }
 }
 
 /// Width of the dose head's hidden layer.
@@ -92,27 +160,7 @@ impl StateModel {
             Default::default(),
         );
         let head = nn::linear(path / "head", hidden_size, state_size, Default::default());
-        // Zero start (an estimate of 0.5): draws nothing from the random generator, so the other
-        // networks start as they did before the head existed.
-        let zero = nn::LinearConfig {
-            ws_init: nn::Init::Const(0.0),
-            bs_init: Some(nn::Init::Const(0.0)),
-            bias: true,
-        };
-        let fatigue = if dose {
-            let head = path / "fatigue";
-            FatigueHead::Dose {
-                hidden: nn::linear(
-                    &head / "hidden",
-                    hidden_size + channels,
-                    DOSE_HEAD_WIDTH,
-                    Default::default(),
-                ),
-                out: nn::linear(&head / "out", DOSE_HEAD_WIDTH, channels, zero),
-            }
-        } else {
-            FatigueHead::Linear(nn::linear(path / "fatigue", hidden_size, channels, zero))
-        };
+        let fatigue = FatigueHead::build(&(path / "fatigue"), hidden_size, channels, dose);
         Self {
             gru,
             head,
@@ -124,12 +172,65 @@ impl StateModel {
     /// Estimated fatigue per channel (0..1) from hidden states [..., hidden] and the dose so far
     /// [..., channels] (which the linear head does not read) -> [..., channels].
     pub fn fatigue(&self, hidden: &Tensor, dose: &Tensor) -> Tensor {
-        match &self.fatigue {
-            FatigueHead::Linear(head) => head.forward(hidden).sigmoid(),
-            FatigueHead::Dose { hidden: h, out } => out
-                .forward(&h.forward(&Tensor::cat(&[hidden, dose], -1)).tanh())
-                .sigmoid(),
+        self.fatigue.forward(hidden, dose)
+    }
+
+    /// Refits the fatigue head alone, the GRU as it is, to minimise the mean absolute error of
+    /// its estimates against `truth` ([N, c]) from `hidden` ([N, hidden]) and `dose` ([N, c]):
+    /// the figure sessions are judged by, on hidden states of whole episodes as sessions make
+    /// them (training's joint loss sees 6 s chunks). Returns the error before and after.
+    pub fn refit_fatigue_head(
+        &self,
+        hidden: &Tensor,
+        dose: &Tensor,
+        truth: &Tensor,
+        fit: &HeadFit,
+    ) -> Result<(f64, f64), tch::TchError> {
+        let error = |head: &FatigueHead, rows: Option<&Tensor>| {
+            let pick =
+                |t: &Tensor| rows.map_or_else(|| t.shallow_clone(), |r| t.index_select(0, r));
+            (head.forward(&pick(hidden), &pick(dose)) - pick(truth))
+                .abs()
+                .mean(Kind::Float)
+        };
+        let before = tch::no_grad(|| error(&self.fatigue, None).double_value(&[]));
+        // A copy of the head in a store of its own, so the optimiser sees nothing else.
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let channels = truth.size()[1];
+        let dose_head = matches!(self.fatigue, FatigueHead::Dose { .. });
+        let copy = FatigueHead::build(
+            &(vs.root() / "fatigue"),
+            self.hidden_size,
+            channels,
+            dose_head,
+        );
+        let pairs: Vec<(Tensor, Tensor)> = self
+            .fatigue
+            .variables()
+            .into_iter()
+            .zip(copy.variables())
+            .collect();
+        tch::no_grad(|| {
+            pairs.iter().for_each(|(mine, theirs)| {
+                theirs.shallow_clone().copy_(mine);
+            })
+        });
+        let mut opt = nn::Adam::default().build(&vs, fit.learning_rate)?;
+        let rows = truth.size()[0];
+        for _ in 0..fit.steps {
+            let pick =
+                Tensor::randint(rows, [fit.batch.min(rows)], (Kind::Int64, tch::Device::Cpu));
+            opt.backward_step(&error(&copy, Some(&pick)));
         }
+        let after = tch::no_grad(|| error(&copy, None).double_value(&[]));
+        if after < before {
+            tch::no_grad(|| {
+                pairs.iter().for_each(|(mine, theirs)| {
+                    mine.shallow_clone().copy_(theirs);
+                })
+            });
+        }
+        Ok((before, after.min(before)))
     }
 
     pub fn hidden_size(&self) -> i64 {

@@ -166,3 +166,57 @@ fn head_learns_better_than_a_constant(vs: &nn::VarStore, model: &StateModel) {
         "{held_out} vs {held_out_constant}"
     );
 }
+
+#[test]
+fn refitting_the_head_minimises_absolute_error_and_moves_nothing_else() {
+    with_each_head(8, refit_minimises_absolute_error);
+}
+
+fn refit_minimises_absolute_error(vs: &nn::VarStore, model: &StateModel) {
+    tch::manual_seed(1);
+    let rows = 4000;
+    let options = (Kind::Float, tch::Device::Cpu);
+    // Inputs that tell nothing; 60 % of the truths are 0 (fresh), the others 0..0.3. The least
+    // absolute error is the median, 0; the least squared error is the mean, 0.06.
+    let hidden = Tensor::rand([rows, 8], options) * 2.0 - 1.0;
+    let dose = Tensor::rand([rows, 1], options);
+    let fresh = Tensor::rand([rows, 1], options).lt(0.6);
+    let truth = Tensor::zeros([rows, 1], options)
+        .where_self(&fresh, &(Tensor::rand([rows, 1], options) * 0.3));
+    let others = |vs: &nn::VarStore| {
+        let mut vars: Vec<(String, Vec<f32>)> = vs
+            .variables()
+            .into_iter()
+            .filter(|(name, _)| !name.starts_with(FATIGUE_HEAD))
+            .map(|(name, v)| (name, Vec::<f32>::try_from(&v.view([-1])).unwrap()))
+            .collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        vars
+    };
+    let (others_before, head_before) = (others(vs), head_weights(vs));
+    let fit = HeadFit {
+        steps: 1500,
+        batch: 1024,
+        learning_rate: 3e-2,
+    };
+    let (before, after) = model
+        .refit_fatigue_head(&hidden, &dose, &truth, &fit)
+        .unwrap();
+    assert_eq!(others(vs), others_before, "the GRU and the prediction stay");
+    assert_ne!(head_weights(vs), head_before, "the head is refitted");
+    let estimate = tch::no_grad(|| model.fatigue(&hidden, &dose));
+    let installed = (&estimate - &truth)
+        .abs()
+        .mean(Kind::Float)
+        .double_value(&[]);
+    assert!((installed - after).abs() < 1e-6, "{installed} vs {after}");
+    let mean = truth.mean(Kind::Float).double_value(&[]);
+    let of_the_mean = (&truth - mean).abs().mean(Kind::Float).double_value(&[]);
+    let typical = estimate.median().double_value(&[]);
+    println!(
+        "refit: error {before:.4} -> {after:.4} (the mean's {of_the_mean:.4}); typical \
+         estimate {typical:.4}, mean truth {mean:.4}"
+    );
+    assert!(after < before && after < of_the_mean, "{after}");
+    assert!(typical < 0.02 && mean > 0.05, "{typical} vs {mean}");
+}
