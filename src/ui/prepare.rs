@@ -384,11 +384,16 @@ impl PreparePage {
             }
             Some(t) => {
                 let done = self.curve.len() as f32 / t.job.episodes.max(1) as f32;
-                ui.add(egui::ProgressBar::new(done).text(format!(
-                    "episode {} of {}",
-                    self.curve.len(),
-                    t.job.episodes
-                )));
+                let text = if self.curve.len() < t.job.episodes {
+                    format!("episode {} of {}", self.curve.len(), t.job.episodes)
+                } else {
+                    // The head's refit and the calibration run after the last episode.
+                    format!(
+                        "{} episodes done: fitting and measuring the fatigue estimate",
+                        t.job.episodes
+                    )
+                };
+                ui.add(egui::ProgressBar::new(done).text(text));
                 if ui.button("Cancel training").clicked() {
                     act(out, Action::CancelTraining);
                 }
