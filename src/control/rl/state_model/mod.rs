@@ -8,7 +8,9 @@
 //!
 //! A second head estimates each channel's fatigue (1 - force capacity, 0..1) from the same hidden
 //! state: a sigmoid of a linear layer, trained jointly with the prediction where the truth is known
-//! (simulation); a series without truth (a real episode) trains the prediction only.
+//! (simulation); a series without truth (a real episode) trains the prediction only. After
+//! training it is refitted alone to the absolute error over whole episodes
+//! ([`StateModel::refit_fatigue_head`]).
 
 use tch::nn::{self, Module, OptimizerConfig, RNN};
 use tch::{Kind, Tensor};
