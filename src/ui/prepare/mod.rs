@@ -14,13 +14,14 @@ use super::file_dialog::{PathField, Pick};
 use super::widgets::{number_field, warn_text};
 use crate::control::rl::agent::{Agent, Manifest};
 use crate::control::rl::config::RlConfig;
-use crate::services::learner::{
-    Personalise, TWIN_RECORDINGS, TrainJob, TrainMsg, Training, TwinFitted, twin_candidates,
-};
+use crate::services::learner::{Personalise, TrainJob, TrainMsg, Training, twin_candidates};
 use crate::services::recordings_index::IndexJob;
 use crate::session::controller::pid_gains;
 use crate::session::review::index::RecordingsIndex;
 use crate::units::Plant;
+
+mod personalise;
+use personalise::twin_fit_text;
 
 /// The controller sessions will use.
 #[derive(Debug, Clone, PartialEq)]
@@ -426,77 +427,6 @@ impl PreparePage {
             act(out, Action::Continue);
         }
     }
-}
-
-impl PreparePage {
-    /// The personalise choice, with what it will fit (an arm's only: the bike has no twin);
-    /// false while a ticked one has nothing to fit yet.
-    fn personalise_ui(
-        &self,
-        ui: &mut Ui,
-        profile: &crate::profile::Profile,
-        out: &mut Vec<Command>,
-    ) -> bool {
-        if profile.plant == Plant::Cycling {
-            return true;
-        }
-        let mut ticked = self.personalise;
-        if ui
-            .add_enabled(!self.busy(), egui::Checkbox::new(&mut ticked, PERSONALISE))
-            .changed()
-        {
-            out.push(Command::Prepare(Action::Personalise(ticked)));
-        }
-        if !self.personalise {
-            return true;
-        }
-        let usable = self.twin_recordings(&profile.id).len();
-        let calibrated = self.calibration.is_some();
-        let what = match (usable, calibrated, self.index_job.is_some()) {
-            (0, _, true) => "looking for this patient's recordings…".to_owned(),
-            (0, false, false) => "none of this patient's recordings has stimulation yet: \
-                                  calibrate or run a session first"
-                .to_owned(),
-            (n, _, _) => {
-                let which = match n {
-                    0 => "their newest calibration's bursts".to_owned(),
-                    1 => "their one recording with stimulation".to_owned(),
-                    n if n <= TWIN_RECORDINGS => format!("their {n} recordings with stimulation"),
-                    n => format!(
-                        "the newest {TWIN_RECORDINGS} of their {n} recordings with stimulation"
-                    ),
-                };
-                let also = if n > 0 && calibrated {
-                    " and their newest calibration's bursts"
-                } else {
-                    ""
-                };
-                format!(
-                    "a twin of the patient is fitted to {which}{also}, and every training \
-                     patient is drawn around it"
-                )
-            }
-        };
-        ui.weak(what);
-        usable > 0 || calibrated
-    }
-}
-
-fn twin_fit_text(f: &TwinFitted) -> String {
-    format!(
-        "twin fitted to {} in {:.1} s: angle RMSE {:.2} deg (the population-mean patient's \
-         {:.2} deg)",
-        match (f.recordings.len(), f.calibration.is_some()) {
-            (0, _) => "their calibration".to_owned(),
-            (1, false) => "1 recording".to_owned(),
-            (1, true) => "1 recording and their calibration".to_owned(),
-            (n, false) => format!("{n} recordings"),
-            (n, true) => format!("{n} recordings and their calibration"),
-        },
-        f.seconds,
-        f.fit_rmse_deg,
-        f.population_fit_rmse_deg
-    )
 }
 
 fn read_manifest(dir: &Path) -> Option<Manifest> {
