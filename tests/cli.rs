@@ -109,6 +109,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
         vec!["bench", "adapt", "--help"],
+        vec!["bench", "headroom", "--help"],
         vec!["emulate", "--help"],
         vec!["review", "--help"],
         vec!["twin", "--help"],
@@ -1366,6 +1367,103 @@ fn the_patient_that_made_a_recording_replays_its_angles() {
     let params = PatientParams::load(Path::new(OUTSIDE_POPULATION)).expect("patient");
     let rmse = replay.rmse_deg(&params, &[0, 1]);
     assert!(rmse < 0.05, "replay RMSE {rmse} deg");
+}
+
+/// The headroom measurement scores the patient it learns on with the very episode `eval` runs
+/// for that patient (one number, not two), then learns on it and scores again.
+#[test]
+fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let json = dir.path().join("headroom.json");
+    let policy = "assets/pretrained/vertical-arm-demo";
+    let text = ok(&[
+        "bench",
+        "headroom",
+        "--policy",
+        policy,
+        "--patients",
+        "1",
+        "--episodes",
+        "1",
+        "--seed",
+        "31",
+        "--json",
+        s(&json),
+    ]);
+    assert!(
+        text.contains("RMSE after each learning episode / before"),
+        "{text}"
+    );
+    let r = read_json(&json);
+    let p = &r["patients"][0];
+    let before = p["policy"]["rmse_deg"].as_f64().expect("scored");
+    let learnt = p["learnt"].as_array().expect("reruns");
+    assert_eq!(learnt.len(), 1);
+    let after = learnt[0]["rmse_deg"].as_f64().expect("rescored");
+    assert_ne!(after, before, "learning moved the policy");
+    if r["compared"] == 1 && learnt[0]["stopped_by_gate"] == false {
+        let ratio = r["ratio_after"][0].as_f64().expect("ratio");
+        assert!((ratio - after / before).abs() < 1e-12, "{r}");
+    }
+    // The same patient through `eval`: the same episodes, to the last digit.
+    let patient = dir.path().join("patient.toml");
+    std::fs::write(
+        &patient,
+        toml::to_string(&p["subject"]["params"]).expect("patient as TOML"),
+    )
+    .expect("write");
+    let scores = dir.path().join("eval.json");
+    ok(&[
+        "eval",
+        "--plant",
+        "vertical-arm",
+        "--task",
+        "periodic",
+        "--controller",
+        "rl",
+        "--policy",
+        policy,
+        "--compare",
+        "pid",
+        "--profile",
+        "profiles/demo.toml",
+        "--patient",
+        s(&patient),
+        "--json",
+        s(&scores),
+    ]);
+    let e = read_json(&scores);
+    assert_eq!(e["rl"]["rmse_deg"].as_f64(), Some(before));
+    assert_eq!(e["pid"]["rmse_deg"], p["pid"]["rmse_deg"]);
+    assert!(p["twin_fit_rmse_deg"].is_null(), "learnt around the truth");
+    // Around a twin fitted to that first episode: the same episode, then the twin's fit.
+    let twin_json = dir.path().join("twin.json");
+    ok(&[
+        "bench",
+        "headroom",
+        "--policy",
+        policy,
+        "--patients",
+        "1",
+        "--episodes",
+        "1",
+        "--seed",
+        "31",
+        "--around",
+        "twin",
+        "--json",
+        s(&twin_json),
+    ]);
+    let t = read_json(&twin_json);
+    assert_eq!(t["around"], "twin");
+    let q = &t["patients"][0];
+    assert_eq!(q["policy"], p["policy"]);
+    let fit = q["twin_fit_rmse_deg"].as_f64().expect("a twin was fitted");
+    assert!(fit > 0.0 && fit < 10.0, "{q}");
+    fails_with(
+        &["bench", "headroom", "--policy", policy, "--episodes", "0"],
+        "at least 1",
+    );
 }
 
 /// The adaptation benchmark runs each patient three ways from the same start: until the

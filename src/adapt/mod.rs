@@ -1,5 +1,7 @@
 //! Measuring adaptation: `bench` runs the same sessions frozen, fine-tuned and with the PID on
-//! simulated patients of a population (`model::population`), `stats` pairs them.
+//! simulated patients of a population (`model::population`), `stats` pairs them; `headroom`
+//! measures how much learning on each patient's own parameters could gain at most.
 
 pub mod bench;
+pub mod headroom;
 pub mod stats;

@@ -17,6 +17,9 @@ pub enum BenchCommand {
     Learner(LearnerBenchArgs),
     /// Frozen, fine-tuned and PID sessions on the same simulated patients, paired per episode.
     Adapt(super::bench_adapt::AdaptBenchArgs),
+    /// How much learning on each patient's own parameters takes off the policy's error: the
+    /// ceiling for fine-tuning.
+    Headroom(super::bench_headroom::HeadroomBenchArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -66,6 +69,7 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         BenchCommand::Sim(args) => sim(args),
         BenchCommand::Learner(args) => learner(args),
         BenchCommand::Adapt(args) => super::bench_adapt::run(args),
+        BenchCommand::Headroom(args) => super::bench_headroom::run(args),
     }
 }
 

@@ -9,12 +9,14 @@ use stimloop::model::population::Population;
 use stimloop::profile::Profile;
 use stimloop::task::builtin::TaskName;
 
+/// Who is measured, with what, and where the report goes: shared by `bench adapt` and `bench
+/// headroom`, so that the same seed measures the same patients.
 #[derive(clap::Args, Debug)]
-pub struct AdaptBenchArgs {
+pub struct BenchPatients {
     /// The pre-trained policy folder.
     #[arg(long, value_name = "DIR")]
     pub policy: PathBuf,
-    /// The profile the sessions stimulate through (its levels, limits and PID gains).
+    /// The profile the patients are stimulated through (its levels, limits and PID gains).
     #[arg(long, value_name = "FILE", default_value = "profiles/demo.toml")]
     pub profile: PathBuf,
     /// Whom the patients are drawn from: `training` (the pre-training population) or `clinic`
@@ -23,6 +25,33 @@ pub struct AdaptBenchArgs {
     pub population: Population,
     #[arg(long, default_value_t = 20)]
     pub patients: usize,
+    #[arg(long, value_enum, default_value_t = TaskName::Periodic)]
+    pub task: TaskName,
+    /// Seeds the patients, their sensors' noise, the targets and the learner.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Writes the whole report (every patient too) as JSON.
+    #[arg(long, value_name = "OUT.json")]
+    pub json: Option<PathBuf>,
+}
+
+impl BenchPatients {
+    /// Writes `report` where `--json` says, if it says.
+    pub fn write_json(&self, report: &impl serde::Serialize) -> Result<()> {
+        if let Some(path) = &self.json {
+            let text = serde_json::to_string_pretty(report).context("report as JSON")?;
+            stimloop::output::replace(path, (text + "\n").as_bytes())
+                .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!("wrote {}", path.display());
+        }
+        Ok(())
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct AdaptBenchArgs {
+    #[command(flatten)]
+    pub on: BenchPatients,
     /// Episodes per session.
     #[arg(long, default_value_t = 5)]
     pub episodes: usize,
@@ -32,46 +61,34 @@ pub struct AdaptBenchArgs {
     /// Rest between episodes, s (fine-tuning runs then).
     #[arg(long, default_value_t = 60.0)]
     pub rest_s: f64,
-    #[arg(long, value_enum, default_value_t = TaskName::Periodic)]
-    pub task: TaskName,
-    /// Seeds the patients, their sensors' noise, the targets and the learner.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Writes the whole report (every patient's sessions too) as JSON.
-    #[arg(long, value_name = "OUT.json")]
-    pub json: Option<PathBuf>,
     /// Draws the mean RMSE per episode of the three ways.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
 }
 
 pub fn run(args: &AdaptBenchArgs) -> Result<()> {
-    if args.patients == 0 || args.episodes == 0 {
+    let on = &args.on;
+    if on.patients == 0 || args.episodes == 0 {
         bail!("--patients and --episodes must be at least 1");
     }
     if !(args.episode_s > 0.0 && args.rest_s >= 0.0) {
         bail!("--episode-s must be positive and --rest-s not negative");
     }
-    let profile = Profile::load(&args.profile)?;
+    let profile = Profile::load(&on.profile)?;
     let setup = AdaptSetup {
-        policy: args.policy.clone(),
+        policy: on.policy.clone(),
         profile,
-        population: args.population,
-        patients: args.patients,
+        population: on.population,
+        patients: on.patients,
         episodes: args.episodes,
         episode_s: args.episode_s,
         rest_s: args.rest_s,
-        task: args.task,
-        seed: args.seed,
+        task: on.task,
+        seed: on.seed,
     };
     let report = bench::run(&setup, progress)?;
     print_report(&report);
-    if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&report).context("report as JSON")?;
-        stimloop::output::replace(path, (text + "\n").as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("wrote {}", path.display());
-    }
+    on.write_json(&report)?;
     if let Some(path) = &args.plot {
         let series: Vec<(&str, Vec<f64>)> = [
             (

@@ -1,6 +1,7 @@
 //! Subcommands of the `stimloop` binary.
 pub mod bench;
 pub mod bench_adapt;
+pub mod bench_headroom;
 pub mod calibrate;
 pub mod curves;
 pub mod emulate;

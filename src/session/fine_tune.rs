@@ -26,15 +26,15 @@ use crate::model::patient::{PatientParams, SimulatedPatient};
 use crate::profile::Profile;
 use crate::task::episode::EpisodeLog;
 use crate::task::trajectory::Trajectory;
-use crate::twin::{FitData, Replay, ReplayEpisode, ReplayStep, fit};
-use crate::units::{CONTROL_PERIOD_S, Stimulus};
+use crate::twin::{FitData, Replay, ReplayEpisode, fit};
+use crate::units::CONTROL_PERIOD_S;
 
 /// Simulated episodes (of patients around the twin) each round adds to the learner's data,
 /// beside the real one.
 pub const REHEARSAL_EPISODES: usize = 4;
 
 /// Replays the twin fit may spend per round.
-const TWIN_EVALUATIONS: usize = 300;
+pub const TWIN_EVALUATIONS: usize = 300;
 
 /// The twin is fitted to the session's last episode only (the fatigue it started with is
 /// a parameter of the fit), so that a round costs the same late in a session as early.
@@ -177,27 +177,10 @@ impl FineTuner {
 
     /// Keeps the episode as the twin replays it: session times, measured angles, charges.
     fn remember(&mut self, log: &EpisodeLog, started_s: f64) {
-        let steps = log
-            .records
-            .iter()
-            .map(|r| ReplayStep {
-                time_s: started_s + r.step as f64 * CONTROL_PERIOD_S,
-                angle_deg: r.angle_deg,
-                charge_nc: r
-                    .stimulus
-                    .iter()
-                    .map(|s| match s {
-                        Stimulus::Pulse { intensity, .. } => f64::from(intensity.charge_nc()),
-                        Stimulus::Off | Stimulus::Continuous(_) => 0.0,
-                    })
-                    .collect(),
-            })
-            .collect();
         self.seen += 1;
-        self.window.episodes.push(ReplayEpisode {
-            episode: self.seen - 1,
-            steps,
-        });
+        self.window
+            .episodes
+            .push(ReplayEpisode::of_log(log, self.seen - 1, started_s));
         let extra = self
             .window
             .episodes

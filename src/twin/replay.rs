@@ -4,7 +4,8 @@
 //! shown under exactly those pulses.
 
 use crate::model::patient::{PatientParams, SimulatedPatient};
-use crate::units::{CONTROL_PERIOD_S, Plant};
+use crate::task::episode::EpisodeLog;
+use crate::units::{CONTROL_PERIOD_S, Plant, Stimulus};
 
 /// One control step as recorded.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +24,30 @@ pub struct ReplayEpisode {
     /// The episode's number in its recording (0 = first).
     pub episode: usize,
     pub steps: Vec<ReplayStep>,
+}
+
+impl ReplayEpisode {
+    /// Episode number `episode` of a session as the twin replays it, from its log: session times
+    /// (the episode started at `started_s`), measured angles, charges sent.
+    pub fn of_log(log: &EpisodeLog, episode: usize, started_s: f64) -> Self {
+        let steps = log
+            .records
+            .iter()
+            .map(|r| ReplayStep {
+                time_s: started_s + r.step as f64 * CONTROL_PERIOD_S,
+                angle_deg: r.angle_deg,
+                charge_nc: r
+                    .stimulus
+                    .iter()
+                    .map(|s| match s {
+                        Stimulus::Pulse { intensity, .. } => f64::from(intensity.charge_nc()),
+                        Stimulus::Off | Stimulus::Continuous(_) => 0.0,
+                    })
+                    .collect(),
+            })
+            .collect();
+        Self { episode, steps }
+    }
 }
 
 /// A recording's episodes, in order, for one plant.
