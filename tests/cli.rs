@@ -1374,27 +1374,33 @@ fn the_patient_that_made_a_recording_replays_its_angles() {
 #[test]
 fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let json = dir.path().join("headroom.json");
     let policy = "assets/pretrained/vertical-arm-demo";
-    let text = ok(&[
-        "bench",
-        "headroom",
-        "--policy",
-        policy,
-        "--patients",
-        "1",
-        "--episodes",
-        "1",
-        "--seed",
-        "31",
-        "--json",
-        s(&json),
-    ]);
+    // One patient, one learning episode, around `around`; the report and what was printed.
+    let headroom = |around: &str| {
+        let json = dir.path().join(format!("headroom-{around}.json"));
+        let text = ok(&[
+            "bench",
+            "headroom",
+            "--policy",
+            policy,
+            "--patients",
+            "1",
+            "--episodes",
+            "1",
+            "--seed",
+            "31",
+            "--around",
+            around,
+            "--json",
+            s(&json),
+        ]);
+        (read_json(&json), text)
+    };
+    let (r, text) = headroom("truth");
     assert!(
         text.contains("RMSE after each learning episode / before"),
         "{text}"
     );
-    let r = read_json(&json);
     let p = &r["patients"][0];
     let before = p["policy"]["rmse_deg"].as_f64().expect("scored");
     let learnt = p["learnt"].as_array().expect("reruns");
@@ -1437,24 +1443,7 @@ fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
     assert_eq!(e["pid"]["rmse_deg"], p["pid"]["rmse_deg"]);
     assert!(p["twin_fit_rmse_deg"].is_null(), "learnt around the truth");
     // Around a twin fitted to that first episode: the same episode, then the twin's fit.
-    let twin_json = dir.path().join("twin.json");
-    ok(&[
-        "bench",
-        "headroom",
-        "--policy",
-        policy,
-        "--patients",
-        "1",
-        "--episodes",
-        "1",
-        "--seed",
-        "31",
-        "--around",
-        "twin",
-        "--json",
-        s(&twin_json),
-    ]);
-    let t = read_json(&twin_json);
+    let (t, _) = headroom("twin");
     assert_eq!(t["around"], "twin");
     let q = &t["patients"][0];
     assert_eq!(q["policy"], p["policy"]);
