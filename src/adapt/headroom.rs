@@ -18,7 +18,7 @@ use crate::closed_loop::Controller;
 use crate::closed_loop::episode::simulated_episode;
 use crate::control::pid::Pid;
 use crate::control::rl::agent::Agent;
-use crate::control::rl::trainer::{PatientSource, TrainError, Trainer, use_one_torch_thread};
+use crate::control::rl::trainer::{PatientSource, TrainError, Trainer};
 use crate::model::patient::{SimulatedPatient, rest_angle};
 use crate::model::population::{Population, Subject};
 use crate::profile::Profile;
@@ -129,7 +129,6 @@ pub fn run(
     setup: &HeadroomSetup,
     mut progress: impl FnMut(&PatientHeadroom),
 ) -> Result<HeadroomReport, TrainError> {
-    use_one_torch_thread();
     let plant = setup.profile.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(setup.seed);
     let mut patients = Vec::new();

@@ -138,15 +138,16 @@ pub struct Trainer {
 
 impl Trainer {
     pub fn new(plant: Plant, config: RlConfig, seed: u64) -> Result<Self, TrainError> {
-        use_one_torch_thread();
         tch::manual_seed(seed as i64);
         let mut agent = Agent::new(plant, config)?;
         agent.training.seed = seed;
         Self::from_agent(agent, seed)
     }
 
-    /// Continues training a loaded agent (fine-tuning).
+    /// Continues training a loaded agent (fine-tuning). Every trainer learns on one torch thread
+    /// (see [`use_one_torch_thread`]), whoever made it.
     pub fn from_agent(agent: Agent, seed: u64) -> Result<Self, TrainError> {
+        use_one_torch_thread();
         let model_opt =
             nn::Adam::default().build(agent.model_vs(), agent.config.model_learning_rate)?;
         Ok(Self {
