@@ -743,18 +743,25 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
     // point is that the session ran the new policy, which stimulated.
     assert!(view.ended().is_some());
     assert!(view.steps > 0 && view.levels[0].value.iter().any(|&l| l > 0.0));
-    // The fatigue estimate is calibrated after training; the session shows it from the time
-    // the calibration trusts it (two tiny episodes: most likely never).
+    // The fatigue estimate is calibrated after training, the patient's start known too (the
+    // Run page's "Patient rested at start" is ticked by default); the session shows it from the
+    // time either calibration trusts it (two tiny episodes: most likely never).
     let calibration = stimloop::control::rl::fatigue_estimate::Calibration::load(&dir)
         .unwrap()
         .expect("the fatigue estimate is calibrated");
+    let rested = calibration
+        .rested
+        .as_deref()
+        .expect("and from a known start");
     let info = view.info.as_ref().unwrap();
-    assert_eq!(info.fatigue_estimate_after_s, calibration.trusted_after_s);
-    assert!(
-        view.samples
-            .iter()
-            .all(|s| s.estimated_fatigue.is_none() || calibration.trusted(s.time_s))
-    );
+    let earliest = [calibration.trusted_after_s, rested.trusted_after_s]
+        .into_iter()
+        .flatten()
+        .reduce(f64::min);
+    assert_eq!(info.fatigue_estimate_after_s, earliest);
+    assert!(view.samples.iter().all(|s| s.estimated_fatigue.is_none()
+        || calibration.trusted(s.time_s)
+        || rested.trusted(s.time_s)));
     assert_eq!(
         view.info.as_ref().unwrap().policy.as_ref(),
         Some(&dir),

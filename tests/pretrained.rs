@@ -144,6 +144,21 @@ fn assert_fatigue_head(agent: &Agent, dir: &std::path::Path) {
         "{estimate:?}"
     );
     assert!(dir.join("fatigue_estimate.json").exists());
+    // Its start known (a rested patient), the known-start head estimates too, calibrated for
+    // rested and carried starts alike.
+    assert!(agent.has_known_start_head());
+    controller.know_start(Some(vec![0.0; estimate.len()]));
+    let from_start = controller
+        .estimated_fatigue_from_start()
+        .expect("an estimate from the start");
+    assert!(
+        from_start.iter().all(|f| (0.0..=1.0).contains(f)),
+        "{from_start:?}"
+    );
+    let calibration = stimloop::control::rl::fatigue_estimate::Calibration::load(dir)
+        .expect("the calibration reads")
+        .expect("a calibration");
+    assert!(calibration.rested.is_some() && calibration.carried.is_some());
 }
 
 /// The demo profile's policy, residual learning on the profile's own PID (tuned through its

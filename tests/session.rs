@@ -448,7 +448,8 @@ fn the_learning_controller_fine_tunes_between_episodes() {
         stimloop::session::view::SessionView::from_events(&tuned).policy_versions,
         versions
     );
-    // The shipped policy predates the fatigue head: no estimate. The hidden state is published.
+    // The shipped continuous policy's estimate is never trusted (its calibration), rested or
+    // not: none is shown. The hidden state is published.
     assert!(a.iter().all(|s| s.estimated_fatigue.is_none()));
     assert!(
         a.iter()
@@ -483,6 +484,8 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
         seed: 0,
         delivery: None,
         bins: vec![],
+        rested: None,
+        carried: None,
     }
     .save(dir.path())
     .unwrap();
@@ -581,18 +584,21 @@ fn after_every_rest_the_ramp_starts_from_zero() {
     assert!(rises.iter().all(|&r| r > 0), "{rises:?}");
 }
 
-#[test]
-fn rests_restart_the_continuous_stimulation_timer() {
-    // The demo policy holds the arm up (stimulation on) through two 10 s episodes with only a 2 s
-    // rest between: 20 s against a 15 s limit that no episode reaches by itself. (The same as
-    // two 180 s episodes against the demo's 190 s, only shorter.)
+const DEMO_POLICY: &str = "assets/pretrained/vertical-arm-demo";
+
+/// Two 10 s periodic episodes, 2 s apart, of the shipped demo policy (weights fixed).
+fn demo_policy_periodic() -> SessionConfig {
     let mut c = config(2, 10.0, 2.0);
     c.controller = ControllerChoice::Rl {
-        policy: std::path::PathBuf::from("assets/pretrained/vertical-arm-demo"),
+        policy: DEMO_POLICY.into(),
     };
     c.fine_tune = false;
     c.task = TaskChoice::Builtin(TaskName::Periodic);
-    c.profile.limits.max_continuous_stimulation_s = 15.0;
+    c
+}
+
+/// Runs a session on the typical simulated patient; it must complete.
+fn run_to_completion(c: SessionConfig) -> Vec<SessionEvent> {
     let (events, outcome) = run(
         c,
         RigChoice::Simulated {
@@ -605,6 +611,17 @@ fn rests_restart_the_continuous_stimulation_timer() {
         "{:?}",
         events.last()
     );
+    events
+}
+
+#[test]
+fn rests_restart_the_continuous_stimulation_timer() {
+    // The demo policy holds the arm up (stimulation on) through two 10 s episodes with only a 2 s
+    // rest between: 20 s against a 15 s limit that no episode reaches by itself. (The same as
+    // two 180 s episodes against the demo's 190 s, only shorter.)
+    let mut c = demo_policy_periodic();
+    c.profile.limits.max_continuous_stimulation_s = 15.0;
+    let events = run_to_completion(c);
     // Counted over the episodes alone, as if the rest were not there, stimulation stayed on
     // longer than the limit: a timer that survived the rest would have stopped the session.
     let (mut run, mut longest) = (0usize, 0usize);
@@ -735,4 +752,85 @@ fn a_recorded_session_carries_its_profile_version() {
         },
         recorded.info
     );
+}
+
+/// The demo policy knows what a rested patient starts from: its known-start estimate is shown
+/// from the time its calibration for rested patients trusts it, close to the truth; the next
+/// episode starts from the estimate the last one ended on, shown as its calibration for carried
+/// starts says. Not rested, only the general estimate's calibration counts.
+#[test]
+fn a_rested_patients_fatigue_estimate_starts_from_none() {
+    use stimloop::control::rl::fatigue_estimate::Calibration;
+    let calibration = Calibration::load(std::path::Path::new(DEMO_POLICY))
+        .unwrap()
+        .unwrap();
+    let rested = calibration
+        .rested
+        .as_deref()
+        .expect("a known-start calibration");
+    let carried = calibration
+        .carried
+        .as_deref()
+        .expect("a known-start calibration");
+    for rested_at_start in [true, false] {
+        let mut c = demo_policy_periodic();
+        c.rested_at_start = rested_at_start;
+        let events = run_to_completion(c);
+        let Some(SessionEvent::Started(info)) = events.first() else {
+            panic!("{events:?}")
+        };
+        let first = if rested_at_start {
+            rested
+        } else {
+            &calibration
+        };
+        let earliest = [first.trusted_after_s, calibration.trusted_after_s]
+            .into_iter()
+            .flatten()
+            .reduce(f64::min);
+        assert_eq!(info.fatigue_estimate_after_s, earliest);
+        let (mut started_s, mut episode) = (0.0, 0);
+        let (mut shown, mut error) = ([0usize; 2], 0.0);
+        // Whether the last episode ended with the estimate shown: the next one's start is known.
+        let mut carried_over = false;
+        let mut last_shown = false;
+        for e in &events {
+            match e {
+                SessionEvent::EpisodeStarted { time_s, episode: k } => {
+                    (started_s, episode) = (*time_s, *k);
+                    carried_over = *k > 0 && last_shown;
+                }
+                SessionEvent::Step(s) => {
+                    let t = s.time_s - started_s;
+                    let known = match episode {
+                        0 if rested_at_start => rested.trusted(t),
+                        0 => false,
+                        _ => carried_over && carried.trusted(t),
+                    };
+                    let expected = known || calibration.trusted(t);
+                    assert_eq!(
+                        s.estimated_fatigue.is_some(),
+                        expected,
+                        "episode {episode} at {t}"
+                    );
+                    if let (Some(estimate), Some(truth)) = (&s.estimated_fatigue, &s.true_fatigue) {
+                        shown[episode] += 1;
+                        error += (estimate[0] - truth[0]).abs();
+                    }
+                    last_shown = s.estimated_fatigue.is_some();
+                }
+                _ => {}
+            }
+        }
+        if rested_at_start {
+            assert!(shown[0] > 90, "shown {shown:?}: a rested start is known");
+            let mean = error / (shown[0] + shown[1]) as f64;
+            assert!(mean <= rested.tolerance, "mean |estimate - true| {mean}");
+        } else {
+            assert_eq!(
+                shown[0], 0,
+                "not rested, the general estimate is never trusted"
+            );
+        }
+    }
 }

@@ -123,6 +123,42 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
         "worse group's error per 10 s (start s:error): {}",
         worst.join(" ")
     );
+    for (known, start) in [
+        (&c.rested, "rested at the start (start 0 given)"),
+        (&c.carried, "not rested (start given off by up to"),
+    ] {
+        let Some(k) = known else { continue };
+        let given = match k.mae_fresh.is_finite() {
+            true => start.to_owned(),
+            false => format!(
+                "{start} {:.2}, as a later episode's carried over)",
+                fatigue_estimate::CARRIED_START_ERROR * 3f64.sqrt()
+            ),
+        };
+        let trusted = k.trusted_after_s.map_or_else(
+            || "never trusted".to_owned(),
+            |t| format!("trusted after {t:.0} s ({:.3} from then on)", k.mae_trusted),
+        );
+        println!(
+            "start known, {} patients {given}: mean |estimate - true| {:.3}, R^2 {}; {trusted}",
+            k.patients,
+            k.mae,
+            r_squared(&k.r_squared)
+        );
+    }
+    let known = fatigue_estimate::from_start(&samples, |_| true);
+    if let Some(k) =
+        Calibration::measure(&known, args.tolerance, args.test_episodes, args.seed, None)
+    {
+        println!(
+            "start known, all {} patients: mean |estimate - true| {:.3} ({:.3} on the fresh \
+             ones), R^2 {}",
+            args.test_episodes,
+            k.mae,
+            k.mae_fresh,
+            r_squared(&k.r_squared)
+        );
+    }
     if let Some(path) = &args.plot {
         let points: Vec<CalibrationPoint> = samples
             .iter()
@@ -148,4 +184,10 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
     calibration.save(&args.policy)?;
     println!("wrote {}", args.policy.join(CALIBRATION_FILE).display());
     Ok(())
+}
+
+/// R^2 per channel, as printed.
+fn r_squared(values: &[f64]) -> String {
+    let each: Vec<String> = values.iter().map(|r| format!("{r:.3}")).collect();
+    each.join(" ")
 }

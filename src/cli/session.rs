@@ -66,6 +66,10 @@ pub struct SessionArgs {
     /// Keep the learning controller's weights fixed.
     #[arg(long)]
     pub no_fine_tune: bool,
+    /// The patient's muscles were stimulated or exercised shortly before: the fatigue estimate
+    /// does not start the first episode from none (by default the patient starts rested).
+    #[arg(long)]
+    pub not_rested: bool,
     /// Run a simulated session in wall-clock time (hardware sessions always are).
     #[arg(long)]
     pub realtime: bool,
@@ -111,6 +115,7 @@ pub fn run(args: &SessionArgs) -> Result<()> {
     config.episode_s = episode_s;
     config.rest_s = rest_s;
     config.fine_tune = defaults.fine_tune && !args.no_fine_tune;
+    config.rested_at_start = !args.not_rested;
     config.pace = if hardware || args.realtime {
         Pace::RealTime
     } else {

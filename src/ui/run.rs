@@ -46,6 +46,8 @@ pub struct RunSettings {
     pub episode_s: f64,
     pub rest_s: f64,
     pub fine_tune: bool,
+    /// The patient starts rested (the fatigue estimate's first episode starts from none).
+    pub rested_at_start: bool,
     pub record: bool,
     /// Simulated patient only: run as fast as the computer can (demos, tests).
     pub fast: bool,
@@ -61,6 +63,7 @@ impl Default for RunSettings {
             episode_s: 60.0,
             rest_s: 20.0,
             fine_tune: false,
+            rested_at_start: true,
             record: true,
             fast: false,
             window_s: 60.0,
@@ -165,6 +168,7 @@ impl RunPage {
             episodes: s.episodes,
             episode_s: s.episode_s,
             rest_s: s.rest_s,
+            rested_at_start: s.rested_at_start,
             pace: if s.fast && simulated {
                 Pace::AsFastAsPossible
             } else {
@@ -368,6 +372,14 @@ impl RunPage {
         } else {
             "Fine-tuning needs a learning policy (Prepare page)"
         });
+        ui.add_enabled(
+            rl,
+            egui::Checkbox::new(&mut s.rested_at_start, "Patient rested at start"),
+        )
+        .on_hover_text(
+            "No stimulation or exercise of these muscles shortly before: the fatigue estimate \
+             starts from none (untick it otherwise; the estimate then waits until it can tell)",
+        );
         ui.checkbox(&mut s.record, "Record the session (MCAP)");
         let simulated = matches!(shared.connection, Some(Connection::Simulated));
         ui.add_enabled(

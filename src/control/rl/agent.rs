@@ -14,7 +14,7 @@ use super::config::RlConfig;
 use super::features::{self, Features};
 use super::residual::BasePid;
 use super::sac::Sac;
-use super::state_model::{DOSE_SCALE_S, FATIGUE_HEAD, StateModel};
+use super::state_model::{DOSE_SCALE_S, FATIGUE_HEAD, KNOWN_START_HEAD, StateModel};
 use crate::closed_loop::{Controller, Target};
 use crate::units::{CONTROL_PERIOD_S, MuscleGroup, Observation, Plant};
 
@@ -71,6 +71,10 @@ pub struct TrainingRecord {
     /// None: as the joint training left it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fatigue_head_refit: Option<String>,
+    /// How the known-start fatigue head was fitted (`fatigue_estimate::refit_head`), or None:
+    /// never (the policy estimates no episode from its start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub known_start_head_fit: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -126,6 +130,12 @@ impl Agent {
     /// Whether the policy estimates fatigue (its state model has a trained fatigue head).
     pub fn has_fatigue_head(&self) -> bool {
         self.fatigue_head
+    }
+
+    /// Whether it also estimates the fatigue of an episode whose start is known (its
+    /// known-start head was fitted and saved).
+    pub fn has_known_start_head(&self) -> bool {
+        self.fatigue_head && self.training.known_start_head_fit.is_some()
     }
 
     pub fn channels(&self) -> &'static [MuscleGroup] {
@@ -226,7 +236,13 @@ impl Agent {
                 source: tch::TchError::TensorNameNotFound(name.clone(), "the file".into()),
             });
         }
-        agent.fatigue_head &= missing.is_empty();
+        let (known_start, others): (Vec<&String>, Vec<&String>) = missing
+            .iter()
+            .partition(|n| n.starts_with(KNOWN_START_HEAD));
+        agent.fatigue_head &= others.is_empty();
+        if !known_start.is_empty() {
+            agent.training.known_start_head_fit = None;
+        }
         weights(&mut agent.sac.actor_vs, "actor.safetensors")?;
         weights(agent.sac.critic_vs_mut(), "critics.safetensors")?;
         // Policies saved before the temperature was kept: None, the caller chooses one.
@@ -287,6 +303,7 @@ impl Agent {
                 .residual_on
                 .map(|gains| BasePid::new(gains, self.channels().len())),
             dose: vec![0.0; self.channels().len()],
+            start_fatigue: None,
         }
     }
 }
@@ -311,6 +328,9 @@ pub struct AgentController<'a> {
     base: Option<BasePid>,
     /// Stimulation sent since the reset ([`state_model::dose`]), per channel.
     dose: Vec<f64>,
+    /// The fatigue each channel started the episode with, where it is known (kept across
+    /// `reset`: whoever runs the episodes says what each starts from).
+    start_fatigue: Option<Vec<f64>>,
 }
 
 impl AgentController<'_> {
@@ -335,6 +355,31 @@ impl AgentController<'_> {
             self.agent
                 .model
                 .fatigue(&self.state.value().view([-1]), &Tensor::from_slice(&dose))
+        });
+        let estimate = Vec::<f32>::try_from(&estimate.to_kind(Kind::Float)).ok()?;
+        Some(estimate.into_iter().map(f64::from).collect())
+    }
+
+    /// Says what fatigue each channel starts the next episodes with (None: unknown).
+    pub fn know_start(&mut self, start: Option<Vec<f64>>) {
+        self.start_fatigue = start.filter(|s| s.len() == self.dose.len());
+    }
+
+    /// The known-start head's estimate ([`StateModel::fatigue_from_start`]); None where the
+    /// start is unknown or the policy has no such head.
+    pub fn estimated_fatigue_from_start(&self) -> Option<Vec<f64>> {
+        let start = self.start_fatigue.as_ref()?;
+        if !self.agent.has_known_start_head() {
+            return None;
+        }
+        let floats =
+            |v: &[f64]| Tensor::from_slice(&v.iter().map(|&x| x as f32).collect::<Vec<_>>());
+        let estimate = tch::no_grad(|| {
+            self.agent.model.fatigue_from_start(
+                &self.state.value().view([-1]),
+                &floats(&self.dose),
+                &floats(start),
+            )
         });
         let estimate = Vec::<f32>::try_from(&estimate.to_kind(Kind::Float)).ok()?;
         Some(estimate.into_iter().map(f64::from).collect())

@@ -31,6 +31,8 @@ impl Session {
         let mut paused = false;
         // When the last pulses were sent (None after stimulation was off).
         let mut last_sent: Option<Instant> = None;
+        // The fatigue estimate shown last: where the next episode starts from.
+        let mut shown = None;
         let mut k = 0;
         while k < steps {
             let wake = ticker.wait(&self.commands, &self.gate.emergency_stop());
@@ -88,12 +90,13 @@ impl Session {
                 .as_micros() as u64;
             timing.add(latency_us, jitter_us, done.sensor_age_us);
             limits.add(done.limited);
+            shown = control.estimated_fatigue();
             self.out.send(SessionEvent::Step(StepSample::new(
                 time_s,
                 episode,
                 &done.record,
                 StepExtras {
-                    estimated_fatigue: control.estimated_fatigue(),
+                    estimated_fatigue: shown.clone(),
                     hidden: control.hidden(),
                     latency_us,
                     sensor_age_us: done.sensor_age_us,
@@ -112,6 +115,7 @@ impl Session {
             angle_deg: s.angle_deg,
             velocity_deg_s: s.velocity_deg_s,
         });
+        controller.episode_ended(shown);
         Ok((log, limits))
     }
 

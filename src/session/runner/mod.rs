@@ -104,6 +104,9 @@ pub struct SessionConfig {
     pub rest_s: f64,
     /// Fine-tune the learning controller during rests.
     pub fine_tune: bool,
+    /// The clinician says the patient starts rested (no stimulation or exercise of these
+    /// muscles shortly before): the first episode's fatigue estimate starts from none.
+    pub rested_at_start: bool,
     pub pace: Pace,
     pub record: Option<PathBuf>,
     /// Seeds the random task's targets and the learner.
@@ -122,6 +125,7 @@ impl SessionConfig {
             episode_s: 180.0,
             rest_s: 60.0,
             fine_tune: true,
+            rested_at_start: true,
             pace: Pace::RealTime,
             record: None,
             seed: 0,

@@ -38,6 +38,11 @@ impl Session {
                     .map_err(|e| format!("controller: {e}"))
             }
         };
+        if self.config.rested_at_start
+            && let Ok(controller) = &mut controller
+        {
+            controller.patient_rested();
+        }
         let mut info = self.info(plant, &channels);
         info.fatigue_estimate_after_s = controller
             .as_ref()
@@ -210,6 +215,7 @@ impl Session {
             if episode + 1 < self.config.episodes {
                 self.stop_stimulation()?;
                 self.rest(episode, (&log, started_s), controller, ticker)?;
+                controller.rested_for(self.config.rest_s);
             }
         }
         Ok(EndReason::Completed)

@@ -10,7 +10,8 @@
 //! state: a sigmoid of a linear layer, trained jointly with the prediction where the truth is known
 //! (simulation); a series without truth (a real episode) trains the prediction only. After
 //! training it is refitted alone to the absolute error over whole episodes
-//! ([`StateModel::refit_fatigue_head`]).
+//! ([`StateModel::refit_fatigue_head`]). A third, the known-start head, also reads the fatigue
+//! the episode started with, where a session knows it ([`StateModel::fatigue_from_start`]).
 
 use tch::nn::{self, Module, OptimizerConfig, RNN};
 use tch::{Kind, Tensor};
@@ -25,6 +26,8 @@ pub struct StateModel {
     gru: nn::GRU,
     head: nn::Linear,
     fatigue: FatigueHead,
+    /// The fatigue estimate of an episode whose start is known ([`Self::fatigue_from_start`]).
+    known_start: FatigueHead,
     hidden_size: i64,
 }
 
@@ -49,18 +52,36 @@ impl FatigueHead {
             bias: true,
         };
         if dose {
-            Self::Dose {
-                hidden: nn::linear(
-                    path / "hidden",
-                    hidden_size + channels,
-                    DOSE_HEAD_WIDTH,
-                    Default::default(),
-                ),
-                out: nn::linear(path / "out", DOSE_HEAD_WIDTH, channels, zero),
-            }
+            Self::network(path, hidden_size + channels, channels, Default::default())
         } else {
             Self::Linear(nn::linear(path, hidden_size, channels, zero))
         }
+    }
+
+    /// The dose head's shape on `inputs` numbers (the hidden state and what it reads beside it).
+    fn network(path: &nn::Path, inputs: i64, channels: i64, hidden: nn::LinearConfig) -> Self {
+        let zero = nn::LinearConfig {
+            ws_init: nn::Init::Const(0.0),
+            bs_init: Some(nn::Init::Const(0.0)),
+            bias: true,
+        };
+        Self::Dose {
+            hidden: nn::linear(path / "hidden", inputs, DOSE_HEAD_WIDTH, hidden),
+            out: nn::linear(path / "out", DOSE_HEAD_WIDTH, channels, zero),
+        }
+    }
+
+    /// The head that reads the fatigue at the episode's start beside the hidden state and the
+    /// dose. It starts at zero (drawing nothing from the random generator, so the networks
+    /// built after it start as before it existed) and gets its weights from
+    /// [`StateModel::refit_known_start_head`] only.
+    fn known_start(path: &nn::Path, hidden_size: i64, channels: i64) -> Self {
+        let zero = nn::LinearConfig {
+            ws_init: nn::Init::Const(0.0),
+            bs_init: Some(nn::Init::Const(0.0)),
+            bias: true,
+        };
+        Self::network(path, hidden_size + 2 * channels, channels, zero)
     }
 
     fn forward(&self, hidden: &Tensor, dose: &Tensor) -> Tensor {
@@ -86,6 +107,76 @@ impl FatigueHead {
             })
             .collect()
     }
+}
+
+fn copy_bias(from: &nn::Linear, to: &nn::Linear) {
+    if let (Some(from), Some(to)) = (&from.bs, &to.bs) {
+        to.shallow_clone().copy_(from);
+    }
+}
+
+/// Copies every weight of `from` into `to` (heads of the same shape).
+fn copy_weights(from: &FatigueHead, to: &FatigueHead) {
+    tch::no_grad(|| {
+        for (from, to) in from.variables().into_iter().zip(to.variables()) {
+            to.shallow_clone().copy_(&from);
+        }
+    });
+}
+
+/// A head sharing `head`'s tensors (the same weights, not a copy of their values).
+fn copy_of(head: &FatigueHead) -> FatigueHead {
+    let share = |l: &nn::Linear| nn::Linear {
+        ws: l.ws.shallow_clone(),
+        bs: l.bs.as_ref().map(Tensor::shallow_clone),
+    };
+    match head {
+        FatigueHead::Linear(l) => FatigueHead::Linear(share(l)),
+        FatigueHead::Dose { hidden, out } => FatigueHead::Dose {
+            hidden: share(hidden),
+            out: share(out),
+        },
+    }
+}
+
+/// Fits `candidate` (its weights in `vs` alone, so the optimiser sees nothing else; starting as
+/// a copy of `current`) to the mean absolute error against `truth` from `hidden` and `extra`
+/// (what the head reads beside it), and copies its weights into `current` where it ends better.
+/// Returns `current`'s error before and the better of the two after.
+fn fit_absolute_error(
+    vs: &nn::VarStore,
+    (current, candidate): (&FatigueHead, FatigueHead),
+    hidden: &Tensor,
+    extra: &Tensor,
+    truth: &Tensor,
+    fit: &HeadFit,
+) -> Result<(f64, f64), tch::TchError> {
+    let error = |head: &FatigueHead, rows: Option<&Tensor>| {
+        let pick = |t: &Tensor| rows.map_or_else(|| t.shallow_clone(), |r| t.index_select(0, r));
+        (head.forward(&pick(hidden), &pick(extra)) - pick(truth))
+            .abs()
+            .mean(Kind::Float)
+    };
+    let before = tch::no_grad(|| error(current, None).double_value(&[]));
+    let saved: Vec<Tensor> = candidate.variables().iter().map(Tensor::copy).collect();
+    let mut opt = nn::Adam::default().build(vs, fit.learning_rate)?;
+    let rows = truth.size()[0];
+    for _ in 0..fit.steps {
+        let pick = Tensor::randint(rows, [fit.batch.min(rows)], (Kind::Int64, tch::Device::Cpu));
+        opt.backward_step(&error(&candidate, Some(&pick)));
+    }
+    let after = tch::no_grad(|| error(&candidate, None).double_value(&[]));
+    if after < before {
+        copy_weights(&candidate, current);
+    } else {
+        // `current` may share the candidate's tensors (a head fitted from its own start).
+        tch::no_grad(|| {
+            for (t, s) in candidate.variables().into_iter().zip(&saved) {
+                t.shallow_clone().copy_(s);
+            }
+        });
+    }
+    Ok((before, after.min(before)))
 }
 
 /// How the fatigue head is refitted ([`StateModel::refit_fatigue_head`]).
@@ -131,6 +222,9 @@ pub fn dose(sent: &[Vec<f64>]) -> Vec<Vec<f64>> {
 /// it existed lack it).
 pub const FATIGUE_HEAD: &str = "fatigue.";
 
+/// Variable-name prefix of the known-start head (policies saved before it existed lack it).
+pub const KNOWN_START_HEAD: &str = "fatigue.known_start.";
+
 impl StateModel {
     /// A model of samples of `state_size` numbers ([`Features::state_size`]) and `channels`,
     /// with the linear fatigue head.
@@ -163,10 +257,13 @@ impl StateModel {
         );
         let head = nn::linear(path / "head", hidden_size, state_size, Default::default());
         let fatigue = FatigueHead::build(&(path / "fatigue"), hidden_size, channels, dose);
+        let known_start =
+            FatigueHead::known_start(&(path / "fatigue" / "known_start"), hidden_size, channels);
         Self {
             gru,
             head,
             fatigue,
+            known_start,
             hidden_size,
         }
     }
@@ -175,6 +272,14 @@ impl StateModel {
     /// [..., channels] (which the linear head does not read) -> [..., channels].
     pub fn fatigue(&self, hidden: &Tensor, dose: &Tensor) -> Tensor {
         self.fatigue.forward(hidden, dose)
+    }
+
+    /// The estimate of an episode whose start is known: as [`Self::fatigue`], reading also
+    /// `start` ([..., channels]), the fatigue each channel started the episode with (0 for a
+    /// rested patient; the last episode's estimate less the rest's recovery after it).
+    pub fn fatigue_from_start(&self, hidden: &Tensor, dose: &Tensor, start: &Tensor) -> Tensor {
+        self.known_start
+            .forward(hidden, &Tensor::cat(&[dose, start], -1))
     }
 
     /// Refits the fatigue head alone, the GRU as it is, to minimise the mean absolute error of
@@ -188,51 +293,61 @@ impl StateModel {
         truth: &Tensor,
         fit: &HeadFit,
     ) -> Result<(f64, f64), tch::TchError> {
-        let error = |head: &FatigueHead, rows: Option<&Tensor>| {
-            let pick =
-                |t: &Tensor| rows.map_or_else(|| t.shallow_clone(), |r| t.index_select(0, r));
-            (head.forward(&pick(hidden), &pick(dose)) - pick(truth))
-                .abs()
-                .mean(Kind::Float)
-        };
-        let before = tch::no_grad(|| error(&self.fatigue, None).double_value(&[]));
-        // A copy of the head in a store of its own, so the optimiser sees nothing else.
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let channels = truth.size()[1];
-        let dose_head = matches!(self.fatigue, FatigueHead::Dose { .. });
         let copy = FatigueHead::build(
             &(vs.root() / "fatigue"),
             self.hidden_size,
-            channels,
-            dose_head,
+            truth.size()[1],
+            matches!(self.fatigue, FatigueHead::Dose { .. }),
         );
-        let pairs: Vec<(Tensor, Tensor)> = self
-            .fatigue
-            .variables()
-            .into_iter()
-            .zip(copy.variables())
-            .collect();
-        tch::no_grad(|| {
-            pairs.iter().for_each(|(mine, theirs)| {
-                theirs.shallow_clone().copy_(mine);
-            })
-        });
-        let mut opt = nn::Adam::default().build(&vs, fit.learning_rate)?;
-        let rows = truth.size()[0];
-        for _ in 0..fit.steps {
-            let pick =
-                Tensor::randint(rows, [fit.batch.min(rows)], (Kind::Int64, tch::Device::Cpu));
-            opt.backward_step(&error(&copy, Some(&pick)));
-        }
-        let after = tch::no_grad(|| error(&copy, None).double_value(&[]));
-        if after < before {
+        copy_weights(&self.fatigue, &copy);
+        fit_absolute_error(&vs, (&self.fatigue, copy), hidden, dose, truth, fit)
+    }
+
+    /// Fits the known-start head ([`Self::fatigue_from_start`]) to the absolute error on
+    /// `start` ([N, c]) beside the rest, as [`Self::refit_fatigue_head`] fits the other. It
+    /// starts from the fatigue head as it is, the start unread (so it begins no worse than
+    /// that head); a linear fatigue head gives it a random start. Returns the error of that
+    /// start and after.
+    pub fn refit_known_start_head(
+        &self,
+        hidden: &Tensor,
+        dose: &Tensor,
+        start: &Tensor,
+        truth: &Tensor,
+        fit: &HeadFit,
+    ) -> Result<(f64, f64), tch::TchError> {
+        let channels = truth.size()[1];
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let copy = FatigueHead::network(
+            &vs.root(),
+            self.hidden_size + 2 * channels,
+            channels,
+            Default::default(),
+        );
+        if let (
+            FatigueHead::Dose { hidden: h, out: o },
+            FatigueHead::Dose {
+                hidden: ch,
+                out: co,
+            },
+        ) = (&self.fatigue, &copy)
+        {
             tch::no_grad(|| {
-                pairs.iter().for_each(|(mine, theirs)| {
-                    mine.shallow_clone().copy_(theirs);
-                })
+                let mut ws = ch.ws.shallow_clone();
+                let _ = ws.zero_();
+                ws.narrow(1, 0, self.hidden_size + channels).copy_(&h.ws);
+                copy_bias(h, ch);
+                co.ws.shallow_clone().copy_(&o.ws);
+                copy_bias(o, co);
             });
         }
-        Ok((before, after.min(before)))
+        let extra = Tensor::cat(&[dose, start], -1);
+        // Its own start is what it is measured against: the copy's first weights.
+        let (start_error, after) =
+            fit_absolute_error(&vs, (&copy, copy_of(&copy)), hidden, &extra, truth, fit)?;
+        copy_weights(&copy, &self.known_start);
+        Ok((start_error, after))
     }
 
     pub fn hidden_size(&self) -> i64 {

@@ -167,6 +167,18 @@ fn head_learns_better_than_a_constant(vs: &nn::VarStore, model: &StateModel) {
     );
 }
 
+/// Every weight whose name does not start with `prefix`, by name.
+fn weights_outside(vs: &nn::VarStore, prefix: &str) -> Vec<(String, Vec<f32>)> {
+    let mut vars: Vec<(String, Vec<f32>)> = vs
+        .variables()
+        .into_iter()
+        .filter(|(name, _)| !name.starts_with(prefix))
+        .map(|(name, v)| (name, Vec::<f32>::try_from(&v.view([-1])).unwrap()))
+        .collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    vars
+}
+
 #[test]
 fn refitting_the_head_minimises_absolute_error_and_moves_nothing_else() {
     with_each_head(8, refit_minimises_absolute_error);
@@ -183,16 +195,7 @@ fn refit_minimises_absolute_error(vs: &nn::VarStore, model: &StateModel) {
     let fresh = Tensor::rand([rows, 1], options).lt(0.6);
     let truth = Tensor::zeros([rows, 1], options)
         .where_self(&fresh, &(Tensor::rand([rows, 1], options) * 0.3));
-    let others = |vs: &nn::VarStore| {
-        let mut vars: Vec<(String, Vec<f32>)> = vs
-            .variables()
-            .into_iter()
-            .filter(|(name, _)| !name.starts_with(FATIGUE_HEAD))
-            .map(|(name, v)| (name, Vec::<f32>::try_from(&v.view([-1])).unwrap()))
-            .collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
-        vars
-    };
+    let others = |vs: &nn::VarStore| weights_outside(vs, FATIGUE_HEAD);
     let (others_before, head_before) = (others(vs), head_weights(vs));
     let fit = HeadFit {
         steps: 1500,
@@ -219,4 +222,51 @@ fn refit_minimises_absolute_error(vs: &nn::VarStore, model: &StateModel) {
     );
     assert!(after < before && after < of_the_mean, "{after}");
     assert!(typical < 0.02 && mean > 0.05, "{typical} vs {mean}");
+}
+
+#[test]
+fn the_known_start_head_reads_the_start_and_moves_nothing_else() {
+    with_each_head(8, known_start_head_reads_the_start);
+}
+
+fn known_start_head_reads_the_start(vs: &nn::VarStore, model: &StateModel) {
+    tch::manual_seed(2);
+    let rows = 4000;
+    let options = (Kind::Float, tch::Device::Cpu);
+    // Half the patients start rested; the others 0..0.4 fatigued, which neither the hidden
+    // state nor the dose tells: only the start does. Fatigue grows with the dose.
+    let hidden = Tensor::rand([rows, 8], options) * 2.0 - 1.0;
+    let dose = Tensor::rand([rows, 1], options);
+    let rested = Tensor::rand([rows, 1], options).lt(0.5);
+    let start = Tensor::zeros([rows, 1], options)
+        .where_self(&rested, &(Tensor::rand([rows, 1], options) * 0.4));
+    let truth = &start + &dose * 0.3;
+    let outside = |vs: &nn::VarStore| weights_outside(vs, KNOWN_START_HEAD);
+    let before = outside(vs);
+    let error = |estimate: Tensor| {
+        (estimate - &truth)
+            .abs()
+            .mean(Kind::Float)
+            .double_value(&[])
+    };
+    let fit = HeadFit {
+        steps: 600,
+        batch: 1024,
+        learning_rate: 1e-2,
+    };
+    let (_, without_start) = model
+        .refit_fatigue_head(&hidden, &dose, &truth, &fit)
+        .unwrap();
+    let after_head = outside(vs);
+    let (from, to) = model
+        .refit_known_start_head(&hidden, &dose, &start, &truth, &fit)
+        .unwrap();
+    assert_eq!(outside(vs), after_head, "only the known-start head moves");
+    assert_ne!(after_head, before, "(the fatigue head was refitted first)");
+    let installed = error(tch::no_grad(|| {
+        model.fatigue_from_start(&hidden, &dose, &start)
+    }));
+    assert!((installed - to).abs() < 1e-6, "{installed} vs {to}");
+    println!("without the start {without_start:.4}; known-start head {from:.4} -> {to:.4}");
+    assert!(to < 0.02 && without_start > 0.07, "{to} vs {without_start}");
 }

@@ -7,10 +7,15 @@
 //! ("estimating...") until the episode time after which it was measured to be within a
 //! tolerance of the truth ([`Calibration::trusted_after_s`], stored in the policy directory as
 //! [`CALIBRATION_FILE`] by `stimloop fatigue-probe` and by pre-training in the app).
+//!
+//! Within one episode a patient who starts fatigued looks like a weaker rested one. Where the
+//! session knows the start (a rested patient: none; a later episode: the last one's estimate,
+//! [`recovered`] over the rest), the known-start head reads it too, calibrated apart for rested
+//! and carried starts ([`Calibration::rested`], [`Calibration::carried`]).
 
 use std::path::Path;
 
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -42,6 +47,33 @@ pub const REFIT_EPISODES: usize = 100;
 /// Width of the episode-time bins the error is measured over, s.
 pub const BIN_S: f64 = 10.0;
 
+/// How far off the start a known-start estimate is given for a patient who did not start
+/// rested (a later episode's, carried over from the last: [`recovered`]): uniform, this
+/// standard deviation. A rested patient's start (0) is exact.
+pub const CARRIED_START_ERROR: f64 = 0.05;
+
+/// Seeds the errors of the carried starts apart from the patients (who stay those `seed` drew).
+const START_ERROR_SEED: u64 = 0x0057_4741_5254;
+
+/// The fatigue `fatigue` (per channel) recovers to over `rest_s` without stimulation, as the
+/// simulation's muscles recover at the population's recovery rate (plain three-compartment
+/// model: the patient's own rate is not known).
+pub fn recovered(fatigue: &[f64], rest_s: f64) -> Vec<f64> {
+    use crate::model::fatigue::{ELBOW_RECOVERY_RATE, FatigueRates, FatigueState};
+    let rates = FatigueRates::new(0.0, ELBOW_RECOVERY_RATE);
+    let dt = 0.1;
+    fatigue
+        .iter()
+        .map(|&f| {
+            let mut state = FatigueState::with_fatigue(f);
+            for _ in 0..(rest_s / dt).round() as usize {
+                state.step(&rates, 0.0, dt);
+            }
+            state.fatigued
+        })
+        .collect()
+}
+
 /// Estimate and true fatigue per channel at one step.
 #[derive(Debug, Clone)]
 pub struct Sample {
@@ -54,11 +86,16 @@ pub struct Sample {
     /// What the head read for the estimate: the GRU's hidden state and the dose so far.
     pub hidden: Vec<f32>,
     pub dose: Vec<f64>,
+    /// The start the known-start head was given (0 for a fresh patient; else the true start
+    /// off by [`CARRIED_START_ERROR`]) and its estimate (None: the policy has no such head).
+    pub start: Vec<f64>,
+    pub estimate_from_start: Option<Vec<f64>>,
 }
 
 /// Runs the agent (mean actions) on `episodes` simulated patients with random targets, every
 /// other one fresh (initial fatigue 0 on every group; the others as `PatientParams::sample`
-/// draws them, 0..30 %), and records its estimate and the true fatigue at every step. Patients
+/// draws them, 0..30 %), and records its estimates (the known-start head given the start as
+/// [`Sample::start`] says) and the true fatigue at every step. Patients
 /// come from `seed`; with `delivery`, they are stimulated through that profile's levels (as the
 /// policy was trained and will be used). Empty where the policy has no fatigue head.
 pub fn collect(
@@ -69,6 +106,7 @@ pub fn collect(
 ) -> Result<Vec<Sample>, RigFault> {
     let plant = agent.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut start_errors = ChaCha8Rng::seed_from_u64(seed ^ START_ERROR_SEED);
     let mut samples = Vec::new();
     if !agent.has_fatigue_head() {
         return Ok(samples);
@@ -83,21 +121,33 @@ pub fn collect(
         let patient = params
             .simulate(plant, rest_angle(plant), true)
             .map_err(RigFault::Refused)?;
+        let spread = CARRIED_START_ERROR * 3f64.sqrt();
+        let start: Vec<f64> = (patient.true_capacity().unwrap_or_default().iter())
+            .map(|&capacity| match fresh {
+                true => 0.0,
+                false => {
+                    let error = start_errors.random_range(-spread..spread);
+                    (1.0 - capacity + error).clamp(0.0, 1.0)
+                }
+            })
+            .collect();
         let mut controller = Estimates {
             controller: agent.controller(false),
             estimates: Vec::new(),
         };
+        controller.controller.know_start(Some(start.clone()));
         let log = simulated_episode(patient, delivery, &mut controller, &trajectory)?;
-        for ((estimate, hidden, dose), record) in controller.estimates.into_iter().zip(&log.records)
-        {
-            if let (Some(estimate), Some(truth)) = (estimate, record.true_fatigue.clone()) {
+        for (read, record) in controller.estimates.into_iter().zip(&log.records) {
+            if let (Some(estimate), Some(truth)) = (read.estimate, record.true_fatigue.clone()) {
                 samples.push(Sample {
                     time_s: record.time_s(),
                     estimate,
                     truth,
                     fresh,
-                    hidden,
-                    dose,
+                    hidden: read.hidden,
+                    dose: read.dose,
+                    start: start.clone(),
+                    estimate_from_start: read.from_start,
                 });
             }
         }
@@ -107,9 +157,10 @@ pub fn collect(
 
 /// Refits the agent's fatigue head ([`super::state_model::StateModel::refit_fatigue_head`]) on the hidden states
 /// of `episodes` simulated patients (every other one fresh, from `seed`: choose one no probe
-/// uses), run as [`collect`] runs them. Returns the mean absolute error on them before and
-/// after, and notes the refit in the agent's training record; an agent without a fatigue head
-/// is left as it is (NaN, NaN).
+/// uses), run as [`collect`] runs them, then fits its known-start head
+/// ([`super::state_model::StateModel::refit_known_start_head`]) on the same steps. Returns the
+/// fatigue head's mean absolute error on them before and after, and notes both fits in the
+/// agent's training record; an agent without a fatigue head is left as it is (NaN, NaN).
 pub fn refit_head(
     agent: &mut Agent,
     episodes: usize,
@@ -129,12 +180,20 @@ pub fn refit_head(
     let hidden = matrix(|s| s.hidden.clone());
     let dose = matrix(|s| s.dose.iter().map(|&d| d as f32).collect());
     let truth = matrix(|s| s.truth.iter().map(|&t| t as f32).collect());
+    let start = matrix(|s| s.start.iter().map(|&t| t as f32).collect());
     let (before, after) = agent
         .model
         .refit_fatigue_head(&hidden, &dose, &truth, fit)?;
     agent.training.fatigue_head_refit = Some(format!(
         "to the absolute error on {episodes} simulated patients (seed {seed}): {before:.3} -> \
          {after:.3}"
+    ));
+    let (from, to) = agent
+        .model
+        .refit_known_start_head(&hidden, &dose, &start, &truth, fit)?;
+    agent.training.known_start_head_fit = Some(format!(
+        "to the absolute error on the same patients, their start known (fresh: 0; others: \
+         off by {CARRIED_START_ERROR}): {from:.3} (the fatigue head's start) -> {to:.3}"
     ));
     Ok((before, after))
 }
@@ -154,8 +213,14 @@ struct Estimates<'a> {
     estimates: Vec<Read>,
 }
 
-/// One step's estimate (None: no trained head), and the hidden state and dose it was read from.
-type Read = (Option<Vec<f64>>, Vec<f32>, Vec<f64>);
+/// One step's estimates (None: no trained head), and the hidden state and dose they were read
+/// from.
+struct Read {
+    estimate: Option<Vec<f64>>,
+    from_start: Option<Vec<f64>>,
+    hidden: Vec<f32>,
+    dose: Vec<f64>,
+}
 
 impl Controller for Estimates<'_> {
     fn name(&self) -> &str {
@@ -169,11 +234,12 @@ impl Controller for Estimates<'_> {
 
     fn act(&mut self, observation: &Observation, target: &Target) -> Vec<f64> {
         let action = self.controller.act(observation, target);
-        self.estimates.push((
-            self.controller.estimated_fatigue(),
-            self.controller.hidden(),
-            self.controller.dose().to_vec(),
-        ));
+        self.estimates.push(Read {
+            estimate: self.controller.estimated_fatigue(),
+            from_start: self.controller.estimated_fatigue_from_start(),
+            hidden: self.controller.hidden(),
+            dose: self.controller.dose().to_vec(),
+        });
         action
     }
 
@@ -204,7 +270,31 @@ pub fn r_squared(samples: &[Sample]) -> Vec<f64> {
                 .iter()
                 .map(|s| (s.estimate[c] - s.truth[c]).powi(2))
                 .sum();
-            1.0 - residual / total
+            // Undefined where the truth did not vary.
+            if total > 0.0 {
+                1.0 - residual / total
+            } else {
+                f64::NAN
+            }
+        })
+        .collect()
+}
+
+/// The samples `keep` keeps, their estimate the known-start head's (the others, and where the
+/// policy has no such head, are dropped): what [`Calibration::measure`] scores as that head's.
+pub fn from_start(samples: &[Sample], keep: impl Fn(&Sample) -> bool) -> Vec<Sample> {
+    samples
+        .iter()
+        .filter(|s| keep(s))
+        .filter_map(|s| {
+            Some(Sample {
+                estimate: s.estimate_from_start.clone()?,
+                // Measured once: a known-start group has no known-start calibration of its own.
+                estimate_from_start: None,
+                hidden: Vec::new(),
+                dose: Vec::new(),
+                ..s.clone()
+            })
         })
         .collect()
 }
@@ -271,6 +361,11 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> 
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
+fn nans_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let values = Vec::<Option<f64>>::deserialize(d)?;
+    Ok(values.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}
+
 /// How well a policy's fatigue estimate did on unseen simulated patients, and when to trust it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
@@ -290,7 +385,8 @@ pub struct Calibration {
     /// The same over the steps from `trusted_after_s` on.
     #[serde(deserialize_with = "nan_if_null")]
     pub mae_trusted: f64,
-    /// R^2 per channel.
+    /// R^2 per channel (NaN where the truth did not vary).
+    #[serde(deserialize_with = "nans_if_null")]
     pub r_squared: Vec<f64>,
     /// Test patients (every other one fresh) and their seed.
     pub patients: usize,
@@ -298,6 +394,15 @@ pub struct Calibration {
     /// How the test patients were stimulated (a profile's summary, None: continuously).
     pub delivery: Option<String>,
     pub bins: Vec<Bin>,
+    /// The known-start head's calibration on the fresh test patients, their start (0) given:
+    /// what an episode of a patient rested at its start is shown. None: no such head.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rested: Option<Box<Calibration>>,
+    /// The same on the other test patients, their start given off by
+    /// [`CARRIED_START_ERROR`]: what a later episode of a session is shown, its start carried
+    /// over from the last episode's estimate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub carried: Option<Box<Calibration>>,
 }
 
 impl Calibration {
@@ -330,9 +435,31 @@ impl Calibration {
             r_squared: r_squared(samples),
             patients,
             seed,
-            delivery,
+            delivery: delivery.clone(),
             bins,
+            rested: Self::known_start(
+                samples,
+                true,
+                tolerance,
+                patients.div_ceil(2),
+                seed,
+                &delivery,
+            ),
+            carried: Self::known_start(samples, false, tolerance, patients / 2, seed, &delivery),
         })
+    }
+
+    /// The known-start head's calibration on the fresh (`rested`) or the other patients.
+    fn known_start(
+        samples: &[Sample],
+        rested: bool,
+        tolerance: f64,
+        patients: usize,
+        seed: u64,
+        delivery: &Option<String>,
+    ) -> Option<Box<Self>> {
+        let group = from_start(samples, |s| s.fresh == rested);
+        Self::measure(&group, tolerance, patients, seed, delivery.clone()).map(Box::new)
     }
 
     /// Whether the estimate may be shown `elapsed_s` into an episode.
@@ -363,69 +490,4 @@ impl Calibration {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn bin(start_s: f64, mae_fresh: f64, mae_fatigued: f64) -> Bin {
-        Bin {
-            start_s,
-            mae_fresh,
-            mae_fatigued,
-        }
-    }
-
-    #[test]
-    fn the_estimate_is_trusted_from_the_bin_after_the_last_one_out_of_tolerance() {
-        let bins = [
-            bin(0.0, 0.15, 0.02),
-            bin(10.0, 0.04, 0.03),
-            bin(20.0, 0.06, 0.03),
-            bin(30.0, 0.03, 0.04),
-            bin(40.0, 0.02, 0.05),
-        ];
-        assert_eq!(trusted_after(&bins, 0.05), Some(30.0));
-        // Fresh and other patients both count.
-        assert_eq!(trusted_after(&bins, 0.02), None);
-        assert_eq!(trusted_after(&bins, 0.2), Some(0.0));
-        // A group without samples does not count; a bin without any is not trusted.
-        assert_eq!(
-            trusted_after(&[bin(0.0, 0.1, 0.1), bin(10.0, f64::NAN, 0.01)], 0.05),
-            Some(10.0)
-        );
-        assert_eq!(trusted_after(&[bin(0.0, f64::NAN, f64::NAN)], 0.05), None);
-        assert_eq!(trusted_after(&[], 0.05), None);
-    }
-
-    #[test]
-    fn the_calibration_withholds_until_the_measured_time() {
-        let sample = |time_s: f64, estimate: f64, fresh: bool| Sample {
-            time_s,
-            estimate: vec![estimate],
-            truth: vec![if fresh { 0.0 } else { 0.2 }],
-            fresh,
-            hidden: Vec::new(),
-            dose: Vec::new(),
-        };
-        // Fresh patients read 0.15 for the first 10 s, then the truth to within 0.01.
-        let samples: Vec<Sample> = (0..300)
-            .flat_map(|k| {
-                let t = k as f64 * 0.1;
-                [
-                    sample(t, if t < 10.0 { 0.15 } else { 0.01 }, true),
-                    sample(t, 0.21, false),
-                ]
-            })
-            .collect();
-        let c = Calibration::measure(&samples, 0.05, 2, 0, None).unwrap();
-        assert_eq!(c.trusted_after_s, Some(10.0));
-        assert!(!c.trusted(0.0) && !c.trusted(9.9) && c.trusted(10.0) && c.trusted(500.0));
-        assert!((c.mae_trusted - 0.01).abs() < 1e-9, "{}", c.mae_trusted);
-        assert!((c.mae_fresh - (0.15 + 2.0 * 0.01) / 3.0).abs() < 1e-9);
-        let never = Calibration {
-            trusted_after_s: None,
-            ..c
-        };
-        assert!(!never.trusted(1e6));
-        assert!(Calibration::measure(&[], 0.05, 0, 0, None).is_none());
-    }
-}
+mod tests;

@@ -1,0 +1,102 @@
+use super::*;
+
+fn bin(start_s: f64, mae_fresh: f64, mae_fatigued: f64) -> Bin {
+    Bin {
+        start_s,
+        mae_fresh,
+        mae_fatigued,
+    }
+}
+
+#[test]
+fn the_estimate_is_trusted_from_the_bin_after_the_last_one_out_of_tolerance() {
+    let bins = [
+        bin(0.0, 0.15, 0.02),
+        bin(10.0, 0.04, 0.03),
+        bin(20.0, 0.06, 0.03),
+        bin(30.0, 0.03, 0.04),
+        bin(40.0, 0.02, 0.05),
+    ];
+    assert_eq!(trusted_after(&bins, 0.05), Some(30.0));
+    // Fresh and other patients both count.
+    assert_eq!(trusted_after(&bins, 0.02), None);
+    assert_eq!(trusted_after(&bins, 0.2), Some(0.0));
+    // A group without samples does not count; a bin without any is not trusted.
+    assert_eq!(
+        trusted_after(&[bin(0.0, 0.1, 0.1), bin(10.0, f64::NAN, 0.01)], 0.05),
+        Some(10.0)
+    );
+    assert_eq!(trusted_after(&[bin(0.0, f64::NAN, f64::NAN)], 0.05), None);
+    assert_eq!(trusted_after(&[], 0.05), None);
+}
+
+#[test]
+fn fatigue_recovers_at_the_populations_rate_while_resting() {
+    use crate::model::fatigue::ELBOW_RECOVERY_RATE;
+    let after = recovered(&[0.4, 0.0], 60.0);
+    let exponential = 0.4 * (-ELBOW_RECOVERY_RATE * 60.0).exp();
+    assert!(
+        (after[0] - exponential).abs() < 1e-3,
+        "{after:?} vs {exponential}"
+    );
+    assert!(after[0] < 0.4 && after[1] == 0.0);
+    assert_eq!(recovered(&[0.3], 0.0), vec![0.3]);
+}
+
+#[test]
+fn the_calibration_withholds_until_the_measured_time() {
+    let sample = |time_s: f64, estimate: f64, fresh: bool| Sample {
+        time_s,
+        estimate: vec![estimate],
+        truth: vec![if fresh { 0.0 } else { 0.2 }],
+        fresh,
+        hidden: Vec::new(),
+        dose: Vec::new(),
+        start: Vec::new(),
+        // The known-start head: within 0.01 of the truth for the rested patients from the
+        // start, 0.1 off the others' until 20 s.
+        estimate_from_start: Some(vec![match fresh {
+            true => 0.01,
+            false if time_s < 20.0 => 0.3,
+            false => 0.2,
+        }]),
+    };
+    // Fresh patients read 0.15 for the first 10 s, then the truth to within 0.01.
+    let samples: Vec<Sample> = (0..300)
+        .flat_map(|k| {
+            let t = k as f64 * 0.1;
+            [
+                sample(t, if t < 10.0 { 0.15 } else { 0.01 }, true),
+                sample(t, 0.21, false),
+            ]
+        })
+        .collect();
+    let c = Calibration::measure(&samples, 0.05, 2, 0, None).unwrap();
+    assert_eq!(c.trusted_after_s, Some(10.0));
+    assert!(!c.trusted(0.0) && !c.trusted(9.9) && c.trusted(10.0) && c.trusted(500.0));
+    assert!((c.mae_trusted - 0.01).abs() < 1e-9, "{}", c.mae_trusted);
+    assert!((c.mae_fresh - (0.15 + 2.0 * 0.01) / 3.0).abs() < 1e-9);
+    // Each known-start group on its own estimates and its own patients.
+    let rested = c.rested.as_deref().unwrap();
+    let carried = c.carried.as_deref().unwrap();
+    assert_eq!(
+        (rested.trusted_after_s, carried.trusted_after_s),
+        (Some(0.0), Some(20.0))
+    );
+    assert_eq!((rested.patients, carried.patients), (1, 1));
+    assert!((rested.mae - 0.01).abs() < 1e-9 && rested.rested.is_none());
+    assert!(carried.mae_fresh.is_nan() && (carried.mae_trusted - 0.0).abs() < 1e-9);
+    let text = serde_json::to_string(&c).unwrap();
+    let back: Calibration = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        serde_json::to_string(&back).unwrap(),
+        text,
+        "NaN (null) included"
+    );
+    let never = Calibration {
+        trusted_after_s: None,
+        ..c
+    };
+    assert!(!never.trusted(1e6));
+    assert!(Calibration::measure(&[], 0.05, 0, 0, None).is_none());
+}
