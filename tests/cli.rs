@@ -76,8 +76,21 @@ fn the_probe_refits_the_fatigue_head_alone(policy: &Path) {
         refit.starts_with("to the absolute error on 2 simulated patients (seed 7000): "),
         "{refit}"
     );
+    // The known-start head is fitted with it, and calibrated per start.
+    assert!(
+        manifest["training"]["known_start_head_fit"]
+            .as_str()
+            .is_some_and(|f| f.starts_with("to the absolute error on the same patients")),
+        "{manifest}"
+    );
+    assert!(
+        stdout.contains("start known, 1 patients rested at the start (start 0 given)"),
+        "{stdout}"
+    );
     let calibration = read_json(policy.join("fatigue_estimate.json"));
     assert_eq!(calibration["patients"], 2);
+    assert_eq!(calibration["rested"]["patients"], 1);
+    assert_eq!(calibration["carried"]["patients"], 1);
 }
 
 /// Runs stimloop expecting failure with `expected` in its error output.

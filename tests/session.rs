@@ -448,9 +448,22 @@ fn the_learning_controller_fine_tunes_between_episodes() {
         stimloop::session::view::SessionView::from_events(&tuned).policy_versions,
         versions
     );
-    // The shipped continuous policy's estimate is never trusted (its calibration), rested or
-    // not: none is shown. The hidden state is published.
-    assert!(a.iter().all(|s| s.estimated_fatigue.is_none()));
+    // The patient starts rested: the first episode shows the known-start estimate where its
+    // calibration for rested starts trusts it (the general one never does). The hidden state is
+    // published.
+    let calibration = stimloop::control::rl::fatigue_estimate::Calibration::load(&policy)
+        .unwrap()
+        .unwrap();
+    let rested = calibration.rested.as_deref().unwrap();
+    let first: Vec<_> = a.iter().filter(|s| s.episode == 0).collect();
+    assert!(
+        first
+            .iter()
+            .enumerate()
+            .all(|(k, s)| s.estimated_fatigue.is_some()
+                == rested.trusted(k as f64 * stimloop::units::CONTROL_PERIOD_S))
+    );
+    assert!(first.iter().any(|s| s.estimated_fatigue.is_some()));
     assert!(
         a.iter()
             .all(|s| s.hidden.as_ref().is_some_and(|h| h.len() == 20))
@@ -474,6 +487,7 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
     );
     Calibration {
         trusted_after_s: Some(0.5),
+        trusted_until_s: None,
         tolerance: 0.05,
         measured_s: 180.0,
         mae: 0.05,

@@ -102,18 +102,10 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
     for (group, r2) in agent.channels().iter().zip(&c.r_squared) {
         println!("{}: R^2 {r2:.3}", group.name());
     }
-    match c.trusted_after_s {
-        Some(t) => println!(
-            "trusted after {t:.0} s of an episode (within {} in every 10 s from then on, fresh \
-             and other patients alike; {:.3} from then on): sessions show \"estimating...\" \
-             before",
-            c.tolerance, c.mae_trusted
-        ),
-        None => println!(
-            "never within {} by the end of the {:.0} s episodes: sessions withhold the estimate",
-            c.tolerance, c.measured_s
-        ),
-    }
+    println!(
+        "{}, fresh and other patients alike: sessions show \"estimating...\" outside that",
+        trust(c)
+    );
     let worst: Vec<String> = c
         .bins
         .iter()
@@ -135,10 +127,7 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
                 fatigue_estimate::CARRIED_START_ERROR * 3f64.sqrt()
             ),
         };
-        let trusted = k.trusted_after_s.map_or_else(
-            || "never trusted".to_owned(),
-            |t| format!("trusted after {t:.0} s ({:.3} from then on)", k.mae_trusted),
-        );
+        let trusted = trust(k);
         println!(
             "start known, {} patients {given}: mean |estimate - true| {:.3}, R^2 {}; {trusted}",
             k.patients,
@@ -190,4 +179,24 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
 fn r_squared(values: &[f64]) -> String {
     let each: Vec<String> = values.iter().map(|r| format!("{r:.3}")).collect();
     each.join(" ")
+}
+
+/// When a calibration trusts its estimate, as printed.
+fn trust(c: &Calibration) -> String {
+    match (c.trusted_after_s, c.trusted_until_s) {
+        (None, _) => format!(
+            "never trusted (no {:.0} s of the {:.0} s episodes within {})",
+            fatigue_estimate::MIN_TRUSTED_S,
+            c.measured_s,
+            c.tolerance
+        ),
+        (Some(a), None) => format!(
+            "trusted from {a:.0} s on ({:.3} while shown)",
+            c.mae_trusted
+        ),
+        (Some(a), Some(u)) => format!(
+            "trusted from {a:.0} s to {u:.0} s ({:.3} while shown)",
+            c.mae_trusted
+        ),
+    }
 }

@@ -4,9 +4,10 @@
 //!
 //! The GRU starts every episode from a zero state, so at first it knows nothing of the patient:
 //! its estimate is about the mean over training patients. A session withholds the estimate
-//! ("estimating...") until the episode time after which it was measured to be within a
-//! tolerance of the truth ([`Calibration::trusted_after_s`], stored in the policy directory as
-//! [`CALIBRATION_FILE`] by `stimloop fatigue-probe` and by pre-training in the app).
+//! ("estimating...") outside the episode time it was measured to be within a tolerance of
+//! the truth ([`Calibration::trusted_after_s`] to [`Calibration::trusted_until_s`], stored in
+//! the policy directory as [`CALIBRATION_FILE`] by `stimloop fatigue-probe` and by
+//! pre-training in the app).
 //!
 //! Within one episode a patient who starts fatigued looks like a weaker rested one. Where the
 //! session knows the start (a rested patient: none; a later episode: the last one's estimate,
@@ -343,17 +344,35 @@ pub fn bins(samples: &[Sample]) -> Vec<Bin> {
         .collect()
 }
 
-/// The withholding rule: the start of the first bin from which on every bin's error (the worse
-/// of fresh and other patients) is within `tolerance`; None where the last bin is not.
-pub fn trusted_after(bins: &[Bin], tolerance: f64) -> Option<f64> {
-    let untrusted = bins.iter().rposition(|b| {
-        let error = b.worst();
-        error.is_nan() || error > tolerance
-    });
-    match untrusted {
-        None => bins.first().map(|b| b.start_s),
-        Some(i) => bins.get(i + 1).map(|b| b.start_s),
+/// The shortest time an estimate is shown for once shown: one bin within tolerance alone
+/// would show a number for 10 s between "estimating..." before and after.
+pub const MIN_TRUSTED_S: f64 = 30.0;
+
+/// The withholding rule: the longest run of consecutive bins whose error (the worse of fresh
+/// and other patients) is within `tolerance` (the earliest of equal ones), at least
+/// [`MIN_TRUSTED_S`] long, as (its start, its end); the end is None where the run reaches the
+/// last bin (trusted from then on). None where no run is long enough.
+pub fn trusted_window(bins: &[Bin], tolerance: f64) -> Option<(f64, Option<f64>)> {
+    let within = |b: &Bin| b.worst() <= tolerance;
+    let mut best: Option<(usize, usize)> = None;
+    let mut i = 0;
+    while i < bins.len() {
+        if !within(&bins[i]) {
+            i += 1;
+            continue;
+        }
+        let end = (i..bins.len())
+            .find(|&k| !within(&bins[k]))
+            .unwrap_or(bins.len());
+        if best.is_none_or(|(a, b)| end - i > b - a) {
+            best = Some((i, end));
+        }
+        i = end;
     }
+    let (first, end) = best?;
+    let until = bins.get(end).map(|b| b.start_s);
+    let run_s = until.unwrap_or(bins[end - 1].start_s + BIN_S) - bins[first].start_s;
+    (run_s >= MIN_TRUSTED_S - 1e-9).then_some((bins[first].start_s, until))
 }
 
 /// JSON writes NaN (no samples) as null: read it back as NaN.
@@ -372,6 +391,10 @@ pub struct Calibration {
     /// Episode time (s since the GRU's state was reset) from which on the estimate was within
     /// `tolerance` of the truth; None: never (the estimate is always withheld).
     pub trusted_after_s: Option<f64>,
+    /// Episode time from which on it is withheld again (its error grew past `tolerance`);
+    /// None: shown to the end (and in files written before the window had an end).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trusted_until_s: Option<f64>,
     /// Mean absolute error a trusted estimate kept to, per time bin, fresh and other patients.
     pub tolerance: f64,
     /// Longest episode time measured, s.
@@ -382,7 +405,7 @@ pub struct Calibration {
     /// The same over the fresh patients.
     #[serde(deserialize_with = "nan_if_null")]
     pub mae_fresh: f64,
-    /// The same over the steps from `trusted_after_s` on.
+    /// The same over the steps it is shown at.
     #[serde(deserialize_with = "nan_if_null")]
     pub mae_trusted: f64,
     /// R^2 per channel (NaN where the truth did not vary).
@@ -418,15 +441,15 @@ impl Calibration {
             return None;
         }
         let bins = bins(samples);
-        let trusted_after_s = trusted_after(&bins, tolerance);
+        let window = trusted_window(&bins, tolerance);
+        let (trusted_after_s, trusted_until_s) = (window.map(|w| w.0), window.and_then(|w| w.1));
+        let shown = |t: f64| window.is_some_and(|(a, u)| t >= a && u.is_none_or(|u| t < u));
         let all: Vec<&Sample> = samples.iter().collect();
         let fresh: Vec<&Sample> = samples.iter().filter(|s| s.fresh).collect();
-        let trusted: Vec<&Sample> = samples
-            .iter()
-            .filter(|s| trusted_after_s.is_some_and(|t| s.time_s >= t))
-            .collect();
+        let trusted: Vec<&Sample> = samples.iter().filter(|s| shown(s.time_s)).collect();
         Some(Self {
             trusted_after_s,
+            trusted_until_s,
             tolerance,
             measured_s: samples.iter().map(|s| s.time_s).fold(0.0, f64::max),
             mae: mean_abs_error(&all),
@@ -465,6 +488,7 @@ impl Calibration {
     /// Whether the estimate may be shown `elapsed_s` into an episode.
     pub fn trusted(&self, elapsed_s: f64) -> bool {
         self.trusted_after_s.is_some_and(|t| elapsed_s >= t)
+            && self.trusted_until_s.is_none_or(|u| elapsed_s < u)
     }
 
     /// The policy directory's calibration; None where it has none.

@@ -9,25 +9,42 @@ fn bin(start_s: f64, mae_fresh: f64, mae_fatigued: f64) -> Bin {
 }
 
 #[test]
-fn the_estimate_is_trusted_from_the_bin_after_the_last_one_out_of_tolerance() {
-    let bins = [
-        bin(0.0, 0.15, 0.02),
-        bin(10.0, 0.04, 0.03),
-        bin(20.0, 0.06, 0.03),
-        bin(30.0, 0.03, 0.04),
-        bin(40.0, 0.02, 0.05),
-    ];
-    assert_eq!(trusted_after(&bins, 0.05), Some(30.0));
+fn the_estimate_is_trusted_over_the_longest_run_of_bins_within_tolerance() {
+    let errors = |worst: &[f64]| -> Vec<Bin> {
+        (worst.iter().enumerate())
+            .map(|(k, &e)| bin(k as f64 * BIN_S, e, e / 2.0))
+            .collect()
+    };
+    // Out at first, then within to the end: trusted from then on.
+    let bins = errors(&[0.15, 0.04, 0.06, 0.03, 0.04, 0.05]);
+    assert_eq!(trusted_window(&bins, 0.05), Some((30.0, None)));
     // Fresh and other patients both count.
-    assert_eq!(trusted_after(&bins, 0.02), None);
-    assert_eq!(trusted_after(&bins, 0.2), Some(0.0));
+    let both = [
+        bin(0.0, 0.01, 0.06),
+        bin(10.0, 0.01, 0.01),
+        bin(20.0, 0.01, 0.01),
+    ];
+    assert_eq!(trusted_window(&both, 0.05), None, "20 s is too short");
+    assert_eq!(trusted_window(&both, 0.1), Some((0.0, None)));
+    // Within until the error grows late in the episode: shown until then.
+    let drifting = errors(&[0.02, 0.03, 0.04, 0.04, 0.05, 0.051, 0.053]);
+    assert_eq!(trusted_window(&drifting, 0.05), Some((0.0, Some(50.0))));
+    // The longest run wins; of equal ones, the earliest.
+    let runs = errors(&[0.01, 0.01, 0.01, 0.09, 0.01, 0.01, 0.01, 0.01, 0.09]);
+    assert_eq!(trusted_window(&runs, 0.05), Some((40.0, Some(80.0))));
+    let equal = errors(&[0.01, 0.01, 0.01, 0.09, 0.01, 0.01, 0.01]);
+    assert_eq!(trusted_window(&equal, 0.05), Some((0.0, Some(30.0))));
     // A group without samples does not count; a bin without any is not trusted.
-    assert_eq!(
-        trusted_after(&[bin(0.0, 0.1, 0.1), bin(10.0, f64::NAN, 0.01)], 0.05),
-        Some(10.0)
-    );
-    assert_eq!(trusted_after(&[bin(0.0, f64::NAN, f64::NAN)], 0.05), None);
-    assert_eq!(trusted_after(&[], 0.05), None);
+    let sparse = [
+        bin(0.0, 0.1, 0.1),
+        bin(10.0, f64::NAN, 0.01),
+        bin(20.0, 0.01, f64::NAN),
+        bin(30.0, 0.01, 0.01),
+    ];
+    assert_eq!(trusted_window(&sparse, 0.05), Some((10.0, None)));
+    let empty = [bin(0.0, f64::NAN, f64::NAN); 4];
+    assert_eq!(trusted_window(&empty, 0.05), None);
+    assert_eq!(trusted_window(&[], 0.05), None);
 }
 
 #[test]
@@ -61,21 +78,28 @@ fn the_calibration_withholds_until_the_measured_time() {
             false => 0.2,
         }]),
     };
-    // Fresh patients read 0.15 for the first 10 s, then the truth to within 0.01.
-    let samples: Vec<Sample> = (0..300)
+    // Over 60 s, fresh patients read 0.15 for the first 10 s, then the truth to within 0.01,
+    // and from 50 s on 0.09 off.
+    let fresh_estimate = |t: f64| match t {
+        t if t < 10.0 => 0.15,
+        t if t < 50.0 => 0.01,
+        _ => 0.09,
+    };
+    let samples: Vec<Sample> = (0..600)
         .flat_map(|k| {
             let t = k as f64 * 0.1;
-            [
-                sample(t, if t < 10.0 { 0.15 } else { 0.01 }, true),
-                sample(t, 0.21, false),
-            ]
+            [sample(t, fresh_estimate(t), true), sample(t, 0.21, false)]
         })
         .collect();
     let c = Calibration::measure(&samples, 0.05, 2, 0, None).unwrap();
-    assert_eq!(c.trusted_after_s, Some(10.0));
-    assert!(!c.trusted(0.0) && !c.trusted(9.9) && c.trusted(10.0) && c.trusted(500.0));
+    assert_eq!(
+        (c.trusted_after_s, c.trusted_until_s),
+        (Some(10.0), Some(50.0))
+    );
+    assert!(!c.trusted(0.0) && !c.trusted(9.9) && c.trusted(10.0) && c.trusted(49.9));
+    assert!(!c.trusted(50.0) && !c.trusted(500.0));
     assert!((c.mae_trusted - 0.01).abs() < 1e-9, "{}", c.mae_trusted);
-    assert!((c.mae_fresh - (0.15 + 2.0 * 0.01) / 3.0).abs() < 1e-9);
+    assert!((c.mae_fresh - (0.15 + 4.0 * 0.01 + 0.09) / 6.0).abs() < 1e-9);
     // Each known-start group on its own estimates and its own patients.
     let rested = c.rested.as_deref().unwrap();
     let carried = c.carried.as_deref().unwrap();
@@ -83,6 +107,11 @@ fn the_calibration_withholds_until_the_measured_time() {
         (rested.trusted_after_s, carried.trusted_after_s),
         (Some(0.0), Some(20.0))
     );
+    assert_eq!(
+        (rested.trusted_until_s, carried.trusted_until_s),
+        (None, None)
+    );
+    assert!(rested.trusted(500.0), "within to the end: from then on");
     assert_eq!((rested.patients, carried.patients), (1, 1));
     assert!((rested.mae - 0.01).abs() < 1e-9 && rested.rested.is_none());
     assert!(carried.mae_fresh.is_nan() && (carried.mae_trusted - 0.0).abs() < 1e-9);
