@@ -42,32 +42,30 @@ enum FatigueHead {
     Dose { hidden: nn::Linear, out: nn::Linear },
 }
 
+/// A layer that starts at zero (an output layer: an estimate of 0.5): it draws nothing from the
+/// random generator, so the networks built after it start as they did before the head existed.
+fn zero() -> nn::LinearConfig {
+    nn::LinearConfig {
+        ws_init: nn::Init::Const(0.0),
+        bs_init: Some(nn::Init::Const(0.0)),
+        bias: true,
+    }
+}
+
 impl FatigueHead {
     fn build(path: &nn::Path, hidden_size: i64, channels: i64, dose: bool) -> Self {
-        // Zero start (an estimate of 0.5): draws nothing from the random generator, so the other
-        // networks start as they did before the head existed.
-        let zero = nn::LinearConfig {
-            ws_init: nn::Init::Const(0.0),
-            bs_init: Some(nn::Init::Const(0.0)),
-            bias: true,
-        };
         if dose {
             Self::network(path, hidden_size + channels, channels, Default::default())
         } else {
-            Self::Linear(nn::linear(path, hidden_size, channels, zero))
+            Self::Linear(nn::linear(path, hidden_size, channels, zero()))
         }
     }
 
     /// The dose head's shape on `inputs` numbers (the hidden state and what it reads beside it).
     fn network(path: &nn::Path, inputs: i64, channels: i64, hidden: nn::LinearConfig) -> Self {
-        let zero = nn::LinearConfig {
-            ws_init: nn::Init::Const(0.0),
-            bs_init: Some(nn::Init::Const(0.0)),
-            bias: true,
-        };
         Self::Dose {
             hidden: nn::linear(path / "hidden", inputs, DOSE_HEAD_WIDTH, hidden),
-            out: nn::linear(path / "out", DOSE_HEAD_WIDTH, channels, zero),
+            out: nn::linear(path / "out", DOSE_HEAD_WIDTH, channels, zero()),
         }
     }
 
@@ -76,12 +74,7 @@ impl FatigueHead {
     /// built after it start as before it existed) and gets its weights from
     /// [`StateModel::refit_known_start_head`] only.
     fn known_start(path: &nn::Path, hidden_size: i64, channels: i64) -> Self {
-        let zero = nn::LinearConfig {
-            ws_init: nn::Init::Const(0.0),
-            bs_init: Some(nn::Init::Const(0.0)),
-            bias: true,
-        };
-        Self::network(path, hidden_size + 2 * channels, channels, zero)
+        Self::network(path, hidden_size + 2 * channels, channels, zero())
     }
 
     fn forward(&self, hidden: &Tensor, dose: &Tensor) -> Tensor {
