@@ -123,6 +123,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "sim", "--help"],
         vec!["bench", "adapt", "--help"],
         vec!["bench", "headroom", "--help"],
+        vec!["bench", "personalise", "--help"],
         vec!["emulate", "--help"],
         vec!["review", "--help"],
         vec!["twin", "--help"],
@@ -1425,19 +1426,41 @@ fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
         assert!((ratio - after / before).abs() < 1e-12, "{r}");
     }
     // The same patient through `eval`: the same episodes, to the last digit.
-    let patient = dir.path().join("patient.toml");
-    std::fs::write(
-        &patient,
-        toml::to_string(&p["subject"]["params"]).expect("patient as TOML"),
-    )
-    .expect("write");
-    let scores = dir.path().join("eval.json");
+    let e = eval_on_subject(dir.path(), policy, "periodic", &p["subject"]);
+    assert_eq!(e["rl"]["rmse_deg"].as_f64(), Some(before));
+    assert_eq!(e["pid"]["rmse_deg"], p["pid"]["rmse_deg"]);
+    assert!(p["twin_fit_rmse_deg"].is_null(), "learnt around the truth");
+    // Around a twin fitted to that first episode: the same episode, then the twin's fit.
+    let (t, _) = headroom("twin");
+    assert_eq!(t["around"], "twin");
+    let q = &t["patients"][0];
+    assert_eq!(q["policy"], p["policy"]);
+    let fit = q["twin_fit_rmse_deg"].as_f64().expect("a twin was fitted");
+    assert!(fit > 0.0 && fit < 10.0, "{q}");
+    fails_with(
+        &["bench", "headroom", "--policy", policy, "--episodes", "0"],
+        "at least 1",
+    );
+}
+
+/// `eval`'s report of `policy` against the demo profile's PID on a benchmark's subject (its
+/// `params` written as a patient file in `dir`), task `task`.
+fn eval_on_subject(
+    dir: &Path,
+    policy: &str,
+    task: &str,
+    subject: &serde_json::Value,
+) -> serde_json::Value {
+    let patient = dir.join("patient.toml");
+    let patient_toml = toml::to_string(&subject["params"]).expect("patient as TOML");
+    std::fs::write(&patient, patient_toml).expect("write");
+    let scores = dir.join(format!("eval-{task}.json"));
     ok(&[
         "eval",
         "--plant",
         "vertical-arm",
         "--task",
-        "periodic",
+        task,
         "--controller",
         "rl",
         "--policy",
@@ -1451,19 +1474,64 @@ fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
         "--json",
         s(&scores),
     ]);
-    let e = read_json(&scores);
-    assert_eq!(e["rl"]["rmse_deg"].as_f64(), Some(before));
-    assert_eq!(e["pid"]["rmse_deg"], p["pid"]["rmse_deg"]);
-    assert!(p["twin_fit_rmse_deg"].is_null(), "learnt around the truth");
-    // Around a twin fitted to that first episode: the same episode, then the twin's fit.
-    let (t, _) = headroom("twin");
-    assert_eq!(t["around"], "twin");
-    let q = &t["patients"][0];
-    assert_eq!(q["policy"], p["policy"]);
-    let fit = q["twin_fit_rmse_deg"].as_f64().expect("a twin was fitted");
-    assert!(fit > 0.0 && fit < 10.0, "{q}");
+    read_json(&scores)
+}
+
+/// Personalised pre-training's benchmark scores the population policy and the PID with the very
+/// episodes `eval` runs for the patient, fits a twin to the first session and trains a new policy
+/// around it that tracks differently.
+#[test]
+fn bench_personalise_trains_around_a_twin_and_eval_scores_the_baseline_the_same() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let policy = "assets/pretrained/vertical-arm-demo";
+    let json = dir.path().join("personalise.json");
+    let text = ok(&[
+        "bench",
+        "personalise",
+        "--policy",
+        policy,
+        "--patients",
+        "1",
+        "--episodes",
+        "1",
+        "--twin-evaluations",
+        "200",
+        "--seed",
+        "32",
+        "--json",
+        s(&json),
+    ]);
+    assert!(
+        text.contains("periodic: personalised / population RMSE"),
+        "{text}"
+    );
+    let r = read_json(&json);
+    let p = &r["patients"][0];
+    let fit = p["twin_fit_rmse_deg"].as_f64().expect("a twin was fitted");
+    let mean = p["population_mean_fit_rmse_deg"].as_f64().expect("fitted");
+    assert!(fit > 0.0 && fit < mean, "{p}");
+    let tasks = p["tasks"].as_array().expect("tasks");
+    let names: Vec<&str> = tasks.iter().filter_map(|t| t["task"].as_str()).collect();
+    assert_eq!(names, ["ramps", "periodic", "mixed"]);
+    assert_ne!(tasks[1]["personalised"], tasks[1]["population"], "{p}");
+    for (k, task) in [(0, "ramps"), (1, "periodic")] {
+        let e = eval_on_subject(dir.path(), policy, task, &p["subject"]);
+        assert_eq!(
+            e["rl"]["rmse_deg"], tasks[k]["population"]["rmse_deg"],
+            "{task}"
+        );
+        assert_eq!(e["pid"]["rmse_deg"], tasks[k]["pid"]["rmse_deg"], "{task}");
+    }
+    assert_eq!(r["tasks"].as_array().map(Vec::len), Some(3));
     fails_with(
-        &["bench", "headroom", "--policy", policy, "--episodes", "0"],
+        &[
+            "bench",
+            "personalise",
+            "--policy",
+            policy,
+            "--episodes",
+            "0",
+        ],
         "at least 1",
     );
 }

@@ -768,8 +768,8 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         "the session ran the new policy"
     );
 
-    // Personalised: a twin fitted to the session just recorded, every training patient drawn
-    // around it.
+    // Personalised: a twin fitted to the session just recorded, and the policy in use (the one
+    // just trained) goes on training on patients drawn around it.
     h.get_by_label("Prepare").click();
     h.run();
     h.state_mut().prepare.twin_evaluations = 60;
@@ -778,6 +778,10 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         !a.prepare.twin_recordings("demo").is_empty()
     });
     h.get_by_label_contains("fitted to their one recording with stimulation");
+    h.get_by_label_contains(&format!(
+        "the policy in use ({}) goes on training on patients drawn around it",
+        dir.file_name().unwrap().to_string_lossy()
+    ));
     set_number(&mut h, "Training episodes", 1.0);
     h.get_by_label("Start pre-training").click();
     h.step();
@@ -798,6 +802,10 @@ fn a_policy_pretrained_in_the_app_runs_a_session() {
         manifest["training"]["around_twin"],
         twin.display().to_string(),
         "trained around the twin"
+    );
+    assert_eq!(
+        manifest["training"]["episodes"], 3,
+        "the policy in use, 2 episodes, then 1 around the twin"
     );
 }
 

@@ -26,7 +26,9 @@ use crate::session::controller::pid_gains;
 use crate::session::fine_tune::TWIN_EVALUATIONS;
 use crate::task::builtin::TaskName;
 use crate::task::episode::EpisodeLog;
-use crate::twin::{FitData, Replay, ReplayEpisode, fit};
+use crate::task::trajectory::Trajectory;
+use crate::twin::{FitData, Replay, ReplayEpisode, TwinFit, fit};
+use crate::units::Plant;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -84,7 +86,7 @@ pub struct PatientHeadroom {
 }
 
 impl Episode {
-    fn of(log: &EpisodeLog) -> Self {
+    pub(crate) fn of(log: &EpisodeLog) -> Self {
         Self {
             rmse_deg: log.metrics().rmse_deg,
             stopped_by_gate: log.stopped.is_some(),
@@ -138,14 +140,8 @@ pub fn run(
         let trajectory = setup
             .task
             .trajectory(plant, &mut ChaCha8Rng::seed_from_u64(seed));
-        let run = |controller: &mut dyn Controller| -> Result<EpisodeLog, TrainError> {
-            let body = SimulatedPatient::new(plant, subject.params, rest_angle(plant), true);
-            Ok(simulated_episode(
-                body,
-                Some(&setup.profile),
-                controller,
-                &trajectory,
-            )?)
+        let run = |controller: &mut dyn Controller| {
+            patient_episode(&subject, &setup.profile, controller, &trajectory)
         };
         let agent = Agent::load(&setup.policy, Some(plant))?;
         let first = run(&mut agent.controller(false))?;
@@ -156,16 +152,7 @@ pub fn run(
         let (around, twin_fit_rmse_deg) = match setup.around {
             LearnAround::Truth => (subject.params, None),
             LearnAround::Twin => {
-                let replay = Replay {
-                    plant,
-                    episodes: vec![ReplayEpisode::of_log(&first, 0, 0.0)],
-                };
-                let twin = fit(
-                    &FitData {
-                        sessions: vec![(&replay, vec![0])],
-                    },
-                    TWIN_EVALUATIONS,
-                );
+                let twin = twin_of_episode(&first, plant, TWIN_EVALUATIONS);
                 (twin.params, Some(twin.fit_rmse_deg))
             }
         };
@@ -189,6 +176,38 @@ pub fn run(
         patients.push(done);
     }
     Ok(summarise(setup, patients))
+}
+
+/// One episode of `trajectory` on the subject through the profile (all of it, perfect sensor):
+/// the episode `stimloop eval --patient` runs for them.
+pub(crate) fn patient_episode(
+    subject: &Subject,
+    profile: &Profile,
+    controller: &mut dyn Controller,
+    trajectory: &Trajectory,
+) -> Result<EpisodeLog, TrainError> {
+    let plant = profile.plant;
+    let body = SimulatedPatient::new(plant, subject.params, rest_angle(plant), true);
+    Ok(simulated_episode(
+        body,
+        Some(profile),
+        controller,
+        trajectory,
+    )?)
+}
+
+/// A twin fitted to one episode, with `evaluations` replays.
+pub(crate) fn twin_of_episode(log: &EpisodeLog, plant: Plant, evaluations: usize) -> TwinFit {
+    let replay = Replay {
+        plant,
+        episodes: vec![ReplayEpisode::of_log(log, 0, 0.0)],
+    };
+    fit(
+        &FitData {
+            sessions: vec![(&replay, vec![0])],
+        },
+        evaluations,
+    )
 }
 
 fn summarise(setup: &HeadroomSetup, patients: Vec<PatientHeadroom>) -> HeadroomReport {

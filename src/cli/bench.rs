@@ -20,6 +20,9 @@ pub enum BenchCommand {
     /// How much learning on each patient's own parameters takes off the policy's error: the
     /// ceiling for fine-tuning.
     Headroom(super::bench_headroom::HeadroomBenchArgs),
+    /// Pre-training around each patient's twin against the population-pretrained policy, on
+    /// the same patients.
+    Personalise(super::bench_personalise::PersonaliseBenchArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -70,6 +73,7 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         BenchCommand::Learner(args) => learner(args),
         BenchCommand::Adapt(args) => super::bench_adapt::run(args),
         BenchCommand::Headroom(args) => super::bench_headroom::run(args),
+        BenchCommand::Personalise(args) => super::bench_personalise::run(args),
     }
 }
 

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
+use crate::control::rl::agent::Agent;
 use crate::control::rl::config::RlConfig;
 use crate::control::rl::fatigue_estimate::{self, Calibration, DEFAULT_TOLERANCE};
 use crate::control::rl::state_model::HeadFit;
@@ -54,6 +55,12 @@ pub struct Personalise {
     pub patient_id: String,
     /// Replays the fit may use (`stimloop twin --evaluations`).
     pub evaluations: usize,
+    /// A saved policy to go on training around the twin (its own settings; the job's `config`
+    /// is then unused) instead of new networks: as accurate as new networks trained around the
+    /// twin, and it keeps what the policy learnt of the population (new networks were stopped
+    /// by the gate where the population policy ran through; docs/RL.md, "Personalised
+    /// pre-training").
+    pub continue_from: Option<PathBuf>,
 }
 
 /// The patient's recordings in `index` that stimulated, newest first: what a twin can be
@@ -145,8 +152,16 @@ fn train(
     wake: &dyn Fn(),
 ) -> Result<Option<PathBuf>, String> {
     use_one_torch_thread();
-    let mut trainer =
-        Trainer::new(job.plant, job.config.clone(), job.seed).map_err(|e| e.to_string())?;
+    let continued = job
+        .personalise
+        .as_ref()
+        .and_then(|p| p.continue_from.as_ref());
+    let mut trainer = match continued {
+        Some(dir) => Agent::load(dir, Some(job.plant))
+            .map_err(|e| e.to_string())
+            .and_then(|agent| Trainer::from_agent(agent, job.seed).map_err(|e| e.to_string()))?,
+        None => Trainer::new(job.plant, job.config.clone(), job.seed).map_err(|e| e.to_string())?,
+    };
     trainer
         .deliver_through(job.profile.clone())
         .map_err(|e| e.to_string())?;
@@ -281,7 +296,6 @@ fn fit_twin(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::rl::agent::Agent;
     use std::path::Path;
 
     /// Prepare's pre-training for a cyclist: through the cycling profile's levels, with the
@@ -345,6 +359,7 @@ mod tests {
                 recordings: recordings.clone(),
                 patient_id: "demo".into(),
                 evaluations: 10,
+                continue_from: None,
             }),
         };
         let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
@@ -359,15 +374,13 @@ mod tests {
         assert!(!out_dir.exists());
     }
 
-    /// Calibration bursts are a twin's data: with no session recorded yet, the patient's
-    /// newest calibration is fitted alone; another patient's calibration is passed over.
-    #[test]
-    fn a_twin_is_fitted_to_the_patients_calibration_before_any_session() {
+    /// The demo patient's calibration (levels 1..8) saved in `dir` as demo's, returned with
+    /// its record.
+    fn demo_calibration(dir: &Path) -> (PathBuf, CalibrationRecord) {
         use crate::closed_loop::{Clock, SimulatedRig};
         use crate::model::patient::{PatientParams, SimulatedPatient, rest_angle};
         use crate::safety::SafetyGate;
         use crate::session::calibration::burst;
-        let dir = tempfile::tempdir().unwrap();
         let mut profile = Profile::demo();
         profile.limits.max_level = 8;
         let clock = Clock::simulated();
@@ -389,8 +402,18 @@ mod tests {
             record.push(&b, first);
             first.get_or_insert(b.at);
         }
-        let mine = dir.path().join("calibration demo 2026-12-18 10-00.json");
+        let mine = dir.join("calibration demo 2026-12-18 10-00.json");
         record.save(&mine).unwrap();
+        (mine, record)
+    }
+
+    /// Calibration bursts are a twin's data: with no session recorded yet, the patient's
+    /// newest calibration is fitted alone; another patient's calibration is passed over.
+    #[test]
+    fn a_twin_is_fitted_to_the_patients_calibration_before_any_session() {
+        let dir = tempfile::tempdir().unwrap();
+        let plant = Plant::VerticalArm;
+        let (mine, record) = demo_calibration(dir.path());
         let mut other = record.clone();
         other.patient_id = "someone else".into();
         other
@@ -403,6 +426,7 @@ mod tests {
             recordings: dir.path().into(),
             patient_id: "demo".into(),
             evaluations: 40,
+            continue_from: None,
         };
         let (_, fitted) = fit_twin(&p, plant, &AtomicBool::new(false)).unwrap();
         assert_eq!(fitted.calibration, Some(mine));
@@ -410,6 +434,53 @@ mod tests {
         assert!(
             fitted.fit_rmse_deg < fitted.population_fit_rmse_deg,
             "{fitted:?}"
+        );
+    }
+
+    /// Personalising can go on training a saved policy around the twin: the policy's own
+    /// settings and episodes carry on, and the manifest names the twin.
+    #[test]
+    fn personalising_continues_the_chosen_policy_around_the_twin() {
+        let dir = tempfile::tempdir().unwrap();
+        demo_calibration(dir.path());
+        let mut config = RlConfig::default().residual_on_arms(
+            Plant::VerticalArm,
+            crate::session::controller::pid_gains(&Profile::demo()),
+        );
+        (config.gradient_steps, config.model_steps) = (20, 2);
+        let mut saved = Agent::new(Plant::VerticalArm, config).unwrap();
+        saved.training.episodes = 7;
+        let policy = dir.path().join("population");
+        saved.save(&policy).unwrap();
+        let out_dir = dir.path().join("personalised");
+        let job = TrainJob {
+            plant: Plant::VerticalArm,
+            config: RlConfig::default(),
+            episodes: 1,
+            seed: 5,
+            out_dir: out_dir.clone(),
+            profile: Profile::demo(),
+            probe_episodes: 0,
+            head_refit_episodes: 0,
+            personalise: Some(Personalise {
+                recordings: dir.path().into(),
+                patient_id: "demo".into(),
+                evaluations: 40,
+                continue_from: Some(policy),
+            }),
+        };
+        let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
+        assert_eq!(messages.last(), Some(&TrainMsg::Saved(out_dir.clone())));
+        let agent = Agent::load(&out_dir, Some(Plant::VerticalArm)).unwrap();
+        assert_eq!(agent.training.episodes, 8, "the saved policy's 7, then 1");
+        assert_eq!(
+            agent.config.gradient_steps, 20,
+            "the saved policy's settings"
+        );
+        assert!(agent.config.residual_on.is_some());
+        assert_eq!(
+            agent.training.around_twin,
+            Some(out_dir.join(TWIN_FILE).display().to_string())
         );
     }
 }

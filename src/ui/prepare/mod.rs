@@ -267,6 +267,7 @@ impl PreparePage {
                         recordings: shared.paths.recordings.clone(),
                         patient_id: profile.id.clone(),
                         evaluations: self.twin_evaluations,
+                        continue_from: continued_policy(self, shared, profile.plant),
                     })
                 } else {
                     None
@@ -372,7 +373,8 @@ impl PreparePage {
         match &self.training {
             None => {
                 number_field(ui, "Training episodes", &mut self.episodes, 1..=500, "");
-                let ready = self.personalise_ui(ui, profile, out);
+                let continued = continued_policy(self, shared, profile.plant);
+                let ready = self.personalise_ui(ui, profile, continued.as_deref(), out);
                 if ui
                     .add_enabled(
                         ready && !self.busy(),
@@ -427,6 +429,19 @@ impl PreparePage {
             act(out, Action::Continue);
         }
     }
+}
+
+/// The policy personalising goes on training: the one in use, where it is for `plant` (one
+/// found on disk, or else its manifest read).
+fn continued_policy(page: &PreparePage, shared: &Shared, plant: Plant) -> Option<PathBuf> {
+    let ControllerPick::Policy(dir) = &shared.controller else {
+        return None;
+    };
+    let found = match page.policies.iter().find(|p| p.dir == *dir) {
+        Some(p) => p.plant,
+        None => read_manifest(dir)?.plant,
+    };
+    (found == plant).then(|| dir.clone())
 }
 
 fn read_manifest(dir: &Path) -> Option<Manifest> {

@@ -1,6 +1,8 @@
 //! Prepare's personalised pre-training: the choice, what it will fit the twin to, and how well
 //! the twin fitted.
 
+use std::path::Path;
+
 use eframe::egui::{self, Ui};
 
 use super::{Action, PERSONALISE, PreparePage};
@@ -9,12 +11,14 @@ use crate::ui::app::Command;
 use crate::units::Plant;
 
 impl PreparePage {
-    /// The personalise choice, with what it will fit (an arm's only: the bike has no twin);
-    /// false while a ticked one has nothing to fit yet.
+    /// The personalise choice, with what it will fit (an arm's only: the bike has no twin) and
+    /// which policy it trains (`continued`, the one in use, or new networks); false while a
+    /// ticked one has nothing to fit yet.
     pub(super) fn personalise_ui(
         &self,
         ui: &mut Ui,
         profile: &crate::profile::Profile,
+        continued: Option<&Path>,
         out: &mut Vec<Command>,
     ) -> bool {
         if profile.plant == Plant::Cycling {
@@ -51,9 +55,15 @@ impl PreparePage {
                 } else {
                     ""
                 };
+                let trained = match continued.and_then(Path::file_name) {
+                    Some(name) => {
+                        format!("the policy in use ({}) goes on training", name.display())
+                    }
+                    None => "a new policy trains".to_owned(),
+                };
                 format!(
-                    "a twin of the patient is fitted to {which}{also}, and every training \
-                     patient is drawn around it"
+                    "a twin of the patient is fitted to {which}{also}, and {trained} on patients \
+                     drawn around it"
                 )
             }
         };
