@@ -17,6 +17,32 @@ use stimloop::units::Observation;
 use stimloop::units::Plant;
 use tch::nn::OptimizerConfig;
 
+/// Overwrites every weight of `vs` from a seeded stream (uniform within 1 / sqrt(fan-in), as
+/// the layers start), so a test's untrained networks do not hang on libtorch's one generator,
+/// which the tests of this binary draw from at once on their threads.
+fn seed_weights(vs: &tch::nn::VarStore, seed: u64) {
+    use rand::RngExt;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut variables: Vec<(String, tch::Tensor)> = vs.variables().into_iter().collect();
+    variables.sort_by(|a, b| a.0.cmp(&b.0));
+    tch::no_grad(|| {
+        for (_, v) in &variables {
+            let size = v.size();
+            let fan_in = if size.len() > 1 {
+                size[size.len() - 1]
+            } else {
+                1
+            };
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            let values: Vec<f32> = (0..v.numel())
+                .map(|_| rng.random_range(-bound..bound) as f32)
+                .collect();
+            v.shallow_clone()
+                .copy_(&tch::Tensor::from_slice(&values).view(size.as_slice()));
+        }
+    });
+}
+
 /// Piecewise-constant random stimulation held for 1 s: rich data for the state model.
 struct Babble(rand_chacha::ChaCha8Rng, f64, usize);
 
@@ -409,7 +435,6 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
     use stimloop::control::rl::state_model::hidden_states;
     use stimloop::profile::Profile;
     use stimloop::session::controller::pid_gains;
-    tch::manual_seed(6);
     let profile = Profile::load(std::path::Path::new("profiles/demo.toml")).expect("profile");
     let gains = pid_gains(&profile);
     let config = RlConfig {
@@ -417,6 +442,10 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
         ..RlConfig::default()
     };
     let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
+    // The untrained correction decides whether the PID has to lift the arm at all: the same
+    // networks every run, whatever the other tests draw meanwhile.
+    seed_weights(agent.model_vs(), 6);
+    seed_weights(&agent.sac.actor_vs, 7);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
     let trajectory = TaskName::Mixed.trajectory(Plant::VerticalArm, &mut rng);
     let patient = SimulatedPatient::new(
