@@ -517,6 +517,45 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     ]);
     let manifest = read_json(personal.join("manifest.json"));
     assert_eq!(manifest["training"]["around_twin"], s(&twin));
+    // Going on from that policy around the twin, as Prepare personalises the policy in use:
+    // its settings and episodes carry on; learning flags beside it are refused.
+    let continued = dir.path().join("continued");
+    ok(&[
+        "train",
+        "--plant",
+        "vertical-arm",
+        "--episodes",
+        "1",
+        "--continue-from",
+        s(&personal),
+        "--twin",
+        s(&twin),
+        "--head-refit-episodes",
+        "0",
+        "--out",
+        s(&continued),
+    ]);
+    let manifest = read_json(continued.join("manifest.json"));
+    assert_eq!(manifest["training"]["episodes"], 2, "1, then 1 more");
+    assert_eq!(manifest["config"]["gradient_steps"], 20);
+    assert_eq!(manifest["training"]["around_twin"], s(&twin));
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "vertical-arm",
+            "--episodes",
+            "1",
+            "--continue-from",
+            s(&personal),
+            "--gradient-steps",
+            "5",
+            "--out",
+            s(&dir.path().join("never-continued")),
+        ],
+        "--continue-from trains with the saved policy's own settings",
+    );
+    assert!(!dir.path().join("never-continued").exists());
     let bad = dir.path().join("bad-twin.toml");
     std::fs::write(&bad, "[biceps]\ninitial_fatigue = 2\n").expect("write");
     fails_with(

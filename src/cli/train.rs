@@ -4,6 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::config::RlConfig;
 use stimloop::control::rl::fatigue_estimate;
 use stimloop::control::rl::state_model::HeadFit;
@@ -82,6 +83,11 @@ pub struct TrainArgs {
     /// instead of from the training population. The manifest names the file.
     #[arg(long, value_name = "PATIENT.toml")]
     pub twin: Option<PathBuf>,
+    /// Go on training this saved policy, with its own settings (the learning flags are refused),
+    /// instead of new networks; with --twin, what Prepare's personalising does with the policy
+    /// in use. The manifest counts its episodes on from the policy's.
+    #[arg(long, value_name = "DIR")]
+    pub continue_from: Option<PathBuf>,
     /// After training, refit the fatigue head (GRU and actor as they are) to the absolute error
     /// on whole episodes of this many other simulated patients, every other one fresh (0: keep
     /// the head as the joint training left it).
@@ -93,7 +99,8 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
-    let mut config = RlConfig::default().recipe_for(args.plant);
+    let recipe = RlConfig::default().recipe_for(args.plant);
+    let mut config = recipe.clone();
     if let Some(steps) = args.gradient_steps {
         config.gradient_steps = steps;
     }
@@ -136,6 +143,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     // Bad input is refused before anything is written.
     anyhow::ensure!(
+        args.continue_from.is_none() || (config == recipe && !args.residual),
+        "--continue-from trains with the saved policy's own settings: leave out the learning flags"
+    );
+    let continued = match &args.continue_from {
+        Some(dir) => Some(Agent::load(dir, Some(args.plant))?),
+        None => None,
+    };
+    anyhow::ensure!(
         args.twin.is_none() || args.plant != Plant::Cycling,
         "--twin: a twin is an arm's (`stimloop twin` fits arm recordings); the bike has none yet"
     );
@@ -161,7 +176,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut trainer = Trainer::new(args.plant, config, args.seed)?;
+    let mut trainer = match continued {
+        Some(agent) => Trainer::from_agent(agent, args.seed)?,
+        None => Trainer::new(args.plant, config, args.seed)?,
+    };
     if let Some((twin, name)) = twin {
         trainer.personalise(twin, name);
     }
