@@ -337,6 +337,22 @@ mod tests {
         );
     }
 
+    /// One personalised episode of the arm through the demo profile, saved to `out_dir`, with
+    /// no fatigue refit or calibration.
+    fn personalised_job(out_dir: &Path, personalise: Personalise) -> TrainJob {
+        TrainJob {
+            plant: Plant::VerticalArm,
+            config: RlConfig::default(),
+            episodes: 1,
+            seed: 5,
+            out_dir: out_dir.to_owned(),
+            profile: Profile::demo(),
+            probe_episodes: 0,
+            head_refit_episodes: 0,
+            personalise: Some(personalise),
+        }
+    }
+
     /// Personalising from files that hold no stimulated recording of the arm fails before any
     /// training, in words, and writes nothing.
     #[test]
@@ -346,22 +362,15 @@ mod tests {
         std::fs::create_dir(&recordings).unwrap();
         std::fs::write(recordings.join("notes.mcap"), b"not an MCAP file").unwrap();
         let out_dir = dir.path().join("policy");
-        let job = TrainJob {
-            plant: Plant::VerticalArm,
-            config: RlConfig::default(),
-            episodes: 1,
-            seed: 5,
-            out_dir: out_dir.clone(),
-            profile: Profile::demo(),
-            probe_episodes: 0,
-            head_refit_episodes: 0,
-            personalise: Some(Personalise {
+        let job = personalised_job(
+            &out_dir,
+            Personalise {
                 recordings: recordings.clone(),
                 patient_id: "demo".into(),
                 evaluations: 10,
                 continue_from: None,
-            }),
-        };
+            },
+        );
         let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
         assert_eq!(
             messages,
@@ -453,22 +462,15 @@ mod tests {
         let policy = dir.path().join("population");
         saved.save(&policy).unwrap();
         let out_dir = dir.path().join("personalised");
-        let job = TrainJob {
-            plant: Plant::VerticalArm,
-            config: RlConfig::default(),
-            episodes: 1,
-            seed: 5,
-            out_dir: out_dir.clone(),
-            profile: Profile::demo(),
-            probe_episodes: 0,
-            head_refit_episodes: 0,
-            personalise: Some(Personalise {
+        let job = personalised_job(
+            &out_dir,
+            Personalise {
                 recordings: dir.path().into(),
                 patient_id: "demo".into(),
                 evaluations: 40,
                 continue_from: Some(policy),
-            }),
-        };
+            },
+        );
         let messages: Vec<TrainMsg> = Training::spawn(job, || {}).rx.iter().collect();
         assert_eq!(messages.last(), Some(&TrainMsg::Saved(out_dir.clone())));
         let agent = Agent::load(&out_dir, Some(Plant::VerticalArm)).unwrap();
