@@ -397,6 +397,51 @@ fn eval_reproduces_a_patient_file_exactly() {
     assert_eq!(a["settings"]["patient"]["biceps"]["strength"], 0.9);
 }
 
+/// `--population clinic` draws the patient beyond the training population (another recruitment
+/// curve), records where it came from, and the patient it drew replays exactly from its file.
+#[test]
+fn eval_draws_a_clinic_patient_and_its_file_replays_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let trajectory = dir.path().join("t.csv");
+    std::fs::write(&trajectory, "t,target_deg\n0,40\n10,40\n10,90\n20,90\n").expect("write");
+    let run = |name: &str, patient: &[&str]| {
+        let json = dir.path().join(name);
+        let mut args = vec![
+            "eval",
+            "--plant",
+            "horizontal-arm",
+            "--trajectory",
+            s(&trajectory),
+            "--json",
+            s(&json),
+        ];
+        args.extend_from_slice(patient);
+        ok(&args);
+        read_json(json)
+    };
+    let training = run("training.json", &["--seed", "4"]);
+    let clinic = run("clinic.json", &["--seed", "4", "--population", "clinic"]);
+    assert_eq!(training["settings"]["population"], "training");
+    assert_eq!(clinic["settings"]["population"], "clinic");
+    let threshold = |r: &serde_json::Value| {
+        r["settings"]["patient"]["biceps"]["recruitment"]["threshold_nc"]
+            .as_f64()
+            .expect("threshold")
+    };
+    assert_eq!(threshold(&training), 2000.0, "the training curve");
+    assert_ne!(threshold(&clinic), 2000.0, "another curve");
+    let file = dir.path().join("clinic.toml");
+    let toml = toml::to_string(&clinic["settings"]["patient"]).expect("patient as TOML");
+    std::fs::write(&file, toml).expect("write");
+    let replayed = run("replayed.json", &["--patient", s(&file)]);
+    assert_eq!(replayed["rmse_deg"], clinic["rmse_deg"]);
+    assert!(replayed["settings"]["population"].is_null());
+    fails_with(
+        &["eval", "--plant", "cycling", "--population", "clinic"],
+        "--population clinic: the clinic population is of arms (the bike has none)",
+    );
+}
+
 #[test]
 fn bad_patient_file_names_the_field() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -612,6 +657,10 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
                 .get("residual_on")
                 .is_none(),
         "only a residual policy names a PID"
+    );
+    assert_eq!(
+        manifest["config"]["net_drive"], false,
+        "the vertical arm's one muscle is corrected itself"
     );
     fails_with(
         &[

@@ -516,3 +516,67 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
         .double_value(&[]);
     assert!(worst < 1e-4, "largest output difference {worst}");
 }
+
+/// On the horizontal arm a residual policy corrects its PID's net drive (biceps minus triceps)
+/// by one bounded number: it never stimulates both muscles at once, and the replay rebuilds
+/// from the episode the one correction that gave every output.
+#[test]
+fn a_net_drive_policy_never_stimulates_both_muscles_and_the_replay_rebuilds_its_correction() {
+    use stimloop::control::rl::residual::{self, BaseSeries, RESIDUAL_RANGE};
+    use stimloop::units::PidGains;
+    let plant = Plant::HorizontalArm;
+    let gains = PidGains::tuned(plant);
+    let config = RlConfig {
+        hindsight: false,
+        ..RlConfig::default().residual_on_arms(plant, gains)
+    };
+    assert!(config.net_drive);
+    let agent = Agent::new(plant, config).expect("agent");
+    seed_weights(agent.model_vs(), 6);
+    seed_weights(&agent.sac.actor_vs, 7);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    let trajectory = TaskName::Mixed.trajectory(plant, &mut rng);
+    let patient = SimulatedPatient::new(
+        plant,
+        PatientParams::sample(&mut rng),
+        rest_angle(plant),
+        true,
+    );
+    let log = simulated_episode(patient, None, &mut agent.controller(false), &trajectory)
+        .expect("simulated");
+    let mut series = SeriesTensors::from_log(&log).expect("series");
+    let steps = series.steps();
+    let base = BaseSeries::of(gains, &log, steps as usize);
+    let asked = Vec::<f32>::try_from(base.own.narrow(0, 0, steps).reshape([-1])).expect("asked");
+    let mut corrected = 0.0;
+    for (record, asked) in log.records.iter().zip(asked.chunks(2)) {
+        let [biceps, triceps] = record.action[..] else {
+            panic!("two channels")
+        };
+        assert!(biceps.min(triceps) == 0.0, "both on: {biceps}, {triceps}");
+        let correction = (biceps - triceps) - f64::from(asked[0] - asked[1]);
+        assert!(correction.abs() <= RESIDUAL_RANGE + 1e-6);
+        corrected += correction.abs() / steps as f64;
+    }
+    assert!(
+        corrected > 0.01,
+        "the policy corrected its PID ({corrected})"
+    );
+    series.residual_base = Some(base);
+    let replay = Replay::build(&agent.model, std::slice::from_ref(&series), &agent.config);
+    assert_eq!(
+        replay.actions().size(),
+        [steps, 1],
+        "one correction per step, every step kept"
+    );
+    let rebuilt = Vec::<f32>::try_from(replay.actions().reshape([-1])).expect("corrections");
+    let mut worst: f64 = 0.0;
+    for ((record, asked), a) in log.records.iter().zip(asked.chunks(2)).zip(&rebuilt) {
+        let asked = [f64::from(asked[0]), f64::from(asked[1])];
+        let output = residual::combine(&asked, &[f64::from(*a)]);
+        for (o, sent) in output.iter().zip(&record.action) {
+            worst = worst.max((o - sent).abs());
+        }
+    }
+    assert!(worst < 1e-4, "largest output difference {worst}");
+}

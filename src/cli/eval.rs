@@ -77,6 +77,8 @@ struct Settings {
     task: Option<TaskName>,
     trajectory: Option<PathBuf>,
     seed: u64,
+    /// The population the patient was drawn from (none with a patient file).
+    population: Option<&'static str>,
     patient_file: Option<PathBuf>,
     patient: PatientSpec,
     q0_rad: f64,
@@ -181,6 +183,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         task,
         trajectory: args.trajectory.clone(),
         seed: args.patient.seed,
+        population: match args.patient.patient {
+            Some(_) => None,
+            None => Some(args.patient.population.name()),
+        },
         patient_file: args.patient.patient.clone(),
         patient,
         q0_rad: q0,

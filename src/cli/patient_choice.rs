@@ -1,11 +1,12 @@
-//! `--patient FILE | --seed N`: which simulated patient a command runs on.
+//! `--patient FILE | --seed N [--population P]`: which simulated patient a command runs on.
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use stimloop::model::patient::PatientSpec;
+use stimloop::model::population::Population;
 use stimloop::units::Plant;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -17,6 +18,11 @@ pub struct PatientChoice {
     /// Seed for the sampled patient and the random task.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Where the sampled patient comes from: `training` (the population training draws from)
+    /// or `clinic` (arms: recruitment curves, strengths and fatigue beyond it, as `bench adapt`
+    /// draws them; its sensor noise is not simulated here).
+    #[arg(long, default_value_t = Population::Training, value_name = "training|clinic")]
+    pub population: Population,
 }
 
 impl PatientChoice {
@@ -28,7 +34,13 @@ impl PatientChoice {
     /// The patient of `plant`, drawn from `rng` (which is drawn from either way, so the random
     /// targets after it are the same with a file).
     pub fn spec(&self, plant: Plant, rng: &mut ChaCha8Rng) -> Result<PatientSpec> {
-        let sampled = PatientSpec::sample(plant, rng);
+        let sampled = match (self.population, plant) {
+            (Population::Training, _) => PatientSpec::sample(plant, rng),
+            (Population::Clinic, Plant::Cycling) => {
+                bail!("--population clinic: the clinic population is of arms (the bike has none)")
+            }
+            (Population::Clinic, _) => Population::Clinic.sample(rng).params.into(),
+        };
         Ok(match &self.patient {
             Some(path) => PatientSpec::load(plant, path)?,
             None => sampled,

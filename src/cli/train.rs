@@ -168,11 +168,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         None => None,
     };
     if args.residual {
-        config.residual_on = Some(
-            profile
-                .as_ref()
-                .map_or(PidGains::tuned(args.plant), pid_gains),
-        );
+        let gains = profile
+            .as_ref()
+            .map_or(PidGains::tuned(args.plant), pid_gains);
+        config = config.residual_on_arms(args.plant, gains);
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -12,7 +12,7 @@ use tch::{Kind, Tensor, nn};
 
 use super::config::RlConfig;
 use super::features::{self, Features};
-use super::residual::BasePid;
+use super::residual::{self, BasePid};
 use super::sac::Sac;
 use super::state_model::{DOSE_SCALE_S, FATIGUE_HEAD, KNOWN_START_HEAD, StateModel};
 use crate::closed_loop::{Controller, Target};
@@ -113,7 +113,11 @@ impl Agent {
         } else {
             StateModel::new(&model_vs.root(), state, channels, config.hidden_size)
         };
-        let sac = Sac::new(config.observation_size(state, channels), channels, &config)?;
+        let actions = match config.residual_on {
+            Some(_) => residual::corrections_for(channels, config.net_drive),
+            None => channels,
+        };
+        let sac = Sac::new(config.observation_size(state, channels), actions, &config)?;
         let fatigue_head = config.fatigue_weight > 0.0;
         Ok(Self {
             plant,

@@ -88,6 +88,11 @@ pub struct RlConfig {
     /// [`vary_recruitment`]: crate::model::population::vary_recruitment
     #[serde(default)]
     pub recruitment_spread: f64,
+    /// On a residual policy of an antagonist pair (the horizontal arm), one correction of the
+    /// PID's net drive (biceps minus triceps), split as the PID splits it: the policy cannot
+    /// stimulate both muscles at once. Off (what older manifests read): one per channel.
+    #[serde(default)]
+    pub net_drive: bool,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -125,6 +130,7 @@ impl Default for RlConfig {
             fatigue_dose: true,
             co_contraction_penalty: 0.0,
             recruitment_spread: 0.0,
+            net_drive: false,
         }
     }
 }
@@ -161,13 +167,19 @@ impl RlConfig {
     }
 
     /// Residual learning on `gains` (a profile's PID) where the plant's PID can carry it, the
-    /// arms: what the app's pre-training does (docs/RL.md "Residual learning"). The bike's
+    /// arms: what the app's pre-training does (docs/RL.md "Residual learning"). On the
+    /// horizontal arm's antagonist pair, one correction of the net drive ([`net_drive`]):
+    /// corrected per muscle, the policy buys accuracy by stimulating both at once (4.6 times the
+    /// PID's stimulation), and on patients unlike the training ones fights its PID. The bike's
     /// policy sets its stimulation itself.
+    ///
+    /// [`net_drive`]: RlConfig::net_drive
     pub fn residual_on_arms(self, plant: Plant, gains: PidGains) -> Self {
         match plant {
             Plant::Cycling => self,
             _ => Self {
                 residual_on: Some(gains),
+                net_drive: plant == Plant::HorizontalArm,
                 ..self
             },
         }
@@ -188,5 +200,32 @@ impl RlConfig {
             0
         };
         self.hidden_size + state + 1 + i64::from(self.target_rate_input) + preview + base
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_horizontal_arms_pair_is_corrected_by_its_net_drive() {
+        let gains = PidGains::tuned(Plant::HorizontalArm);
+        let residual = |plant| RlConfig::default().residual_on_arms(plant, gains);
+        let horizontal = residual(Plant::HorizontalArm);
+        assert_eq!(
+            (horizontal.residual_on, horizontal.net_drive),
+            (Some(gains), true)
+        );
+        let vertical = residual(Plant::VerticalArm);
+        assert_eq!(
+            (vertical.residual_on, vertical.net_drive),
+            (Some(gains), false)
+        );
+        let bike = residual(Plant::Cycling);
+        assert_eq!((bike.residual_on, bike.net_drive), (None, false));
+        assert!(
+            !RlConfig::default().net_drive,
+            "older manifests read per-muscle corrections"
+        );
     }
 }

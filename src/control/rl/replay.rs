@@ -124,7 +124,8 @@ fn transitions(
     // A residual policy sees what its PID asks, and its action is the correction on top.
     x = Tensor::cat(&[x, base * 2.0 - 1.0], -1);
     let output = (&action + 1.0) * 0.5;
-    let (correction, exact) = residual::corrections(&base.narrow(0, 0, steps), &output);
+    let (correction, exact) =
+        residual::corrections(&base.narrow(0, 0, steps), &output, config.net_drive);
     let keep = exact.nonzero().view([-1]);
     let rows = |t: &Tensor| t.index_select(0, &keep);
     [

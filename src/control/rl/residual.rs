@@ -21,11 +21,27 @@ use crate::units::{Observation, PidGains};
 pub const RESIDUAL_RANGE: f64 = 0.25;
 
 /// The PID's output plus the correction `action` (-1..1) scaled to the range, per channel, 0..1.
+/// One correction for an antagonist pair corrects its net drive (biceps minus triceps), which
+/// the pair then splits as the PID does: one muscle at a time, never both at once.
 pub fn combine(base: &[f64], action: &[f64]) -> Vec<f64> {
+    if let ([biceps, triceps], [a]) = (base, action) {
+        let drive = biceps - triceps + RESIDUAL_RANGE * a.clamp(-1.0, 1.0);
+        return vec![drive.clamp(0.0, 1.0), (-drive).clamp(0.0, 1.0)];
+    }
     base.iter()
         .zip(action)
         .map(|(b, a)| (b + RESIDUAL_RANGE * a.clamp(-1.0, 1.0)).clamp(0.0, 1.0))
         .collect()
+}
+
+/// How many corrections a residual policy of `channels` makes: one for an antagonist pair
+/// with `net_drive`, else one per channel.
+pub fn corrections_for(channels: i64, net_drive: bool) -> i64 {
+    if net_drive && channels == 2 {
+        1
+    } else {
+        channels
+    }
 }
 
 /// The PID of a residual policy, keeping its share of each output for its anti-windup.
@@ -135,10 +151,20 @@ impl BaseSeries {
 
 /// The corrections (-1..1) that turn `base` into the recorded `output` ([T, c] each, 0..1), and
 /// a [T] mask of the steps where one does: a hindsight copy's PID may ask so differently that
-/// no correction within the range gives what was sent.
-pub fn corrections(base: &Tensor, output: &Tensor) -> (Tensor, Tensor) {
-    let action = ((output - base) / RESIDUAL_RANGE).clamp(-1.0, 1.0);
-    let reproduced = (base + &action * RESIDUAL_RANGE).clamp(0.0, 1.0);
+/// no correction within the range gives what was sent. With `net_drive` a pair's one
+/// correction of its net drive ([`combine`]).
+pub fn corrections(base: &Tensor, output: &Tensor, net_drive: bool) -> (Tensor, Tensor) {
+    let (action, reproduced) = if corrections_for(base.size()[1], net_drive) < base.size()[1] {
+        let net = |t: &Tensor| t.narrow(1, 0, 1) - t.narrow(1, 1, 1);
+        let action = ((net(output) - net(base)) / RESIDUAL_RANGE).clamp(-1.0, 1.0);
+        let drive = net(base) + &action * RESIDUAL_RANGE;
+        let split = Tensor::cat(&[drive.clamp(0.0, 1.0), (-drive).clamp(0.0, 1.0)], 1);
+        (action, split)
+    } else {
+        let action = ((output - base) / RESIDUAL_RANGE).clamp(-1.0, 1.0);
+        let reproduced = (base + &action * RESIDUAL_RANGE).clamp(0.0, 1.0);
+        (action, reproduced)
+    };
     let exact = (reproduced - output).abs().le(1e-4).all_dim(-1, false);
     (action, exact)
 }
@@ -153,6 +179,29 @@ mod tests {
         assert_eq!(combine(&[0.5], &[1.0]), vec![0.75]);
         assert_eq!(combine(&[0.5], &[-3.0]), vec![0.25]);
         assert_eq!(combine(&[0.1, 0.9], &[-1.0, 1.0]), vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn one_correction_of_a_pair_moves_its_net_drive_one_muscle_at_a_time() {
+        let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+        // The PID drives the biceps at 0.1; the full correction down takes the drive to -0.15,
+        // the triceps'.
+        assert!(close(&combine(&[0.1, 0.0], &[-1.0]), &[0.0, 0.15]));
+        assert!(close(&combine(&[0.0, 0.3], &[0.4]), &[0.0, 0.2]));
+        assert_eq!(corrections_for(2, true), 1);
+        assert_eq!(
+            (corrections_for(2, false), corrections_for(1, true)),
+            (2, 1)
+        );
+        // The replay finds the correction of a split drive, and drops an output with both on
+        // (no correction of the drive gives it).
+        let t = |rows: &[f32]| Tensor::from_slice(rows).view([-1, 2]);
+        let base = t(&[0.1, 0.0, 0.1, 0.0]);
+        let output = t(&[0.0, 0.15, 0.1, 0.05]);
+        let (action, exact) = corrections(&base, &output, true);
+        assert_eq!(action.size(), [2, 1]);
+        assert!((action.double_value(&[0, 0]) + 1.0).abs() < 1e-6);
+        assert_eq!(Vec::<bool>::try_from(&exact).unwrap(), vec![true, false]);
     }
 
     #[test]
