@@ -91,6 +91,44 @@ fn the_probe_refits_the_fatigue_head_alone(policy: &Path) {
     assert_eq!(calibration["patients"], 2);
     assert_eq!(calibration["rested"]["patients"], 1);
     assert_eq!(calibration["carried"]["patients"], 1);
+    assert!(
+        stdout.contains("sessions: not run (they deliver through a profile"),
+        "{stdout}"
+    );
+    assert!(calibration.get("in_sessions").is_none(), "{calibration}");
+    // Through a profile, whole sessions (its 3 episodes and rests) score what they show.
+    let stdout = ok(&[
+        "fatigue-probe",
+        "--policy",
+        s(policy),
+        "--test-episodes",
+        "2",
+        "--profile",
+        "profiles/demo.toml",
+        "--sessions",
+        "2",
+    ]);
+    assert!(
+        stdout.contains(
+            "2 sessions (1 rested at the start), 3 x 180 s episodes, 60 s rests, seed 6001"
+        ),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("  episode 3: rested at the start: shown"),
+        "{stdout}"
+    );
+    let shown = &read_json(policy.join("fatigue_estimate.json"))["in_sessions"];
+    assert_eq!(shown["sessions"], 2);
+    let episodes = shown["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 3, "{shown}");
+    // Each session ran its first episode; a barely trained policy's may stop at the gate later.
+    for (k, e) in episodes.iter().enumerate() {
+        for group in ["rested", "fatigued"] {
+            let ran = e[group]["sessions"].as_u64().expect("a count");
+            assert!(ran == 1 || (k > 0 && ran == 0), "{e}");
+        }
+    }
 }
 
 /// Runs stimloop expecting failure with `expected` in its error output.

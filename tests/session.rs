@@ -500,6 +500,7 @@ fn the_fatigue_estimate_is_withheld_until_the_calibrated_time() {
         bins: vec![],
         rested: None,
         carried: None,
+        in_sessions: None,
     }
     .save(dir.path())
     .unwrap();
@@ -765,6 +766,42 @@ fn a_recorded_session_carries_its_profile_version() {
             ..before
         },
         recorded.info
+    );
+}
+
+/// `fatigue-probe --sessions` scores what whole sessions show: a rested patient's estimate is
+/// shown from the first step (the demo policy's calibration for a rested start trusts it from
+/// 0 s) and carried into the next episode; a patient not said to be rested is shown none (its
+/// general estimate is never trusted, so no later start is known either).
+#[test]
+fn whole_sessions_score_the_estimate_they_show() {
+    use stimloop::control::rl::fatigue_estimate::Calibration;
+    use stimloop::session::fatigue_shown;
+    let calibration = Calibration::load(std::path::Path::new(DEMO_POLICY))
+        .unwrap()
+        .unwrap();
+    let (rested, carried) = (
+        calibration.rested.as_deref().unwrap(),
+        calibration.carried.as_deref().unwrap(),
+    );
+    assert!(rested.trusted(0.0) && carried.trusted(0.0) && carried.trusted(19.9));
+    assert_eq!(calibration.trusted_after_s, None);
+    let mut profile = Profile::load("profiles/demo.toml".as_ref()).unwrap();
+    (profile.controller.episodes, profile.controller.episode_s) = (2, 20.0);
+    profile.controller.rest_s = 5.0;
+    let shown = fatigue_shown::measure(DEMO_POLICY.as_ref(), &profile, 2, 11).unwrap();
+    assert_eq!((shown.sessions, shown.episodes.len()), (2, 2));
+    for e in &shown.episodes {
+        assert_eq!((e.rested.sessions, e.fatigued.sessions), (1, 1));
+        assert_eq!(e.rested.shown_share, 1.0, "episode {}", e.episode);
+        assert!(e.rested.mae <= rested.tolerance, "{e:?}");
+        assert_eq!(e.fatigued.shown_share, 0.0, "episode {}", e.episode);
+        assert!(e.fatigued.mae.is_nan());
+    }
+    assert!(
+        (shown.shown_share - 0.5).abs() < 1e-9,
+        "{}",
+        shown.shown_share
     );
 }
 

@@ -6,10 +6,11 @@ use std::path::PathBuf;
 use anyhow::{Result, bail};
 use stimloop::control::rl::agent::Agent;
 use stimloop::control::rl::fatigue_estimate::{
-    self, CALIBRATION_FILE, Calibration, DEFAULT_TOLERANCE,
+    self, CALIBRATION_FILE, Calibration, DEFAULT_TOLERANCE, InSessions, Shown,
 };
 use stimloop::control::rl::state_model::HeadFit;
 use stimloop::report::{CalibrationPoint, plot_fatigue_calibration};
+use stimloop::session::fatigue_shown;
 
 #[derive(clap::Args, Debug)]
 pub struct ProbeArgs {
@@ -38,6 +39,11 @@ pub struct ProbeArgs {
     /// Seed of the refit's patients (never the test's).
     #[arg(long, default_value_t = fatigue_estimate::REFIT_SEED)]
     pub refit_seed: u64,
+    /// Then run this many whole sessions through --profile (its episodes and rests, random
+    /// targets, the policy frozen; patients from seed + 1, every other one rested at the start
+    /// and said to be so) and score what they show, starts carried over included (0: none).
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub sessions: usize,
     /// Writes a calibration plot (estimate against truth) here.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
@@ -171,8 +177,53 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     calibration.save(&args.policy)?;
+    match (&profile, args.sessions) {
+        (_, 0) => {}
+        (None, _) => println!(
+            "sessions: not run (they deliver through a profile: give --profile, or --sessions 0)"
+        ),
+        (Some(profile), n) => {
+            let mut calibration = calibration;
+            let shown = fatigue_shown::measure(&args.policy, profile, n, args.seed + 1)?;
+            print_in_sessions(&shown);
+            calibration.in_sessions = Some(Box::new(shown));
+            calibration.save(&args.policy)?;
+        }
+    }
     println!("wrote {}", args.policy.join(CALIBRATION_FILE).display());
     Ok(())
+}
+
+/// What the sessions showed, episode by episode, as printed.
+fn print_in_sessions(s: &InSessions) {
+    println!(
+        "{} sessions ({} rested at the start), {} x {:.0} s episodes, {:.0} s rests, seed {}: \
+         estimate shown at {:.0} % of the steps, mean |estimate - true| {:.3} while shown",
+        s.sessions,
+        s.sessions.div_ceil(2),
+        s.episodes_per_session,
+        s.episode_s,
+        s.rest_s,
+        s.seed,
+        100.0 * s.shown_share,
+        s.mae
+    );
+    for e in &s.episodes {
+        let group = |g: &Shown| {
+            format!(
+                "shown {:.0} %, error {:.3} (worst {:.3})",
+                100.0 * g.shown_share,
+                g.mae,
+                g.worst
+            )
+        };
+        println!(
+            "  episode {}: rested at the start: {}; not rested: {}",
+            e.episode,
+            group(&e.rested),
+            group(&e.fatigued)
+        );
+    }
 }
 
 /// R^2 per channel, as printed.

@@ -38,6 +38,10 @@ pub struct TrainArgs {
     /// antagonists get at once (default 0).
     #[arg(long)]
     pub co_contraction_penalty: Option<f64>,
+    /// On an arm, reward cost per radian the elbow moves away from its target while past it by
+    /// more than the overshoot band (2 deg): fewer overshoots (default 0).
+    #[arg(long)]
+    pub overshoot_penalty: Option<f64>,
     /// On an arm, move each training patient's recruitment curve: threshold, midpoint gap and
     /// spread each scaled within 1 +- SHARE (default 0: the typical curve for every patient).
     #[arg(long, value_name = "SHARE")]
@@ -112,6 +116,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(p) = args.co_contraction_penalty {
         config.co_contraction_penalty = p;
+    }
+    if let Some(p) = args.overshoot_penalty {
+        anyhow::ensure!(
+            args.plant != Plant::Cycling,
+            "--overshoot-penalty is for the arms (the bike tracks a cadence, not an angle)"
+        );
+        config.overshoot_penalty = p;
     }
     if let Some(share) = args.recruitment_spread {
         anyhow::ensure!(

@@ -11,12 +11,14 @@
 //! read; `notes` are the clinician's notes kept in a file beside a recording; `policy_version` which
 //! version of the policy ran each episode. `view` folds the
 //! events into plottable series (the app's Run and Review pages, the PDF report); `synthetic`
-//! makes such events in one call, as fixtures.
+//! makes such events in one call, as fixtures. `fatigue_shown` runs whole simulated sessions to score
+//! the fatigue estimate they show.
 pub mod calibration;
 pub mod calibration_record;
 pub mod clock;
 pub mod controller;
 pub mod events;
+pub mod fatigue_shown;
 pub mod fine_tune;
 pub mod format;
 pub mod hardware;

@@ -93,6 +93,12 @@ pub struct RlConfig {
     /// stimulate both muscles at once. Off (what older manifests read): one per channel.
     #[serde(default)]
     pub net_drive: bool,
+    /// Reward cost per radian an arm moves away from its target in a step while it is past the
+    /// overshoot band (`task::metrics::OVERSHOOT_BAND_DEG`) on the far side: it charges the
+    /// momentum that carries the elbow through a target, not the error itself. 0 (the default,
+    /// and what older manifests read): no such cost.
+    #[serde(default)]
+    pub overshoot_penalty: f64,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -131,6 +137,7 @@ impl Default for RlConfig {
             co_contraction_penalty: 0.0,
             recruitment_spread: 0.0,
             net_drive: false,
+            overshoot_penalty: 0.0,
         }
     }
 }

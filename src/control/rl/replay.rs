@@ -20,6 +20,7 @@ use super::residual;
 use super::sac::Batch;
 use super::state_model::{SeriesTensors, StateModel, hidden_states};
 use crate::closed_loop::PREVIEW_STEPS;
+use crate::task::metrics::OVERSHOOT_BAND_DEG;
 use crate::units::CONTROL_PERIOD_S;
 
 /// All transitions of the kept series, as [N, ...] tensors.
@@ -81,6 +82,7 @@ struct Penalties {
     effort: f64,
     chatter: f64,
     co_contraction: f64,
+    overshoot: f64,
 }
 
 /// Transitions of one series for one choice of targets; on a residual policy, `base` is what
@@ -118,6 +120,9 @@ fn transitions(
             .minimum(&stimulation.narrow(1, 1, 1));
         reward -= both * penalties.co_contraction;
     }
+    if penalties.overshoot > 0.0 {
+        reward -= away_past_target(targets_si, &series.tracked) * penalties.overshoot;
+    }
     let Some(base) = base else {
         return [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)];
     };
@@ -134,6 +139,19 @@ fn transitions(
         rows(&reward),
         rows(&x.narrow(0, 1, steps)),
     ]
+}
+
+/// Per step [T, 1]: how far the tracked angle moved away from its target (rad) in steps that
+/// end past the overshoot band on the target's far side, 0 elsewhere (approaching, or within
+/// the band). The overshoot metric counts these excursions (`task::metrics::overshoots`).
+fn away_past_target(targets_si: &Tensor, tracked: &Tensor) -> Tensor {
+    let steps = targets_si.size()[0];
+    let reached = tracked.narrow(0, 1, steps);
+    let error = targets_si - &reached;
+    let moved = reached - tracked.narrow(0, 0, steps);
+    let away = (-error.sign() * moved).relu();
+    let past = error.abs().gt(OVERSHOOT_BAND_DEG.to_radians());
+    (away * past).unsqueeze(-1)
 }
 
 impl Replay {
@@ -156,6 +174,7 @@ impl Replay {
             effort: config.effort_penalty,
             chatter: config.chatter_penalty,
             co_contraction: config.co_contraction_penalty,
+            overshoot: config.overshoot_penalty,
         };
         let mut parts: Vec<[Tensor; 4]> = Vec::new();
         let hidden_all = hidden_states(model, series);

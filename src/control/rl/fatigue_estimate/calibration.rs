@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::{BIN_S, CALIBRATION_FILE, Sample};
+use super::{BIN_S, CALIBRATION_FILE, InSessions, Sample};
 use crate::control::rl::agent::PolicyError;
 
 /// Mean absolute error over every channel of `samples` (NaN for none).
@@ -135,7 +135,7 @@ pub fn trusted_window(bins: &[Bin], tolerance: f64) -> Option<(f64, Option<f64>)
 }
 
 /// JSON writes NaN (no samples) as null: read it back as NaN.
-fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(super) fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
@@ -185,6 +185,10 @@ pub struct Calibration {
     /// over from the last episode's estimate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub carried: Option<Box<Calibration>>,
+    /// What whole sessions showed (`fatigue-probe --sessions`): the windows above at work,
+    /// starts carried from one episode to the next. None: not measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub in_sessions: Option<Box<InSessions>>,
 }
 
 impl Calibration {
@@ -228,6 +232,7 @@ impl Calibration {
                 &delivery,
             ),
             carried: Self::known_start(samples, false, tolerance, patients / 2, seed, &delivery),
+            in_sessions: None,
         })
     }
 

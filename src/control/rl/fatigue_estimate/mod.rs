@@ -248,6 +248,8 @@ impl Controller for Estimates<'_> {
 
 mod calibration;
 pub use calibration::*;
+mod in_sessions;
+pub use in_sessions::{InSessions, Shown, ShownEpisode, ShownTally};
 
 #[cfg(test)]
 mod tests;
