@@ -84,7 +84,7 @@ fn the_probe_refits_the_fatigue_head_alone(policy: &Path) {
         "{manifest}"
     );
     assert!(
-        stdout.contains("start known, 1 patients rested at the start (start 0 given)"),
+        stdout.contains("start known, 1 rested patients' first episodes (start 0 given)"),
         "{stdout}"
     );
     let calibration = read_json(policy.join("fatigue_estimate.json"));

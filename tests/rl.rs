@@ -161,6 +161,53 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     );
 }
 
+/// The overshoot cost charges what the elbow moved away from its target in steps that end past
+/// it by more than the band, on the far side, and nothing else: checked step by step against the
+/// episode's own angles and targets (a PID on the periodic task, which overshoots).
+#[test]
+fn the_overshoot_cost_charges_motion_away_past_the_target_only() {
+    let plant = Plant::VerticalArm;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let patient = SimulatedPatient::new(
+        plant,
+        PatientParams::sample(&mut rng),
+        rest_angle(plant),
+        true,
+    );
+    let trajectory = TaskName::Periodic.trajectory(plant, &mut rng);
+    let mut pid = stimloop::control::baseline(plant, stimloop::units::PidGains::tuned(plant));
+    let log = simulated_episode(patient, None, pid.as_mut(), &trajectory).expect("simulated");
+    assert!(log.metrics().overshoot_count > 0, "the PID overshoots here");
+    let series = [SeriesTensors::from_log(&log).expect("a whole episode")];
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
+    let config = |overshoot_penalty| RlConfig {
+        hindsight: false,
+        overshoot_penalty,
+        ..RlConfig::default()
+    };
+    let free = Replay::build(&model, &series, &config(0.0));
+    let costed = Replay::build(&model, &series, &config(2.5));
+    let cost = Vec::<f32>::try_from((free.rewards() - costed.rewards()).view([-1])).unwrap();
+    let angles = log.states_rad();
+    let band = stimloop::task::metrics::OVERSHOOT_BAND_DEG.to_radians();
+    let mut charged = 0;
+    for (k, &c) in cost.iter().enumerate() {
+        let target = log.records[k].target_deg.to_radians();
+        let (before, after) = (angles[k].0, angles[k + 1].0);
+        let error = target - after;
+        let away = (-error.signum() * (after - before)).max(0.0);
+        let expected = if error.abs() > band { 2.5 * away } else { 0.0 };
+        assert!(
+            (f64::from(c) - expected).abs() < 1e-5,
+            "step {k}: {c} {expected}"
+        );
+        charged += usize::from(expected > 0.0);
+    }
+    assert!(charged > 10, "{charged} steps charged");
+    assert!(charged < cost.len() / 2, "approaching is free: {charged}");
+}
+
 /// Biceps and triceps each babbling on their own (held 1 s each): both on at once at times.
 struct Antagonists(rand_chacha::ChaCha8Rng, [f64; 2], usize);
 

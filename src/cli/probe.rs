@@ -42,7 +42,7 @@ pub struct ProbeArgs {
     /// Then run this many whole sessions through --profile (its episodes and rests, random
     /// targets, the policy frozen; patients from seed + 1, every other one rested at the start
     /// and said to be so) and score what they show, starts carried over included (0: none).
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    #[arg(long, default_value_t = 40, value_name = "N")]
     pub sessions: usize,
     /// Writes a calibration plot (estimate against truth) here.
     #[arg(long, value_name = "OUT.png")]
@@ -121,33 +121,28 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
         "worse group's error per 10 s (start s:error): {}",
         worst.join(" ")
     );
-    for (known, start) in [
-        (&c.rested, "rested at the start (start 0 given)"),
-        (&c.carried, "not rested (start given off by up to"),
+    for (known, group) in [
+        (&c.rested, "rested patients' first episodes (start 0 given)"),
+        (
+            &c.carried,
+            "rested patients' later episodes (start carried over from the last one's estimate)",
+        ),
     ] {
         let Some(k) = known else { continue };
-        let given = match k.mae_fresh.is_finite() {
-            true => start.to_owned(),
-            false => format!(
-                "{start} {:.2}, as a later episode's carried over)",
-                fatigue_estimate::CARRIED_START_ERROR * 3f64.sqrt()
-            ),
-        };
-        let trusted = trust(k);
         println!(
-            "start known, {} patients {given}: mean |estimate - true| {:.3}, R^2 {}; {trusted}",
+            "start known, {} {group}: mean |estimate - true| {:.3}, R^2 {}; {}",
             k.patients,
             k.mae,
-            r_squared(&k.r_squared)
+            r_squared(&k.r_squared),
+            trust(k)
         );
     }
     let known = fatigue_estimate::from_start(&samples, |_| true);
-    if let Some(k) =
-        Calibration::measure(&known, args.tolerance, args.test_episodes, args.seed, None)
+    if let Some(k) = Calibration::score(&known, args.tolerance, args.test_episodes, args.seed, None)
     {
         println!(
-            "start known, all {} patients: mean |estimate - true| {:.3} ({:.3} on the fresh \
-             ones), R^2 {}",
+            "start known, all {} patients, every episode: mean |estimate - true| {:.3} ({:.3} \
+             on the fresh ones), R^2 {}",
             args.test_episodes,
             k.mae,
             k.mae_fresh,
@@ -157,6 +152,7 @@ pub fn run(args: &ProbeArgs) -> Result<()> {
     if let Some(path) = &args.plot {
         let points: Vec<CalibrationPoint> = samples
             .iter()
+            .filter(|s| s.episode == 0)
             .flat_map(|s| {
                 let trusted = c.trusted(s.time_s);
                 s.truth

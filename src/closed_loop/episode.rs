@@ -101,16 +101,51 @@ pub fn simulated_episode(
     controller: &mut dyn Controller,
     trajectory: &Trajectory,
 ) -> Result<EpisodeLog, RigFault> {
-    let channels = patient.channels().len();
-    if let Some(profile) = delivery.filter(|p| p.channels.len() != channels) {
-        return Err(RigFault::ChannelCount {
-            expected: channels,
-            got: profile.channels.len(),
-        });
+    SimulatedSession::new(patient, delivery)?.episode(controller, trajectory)
+}
+
+/// Unpaced episodes of one simulated patient, one after another with rests between, as a
+/// session runs them: the patient's fatigue carries over from one to the next and recovers
+/// over each rest.
+pub struct SimulatedSession {
+    rig: SimulatedRig,
+    gate: SafetyGate,
+    clock: Clock,
+}
+
+impl SimulatedSession {
+    /// Fails when `delivery`'s profile does not drive the patient's channels.
+    pub fn new(patient: SimulatedPatient, delivery: Option<&Profile>) -> Result<Self, RigFault> {
+        let channels = patient.channels().len();
+        if let Some(profile) = delivery.filter(|p| p.channels.len() != channels) {
+            return Err(RigFault::ChannelCount {
+                expected: channels,
+                got: profile.channels.len(),
+            });
+        }
+        let gate = gate_for(delivery, patient.plant());
+        let clock = Clock::simulated();
+        let rig = SimulatedRig::new(patient, clock.clone());
+        Ok(Self { rig, gate, clock })
     }
-    let mut gate = gate_for(delivery, patient.plant());
-    let clock = Clock::simulated();
-    let mut rig = SimulatedRig::new(patient, clock.clone());
-    let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
-    run_episode(&mut rig, controller, &mut gate, trajectory, steps, &clock)
+
+    /// One episode along `trajectory` (its whole length).
+    pub fn episode(
+        &mut self,
+        controller: &mut dyn Controller,
+        trajectory: &Trajectory,
+    ) -> Result<EpisodeLog, RigFault> {
+        let steps = (trajectory.duration() / CONTROL_PERIOD_S).round() as usize;
+        let (rig, gate, clock) = (&mut self.rig, &mut self.gate, &self.clock);
+        run_episode(rig, controller, gate, trajectory, steps, clock)
+    }
+
+    /// `seconds` without stimulation (the next episode's gate ramps from 0 again).
+    pub fn rest(&mut self, seconds: f64) {
+        let period = Duration::from_secs_f64(CONTROL_PERIOD_S);
+        for _ in 0..(seconds / CONTROL_PERIOD_S).round() as usize {
+            self.rig.idle(CONTROL_PERIOD_S);
+            self.clock.advance(period);
+        }
+    }
 }

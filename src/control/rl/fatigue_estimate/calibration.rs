@@ -180,9 +180,10 @@ pub struct Calibration {
     /// what an episode of a patient rested at its start is shown. None: no such head.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rested: Option<Box<Calibration>>,
-    /// The same on the other test patients, their start given off by
-    /// [`CARRIED_START_ERROR`]: what a later episode of a session is shown, its start carried
-    /// over from the last episode's estimate.
+    /// The same on the fresh test patients' later episodes, each started from the estimate
+    /// the last one ended on, recovered over the rest: what a later episode of a session is
+    /// shown. (Files written before 2026-12-24: on the other test patients' first episodes,
+    /// their start given off by [`CARRIED_START_ERROR`].)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub carried: Option<Box<Calibration>>,
     /// What whole sessions showed (`fatigue-probe --sessions`): the windows above at work,
@@ -192,8 +193,40 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    /// Scores `samples` (from [`collect`]); None with none.
+    /// Scores `samples` (from [`collect`]): the general estimate on the first episodes, the
+    /// known-start head on the fresh patients' first episodes (`rested`) and on their later
+    /// ones (`carried`: each started from the last one's estimate, as in a session; the other
+    /// patients' first episodes, their start given off by [`CARRIED_START_ERROR`], are for
+    /// fitting only). None with none.
     pub fn measure(
+        samples: &[Sample],
+        tolerance: f64,
+        patients: usize,
+        seed: u64,
+        delivery: Option<String>,
+    ) -> Option<Self> {
+        let first: Vec<Sample> = samples.iter().filter(|s| s.episode == 0).cloned().collect();
+        let known_start = |keep: fn(&Sample) -> bool| {
+            let group = from_start(samples, keep);
+            Self::score(
+                &group,
+                tolerance,
+                patients.div_ceil(2),
+                seed,
+                delivery.clone(),
+            )
+            .map(Box::new)
+        };
+        Some(Self {
+            rested: known_start(|s| s.fresh),
+            carried: known_start(|s| s.episode > 0),
+            ..Self::score(&first, tolerance, patients, seed, delivery.clone())?
+        })
+    }
+
+    /// Scores every sample alike, whatever its episode (no known-start groups); None with
+    /// none.
+    pub fn score(
         samples: &[Sample],
         tolerance: f64,
         patients: usize,
@@ -221,32 +254,12 @@ impl Calibration {
             r_squared: r_squared(samples),
             patients,
             seed,
-            delivery: delivery.clone(),
+            delivery,
             bins,
-            rested: Self::known_start(
-                samples,
-                true,
-                tolerance,
-                patients.div_ceil(2),
-                seed,
-                &delivery,
-            ),
-            carried: Self::known_start(samples, false, tolerance, patients / 2, seed, &delivery),
+            rested: None,
+            carried: None,
             in_sessions: None,
         })
-    }
-
-    /// The known-start head's calibration on the fresh (`rested`) or the other patients.
-    fn known_start(
-        samples: &[Sample],
-        rested: bool,
-        tolerance: f64,
-        patients: usize,
-        seed: u64,
-        delivery: &Option<String>,
-    ) -> Option<Box<Self>> {
-        let group = from_start(samples, |s| s.fresh == rested);
-        Self::measure(&group, tolerance, patients, seed, delivery.clone()).map(Box::new)
     }
 
     /// Whether the estimate may be shown `elapsed_s` into an episode.

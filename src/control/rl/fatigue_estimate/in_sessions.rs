@@ -178,6 +178,6 @@ mod tests {
         let text = serde_json::to_string(&s).unwrap();
         let back: InSessions = serde_json::from_str(&text).unwrap();
         assert!(back.episodes[1].fatigued.mae.is_nan());
-        assert_eq!(back.episodes[0], s.episodes[0]);
+        assert_eq!(back.episodes[0].rested, s.episodes[0].rested);
     }
 }

@@ -21,7 +21,7 @@ use super::agent::{Agent, AgentController};
 use tch::Tensor;
 
 use super::state_model::HeadFit;
-use crate::closed_loop::episode::simulated_episode;
+use crate::closed_loop::episode::SimulatedSession;
 use crate::closed_loop::{Controller, RigFault, Target};
 use crate::model::patient::{PatientSpec, rest_angle};
 use crate::profile::Profile;
@@ -81,21 +81,37 @@ pub struct Sample {
     pub truth: Vec<f64>,
     /// The patient started the episode without fatigue.
     pub fresh: bool,
+    /// Which episode of its patient's chain (0: the first; later ones follow a rest, their start
+    /// carried over from the last one's estimate, as a session's later episodes).
+    pub episode: usize,
     /// What the head read for the estimate: the GRU's hidden state and the dose so far.
     pub hidden: Vec<f32>,
     pub dose: Vec<f64>,
     /// The start the known-start head was given (0 for a fresh patient; else the true start
-    /// off by [`CARRIED_START_ERROR`]) and its estimate (None: the policy has no such head).
+    /// off by [`CARRIED_START_ERROR`], or in a later episode the start carried over) and its
+    /// estimate (None: the policy has no such head).
     pub start: Vec<f64>,
     pub estimate_from_start: Option<Vec<f64>>,
 }
 
+/// How the fresh patients' chains of episodes run: the sessions of `delivery`'s profile (its
+/// episodes and rests), or without one the demo profile's three 3-minute episodes, 60 s apart.
+fn chain_of(delivery: Option<&Profile>) -> (usize, f64) {
+    delivery.map_or((3, 60.0), |p| (p.controller.episodes, p.controller.rest_s))
+}
+
+/// Seeds the chains' later trajectories apart from the patients and first episodes.
+const CHAIN_SEED: u64 = 0x0043_4841_494E;
+
 /// Runs the agent (mean actions) on `episodes` simulated patients with random targets, every
 /// other one fresh (initial fatigue 0 on every group; the others as `PatientParams::sample`
 /// draws them, 0..30 %), and records its estimates (the known-start head given the start as
-/// [`Sample::start`] says) and the true fatigue at every step. Patients
-/// come from `seed`; with `delivery`, they are stimulated through that profile's levels (as the
-/// policy was trained and will be used). Empty where the policy has no fatigue head.
+/// [`Sample::start`] says) and the true fatigue at every step. A fresh patient then goes on as
+/// a session of a patient rested at its start does ([`chain_of`]): after each rest the next
+/// episode starts from the last one's final estimate (the known-start head's), [`recovered`]
+/// over the rest. Patients come from `seed`; with `delivery`, they are stimulated through that
+/// profile's levels (as the policy was trained and will be used). Empty where the policy has no
+/// fatigue head.
 pub fn collect(
     agent: &Agent,
     episodes: usize,
@@ -105,13 +121,15 @@ pub fn collect(
     let plant = agent.plant;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut start_errors = ChaCha8Rng::seed_from_u64(seed ^ START_ERROR_SEED);
+    let mut chain_targets = ChaCha8Rng::seed_from_u64(seed ^ CHAIN_SEED);
+    let (chain, rest_s) = chain_of(delivery);
     let mut samples = Vec::new();
     if !agent.has_fatigue_head() {
         return Ok(samples);
     }
-    for episode in 0..episodes {
+    for patient_index in 0..episodes {
         let mut params = PatientSpec::sample(plant, &mut rng);
-        let fresh = episode % 2 == 0;
+        let fresh = patient_index % 2 == 0;
         if fresh {
             params = params.fresh();
         }
@@ -120,7 +138,7 @@ pub fn collect(
             .simulate(plant, rest_angle(plant), true)
             .map_err(RigFault::Refused)?;
         let spread = CARRIED_START_ERROR * 3f64.sqrt();
-        let start: Vec<f64> = (patient.true_capacity().unwrap_or_default().iter())
+        let mut start: Vec<f64> = (patient.true_capacity().unwrap_or_default().iter())
             .map(|&capacity| match fresh {
                 true => 0.0,
                 false => {
@@ -129,24 +147,46 @@ pub fn collect(
                 }
             })
             .collect();
-        let mut controller = Estimates {
-            controller: agent.controller(false),
-            estimates: Vec::new(),
-        };
-        controller.controller.know_start(Some(start.clone()));
-        let log = simulated_episode(patient, delivery, &mut controller, &trajectory)?;
-        for (read, record) in controller.estimates.into_iter().zip(&log.records) {
-            if let (Some(estimate), Some(truth)) = (read.estimate, record.true_fatigue.clone()) {
-                samples.push(Sample {
-                    time_s: record.time_s(),
-                    estimate,
-                    truth,
-                    fresh,
-                    hidden: read.hidden,
-                    dose: read.dose,
-                    start: start.clone(),
-                    estimate_from_start: read.from_start,
-                });
+        let mut session = SimulatedSession::new(patient, delivery)?;
+        let chained = if fresh { chain.max(1) } else { 1 };
+        for episode in 0..chained {
+            if episode > 0 {
+                session.rest(rest_s);
+            }
+            let trajectory = match episode {
+                0 => trajectory.clone(),
+                _ => TaskName::Random.trajectory(plant, &mut chain_targets),
+            };
+            let mut controller = Estimates {
+                controller: agent.controller(false),
+                estimates: Vec::new(),
+            };
+            controller.controller.know_start(Some(start.clone()));
+            let log = session.episode(&mut controller, &trajectory)?;
+            let last = controller
+                .estimates
+                .last()
+                .and_then(|r| r.from_start.clone().or_else(|| r.estimate.clone()));
+            for (read, record) in controller.estimates.into_iter().zip(&log.records) {
+                if let (Some(estimate), Some(truth)) = (read.estimate, record.true_fatigue.clone())
+                {
+                    samples.push(Sample {
+                        time_s: record.time_s(),
+                        estimate,
+                        truth,
+                        fresh: fresh && episode == 0,
+                        episode,
+                        hidden: read.hidden,
+                        dose: read.dose,
+                        start: start.clone(),
+                        estimate_from_start: read.from_start,
+                    });
+                }
+            }
+            // A chain goes on as far as its sessions would: not past a gate stop.
+            match last {
+                Some(last) if log.stopped.is_none() => start = recovered(&last, rest_s),
+                _ => break,
             }
         }
     }
@@ -170,18 +210,23 @@ pub fn refit_head(
     if samples.is_empty() {
         return Ok((f64::NAN, f64::NAN));
     }
-    let rows = samples.len() as i64;
-    let matrix = |row: fn(&Sample) -> Vec<f32>| {
-        let values: Vec<f32> = samples.iter().flat_map(row).collect();
-        Tensor::from_slice(&values).view([rows, -1])
-    };
-    let hidden = matrix(|s| s.hidden.clone());
-    let dose = matrix(|s| s.dose.iter().map(|&d| d as f32).collect());
-    let truth = matrix(|s| s.truth.iter().map(|&t| t as f32).collect());
-    let start = matrix(|s| s.start.iter().map(|&t| t as f32).collect());
+    // The general head is shown where the start is not known: first episodes only.
+    let first: Vec<&Sample> = samples.iter().filter(|s| s.episode == 0).collect();
+    let Rows {
+        hidden,
+        dose,
+        truth,
+        ..
+    } = Rows::of(&first);
     let (before, after) = agent
         .model
         .refit_fatigue_head(&hidden, &dose, &truth, fit)?;
+    let Rows {
+        hidden,
+        dose,
+        truth,
+        start,
+    } = Rows::of(&samples.iter().collect::<Vec<_>>());
     agent.training.fatigue_head_refit = Some(format!(
         "to the absolute error on {episodes} simulated patients (seed {seed}): {before:.3} -> \
          {after:.3}"
@@ -190,10 +235,35 @@ pub fn refit_head(
         .model
         .refit_known_start_head(&hidden, &dose, &start, &truth, fit)?;
     agent.training.known_start_head_fit = Some(format!(
-        "to the absolute error on the same patients, their start known (fresh: 0; others: \
-         off by {CARRIED_START_ERROR}): {from:.3} (the fatigue head's start) -> {to:.3}"
+        "to the absolute error on the same patients, their start known (fresh: 0, then carried \
+         over their sessions' later episodes; others: off by {CARRIED_START_ERROR}): {from:.3} \
+         (the fatigue head's start) -> {to:.3}"
     ));
     Ok((before, after))
+}
+
+/// What the heads read and the truth, a row per sample.
+struct Rows {
+    hidden: Tensor,
+    dose: Tensor,
+    truth: Tensor,
+    start: Tensor,
+}
+
+impl Rows {
+    fn of(samples: &[&Sample]) -> Self {
+        let matrix = |row: &dyn Fn(&Sample) -> Vec<f32>| {
+            let values: Vec<f32> = samples.iter().flat_map(|s| row(s)).collect();
+            Tensor::from_slice(&values).view([samples.len() as i64, -1])
+        };
+        let floats = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+        Self {
+            hidden: matrix(&|s| s.hidden.clone()),
+            dose: matrix(&|s| floats(&s.dose)),
+            truth: matrix(&|s| floats(&s.truth)),
+            start: matrix(&|s| floats(&s.start)),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -67,6 +67,7 @@ fn the_calibration_withholds_until_the_measured_time() {
         estimate: vec![estimate],
         truth: vec![if fresh { 0.0 } else { 0.2 }],
         fresh,
+        episode: 0,
         hidden: Vec::new(),
         dose: Vec::new(),
         start: Vec::new(),
@@ -88,7 +89,20 @@ fn the_calibration_withholds_until_the_measured_time() {
     let samples: Vec<Sample> = (0..600)
         .flat_map(|k| {
             let t = k as f64 * 0.1;
-            [sample(t, fresh_estimate(t), true), sample(t, 0.21, false)]
+            // A rested patient's next episode, its start carried over: the general estimate
+            // (0.7 off) is not shown there and does not count; the known-start head is 0.07
+            // off until 30 s.
+            let later = Sample {
+                episode: 1,
+                estimate: vec![0.9],
+                estimate_from_start: Some(vec![if t < 30.0 { 0.27 } else { 0.2 }]),
+                ..sample(t, 0.0, false)
+            };
+            [
+                sample(t, fresh_estimate(t), true),
+                sample(t, 0.21, false),
+                later,
+            ]
         })
         .collect();
     let c = Calibration::measure(&samples, 0.05, 2, 0, None).unwrap();
@@ -105,7 +119,7 @@ fn the_calibration_withholds_until_the_measured_time() {
     let carried = c.carried.as_deref().unwrap();
     assert_eq!(
         (rested.trusted_after_s, carried.trusted_after_s),
-        (Some(0.0), Some(20.0))
+        (Some(0.0), Some(30.0))
     );
     assert_eq!(
         (rested.trusted_until_s, carried.trusted_until_s),
@@ -114,7 +128,15 @@ fn the_calibration_withholds_until_the_measured_time() {
     assert!(rested.trusted(500.0), "within to the end: from then on");
     assert_eq!((rested.patients, carried.patients), (1, 1));
     assert!((rested.mae - 0.01).abs() < 1e-9 && rested.rested.is_none());
-    assert!(carried.mae_fresh.is_nan() && (carried.mae_trusted - 0.0).abs() < 1e-9);
+    // Carried: the later episode only (the other patient's first, 0.1 off, is for fitting).
+    assert!((carried.mae - 0.07 * 0.5).abs() < 1e-6, "{}", carried.mae);
+    assert!(carried.mae_fresh.is_nan() && carried.mae_trusted.abs() < 1e-6);
+    assert!(
+        (c.mae - (c.mae_fresh + 0.01) / 2.0).abs() < 1e-9,
+        "first episodes only"
+    );
+    let every = Calibration::score(&samples, 0.05, 2, 0, None).unwrap();
+    assert!(every.mae > c.mae + 0.2 && every.rested.is_none());
     let text = serde_json::to_string(&c).unwrap();
     let back: Calibration = serde_json::from_str(&text).unwrap();
     assert_eq!(
