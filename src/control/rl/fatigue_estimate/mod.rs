@@ -45,9 +45,10 @@ pub const REFIT_EPISODES: usize = 100;
 /// Width of the episode-time bins the error is measured over, s.
 pub const BIN_S: f64 = 10.0;
 
-/// How far off the start a known-start estimate is given for a patient who did not start
-/// rested (a later episode's, carried over from the last: [`recovered`]): uniform, this
-/// standard deviation. A rested patient's start (0) is exact.
+/// How far off the start the known-start head is given, in its fit, for a patient who did not
+/// start rested (standing in for a start carried over from another session): uniform, this
+/// standard deviation. A rested patient's start (0) is exact; a later episode's is carried
+/// over from the last one's estimate, as in a session.
 pub const CARRIED_START_ERROR: f64 = 0.05;
 
 /// Seeds the errors of the carried starts apart from the patients (who stay those `seed` drew).
