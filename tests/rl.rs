@@ -161,6 +161,21 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     );
 }
 
+/// The replay of `log`'s episode built without a reward cost and with it at `weight`
+/// (`config` sets the cost's weight), on the same untrained state model.
+fn replays_without_and_with(
+    log: &EpisodeLog,
+    weight: f64,
+    config: impl Fn(f64) -> RlConfig,
+) -> (Replay, Replay) {
+    let series = [SeriesTensors::from_log(log).expect("a whole episode")];
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 2, log.channels.len() as i64, 20);
+    let free = Replay::build(&model, &series, &config(0.0));
+    let costed = Replay::build(&model, &series, &config(weight));
+    (free, costed)
+}
+
 /// The overshoot cost charges what the elbow moved away from its target in steps that end past
 /// it by more than the band, on the far side, and nothing else: checked step by step against the
 /// episode's own angles and targets (a PID on the periodic task, which overshoots).
@@ -178,16 +193,11 @@ fn the_overshoot_cost_charges_motion_away_past_the_target_only() {
     let mut pid = stimloop::control::baseline(plant, stimloop::units::PidGains::tuned(plant));
     let log = simulated_episode(patient, None, pid.as_mut(), &trajectory).expect("simulated");
     assert!(log.metrics().overshoot_count > 0, "the PID overshoots here");
-    let series = [SeriesTensors::from_log(&log).expect("a whole episode")];
-    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 2, 1, 20);
-    let config = |overshoot_penalty| RlConfig {
+    let (free, costed) = replays_without_and_with(&log, 2.5, |overshoot_penalty| RlConfig {
         hindsight: false,
         overshoot_penalty,
         ..RlConfig::default()
-    };
-    let free = Replay::build(&model, &series, &config(0.0));
-    let costed = Replay::build(&model, &series, &config(2.5));
+    });
     let cost = Vec::<f32>::try_from((free.rewards() - costed.rewards()).view([-1])).unwrap();
     let angles = log.states_rad();
     let band = stimloop::task::metrics::OVERSHOOT_BAND_DEG.to_radians();
@@ -239,16 +249,11 @@ fn co_contraction_costs_what_both_antagonists_get_at_once() {
     let trajectory = TaskName::Random.trajectory(plant, &mut rng);
     let mut controller = Antagonists(rand_chacha::ChaCha8Rng::seed_from_u64(9), [0.0; 2], 0);
     let log = simulated_episode(patient, None, &mut controller, &trajectory).expect("simulated");
-    let series = [SeriesTensors::from_log(&log).expect("a whole episode")];
-    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
-    let model = StateModel::new(&vs.root(), 2, 2, 20);
-    let config = |co_contraction_penalty| RlConfig {
+    let (free, costed) = replays_without_and_with(&log, 0.7, |co_contraction_penalty| RlConfig {
         hindsight: false,
         co_contraction_penalty,
         ..RlConfig::paper()
-    };
-    let free = Replay::build(&model, &series, &config(0.0));
-    let costed = Replay::build(&model, &series, &config(0.7));
+    });
     // Actions are what was sent, 2s - 1 per channel.
     let sent = (costed.actions() + 1.0) * 0.5;
     let both = sent.narrow(1, 0, 1).minimum(&sent.narrow(1, 1, 1));
