@@ -15,7 +15,7 @@ MCAP_PY_PINS  := mcap==1.6.0 lz4==4.4.5 zstandard==0.26.0
 MCAP_STAMP    := $(TORCH_VENV)/.mcap-1.6.0
 TOOLS_VENV    := $(CACHE_DIR)/tools-venv
 
-.PHONY: all setup run test lint bench pretrained-demo reference-tools opensim-data clean-setup
+.PHONY: all setup run test lint bench pretrained-demo pretrained-continuous reference-tools opensim-data clean-setup
 
 all: test
 
@@ -57,12 +57,21 @@ lint: setup
 bench: setup
 	cargo run --release -- bench sim --compare-mujoco
 
-# The demo profile's policy, trained through its levels (docs/RL.md; about 4 minutes).
+# The demo profile's policy, trained through its levels (docs/RL.md; about 10 minutes).
 DEMO_POLICY := assets/pretrained/vertical-arm-demo
 pretrained-demo: setup
 	cargo run --release -- train --plant vertical-arm --episodes 90 --seed 0 --residual \
 	  --profile profiles/demo.toml --out $(DEMO_POLICY)
 	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
+
+# The continuous-stimulation policy (the paper's setting): residual learning on the plant's PID
+# with its tuned lead (docs/RL.md "The fair PID on continuous stimulation"; about 4 minutes).
+CONTINUOUS_POLICY := assets/pretrained/vertical-arm
+pretrained-continuous: setup
+	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 0 --residual \
+	  --out $(CONTINUOUS_POLICY)
+	cargo run --release -- fatigue-probe --policy $(CONTINUOUS_POLICY) \
+	  --plot docs/figures/fatigue-calibration-continuous.png
 
 # Optional Python tools for developers: OpenSim (reference data), MuJoCo (speed peer).
 reference-tools: $(TOOLS_VENV)/.installed

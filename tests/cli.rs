@@ -162,6 +162,7 @@ fn every_subcommand_has_help() {
         vec!["bench", "adapt", "--help"],
         vec!["bench", "headroom", "--help"],
         vec!["bench", "personalise", "--help"],
+        vec!["bench", "oracle", "--help"],
         vec!["emulate", "--help"],
         vec!["review", "--help"],
         vec!["twin", "--help"],
@@ -1566,6 +1567,57 @@ fn bench_headroom_learns_on_the_patient_eval_scores_the_same() {
     fails_with(
         &["bench", "headroom", "--policy", policy, "--episodes", "0"],
         "at least 1",
+    );
+}
+
+/// `bench oracle` runs its PID on the very patient and trajectory `eval --seed N` draws (one
+/// number, not two); its oracle's copy is the patient and plans better than the PID.
+#[test]
+fn bench_oracle_pairs_with_eval_and_plans_better_than_the_pid() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let json = dir.path().join("oracle.json");
+    let text = ok(&[
+        "bench",
+        "oracle",
+        "--profile",
+        "profiles/demo.toml",
+        "--tasks",
+        "periodic",
+        "--patients",
+        "1",
+        "--seed",
+        "105",
+        "--horizon",
+        "8",
+        "--json",
+        s(&json),
+    ]);
+    assert!(text.contains("oracle RMSE"), "{text}");
+    let runs = read_json(&json);
+    let run = &runs[0];
+    let scores = dir.path().join("eval.json");
+    ok(&[
+        "eval",
+        "--plant",
+        "vertical-arm",
+        "--task",
+        "periodic",
+        "--seed",
+        "105",
+        "--profile",
+        "profiles/demo.toml",
+        "--json",
+        s(&scores),
+    ]);
+    let pid = read_json(&scores)["rmse_deg"].as_f64().expect("scored");
+    assert_eq!(run["pid"]["rmse_deg"].as_f64(), Some(pid), "{run}");
+    let planned = run["oracle"]["rmse_deg"].as_f64().expect("planned");
+    assert!(planned < pid, "oracle {planned} pid {pid}");
+    let off = run["oracle_divergence_deg"].as_f64().expect("divergence");
+    assert!(off < 1e-9, "{off}");
+    fails_with(
+        &["bench", "oracle", "--plant", "horizontal-arm"],
+        "vertical arm",
     );
 }
 

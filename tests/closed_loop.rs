@@ -94,3 +94,54 @@ fn a_seed_fixes_the_whole_run() {
         run(Plant::HorizontalArm, TaskName::Random, 9, &mut b)
     );
 }
+
+/// The oracle plans on a copy of the simulated patient behind a copy of the gate: its copy never
+/// drifts from the patient, the gate never stops it, and its plan (its PID's own among the
+/// candidates) tracks better than its PID, continuously and through the demo profile.
+#[test]
+fn the_oracles_copy_stays_the_patient_and_its_plans_beat_its_pid() {
+    use stimloop::control::oracle::{Oracle, Planning};
+    use stimloop::profile::Profile;
+    use stimloop::session::controller::pid_gains;
+    let plant = Plant::VerticalArm;
+    let demo = Profile::demo();
+    for delivery in [None, Some(&demo)] {
+        let gains = delivery.map_or(PidGains::tuned(plant), pid_gains);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let params = PatientParams::sample(&mut rng);
+        let trajectory = TaskName::Periodic.trajectory(plant, &mut rng).first(40.0);
+        let patient = || SimulatedPatient::new(plant, params, 0.0, true);
+        let episode = |controller: &mut dyn Controller| {
+            simulated_episode(patient(), delivery, controller, &trajectory).expect("simulated")
+        };
+        let pid = episode(&mut Pid::new(gains, 1)).metrics();
+        let mut oracle = Oracle::for_episode(
+            &patient(),
+            delivery,
+            &trajectory,
+            gains,
+            Planning::default(),
+        );
+        let log = episode(&mut oracle);
+        assert!(log.stopped.is_none(), "{:?}", log.stopped);
+        assert_eq!(log.records.len(), 400);
+        assert!(
+            oracle.divergence_deg() < 1e-9,
+            "{}",
+            oracle.divergence_deg()
+        );
+        let planned = log.metrics();
+        println!(
+            "{}: oracle {:.2} deg, pid {:.2} deg",
+            delivery.map_or("continuous", |p| p.id.as_str()),
+            planned.rmse_deg,
+            pid.rmse_deg
+        );
+        assert!(
+            planned.rmse_deg < 0.95 * pid.rmse_deg,
+            "oracle {} pid {}",
+            planned.rmse_deg,
+            pid.rmse_deg
+        );
+    }
+}

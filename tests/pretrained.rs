@@ -45,15 +45,20 @@ fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Met
     (rl, pid)
 }
 
+/// The continuous policy, residual learning on the plant's PID with its tuned lead (the fair
+/// baseline): it tracks an unseen patient better than that PID, and more smoothly.
 #[test]
-fn shipped_vertical_arm_policy_tracks_about_as_well_as_the_pid() {
+fn shipped_vertical_arm_policy_beats_the_leading_pid_it_corrects() {
     let dir =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/pretrained/vertical-arm");
     let agent = Agent::load(&dir, Some(Plant::VerticalArm)).expect("the shipped policy loads");
     assert_eq!(agent.training.episodes, 30);
+    let gains = PidGains::tuned(Plant::VerticalArm);
+    assert!(gains.lead_s > 0.0);
+    assert_eq!(agent.config.residual_on, Some(gains));
     let (rl, pid) = rl_and_pid(&agent, TaskName::Periodic, None);
     assert!(
-        rl.rmse_deg < 1.25 * pid.rmse_deg,
+        rl.rmse_deg < 0.99 * pid.rmse_deg,
         "rl {} vs pid {}",
         rl.rmse_deg,
         pid.rmse_deg

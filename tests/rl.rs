@@ -176,22 +176,27 @@ fn replays_without_and_with(
     (free, costed)
 }
 
-/// The overshoot cost charges what the elbow moved away from its target in steps that end past
-/// it by more than the band, on the far side, and nothing else: checked step by step against the
-/// episode's own angles and targets (a PID on the periodic task, which overshoots).
-#[test]
-fn the_overshoot_cost_charges_motion_away_past_the_target_only() {
+/// The vertical arm's PID, continuously, on `task` for a patient drawn from `seed`.
+fn pid_episode(task: TaskName, seed: u64) -> EpisodeLog {
     let plant = Plant::VerticalArm;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let patient = SimulatedPatient::new(
         plant,
         PatientParams::sample(&mut rng),
         rest_angle(plant),
         true,
     );
-    let trajectory = TaskName::Periodic.trajectory(plant, &mut rng);
+    let trajectory = task.trajectory(plant, &mut rng);
     let mut pid = stimloop::control::baseline(plant, stimloop::units::PidGains::tuned(plant));
-    let log = simulated_episode(patient, None, pid.as_mut(), &trajectory).expect("simulated");
+    simulated_episode(patient, None, pid.as_mut(), &trajectory).expect("simulated")
+}
+
+/// The overshoot cost charges what the elbow moved away from its target in steps that end past
+/// it by more than the band, on the far side, and nothing else: checked step by step against the
+/// episode's own angles and targets (a PID on the periodic task, which overshoots).
+#[test]
+fn the_overshoot_cost_charges_motion_away_past_the_target_only() {
+    let log = pid_episode(TaskName::Periodic, 3);
     assert!(log.metrics().overshoot_count > 0, "the PID overshoots here");
     let (free, costed) = replays_without_and_with(&log, 2.5, |overshoot_penalty| RlConfig {
         hindsight: false,
@@ -216,6 +221,41 @@ fn the_overshoot_cost_charges_motion_away_past_the_target_only() {
     }
     assert!(charged > 10, "{charged} steps charged");
     assert!(charged < cost.len() / 2, "approaching is free: {charged}");
+}
+
+/// Past `quadratic_beyond_deg` the tracking cost is the reverse Huber of the error, below it the
+/// paper's |e|: checked step by step against the episode's own angles and targets (a PID on the
+/// ramps task: small errors while holding, large ones after each step).
+#[test]
+fn the_tracking_cost_turns_quadratic_past_its_threshold_only() {
+    let log = pid_episode(TaskName::Ramps, 4);
+    let (linear, quadratic) =
+        replays_without_and_with(&log, 5.0, |quadratic_beyond_deg| RlConfig {
+            hindsight: false,
+            quadratic_beyond_deg,
+            ..RlConfig::paper()
+        });
+    let rewards = |r: &Replay| Vec::<f32>::try_from(r.rewards().view([-1])).unwrap();
+    let (linear, quadratic) = (rewards(&linear), rewards(&quadratic));
+    let angles = log.states_rad();
+    let beyond = 5f64.to_radians();
+    let mut past = 0;
+    for (k, (&l, &q)) in linear.iter().zip(&quadratic).enumerate() {
+        let error = (log.records[k].target_deg.to_radians() - angles[k + 1].0).abs();
+        let expected = if error > beyond {
+            (error * error + beyond * beyond) / (2.0 * beyond)
+        } else {
+            error
+        };
+        assert!((f64::from(l) + error).abs() < 1e-5, "step {k}: {l} {error}");
+        assert!(
+            (f64::from(q) + expected).abs() < 1e-5,
+            "step {k}: {q} {expected}"
+        );
+        past += usize::from(error > beyond);
+    }
+    assert!(past > 5, "{past} steps past the threshold");
+    assert!(past < linear.len() / 4, "holding costs |e|: {past}");
 }
 
 /// Biceps and triceps each babbling on their own (held 1 s each): both on at once at times.

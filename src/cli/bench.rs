@@ -23,6 +23,9 @@ pub enum BenchCommand {
     /// Pre-training around each patient's twin against the population-pretrained policy, on
     /// the same patients.
     Personalise(super::bench_personalise::PersonaliseBenchArgs),
+    /// How close the PID (and a policy) come to an oracle that plans on a copy of each
+    /// simulated patient, knowing the whole trajectory: the room above the PID.
+    Oracle(super::bench_oracle::OracleBenchArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -74,6 +77,7 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         BenchCommand::Adapt(args) => super::bench_adapt::run(args),
         BenchCommand::Headroom(args) => super::bench_headroom::run(args),
         BenchCommand::Personalise(args) => super::bench_personalise::run(args),
+        BenchCommand::Oracle(args) => super::bench_oracle::run(args),
     }
 }
 

@@ -2,6 +2,7 @@
 pub mod bench;
 pub mod bench_adapt;
 pub mod bench_headroom;
+pub mod bench_oracle;
 pub mod bench_personalise;
 pub mod calibrate;
 pub mod curves;

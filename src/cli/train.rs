@@ -42,6 +42,11 @@ pub struct TrainArgs {
     /// more than the overshoot band (2 deg): fewer overshoots (default 0).
     #[arg(long)]
     pub overshoot_penalty: Option<f64>,
+    /// On an arm, the tracking cost grows with the square of errors beyond DEG (|e| below it),
+    /// as the RMSE weighs them, so moving ahead of a coming step pays (default 0: |e|, the
+    /// paper's reward).
+    #[arg(long, value_name = "DEG")]
+    pub quadratic_beyond: Option<f64>,
     /// On an arm, move each training patient's recruitment curve: threshold, midpoint gap and
     /// spread each scaled within 1 +- SHARE (default 0: the typical curve for every patient).
     #[arg(long, value_name = "SHARE")]
@@ -123,6 +128,17 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             "--overshoot-penalty is for the arms (the bike tracks a cadence, not an angle)"
         );
         config.overshoot_penalty = p;
+    }
+    if let Some(deg) = args.quadratic_beyond {
+        anyhow::ensure!(
+            args.plant != Plant::Cycling,
+            "--quadratic-beyond is for the arms (the bike tracks a cadence, not an angle)"
+        );
+        anyhow::ensure!(
+            deg.is_finite() && deg >= 0.0,
+            "--quadratic-beyond must be 0 or more degrees, not {deg}"
+        );
+        config.quadratic_beyond_deg = deg;
     }
     if let Some(share) = args.recruitment_spread {
         anyhow::ensure!(

@@ -194,7 +194,7 @@ struct Episodes {
     seconds: f64,
 }
 
-/// `kp 0.8 ki 2.4 kd 0.1 lead 0 s`.
+/// `kp 0.6 ki 2.4 kd 0.07 lead 0.1 s`.
 fn shown(g: PidGains) -> String {
     format!("kp {} ki {} kd {} lead {} s", g.kp, g.ki, g.kd, g.lead_s)
 }

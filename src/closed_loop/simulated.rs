@@ -13,6 +13,7 @@ use crate::model::patient::SimulatedPatient;
 use crate::model::population::SensorModel;
 use crate::units::{MuscleGroup, Observation, Stimulus};
 
+#[derive(Clone)]
 pub struct SimulatedRig {
     patient: SimulatedPatient,
     channels: Vec<MuscleGroup>,
@@ -85,7 +86,7 @@ impl SimulatedRig {
 }
 
 /// Two independent standard normal draws (Box-Muller).
-fn standard_normal_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
+pub(crate) fn standard_normal_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
     let u: f64 = 1.0 - rng.random::<f64>(); // in (0, 1]: ln stays finite
     let v: f64 = rng.random();
     let r = (-2.0 * u.ln()).sqrt();

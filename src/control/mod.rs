@@ -3,6 +3,7 @@
 //! and the learning controller.
 //!
 //! [`Controller`]: crate::closed_loop::Controller
+pub mod oracle;
 pub mod pattern;
 pub mod pid;
 pub mod rl;

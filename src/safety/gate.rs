@@ -18,6 +18,8 @@ enum Delivery {
     Continuous { limits: SafetyLimits, plant: Plant },
 }
 
+/// Cloned only to plan on (the oracle's rollouts, `control::oracle`): the loop has one gate.
+#[derive(Clone)]
 pub struct SafetyGate {
     delivery: Delivery,
     levels: Vec<Level>,

@@ -168,22 +168,23 @@ pub struct PidGains {
 impl PidGains {
     /// Gains tuned on the simulator with `stimloop tune-pid` on continuous stimulation: the best
     /// mean RMSE over random-target episodes on sampled patients. A profile may hold its own,
-    /// tuned through its table (`stimloop tune-pid --profile`). No lead on the arms: these are
-    /// the PID the docs compare the learned controller against, blind to the preview; the
-    /// bike's, new with its learning controller, is the search's best with its lead.
+    /// tuned through its table (`stimloop tune-pid --profile`). Each is the search's best with
+    /// its lead, the fair baseline for a learned controller that sees the preview too (the
+    /// arms' without a lead were kp 0.8, ki 2.4, kd 0.1 and kp 0.6, ki 1.2, kd 0.1: 1.2..1.4
+    /// times the RMSE, docs/RL.md).
     pub fn tuned(plant: Plant) -> Self {
         match plant {
             Plant::VerticalArm => Self {
-                kp: 0.8,
+                kp: 0.6,
                 ki: 2.4,
-                kd: 0.1,
-                lead_s: 0.0,
+                kd: 0.07,
+                lead_s: 0.1,
             },
             Plant::HorizontalArm => Self {
-                kp: 0.6,
+                kp: 0.45,
                 ki: 1.2,
-                kd: 0.1,
-                lead_s: 0.0,
+                kd: 0.07,
+                lead_s: 0.1,
             },
             // Per rad/s of cadence error: the pattern PID's (`control::pattern`), with the lead
             // the search chose: the fair baseline for a policy that sees the preview too.

@@ -99,6 +99,12 @@ pub struct RlConfig {
     /// and what older manifests read): no such cost.
     #[serde(default)]
     pub overshoot_penalty: f64,
+    /// On an arm, the tracking cost grows with the square of errors beyond this many degrees
+    /// (a reverse Huber: |e| up to it, (e^2 + c^2) / 2c past it), as the RMSE weighs them: with
+    /// |e| alone, moving early for a coming step costs as much now as it saves later, so the
+    /// preview buys nothing. 0 (the default, and what older manifests read): the paper's |e|.
+    #[serde(default)]
+    pub quadratic_beyond_deg: f64,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -138,6 +144,7 @@ impl Default for RlConfig {
             recruitment_spread: 0.0,
             net_drive: false,
             overshoot_penalty: 0.0,
+            quadratic_beyond_deg: 0.0,
         }
     }
 }

@@ -6,7 +6,8 @@
 //! sees [h_t, s_t, target_t] (h_0 = 0; s the plant's sample, [`super::features::Features`]),
 //! and with `target_rate_input` the target's rate of change over the last step, and with
 //! `target_preview` the coming targets; the reward is -|target_t - y_{t+1}| for the tracked value
-//! y (the angle in rad; the cadence so that 15 rpm weighs as 1.1 rad, the two features' scales).
+//! y (the angle in rad; the cadence so that 15 rpm weighs as 1.1 rad, the two features' scales),
+//! quadratic past `quadratic_beyond_deg` where that is set.
 //!
 //! Hindsight (after Andrychowicz et al. 2017, as in the paper): every series gets a copy whose
 //! target at each step is the value its action actually reached, y_{t+1}, so the buffer always
@@ -103,7 +104,11 @@ fn transitions(
     let reached = series.tracked.narrow(0, 1, steps);
     // The error on the target's scale: a radian of elbow angle, or 15 rpm of cadence.
     let scale = series.features.tracked_scale().1 / features::ANGLE_SCALE;
-    let mut reward = -((targets_si - reached).abs() / scale).unsqueeze(-1);
+    let mut reward = -tracking_cost(
+        &((targets_si - reached).abs() / scale),
+        config.quadratic_beyond_deg.to_radians(),
+    )
+    .unsqueeze(-1);
     if penalties.effort > 0.0 || penalties.chatter > 0.0 {
         // Actions are 2s - 1: stimulation s = (a + 1) / 2, a change of a is twice that of s.
         let stimulation = (&action + 1.0) * 0.5;
@@ -139,6 +144,16 @@ fn transitions(
         rows(&reward),
         rows(&x.narrow(0, 1, steps)),
     ]
+}
+
+/// The cost of each scaled absolute error: itself, or past `beyond` (> 0) a reverse Huber,
+/// (e^2 + beyond^2) / (2 beyond), which meets it there with the same slope.
+fn tracking_cost(error: &Tensor, beyond: f64) -> Tensor {
+    if beyond <= 0.0 {
+        return error.shallow_clone();
+    }
+    let quadratic = (error.square() + beyond * beyond) / (2.0 * beyond);
+    error.where_self(&error.le(beyond), &quadratic)
 }
 
 /// Per step [T, 1]: how far the tracked angle moved away from its target (rad) in steps that
