@@ -118,16 +118,15 @@ pub fn run(args: &OracleBenchArgs) -> Result<()> {
             let spec = choice.spec(args.plant, &mut rng)?;
             let trajectory = task.trajectory(args.plant, &mut rng);
             let delivery = profile.as_ref();
-            let episode = |controller: &mut dyn Controller| -> Result<Metrics> {
-                let patient = spec
-                    .simulate(args.plant, rest_angle(args.plant), true)
-                    .map_err(anyhow::Error::msg)?;
-                Ok(simulated_episode(patient, delivery, controller, &trajectory)?.metrics())
-            };
-            let pid = episode(baseline(args.plant, gains).as_mut())?;
             let patient = spec
                 .simulate(args.plant, rest_angle(args.plant), true)
                 .map_err(anyhow::Error::msg)?;
+            // Every controller starts from this same patient.
+            let episode = |controller: &mut dyn Controller| -> Result<Metrics> {
+                let log = simulated_episode(patient.clone(), delivery, controller, &trajectory)?;
+                Ok(log.metrics())
+            };
+            let pid = episode(baseline(args.plant, gains).as_mut())?;
             let mut oracle = Oracle::for_episode(&patient, delivery, &trajectory, gains, planning);
             let planned = episode(&mut oracle)?;
             let policy = match &agent {
