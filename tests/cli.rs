@@ -1615,10 +1615,7 @@ fn bench_oracle_pairs_with_eval_and_plans_better_than_the_pid() {
     assert!(planned < pid, "oracle {planned} pid {pid}");
     let off = run["oracle_divergence_deg"].as_f64().expect("divergence");
     assert!(off < 1e-9, "{off}");
-    fails_with(
-        &["bench", "oracle", "--plant", "horizontal-arm"],
-        "vertical arm",
-    );
+    fails_with(&["bench", "oracle", "--plant", "cycling"], "plans the arms");
 }
 
 /// `eval`'s report of `policy` against the demo profile's PID on a benchmark's subject (its

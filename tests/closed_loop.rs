@@ -4,7 +4,7 @@ use rand::SeedableRng;
 use stimloop::closed_loop::episode::simulated_episode;
 use stimloop::closed_loop::{Controller, Target};
 use stimloop::control::pid::Pid;
-use stimloop::model::patient::{PatientParams, SimulatedPatient};
+use stimloop::model::patient::{PatientParams, SimulatedPatient, rest_angle};
 use stimloop::task::builtin::TaskName;
 use stimloop::task::episode::EpisodeLog;
 use stimloop::units::Observation;
@@ -97,24 +97,30 @@ fn a_seed_fixes_the_whole_run() {
 
 /// The oracle plans on a copy of the simulated patient behind a copy of the gate: its copy never
 /// drifts from the patient, the gate never stops it, and its plan (its PID's own among the
-/// candidates) tracks better than its PID, continuously and through the demo profile.
+/// candidates) tracks better than its PID, continuously and through the demo profile, and on the
+/// horizontal arm's pair never drives both muscles at once.
 #[test]
 fn the_oracles_copy_stays_the_patient_and_its_plans_beat_its_pid() {
     use stimloop::control::oracle::{Oracle, Planning};
     use stimloop::profile::Profile;
     use stimloop::session::controller::pid_gains;
-    let plant = Plant::VerticalArm;
     let demo = Profile::demo();
-    for delivery in [None, Some(&demo)] {
+    let cases = [
+        (Plant::VerticalArm, None, TaskName::Periodic),
+        (Plant::VerticalArm, Some(&demo), TaskName::Periodic),
+        (Plant::HorizontalArm, None, TaskName::Horizontal6Min),
+    ];
+    for (plant, delivery, task) in cases {
         let gains = delivery.map_or(PidGains::tuned(plant), pid_gains);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         let params = PatientParams::sample(&mut rng);
-        let trajectory = TaskName::Periodic.trajectory(plant, &mut rng).first(40.0);
-        let patient = || SimulatedPatient::new(plant, params, 0.0, true);
+        let trajectory = task.trajectory(plant, &mut rng).first(40.0);
+        let patient = || SimulatedPatient::new(plant, params, rest_angle(plant), true);
         let episode = |controller: &mut dyn Controller| {
             simulated_episode(patient(), delivery, controller, &trajectory).expect("simulated")
         };
-        let pid = episode(&mut Pid::new(gains, 1)).metrics();
+        let channels = plant.channels().len();
+        let pid = episode(&mut Pid::new(gains, channels)).metrics();
         let mut oracle = Oracle::for_episode(
             &patient(),
             delivery,
@@ -124,6 +130,12 @@ fn the_oracles_copy_stays_the_patient_and_its_plans_beat_its_pid() {
         );
         let log = episode(&mut oracle);
         assert!(log.stopped.is_none(), "{:?}", log.stopped);
+        assert!(
+            log.records
+                .iter()
+                .all(|r| r.action.iter().filter(|u| **u > 0.0).count() <= 1),
+            "one muscle at a time"
+        );
         assert_eq!(log.records.len(), 400);
         assert!(
             oracle.divergence_deg() < 1e-9,
@@ -132,7 +144,7 @@ fn the_oracles_copy_stays_the_patient_and_its_plans_beat_its_pid() {
         );
         let planned = log.metrics();
         println!(
-            "{}: oracle {:.2} deg, pid {:.2} deg",
+            "{plant}, {}: oracle {:.2} deg, pid {:.2} deg",
             delivery.map_or("continuous", |p| p.id.as_str()),
             planned.rmse_deg,
             pid.rmse_deg

@@ -76,10 +76,8 @@ struct Run {
 }
 
 pub fn run(args: &OracleBenchArgs) -> Result<()> {
-    if args.plant != Plant::VerticalArm {
-        bail!(
-            "bench oracle plans the vertical arm's one channel; the other plants are not planned yet"
-        );
+    if args.plant == Plant::Cycling {
+        bail!("bench oracle plans the arms; the bike's six channels are not planned yet");
     }
     if args.patients == 0 {
         bail!("--patients must be at least 1");

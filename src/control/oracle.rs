@@ -31,7 +31,8 @@ pub struct Planning {
     /// Blocks planned before the PID takes over, and passes over them.
     pub blocks: usize,
     pub passes: usize,
-    /// Outputs tried per block: this many evenly from 0 to 1, and the PID's own.
+    /// Outputs tried per block: this many evenly from 0 to 1 (an antagonist pair's net drive,
+    /// biceps minus triceps, from -1 to 1), and the PID's own.
     pub outputs: usize,
 }
 
@@ -66,7 +67,7 @@ pub struct Oracle {
 }
 
 impl Oracle {
-    /// An oracle on `gains`' PID for an episode of `patient` (a one-channel arm, as it is now)
+    /// An oracle on `gains`' PID for an episode of `patient` (an arm, as it is now)
     /// through `delivery`'s gate (see [`gate_for`]) along `trajectory`, as
     /// [`simulated_episode`] runs it.
     ///
@@ -174,6 +175,17 @@ impl Controller for Oracle {
             .max((observation.angle_rad - held).abs().to_degrees());
         let channels = self.now.rig.channels().len();
         let grid = self.planning.outputs.max(2);
+        let candidate = |i: usize| {
+            let share = i as f64 / (grid - 1) as f64;
+            match channels {
+                // One muscle of the pair at a time, as its PID drives them.
+                2 => {
+                    let drive = 2.0 * share - 1.0;
+                    vec![drive.max(0.0), (-drive).max(0.0)]
+                }
+                _ => vec![share; channels],
+            }
+        };
         let mut plan: Vec<Option<Vec<f64>>> = vec![None; self.planning.blocks.max(1)];
         let mut best = self.cost(&plan);
         for _ in 0..self.planning.passes.max(1) {
@@ -181,7 +193,7 @@ impl Controller for Oracle {
                 for i in 0..=grid {
                     let mut tried = plan.clone();
                     // The last candidate is the PID's own output.
-                    tried[b] = (i < grid).then(|| vec![i as f64 / (grid - 1) as f64; channels]);
+                    tried[b] = (i < grid).then(|| candidate(i));
                     let cost = self.cost(&tried);
                     if cost < best {
                         (best, plan) = (cost, tried);
