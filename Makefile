@@ -69,7 +69,7 @@ pretrained-demo: setup
 CONTINUOUS_POLICY := assets/pretrained/vertical-arm
 pretrained-continuous: setup
 	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 0 --residual \
-	  --out $(CONTINUOUS_POLICY)
+	  --quadratic-beyond 5 --overshoot-penalty 3 --gradient-steps 2400 --out $(CONTINUOUS_POLICY)
 	cargo run --release -- fatigue-probe --policy $(CONTINUOUS_POLICY) \
 	  --plot docs/figures/fatigue-calibration-continuous.png
 

@@ -46,7 +46,8 @@ fn rl_and_pid(agent: &Agent, task: TaskName, delivery: Option<&Profile>) -> (Met
 }
 
 /// The continuous policy, residual learning on the plant's PID with its tuned lead (the fair
-/// baseline): it tracks an unseen patient better than that PID, and more smoothly.
+/// baseline), with the quadratic and overshoot costs: it tracks an unseen patient better than
+/// that PID, more smoothly, and overshoots less.
 #[test]
 fn shipped_vertical_arm_policy_beats_the_leading_pid_it_corrects() {
     let dir =
@@ -64,8 +65,14 @@ fn shipped_vertical_arm_policy_beats_the_leading_pid_it_corrects() {
         pid.rmse_deg
     );
 
-    // Smooth: it changes its output less per step than the PID.
+    // Smooth: it changes its output less per step than the PID, and overshoots less.
     assert!(rl.mean_stimulation_change < pid.mean_stimulation_change);
+    assert!(
+        rl.overshoot_count < pid.overshoot_count,
+        "rl {} vs pid {} overshoots",
+        rl.overshoot_count,
+        pid.overshoot_count
+    );
     assert_fatigue_head(&agent, &dir);
 }
 
