@@ -65,7 +65,8 @@ pretrained-demo: setup
 	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
 
 # The continuous-stimulation policy (the paper's setting): residual learning on the plant's PID
-# with its tuned lead (docs/RL.md "The fair PID on continuous stimulation"; about 4 minutes).
+# with its tuned lead, the quadratic and overshoot costs and twice the gradient steps (docs/RL.md
+# "The fair PID on continuous stimulation"; about 7.5 minutes).
 CONTINUOUS_POLICY := assets/pretrained/vertical-arm
 pretrained-continuous: setup
 	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 0 --residual \
