@@ -674,6 +674,8 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "--gradient-steps",
         "20",
         "--residual",
+        "--residual-range",
+        "0.15",
         "--fresh-patients",
         "1",
         "--profile",
@@ -688,6 +690,7 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     let gains = stimloop::session::controller::pid_gains(&profile);
     assert_eq!(manifest["config"]["residual_on"]["kp"], gains.kp);
     assert_eq!(manifest["config"]["residual_on"]["lead_s"], gains.lead_s);
+    assert_eq!(manifest["config"]["residual_range"], 0.15);
     assert_eq!(manifest["config"]["fresh_patients"], 1.0);
     assert_eq!(manifest["config"]["fatigue_dose"], true);
     assert!(
@@ -713,6 +716,27 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
             s(&dir.path().join("never")),
         ],
         "residual learning is for the arms",
+    );
+    let never = dir.path().join("never");
+    let range_fails_with = |range: &str, residual: bool, message: &str| {
+        let out = s(&never);
+        let mut args = vec!["train", "--plant", "vertical-arm", "--episodes", "1"];
+        args.extend(["--residual-range", range]);
+        if residual {
+            args.push("--residual");
+        }
+        args.extend(["--out", out]);
+        fails_with(&args, message);
+    };
+    range_fails_with(
+        "0",
+        true,
+        "--residual-range must be more than 0 and at most 1 (a share of full stimulation), not 0",
+    );
+    range_fails_with(
+        "0.1",
+        false,
+        "required arguments were not provided:\n  --residual",
     );
     fails_with(
         &[

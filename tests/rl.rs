@@ -523,7 +523,7 @@ fn a_snapshot_restores_the_policy_after_learning_and_the_temperature_is_saved() 
 #[test]
 fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
     use stimloop::control::rl::replay::agent_observations;
-    use stimloop::control::rl::residual::{self, BaseSeries, RESIDUAL_RANGE};
+    use stimloop::control::rl::residual::{self, BaseSeries};
     use stimloop::control::rl::state_model::hidden_states;
     use stimloop::profile::Profile;
     use stimloop::session::controller::pid_gains;
@@ -572,11 +572,12 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
         .into_iter()
         .map(f64::from)
         .collect();
+    let range = agent.config.residual_range;
     let mut worst: f64 = 0.0;
     for ((record, b), a) in log.records.iter().zip(&asked).zip(&corrections) {
-        let output = residual::combine(&[*b], &[*a]);
+        let output = residual::combine(&[*b], &[*a], range);
         worst = worst.max((output[0] - record.action[0]).abs());
-        assert!((record.action[0] - b).abs() <= RESIDUAL_RANGE + 1e-6);
+        assert!((record.action[0] - b).abs() <= range + 1e-6);
     }
     assert!(worst < 1e-4, "largest output difference {worst}");
     // The PID did the lifting.
@@ -597,7 +598,7 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
         },
     );
     assert_eq!(replay.len(), steps);
-    let reproduced = (asked + replay.actions().view([-1]) * RESIDUAL_RANGE).clamp(0.0, 1.0);
+    let reproduced = (asked + replay.actions().view([-1]) * range).clamp(0.0, 1.0);
     let sent: Vec<f32> = log.records[..steps as usize]
         .iter()
         .map(|r| r.action[0] as f32)
@@ -614,7 +615,7 @@ fn a_residual_policy_corrects_its_pid_and_the_replay_rebuilds_both() {
 /// from the episode the one correction that gave every output.
 #[test]
 fn a_net_drive_policy_never_stimulates_both_muscles_and_the_replay_rebuilds_its_correction() {
-    use stimloop::control::rl::residual::{self, BaseSeries, RESIDUAL_RANGE};
+    use stimloop::control::rl::residual::{self, BaseSeries};
     use stimloop::units::PidGains;
     let plant = Plant::HorizontalArm;
     let gains = PidGains::tuned(plant);
@@ -640,6 +641,7 @@ fn a_net_drive_policy_never_stimulates_both_muscles_and_the_replay_rebuilds_its_
     let steps = series.steps();
     let base = BaseSeries::of(gains, &log, steps as usize);
     let asked = Vec::<f32>::try_from(base.own.narrow(0, 0, steps).reshape([-1])).expect("asked");
+    let range = agent.config.residual_range;
     let mut corrected = 0.0;
     for (record, asked) in log.records.iter().zip(asked.chunks(2)) {
         let [biceps, triceps] = record.action[..] else {
@@ -647,7 +649,7 @@ fn a_net_drive_policy_never_stimulates_both_muscles_and_the_replay_rebuilds_its_
         };
         assert!(biceps.min(triceps) == 0.0, "both on: {biceps}, {triceps}");
         let correction = (biceps - triceps) - f64::from(asked[0] - asked[1]);
-        assert!(correction.abs() <= RESIDUAL_RANGE + 1e-6);
+        assert!(correction.abs() <= range + 1e-6);
         corrected += correction.abs() / steps as f64;
     }
     assert!(
@@ -665,7 +667,7 @@ fn a_net_drive_policy_never_stimulates_both_muscles_and_the_replay_rebuilds_its_
     let mut worst: f64 = 0.0;
     for ((record, asked), a) in log.records.iter().zip(asked.chunks(2)).zip(&rebuilt) {
         let asked = [f64::from(asked[0]), f64::from(asked[1])];
-        let output = residual::combine(&asked, &[f64::from(*a)]);
+        let output = residual::combine(&asked, &[f64::from(*a)], range);
         for (o, sent) in output.iter().zip(&record.action) {
             worst = worst.max((o - sent).abs());
         }

@@ -25,7 +25,7 @@ pub struct TrainArgs {
     /// Seed of the patients, targets and network initialisation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// SAC gradient steps after each episode (default: the config's 1500).
+    /// SAC gradient steps after each episode (default: the config's 1200).
     #[arg(long)]
     pub gradient_steps: Option<usize>,
     /// Reward cost per unit of mean stimulation (default 0, the paper's reward; 0.5 on the bike).
@@ -78,10 +78,14 @@ pub struct TrainArgs {
     #[arg(long, value_parser = share)]
     pub fresh_patients: Option<f64>,
     /// Residual learning: the policy corrects the PID (the profile's gains with --profile, else
-    /// the plant's tuned ones) by at most a quarter of full stimulation, and sees what it asks.
-    /// The gains go into the policy's manifest. Arms only.
+    /// the plant's tuned ones) by at most a quarter of full stimulation (a tenth on the
+    /// horizontal arm), and sees what it asks. The gains go into the policy's manifest. Arms only.
     #[arg(long)]
     pub residual: bool,
+    /// With --residual: the largest correction, as a share of full stimulation (0..1; default
+    /// 0.25, on the horizontal arm 0.1).
+    #[arg(long, value_name = "SHARE", requires = "residual")]
+    pub residual_range: Option<f64>,
     /// Stimulate the training patients through this profile's levels and limits (rounded to its
     /// 20 levels, capped at max_level, ramped by max_rise_per_step, the table's pulses), as a
     /// session delivers them. Default: continuous stimulation.
@@ -199,6 +203,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             .as_ref()
             .map_or(PidGains::tuned(args.plant), pid_gains);
         config = config.residual_on_arms(args.plant, gains);
+        if let Some(range) = args.residual_range {
+            anyhow::ensure!(
+                range > 0.0 && range <= 1.0,
+                "--residual-range must be more than 0 and at most 1 (a share of full \
+                 stimulation), not {range}"
+            );
+            config.residual_range = range;
+        }
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

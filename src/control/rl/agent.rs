@@ -460,7 +460,7 @@ impl Controller for AgentController<'_> {
                 .map(f64::from)
                 .collect();
             let output = match &mut self.base {
-                Some(pid) => pid.correct(&action),
+                Some(pid) => pid.correct(&action, self.agent.config.residual_range),
                 None => action
                     .iter()
                     .map(|&a| ((a + 1.0) / 2.0).clamp(0.0, 1.0))

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::residual::{DEFAULT_RESIDUAL_RANGE, HORIZONTAL_RESIDUAL_RANGE};
 use crate::closed_loop::PREVIEW_STEPS;
 use crate::task::builtin::TaskName;
 use crate::units::{PidGains, Plant};
@@ -68,7 +69,7 @@ pub struct RlConfig {
     #[serde(default)]
     pub fresh_patients: f64,
     /// Residual learning on this PID (`residual.rs`): the policy's output is the PID's plus a
-    /// correction of at most `RESIDUAL_RANGE`, and the agent sees what the PID asks. None: the
+    /// correction of at most `residual_range`, and the agent sees what the PID asks. None: the
     /// policy sets the stimulation itself. Arms only (the PID drives one or two channels).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub residual_on: Option<PidGains>,
@@ -93,6 +94,10 @@ pub struct RlConfig {
     /// stimulate both muscles at once. Off (what older manifests read): one per channel.
     #[serde(default)]
     pub net_drive: bool,
+    /// A residual policy's largest correction per channel (or of a pair's net drive), as a
+    /// share of full stimulation. Older manifests read a quarter, what every policy had then.
+    #[serde(default = "default_residual_range")]
+    pub residual_range: f64,
     /// Reward cost per radian an arm moves away from its target in a step while it is past the
     /// overshoot band (`task::metrics::OVERSHOOT_BAND_DEG`) on the far side: it charges the
     /// momentum that carries the elbow through a target, not the error itself. 0 (the default,
@@ -113,6 +118,10 @@ pub const CYCLING_EFFORT_PENALTY: f64 = 0.5;
 
 fn paper_targets() -> TaskName {
     TaskName::Random
+}
+
+fn default_residual_range() -> f64 {
+    DEFAULT_RESIDUAL_RANGE
 }
 
 impl Default for RlConfig {
@@ -143,6 +152,7 @@ impl Default for RlConfig {
             co_contraction_penalty: 0.0,
             recruitment_spread: 0.0,
             net_drive: false,
+            residual_range: DEFAULT_RESIDUAL_RANGE,
             overshoot_penalty: 0.0,
             quadratic_beyond_deg: 0.0,
         }
@@ -184,8 +194,9 @@ impl RlConfig {
     /// arms: what the app's pre-training does (docs/RL.md "Residual learning"). On the
     /// horizontal arm's antagonist pair, one correction of the net drive ([`net_drive`]):
     /// corrected per muscle, the policy buys accuracy by stimulating both at once (4.6 times the
-    /// PID's stimulation), and on patients unlike the training ones fights its PID. The bike's
-    /// policy sets its stimulation itself.
+    /// PID's stimulation), and on patients unlike the training ones fights its PID; and a
+    /// smaller one ([`HORIZONTAL_RESIDUAL_RANGE`]). The bike's policy sets its stimulation
+    /// itself.
     ///
     /// [`net_drive`]: RlConfig::net_drive
     pub fn residual_on_arms(self, plant: Plant, gains: PidGains) -> Self {
@@ -194,6 +205,10 @@ impl RlConfig {
             _ => Self {
                 residual_on: Some(gains),
                 net_drive: plant == Plant::HorizontalArm,
+                residual_range: match plant {
+                    Plant::HorizontalArm => HORIZONTAL_RESIDUAL_RANGE,
+                    _ => DEFAULT_RESIDUAL_RANGE,
+                },
                 ..self
             },
         }
@@ -230,16 +245,23 @@ mod tests {
             (horizontal.residual_on, horizontal.net_drive),
             (Some(gains), true)
         );
+        assert_eq!(horizontal.residual_range, HORIZONTAL_RESIDUAL_RANGE);
         let vertical = residual(Plant::VerticalArm);
         assert_eq!(
             (vertical.residual_on, vertical.net_drive),
             (Some(gains), false)
         );
+        assert_eq!(vertical.residual_range, DEFAULT_RESIDUAL_RANGE);
         let bike = residual(Plant::Cycling);
         assert_eq!((bike.residual_on, bike.net_drive), (None, false));
         assert!(
             !RlConfig::default().net_drive,
             "older manifests read per-muscle corrections"
+        );
+        let older: RlConfig = serde_json::from_str(r#"{"net_drive": true}"#).unwrap();
+        assert_eq!(
+            older.residual_range, DEFAULT_RESIDUAL_RANGE,
+            "older manifests read a quarter of full stimulation"
         );
     }
 }

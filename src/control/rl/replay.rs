@@ -134,8 +134,12 @@ fn transitions(
     // A residual policy sees what its PID asks, and its action is the correction on top.
     x = Tensor::cat(&[x, base * 2.0 - 1.0], -1);
     let output = (&action + 1.0) * 0.5;
-    let (correction, exact) =
-        residual::corrections(&base.narrow(0, 0, steps), &output, config.net_drive);
+    let (correction, exact) = residual::corrections(
+        &base.narrow(0, 0, steps),
+        &output,
+        config.net_drive,
+        config.residual_range,
+    );
     let keep = exact.nonzero().view([-1]);
     let rows = |t: &Tensor| t.index_select(0, &keep);
     [

@@ -1,5 +1,5 @@
 //! Residual learning on a PID (Johannink et al. 2019, Silver et al. 2018): the policy's output is
-//! the PID's plus a learnt correction of at most [`RESIDUAL_RANGE`] per channel, and the agent sees
+//! the PID's plus a learnt correction of at most its range per channel, and the agent sees
 //! what the PID asks. An untrained policy (correction near 0) is the PID, and learning only has
 //! to find what feedback misses: the feedforward a step or a ramp needs, the gravity a held angle
 //! needs before the integral has built it up.
@@ -17,20 +17,27 @@ use crate::control::pid::Pid;
 use crate::task::episode::EpisodeLog;
 use crate::units::{Observation, PidGains};
 
-/// Largest correction per channel, as a share of full stimulation.
-pub const RESIDUAL_RANGE: f64 = 0.25;
+/// Largest correction per channel, as a share of full stimulation, of the arms' residual
+/// policies but the horizontal arm's ([`HORIZONTAL_RESIDUAL_RANGE`]), and of every policy saved
+/// before the range was a setting.
+pub const DEFAULT_RESIDUAL_RANGE: f64 = 0.25;
 
-/// The PID's output plus the correction `action` (-1..1) scaled to the range, per channel, 0..1.
+/// The horizontal arm's largest correction: its PID stimulates 0.05 of full on average (0.26..0.34
+/// at most), so a quarter of full is several times what the arm needs, and the actor's noise
+/// moves it as much as its learning does (docs/RL.md "Horizontal arm against its fair PID").
+pub const HORIZONTAL_RESIDUAL_RANGE: f64 = 0.1;
+
+/// The PID's output plus the correction `action` (-1..1) scaled to `range`, per channel, 0..1.
 /// One correction for an antagonist pair corrects its net drive (biceps minus triceps), which
 /// the pair then splits as the PID does: one muscle at a time, never both at once.
-pub fn combine(base: &[f64], action: &[f64]) -> Vec<f64> {
+pub fn combine(base: &[f64], action: &[f64], range: f64) -> Vec<f64> {
     if let ([biceps, triceps], [a]) = (base, action) {
-        let drive = biceps - triceps + RESIDUAL_RANGE * a.clamp(-1.0, 1.0);
+        let drive = biceps - triceps + range * a.clamp(-1.0, 1.0);
         return vec![drive.clamp(0.0, 1.0), (-drive).clamp(0.0, 1.0)];
     }
     base.iter()
         .zip(action)
-        .map(|(b, a)| (b + RESIDUAL_RANGE * a.clamp(-1.0, 1.0)).clamp(0.0, 1.0))
+        .map(|(b, a)| (b + range * a.clamp(-1.0, 1.0)).clamp(0.0, 1.0))
         .collect()
 }
 
@@ -75,9 +82,10 @@ impl BasePid {
         self.asked.clone()
     }
 
-    /// The output for this step: what the PID asked plus the correction `action` (-1..1).
-    pub fn correct(&mut self, action: &[f64]) -> Vec<f64> {
-        let output = combine(&self.asked, action);
+    /// The output for this step: what the PID asked plus the correction `action` (-1..1) of at
+    /// most `range`.
+    pub fn correct(&mut self, action: &[f64], range: f64) -> Vec<f64> {
+        let output = combine(&self.asked, action, range);
         self.sent_to_the_gate(&output);
         output
     }
@@ -151,18 +159,23 @@ impl BaseSeries {
 
 /// The corrections (-1..1) that turn `base` into the recorded `output` ([T, c] each, 0..1), and
 /// a [T] mask of the steps where one does: a hindsight copy's PID may ask so differently that
-/// no correction within the range gives what was sent. With `net_drive` a pair's one
-/// correction of its net drive ([`combine`]).
-pub fn corrections(base: &Tensor, output: &Tensor, net_drive: bool) -> (Tensor, Tensor) {
+/// no correction within `range` gives what was sent. With `net_drive` a pair's one correction
+/// of its net drive ([`combine`]).
+pub fn corrections(
+    base: &Tensor,
+    output: &Tensor,
+    net_drive: bool,
+    range: f64,
+) -> (Tensor, Tensor) {
     let (action, reproduced) = if corrections_for(base.size()[1], net_drive) < base.size()[1] {
         let net = |t: &Tensor| t.narrow(1, 0, 1) - t.narrow(1, 1, 1);
-        let action = ((net(output) - net(base)) / RESIDUAL_RANGE).clamp(-1.0, 1.0);
-        let drive = net(base) + &action * RESIDUAL_RANGE;
+        let action = ((net(output) - net(base)) / range).clamp(-1.0, 1.0);
+        let drive = net(base) + &action * range;
         let split = Tensor::cat(&[drive.clamp(0.0, 1.0), (-drive).clamp(0.0, 1.0)], 1);
         (action, split)
     } else {
-        let action = ((output - base) / RESIDUAL_RANGE).clamp(-1.0, 1.0);
-        let reproduced = (base + &action * RESIDUAL_RANGE).clamp(0.0, 1.0);
+        let action = ((output - base) / range).clamp(-1.0, 1.0);
+        let reproduced = (base + &action * range).clamp(0.0, 1.0);
         (action, reproduced)
     };
     let exact = (reproduced - output).abs().le(1e-4).all_dim(-1, false);
@@ -175,10 +188,12 @@ mod tests {
 
     #[test]
     fn the_correction_adds_to_the_pid_within_its_range_and_full_scale() {
-        assert_eq!(combine(&[0.5], &[0.0]), vec![0.5]);
-        assert_eq!(combine(&[0.5], &[1.0]), vec![0.75]);
-        assert_eq!(combine(&[0.5], &[-3.0]), vec![0.25]);
-        assert_eq!(combine(&[0.1, 0.9], &[-1.0, 1.0]), vec![0.0, 1.0]);
+        let quarter = DEFAULT_RESIDUAL_RANGE;
+        assert_eq!(combine(&[0.5], &[0.0], quarter), vec![0.5]);
+        assert_eq!(combine(&[0.5], &[1.0], quarter), vec![0.75]);
+        assert_eq!(combine(&[0.5], &[-3.0], quarter), vec![0.25]);
+        assert_eq!(combine(&[0.5], &[-3.0], 0.1), vec![0.4]);
+        assert_eq!(combine(&[0.1, 0.9], &[-1.0, 1.0], quarter), vec![0.0, 1.0]);
     }
 
     #[test]
@@ -186,8 +201,10 @@ mod tests {
         let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
         // The PID drives the biceps at 0.1; the full correction down takes the drive to -0.15,
         // the triceps'.
-        assert!(close(&combine(&[0.1, 0.0], &[-1.0]), &[0.0, 0.15]));
-        assert!(close(&combine(&[0.0, 0.3], &[0.4]), &[0.0, 0.2]));
+        let quarter = DEFAULT_RESIDUAL_RANGE;
+        assert!(close(&combine(&[0.1, 0.0], &[-1.0], quarter), &[0.0, 0.15]));
+        assert!(close(&combine(&[0.0, 0.3], &[0.4], quarter), &[0.0, 0.2]));
+        assert!(close(&combine(&[0.1, 0.0], &[-1.0], 0.1), &[0.0, 0.0]));
         assert_eq!(corrections_for(2, true), 1);
         assert_eq!(
             (corrections_for(2, false), corrections_for(1, true)),
@@ -198,10 +215,13 @@ mod tests {
         let t = |rows: &[f32]| Tensor::from_slice(rows).view([-1, 2]);
         let base = t(&[0.1, 0.0, 0.1, 0.0]);
         let output = t(&[0.0, 0.15, 0.1, 0.05]);
-        let (action, exact) = corrections(&base, &output, true);
+        let (action, exact) = corrections(&base, &output, true, quarter);
         assert_eq!(action.size(), [2, 1]);
         assert!((action.double_value(&[0, 0]) + 1.0).abs() < 1e-6);
         assert_eq!(Vec::<bool>::try_from(&exact).unwrap(), vec![true, false]);
+        // Within a smaller range the first output is out of reach too.
+        let (_, exact) = corrections(&base, &output, true, 0.1);
+        assert_eq!(Vec::<bool>::try_from(&exact).unwrap(), vec![false, false]);
     }
 
     #[test]
@@ -225,15 +245,15 @@ mod tests {
             let b = base.ask(&observation, &target);
             let p = plain.act(&observation, &target);
             assert_eq!(b, p, "the base PID is the PID");
-            let output = base.correct(&[0.4]);
-            assert_eq!(output, combine(&b, &[0.4]));
+            let output = base.correct(&[0.4], DEFAULT_RESIDUAL_RANGE);
+            assert_eq!(output, combine(&b, &[0.4], DEFAULT_RESIDUAL_RANGE));
             base.delivered(&output);
             plain.delivered(&p);
         }
         // The gate sent less than the total: the integral stops growing.
         base.ask(&observation, &target);
         let p = plain.act(&observation, &target);
-        base.correct(&[0.4]);
+        base.correct(&[0.4], DEFAULT_RESIDUAL_RANGE);
         base.delivered(&[0.0]);
         plain.delivered(&p);
         let held = base.ask(&observation, &target)[0];
