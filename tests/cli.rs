@@ -704,6 +704,35 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         manifest["config"]["net_drive"], false,
         "the vertical arm's one muscle is corrected itself"
     );
+    // The horizontal arm's residual recipe, under the flags: a flag given wins over it.
+    let horizontal = dir.path().join("residual-horizontal");
+    ok(&[
+        "train",
+        "--plant",
+        "horizontal-arm",
+        "--episodes",
+        "1",
+        "--gradient-steps",
+        "20",
+        "--residual",
+        "--temporal-smoothness",
+        "0.5",
+        "--head-refit-episodes",
+        "0",
+        "--out",
+        s(&horizontal),
+    ]);
+    let config = &read_json(horizontal.join("manifest.json"))["config"];
+    assert_eq!(config["net_drive"], true);
+    assert_eq!(config["residual_range"], 0.1);
+    assert_eq!(
+        config["temporal_smoothness"], 0.5,
+        "the flag, not the recipe's 0.3"
+    );
+    assert_eq!(
+        manifest["config"]["temporal_smoothness"], 1.0,
+        "the vertical arm keeps the default weight"
+    );
     fails_with(
         &[
             "train",

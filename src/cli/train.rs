@@ -62,7 +62,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_target_preview: bool,
     /// Weight of the actor's temporal smoothness term (its mean action's squared change from
-    /// one step to the next; default 1; 0: off, as in the paper).
+    /// one step to the next; default 1, 0.3 for a horizontal residual policy; 0: off, as in the
+    /// paper).
     #[arg(long)]
     pub temporal_smoothness: Option<f64>,
     /// Weight of the actor's spatial smoothness term (its mean action's squared change for a
@@ -113,7 +114,32 @@ pub struct TrainArgs {
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     let recipe = RlConfig::default().recipe_for(args.plant);
-    let mut config = recipe.clone();
+    anyhow::ensure!(
+        !args.residual || args.plant != Plant::Cycling,
+        "--residual: residual learning is for the arms (the bike's PID switches muscles by the \
+         crank's angle)"
+    );
+    let profile = match &args.profile {
+        Some(path) => Some(stimloop::profile::Profile::load(path)?),
+        None => None,
+    };
+    // Residual learning's own settings first, so that the flags below override them.
+    let mut config = if args.residual {
+        let gains = profile
+            .as_ref()
+            .map_or(PidGains::tuned(args.plant), pid_gains);
+        recipe.clone().residual_on_arms(args.plant, gains)
+    } else {
+        recipe.clone()
+    };
+    if let Some(range) = args.residual_range {
+        anyhow::ensure!(
+            range > 0.0 && range <= 1.0,
+            "--residual-range must be more than 0 and at most 1 (a share of full \
+             stimulation), not {range}"
+        );
+        config.residual_range = range;
+    }
     if let Some(steps) = args.gradient_steps {
         config.gradient_steps = steps;
     }
@@ -189,29 +215,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         Some(path) => Some((PatientParams::load(path)?, path.display().to_string())),
         None => None,
     };
-    anyhow::ensure!(
-        !args.residual || args.plant != Plant::Cycling,
-        "--residual: residual learning is for the arms (the bike's PID switches muscles by the \
-         crank's angle)"
-    );
-    let profile = match &args.profile {
-        Some(path) => Some(stimloop::profile::Profile::load(path)?),
-        None => None,
-    };
-    if args.residual {
-        let gains = profile
-            .as_ref()
-            .map_or(PidGains::tuned(args.plant), pid_gains);
-        config = config.residual_on_arms(args.plant, gains);
-        if let Some(range) = args.residual_range {
-            anyhow::ensure!(
-                range > 0.0 && range <= 1.0,
-                "--residual-range must be more than 0 and at most 1 (a share of full \
-                 stimulation), not {range}"
-            );
-            config.residual_range = range;
-        }
-    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut trainer = match continued {

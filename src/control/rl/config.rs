@@ -120,6 +120,12 @@ fn paper_targets() -> TaskName {
     TaskName::Random
 }
 
+/// The horizontal residual policy's temporal smoothness weight. The term weighs the action
+/// (-1..1), and a tenth's range moves the output 2.5 times less per unit of action than a
+/// quarter's: the default weight 1 would hold the output 6 times as firmly (docs/RL.md,
+/// "Horizontal arm against its fair PID").
+pub const HORIZONTAL_TEMPORAL_SMOOTHNESS: f64 = 0.3;
+
 fn default_residual_range() -> f64 {
     DEFAULT_RESIDUAL_RANGE
 }
@@ -195,8 +201,8 @@ impl RlConfig {
     /// horizontal arm's antagonist pair, one correction of the net drive ([`net_drive`]):
     /// corrected per muscle, the policy buys accuracy by stimulating both at once (4.6 times the
     /// PID's stimulation), and on patients unlike the training ones fights its PID; and a
-    /// smaller one ([`HORIZONTAL_RESIDUAL_RANGE`]). The bike's policy sets its stimulation
-    /// itself.
+    /// smaller one ([`HORIZONTAL_RESIDUAL_RANGE`]), held less firmly
+    /// ([`HORIZONTAL_TEMPORAL_SMOOTHNESS`]). The bike's policy sets its stimulation itself.
     ///
     /// [`net_drive`]: RlConfig::net_drive
     pub fn residual_on_arms(self, plant: Plant, gains: PidGains) -> Self {
@@ -205,11 +211,14 @@ impl RlConfig {
             _ => Self {
                 residual_on: Some(gains),
                 net_drive: plant == Plant::HorizontalArm,
-                residual_range: match plant {
-                    Plant::HorizontalArm => HORIZONTAL_RESIDUAL_RANGE,
-                    _ => DEFAULT_RESIDUAL_RANGE,
-                },
-                ..self
+                ..match plant {
+                    Plant::HorizontalArm => Self {
+                        residual_range: HORIZONTAL_RESIDUAL_RANGE,
+                        temporal_smoothness: HORIZONTAL_TEMPORAL_SMOOTHNESS,
+                        ..self
+                    },
+                    _ => self,
+                }
             },
         }
     }
@@ -245,13 +254,23 @@ mod tests {
             (horizontal.residual_on, horizontal.net_drive),
             (Some(gains), true)
         );
-        assert_eq!(horizontal.residual_range, HORIZONTAL_RESIDUAL_RANGE);
+        assert_eq!(
+            (horizontal.residual_range, horizontal.temporal_smoothness),
+            (HORIZONTAL_RESIDUAL_RANGE, HORIZONTAL_TEMPORAL_SMOOTHNESS)
+        );
         let vertical = residual(Plant::VerticalArm);
         assert_eq!(
             (vertical.residual_on, vertical.net_drive),
             (Some(gains), false)
         );
-        assert_eq!(vertical.residual_range, DEFAULT_RESIDUAL_RANGE);
+        assert_eq!(
+            RlConfig {
+                residual_on: None,
+                ..vertical
+            },
+            RlConfig::default(),
+            "the vertical arm keeps the default recipe"
+        );
         let bike = residual(Plant::Cycling);
         assert_eq!((bike.residual_on, bike.net_drive), (None, false));
         assert!(
