@@ -717,6 +717,8 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "--residual",
         "--temporal-smoothness",
         "0.5",
+        "--discount",
+        "0.98",
         "--head-refit-episodes",
         "0",
         "--out",
@@ -729,6 +731,7 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         config["temporal_smoothness"], 0.5,
         "the flag, not the recipe's 0.3"
     );
+    assert_eq!(config["gamma"], 0.98);
     assert_eq!(
         manifest["config"]["temporal_smoothness"], 1.0,
         "the vertical arm keeps the default weight"
@@ -766,6 +769,20 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "0.1",
         false,
         "required arguments were not provided:\n  --residual",
+    );
+    fails_with(
+        &[
+            "train",
+            "--plant",
+            "vertical-arm",
+            "--episodes",
+            "1",
+            "--discount",
+            "1",
+            "--out",
+            s(&never),
+        ],
+        "--discount must be more than 0 and less than 1 (per 100 ms step), not 1",
     );
     fails_with(
         &[

@@ -28,6 +28,9 @@ pub struct TrainArgs {
     /// SAC gradient steps after each episode (default: the config's 1200).
     #[arg(long)]
     pub gradient_steps: Option<usize>,
+    /// SAC's discount per 100 ms step (0..1, default 0.95: a horizon of about 2 s).
+    #[arg(long)]
+    pub discount: Option<f64>,
     /// Reward cost per unit of mean stimulation (default 0, the paper's reward; 0.5 on the bike).
     #[arg(long)]
     pub effort_penalty: Option<f64>,
@@ -142,6 +145,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     if let Some(steps) = args.gradient_steps {
         config.gradient_steps = steps;
+    }
+    if let Some(gamma) = args.discount {
+        anyhow::ensure!(
+            gamma > 0.0 && gamma < 1.0,
+            "--discount must be more than 0 and less than 1 (per 100 ms step), not {gamma}"
+        );
+        config.gamma = gamma;
     }
     if let Some(p) = args.effort_penalty {
         config.effort_penalty = p;
