@@ -750,66 +750,31 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "residual learning is for the arms",
     );
     let never = dir.path().join("never");
-    let range_fails_with = |range: &str, residual: bool, message: &str| {
-        let out = s(&never);
+    // One training flag's bad value, refused before anything is written.
+    let train_fails_with = |flags: &[&str], message: &str| {
         let mut args = vec!["train", "--plant", "vertical-arm", "--episodes", "1"];
-        args.extend(["--residual-range", range]);
-        if residual {
-            args.push("--residual");
-        }
-        args.extend(["--out", out]);
+        args.extend(flags);
+        args.extend(["--out", s(&never)]);
         fails_with(&args, message);
     };
-    range_fails_with(
-        "0",
-        true,
+    train_fails_with(
+        &["--residual-range", "0", "--residual"],
         "--residual-range must be more than 0 and at most 1 (a share of full stimulation), not 0",
     );
-    range_fails_with(
-        "0.1",
-        false,
+    train_fails_with(
+        &["--residual-range", "0.1"],
         "required arguments were not provided:\n  --residual",
     );
-    fails_with(
-        &[
-            "train",
-            "--plant",
-            "vertical-arm",
-            "--episodes",
-            "1",
-            "--discount",
-            "1",
-            "--out",
-            s(&never),
-        ],
+    train_fails_with(
+        &["--discount", "1"],
         "--discount must be more than 0 and less than 1 (per 100 ms step), not 1",
     );
-    fails_with(
-        &[
-            "train",
-            "--plant",
-            "vertical-arm",
-            "--episodes",
-            "1",
-            "--recruitment-spread",
-            "1.5",
-            "--out",
-            s(&dir.path().join("never")),
-        ],
+    train_fails_with(
+        &["--recruitment-spread", "1.5"],
         "--recruitment-spread must be 0..0.9 (a share of each curve's figures), not 1.5",
     );
-    fails_with(
-        &[
-            "train",
-            "--plant",
-            "vertical-arm",
-            "--episodes",
-            "1",
-            "--fresh-patients",
-            "2",
-            "--out",
-            s(&dir.path().join("never")),
-        ],
+    train_fails_with(
+        &["--fresh-patients", "2"],
         "expected a share from 0 to 1, got 2",
     );
     assert!(!dir.path().join("never").exists());
