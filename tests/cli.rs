@@ -719,6 +719,11 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "0.5",
         "--discount",
         "0.98",
+        "--learning-rate",
+        "0.0005",
+        "--batch-size",
+        "64",
+        "--no-hindsight",
         "--head-refit-episodes",
         "0",
         "--out",
@@ -732,6 +737,13 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "the flag, not the recipe's 0.3"
     );
     assert_eq!(config["gamma"], 0.98);
+    assert_eq!(config["learning_rate"], 0.0005);
+    assert_eq!(config["batch_size"], 64);
+    assert_eq!(config["hindsight"], false);
+    assert_eq!(
+        manifest["config"]["hindsight"], true,
+        "hindsight is on by default"
+    );
     assert_eq!(
         manifest["config"]["temporal_smoothness"], 1.0,
         "the vertical arm keeps the default weight"
@@ -768,6 +780,14 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     train_fails_with(
         &["--discount", "1"],
         "--discount must be more than 0 and less than 1 (per 100 ms step), not 1",
+    );
+    train_fails_with(
+        &["--learning-rate", "0"],
+        "--learning-rate must be more than 0 and less than 1, not 0",
+    );
+    train_fails_with(
+        &["--batch-size", "0"],
+        "--batch-size must be 1 or more, not 0",
     );
     train_fails_with(
         &["--recruitment-spread", "1.5"],

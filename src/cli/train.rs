@@ -31,6 +31,13 @@ pub struct TrainArgs {
     /// SAC's discount per 100 ms step (0..1, default 0.95: a horizon of about 2 s).
     #[arg(long)]
     pub discount: Option<f64>,
+    /// SAC's Adam learning rate for the actor, the critics and the entropy weight (default
+    /// 1e-3).
+    #[arg(long, value_name = "RATE")]
+    pub learning_rate: Option<f64>,
+    /// SAC's minibatch size per gradient step (default 256).
+    #[arg(long, value_name = "N")]
+    pub batch_size: Option<i64>,
     /// Reward cost per unit of mean stimulation (default 0, the paper's reward; 0.5 on the bike).
     #[arg(long)]
     pub effort_penalty: Option<f64>,
@@ -64,6 +71,10 @@ pub struct TrainArgs {
     /// The agent does not see the coming targets (0.3 s and 0.6 s ahead).
     #[arg(long)]
     pub no_target_preview: bool,
+    /// No hindsight copies of the training series (the paper relabels each with the angles
+    /// reached).
+    #[arg(long)]
+    pub no_hindsight: bool,
     /// Weight of the actor's temporal smoothness term (its mean action's squared change from
     /// one step to the next; default 1, 0.3 for a horizontal residual policy; 0: off, as in the
     /// paper).
@@ -153,6 +164,17 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         );
         config.gamma = gamma;
     }
+    if let Some(rate) = args.learning_rate {
+        anyhow::ensure!(
+            rate > 0.0 && rate < 1.0,
+            "--learning-rate must be more than 0 and less than 1, not {rate}"
+        );
+        config.learning_rate = rate;
+    }
+    if let Some(n) = args.batch_size {
+        anyhow::ensure!(n >= 1, "--batch-size must be 1 or more, not {n}");
+        config.batch_size = n;
+    }
     if let Some(p) = args.effort_penalty {
         config.effort_penalty = p;
     }
@@ -196,6 +218,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     config.target_rate_input &= !args.no_target_rate;
     config.target_preview &= !args.no_target_preview;
+    config.hindsight &= !args.no_hindsight;
     if let Some(w) = args.temporal_smoothness {
         config.temporal_smoothness = w;
     }
