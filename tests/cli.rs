@@ -723,6 +723,10 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "0.0005",
         "--batch-size",
         "64",
+        "--layer-width",
+        "32",
+        "--n-step",
+        "3",
         "--no-hindsight",
         "--head-refit-episodes",
         "0",
@@ -739,11 +743,15 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     assert_eq!(config["gamma"], 0.98);
     assert_eq!(config["learning_rate"], 0.0005);
     assert_eq!(config["batch_size"], 64);
+    assert_eq!(config["layer_width"], 32);
+    assert_eq!(config["n_step"], 3);
     assert_eq!(config["hindsight"], false);
     assert_eq!(
         manifest["config"]["hindsight"], true,
         "hindsight is on by default"
     );
+    assert_eq!(manifest["config"]["layer_width"], 64);
+    assert_eq!(manifest["config"]["n_step"], 1, "one-step SAC by default");
     assert_eq!(
         manifest["config"]["temporal_smoothness"], 1.0,
         "the vertical arm keeps the default weight"
@@ -789,6 +797,11 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         &["--batch-size", "0"],
         "--batch-size must be 1 or more, not 0",
     );
+    train_fails_with(
+        &["--layer-width", "0"],
+        "--layer-width must be 1 or more, not 0",
+    );
+    train_fails_with(&["--n-step", "0"], "--n-step must be 1 or more, not 0");
     train_fails_with(
         &["--recruitment-spread", "1.5"],
         "--recruitment-spread must be 0..0.9 (a share of each curve's figures), not 1.5",

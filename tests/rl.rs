@@ -161,6 +161,44 @@ fn hindsight_copies_target_the_angle_reached_with_zero_reward() {
     );
 }
 
+/// With n-step returns a transition's reward sums the next n discounted one-step rewards and its
+/// target bootstraps n steps on; the last n - 1 steps, with fewer rewards left, give none.
+#[test]
+fn n_step_returns_sum_the_next_discounted_rewards_and_bootstrap_n_steps_on() {
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let model = StateModel::new(&vs.root(), 2, 1, 20);
+    let series = [babble(5)];
+    let steps = series[0].steps();
+    let config = |n_step| RlConfig {
+        hindsight: false,
+        n_step,
+        ..RlConfig::paper()
+    };
+    let one = Replay::build(&model, &series, &config(1));
+    let three = Replay::build(&model, &series, &config(3));
+    assert_eq!(three.len(), steps - 2);
+    let max_gap = |a: &tch::Tensor, b: &tch::Tensor| (a - b).abs().max().double_value(&[]);
+    let g = config(3).gamma;
+    let r = |from| one.rewards().narrow(0, from, steps - 2);
+    let expected = r(0) + r(1) * g + r(2) * (g * g);
+    assert!(max_gap(three.rewards(), &expected) < 1e-6);
+    assert!(
+        max_gap(
+            three.observations(),
+            &one.observations().narrow(0, 0, steps - 2)
+        ) == 0.0
+    );
+    let next = one.observations().narrow(0, 1, steps - 1);
+    assert!(max_gap(&one.bootstrap_observations().narrow(0, 0, steps - 1), &next) == 0.0);
+    let ahead = one.observations().narrow(0, 3, steps - 3);
+    assert!(
+        max_gap(
+            &three.bootstrap_observations().narrow(0, 0, steps - 3),
+            &ahead
+        ) == 0.0
+    );
+}
+
 /// The replay of `log`'s episode built without a reward cost and with it at `weight`
 /// (`config` sets the cost's weight), on the same untrained state model.
 fn replays_without_and_with(

@@ -38,6 +38,12 @@ pub struct TrainArgs {
     /// SAC's minibatch size per gradient step (default 256).
     #[arg(long, value_name = "N")]
     pub batch_size: Option<i64>,
+    /// Width of the two hidden layers of the actor and of each critic (default 64).
+    #[arg(long, value_name = "N")]
+    pub layer_width: Option<i64>,
+    /// Rewards per critic target, n-step returns (default 1, one-step SAC).
+    #[arg(long, value_name = "N")]
+    pub n_step: Option<i64>,
     /// Reward cost per unit of mean stimulation (default 0, the paper's reward; 0.5 on the bike).
     #[arg(long)]
     pub effort_penalty: Option<f64>,
@@ -174,6 +180,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(n) = args.batch_size {
         anyhow::ensure!(n >= 1, "--batch-size must be 1 or more, not {n}");
         config.batch_size = n;
+    }
+    if let Some(n) = args.layer_width {
+        anyhow::ensure!(n >= 1, "--layer-width must be 1 or more, not {n}");
+        config.layer_width = n;
+    }
+    if let Some(n) = args.n_step {
+        anyhow::ensure!(n >= 1, "--n-step must be 1 or more, not {n}");
+        config.n_step = n;
     }
     if let Some(p) = args.effort_penalty {
         config.effort_penalty = p;

@@ -110,6 +110,11 @@ pub struct RlConfig {
     /// preview buys nothing. 0 (the default, and what older manifests read): the paper's |e|.
     #[serde(default)]
     pub quadratic_beyond_deg: f64,
+    /// Rewards summed per critic target: n-step returns (Sutton and Barto 7.1) bootstrapped n
+    /// steps on, which carry a correction's effect back faster than one step at a time. 1 (the
+    /// default, and what older manifests read): one-step SAC.
+    #[serde(default = "one_step")]
+    pub n_step: i64,
 }
 
 /// The bike's effort cost: without it the policy brakes with out-of-window muscles and tires
@@ -125,6 +130,10 @@ fn paper_targets() -> TaskName {
 /// quarter's: the default weight 1 would hold the output 6 times as firmly (docs/RL.md,
 /// "Horizontal arm against its fair PID").
 pub const HORIZONTAL_TEMPORAL_SMOOTHNESS: f64 = 0.3;
+
+fn one_step() -> i64 {
+    1
+}
 
 fn default_residual_range() -> f64 {
     DEFAULT_RESIDUAL_RANGE
@@ -161,6 +170,7 @@ impl Default for RlConfig {
             residual_range: DEFAULT_RESIDUAL_RANGE,
             overshoot_penalty: 0.0,
             quadratic_beyond_deg: 0.0,
+            n_step: 1,
         }
     }
 }

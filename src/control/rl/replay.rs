@@ -30,6 +30,9 @@ pub struct Replay {
     action: Tensor,
     reward: Tensor,
     next_observation: Tensor,
+    /// Where the critic's target bootstraps: the observation `n_step` steps on (the next one
+    /// with one-step returns).
+    bootstrap_observation: Tensor,
 }
 
 /// Agent observations for every step 0..=T of a series: [T + 1, observation size], with the
@@ -86,8 +89,10 @@ struct Penalties {
     overshoot: f64,
 }
 
-/// Transitions of one series for one choice of targets; on a residual policy, `base` is what
-/// its PID asked along them ([T + 1, c]).
+/// Transitions of one series for one choice of targets, [observation, action, return, next
+/// observation, bootstrap observation]; on a residual policy, `base` is what its PID asked along
+/// them ([T + 1, c]). With `n_step` n the return sums n discounted rewards and bootstraps from
+/// the observation n steps on; the last n - 1 steps, with fewer rewards left, give none.
 fn transitions(
     hidden: &Tensor,
     series: &SeriesTensors,
@@ -95,8 +100,10 @@ fn transitions(
     base: Option<&Tensor>,
     penalties: Penalties,
     config: &RlConfig,
-) -> [Tensor; 4] {
+) -> [Tensor; 5] {
     let steps = series.steps();
+    let n = config.n_step.clamp(1, steps);
+    let rows = steps - n + 1;
     let mut x = agent_observations(hidden, series, targets_si, config);
     let state = series.observations.size()[1];
     // The output sent to the gate, 2s - 1 (what the state model learns from).
@@ -128,8 +135,15 @@ fn transitions(
     if penalties.overshoot > 0.0 {
         reward -= away_past_target(targets_si, &series.tracked) * penalties.overshoot;
     }
+    let reward = n_step_returns(&reward, n, config.gamma);
     let Some(base) = base else {
-        return [x.narrow(0, 0, steps), action, reward, x.narrow(0, 1, steps)];
+        return [
+            x.narrow(0, 0, rows),
+            action.narrow(0, 0, rows),
+            reward,
+            x.narrow(0, 1, rows),
+            x.narrow(0, n, rows),
+        ];
     };
     // A residual policy sees what its PID asks, and its action is the correction on top.
     x = Tensor::cat(&[x, base * 2.0 - 1.0], -1);
@@ -140,14 +154,27 @@ fn transitions(
         config.net_drive,
         config.residual_range,
     );
-    let keep = exact.nonzero().view([-1]);
-    let rows = |t: &Tensor| t.index_select(0, &keep);
+    let keep = exact.narrow(0, 0, rows).nonzero().view([-1]);
+    let kept = |t: &Tensor| t.index_select(0, &keep);
     [
-        rows(&x.narrow(0, 0, steps)),
-        rows(&correction),
-        rows(&reward),
-        rows(&x.narrow(0, 1, steps)),
+        kept(&x.narrow(0, 0, rows)),
+        kept(&correction.narrow(0, 0, rows)),
+        kept(&reward),
+        kept(&x.narrow(0, 1, rows)),
+        kept(&x.narrow(0, n, rows)),
     ]
+}
+
+/// The n-step returns of per-step rewards [T, 1]: sum over k < n of gamma^k r_{t+k}, for
+/// t = 0..=T - n ([T - n + 1, 1]).
+fn n_step_returns(reward: &Tensor, n: i64, gamma: f64) -> Tensor {
+    if n == 1 {
+        return reward.shallow_clone();
+    }
+    let rows = reward.size()[0] - n + 1;
+    (1..n).fold(reward.narrow(0, 0, rows), |sum, k| {
+        sum + reward.narrow(0, k, rows) * gamma.powi(k as i32)
+    })
 }
 
 /// The cost of each scaled absolute error: itself, or past `beyond` (> 0) a reverse Huber,
@@ -177,11 +204,13 @@ impl Replay {
     /// A buffer of random transitions of the given sizes (for benchmarks).
     pub fn random(transitions: i64, observation: i64, actions: i64) -> Self {
         let opts = (Kind::Float, tch::Device::Cpu);
+        let next_observation = Tensor::randn([transitions, observation], opts);
         Self {
             observation: Tensor::randn([transitions, observation], opts),
             action: Tensor::rand([transitions, actions], opts) * 2.0 - 1.0,
             reward: -Tensor::rand([transitions, 1], opts),
-            next_observation: Tensor::randn([transitions, observation], opts),
+            bootstrap_observation: next_observation.shallow_clone(),
+            next_observation,
         }
     }
 
@@ -195,7 +224,7 @@ impl Replay {
             co_contraction: config.co_contraction_penalty,
             overshoot: config.overshoot_penalty,
         };
-        let mut parts: Vec<[Tensor; 4]> = Vec::new();
+        let mut parts: Vec<[Tensor; 5]> = Vec::new();
         let hidden_all = hidden_states(model, series);
         tch::no_grad(|| {
             for (s, hidden) in series.iter().zip(&hidden_all) {
@@ -225,12 +254,18 @@ impl Replay {
             action: column(1),
             reward: column(2),
             next_observation: column(3),
+            bootstrap_observation: column(4),
         }
     }
 
     /// Agent observations [N, observation size] (for inspection).
     pub fn observations(&self) -> &Tensor {
         &self.observation
+    }
+
+    /// Where each transition's critic target bootstraps, [N, observation size] (for inspection).
+    pub fn bootstrap_observations(&self) -> &Tensor {
+        &self.bootstrap_observation
     }
 
     /// Rewards [N, 1] (for inspection).
@@ -259,6 +294,7 @@ impl Replay {
             action: self.action.index_select(0, &index),
             reward: self.reward.index_select(0, &index),
             next_observation: self.next_observation.index_select(0, &index),
+            bootstrap_observation: self.bootstrap_observation.index_select(0, &index),
         }
     }
 

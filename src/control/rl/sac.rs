@@ -92,6 +92,8 @@ pub struct Batch {
     pub action: Tensor,
     pub reward: Tensor,
     pub next_observation: Tensor,
+    /// The observation the critic's target bootstraps from (`RlConfig::n_step` steps on).
+    pub bootstrap_observation: Tensor,
 }
 
 /// Losses and temperature of one update, for progress lines.
@@ -119,7 +121,8 @@ pub struct Sac {
     critic_opt: nn::Optimizer,
     alpha_opt: nn::Optimizer,
     target_entropy: f64,
-    gamma: f64,
+    /// gamma^n for n-step returns: the discount of the bootstrapped value.
+    bootstrap_discount: f64,
     tau: f64,
     temporal_smoothness: f64,
     spatial_smoothness: f64,
@@ -168,7 +171,7 @@ impl Sac {
             log_alpha,
             alpha_store: alpha_vs,
             target_entropy: -(actions as f64),
-            gamma: config.gamma,
+            bootstrap_discount: config.gamma.powi(config.n_step.max(1) as i32),
             tau: config.tau,
             temporal_smoothness: config.temporal_smoothness,
             spatial_smoothness: config.spatial_smoothness,
@@ -245,10 +248,10 @@ impl Sac {
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
         let alpha = self.log_alpha.exp().detach();
         let target_q = tch::no_grad(|| {
-            let (next_action, next_log_prob) = self.actor.sample(&batch.next_observation);
-            let (t1, t2) = self.target.both(&batch.next_observation, &next_action);
+            let (next_action, next_log_prob) = self.actor.sample(&batch.bootstrap_observation);
+            let (t1, t2) = self.target.both(&batch.bootstrap_observation, &next_action);
             let soft = t1.minimum(&t2) - &alpha * next_log_prob;
-            &batch.reward + self.gamma * soft
+            &batch.reward + self.bootstrap_discount * soft
         });
         let (q1, q2) = self.critics.both(&batch.observation, &batch.action);
         let critic_loss = (&q1 - &target_q).square().mean(Kind::Float)
