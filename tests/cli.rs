@@ -727,6 +727,7 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "32",
         "--n-step",
         "3",
+        "--critic-layer-norm",
         "--no-hindsight",
         "--head-refit-episodes",
         "0",
@@ -745,6 +746,11 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     assert_eq!(config["batch_size"], 64);
     assert_eq!(config["layer_width"], 32);
     assert_eq!(config["n_step"], 3);
+    assert_eq!(config["critic_layer_norm"], true);
+    // The safetensors header names every tensor: the critics' normalisations are saved.
+    let critics = std::fs::read(horizontal.join("critics.safetensors")).unwrap();
+    let has = |name: &str| critics.windows(name.len()).any(|w| w == name.as_bytes());
+    assert!(has("q1.norm2.weight") && has("q2.norm1.bias"));
     assert_eq!(config["hindsight"], false);
     assert_eq!(
         manifest["config"]["hindsight"], true,
@@ -752,6 +758,12 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     );
     assert_eq!(manifest["config"]["layer_width"], 64);
     assert_eq!(manifest["config"]["n_step"], 1, "one-step SAC by default");
+    assert_eq!(manifest["config"]["critic_layer_norm"], false);
+    let plain = std::fs::read(residual.join("critics.safetensors")).unwrap();
+    assert!(
+        !plain.windows(5).any(|w| w == b"norm1"),
+        "no normalisation by default"
+    );
     assert_eq!(
         manifest["config"]["temporal_smoothness"], 1.0,
         "the vertical arm keeps the default weight"

@@ -41,6 +41,9 @@ pub struct TrainArgs {
     /// Width of the two hidden layers of the actor and of each critic (default 64).
     #[arg(long, value_name = "N")]
     pub layer_width: Option<i64>,
+    /// Normalise each hidden layer of the critics (layer normalisation; default off).
+    #[arg(long)]
+    pub critic_layer_norm: bool,
     /// Rewards per critic target, n-step returns (default 1, one-step SAC).
     #[arg(long, value_name = "N")]
     pub n_step: Option<i64>,
@@ -184,6 +187,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if let Some(n) = args.layer_width {
         anyhow::ensure!(n >= 1, "--layer-width must be 1 or more, not {n}");
         config.layer_width = n;
+    }
+    if args.critic_layer_norm {
+        config.critic_layer_norm = true;
     }
     if let Some(n) = args.n_step {
         anyhow::ensure!(n >= 1, "--n-step must be 1 or more, not {n}");

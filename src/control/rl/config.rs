@@ -14,6 +14,9 @@ pub struct RlConfig {
     pub hidden_size: i64,
     /// Width of the two hidden layers of the actor and of each critic.
     pub layer_width: i64,
+    /// Layer normalisation after each hidden layer of the critics (Ball et al. 2023, RLPD): it
+    /// bounds their values' growth, which lets them take many gradient steps per episode.
+    pub critic_layer_norm: bool,
     /// Discount per 100 ms step.
     pub gamma: f64,
     /// Polyak factor of the target critics.
@@ -144,6 +147,7 @@ impl Default for RlConfig {
         Self {
             hidden_size: 20,
             layer_width: 64,
+            critic_layer_norm: false,
             gamma: 0.95,
             tau: 0.005,
             learning_rate: 1e-3,

@@ -10,13 +10,26 @@ use super::config::RlConfig;
 const LOG_STD_MIN: f64 = -5.0;
 const LOG_STD_MAX: f64 = 2.0;
 
-fn mlp(path: &nn::Path, input: i64, width: i64, output: i64) -> nn::Sequential {
-    nn::seq()
-        .add(nn::linear(path / "l1", input, width, Default::default()))
-        .add_fn(|x| x.relu())
-        .add(nn::linear(path / "l2", width, width, Default::default()))
-        .add_fn(|x| x.relu())
-        .add(nn::linear(path / "out", width, output, Default::default()))
+/// Two hidden ReLU layers; with `layer_norm`, each normalised before its ReLU.
+fn mlp(path: &nn::Path, input: i64, width: i64, output: i64, layer_norm: bool) -> nn::Sequential {
+    let mut seq = nn::seq();
+    for (i, from) in [(1, input), (2, width)] {
+        seq = seq.add(nn::linear(
+            path / format!("l{i}"),
+            from,
+            width,
+            Default::default(),
+        ));
+        if layer_norm {
+            seq = seq.add(nn::layer_norm(
+                path / format!("norm{i}"),
+                vec![width],
+                Default::default(),
+            ));
+        }
+        seq = seq.add_fn(|x| x.relu());
+    }
+    seq.add(nn::linear(path / "out", width, output, Default::default()))
 }
 
 /// The policy network: observation -> mean and log standard deviation of the pre-squash Gaussian.
@@ -29,7 +42,7 @@ pub struct Actor {
 impl Actor {
     pub fn new(path: &nn::Path, observation: i64, actions: i64, width: i64) -> Self {
         Self {
-            body: mlp(path, observation, width, 2 * actions),
+            body: mlp(path, observation, width, 2 * actions, false),
             actions,
         }
     }
@@ -73,10 +86,11 @@ struct Critics {
 }
 
 impl Critics {
-    fn new(path: &nn::Path, observation: i64, actions: i64, width: i64) -> Self {
+    fn new(path: &nn::Path, observation: i64, actions: i64, config: &RlConfig) -> Self {
+        let (width, norm) = (config.layer_width, config.critic_layer_norm);
         Self {
-            q1: mlp(&(path / "q1"), observation + actions, width, 1),
-            q2: mlp(&(path / "q2"), observation + actions, width, 1),
+            q1: mlp(&(path / "q1"), observation + actions, width, 1, norm),
+            q2: mlp(&(path / "q2"), observation + actions, width, 1, norm),
         }
     }
 
@@ -141,9 +155,9 @@ impl Sac {
         let actor_vs = nn::VarStore::new(device);
         let actor = Actor::new(&actor_vs.root(), observation, actions, config.layer_width);
         let critic_vs = nn::VarStore::new(device);
-        let critics = Critics::new(&critic_vs.root(), observation, actions, config.layer_width);
+        let critics = Critics::new(&critic_vs.root(), observation, actions, config);
         let mut target_vs = nn::VarStore::new(device);
-        let target = Critics::new(&target_vs.root(), observation, actions, config.layer_width);
+        let target = Critics::new(&target_vs.root(), observation, actions, config);
         target_vs.copy(&critic_vs)?;
         target_vs.freeze();
         let sources = critic_vs.variables();
