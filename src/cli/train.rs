@@ -188,9 +188,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         anyhow::ensure!(n >= 1, "--layer-width must be 1 or more, not {n}");
         config.layer_width = n;
     }
-    if args.critic_layer_norm {
-        config.critic_layer_norm = true;
-    }
+    config.critic_layer_norm |= args.critic_layer_norm;
     if let Some(n) = args.n_step {
         anyhow::ensure!(n >= 1, "--n-step must be 1 or more, not {n}");
         config.n_step = n;
