@@ -65,12 +65,13 @@ pretrained-demo: setup
 	cargo run --release -- fatigue-probe --policy $(DEMO_POLICY) --profile profiles/demo.toml
 
 # The continuous-stimulation policy (the paper's setting): residual learning on the plant's PID
-# with its tuned lead, the quadratic and overshoot costs and twice the gradient steps (docs/RL.md
-# "The fair PID on continuous stimulation"; about 7.5 minutes).
+# with its tuned lead, the quadratic and overshoot costs, twice the gradient steps and hidden
+# layers of 128 (docs/RL.md "The fair PID on continuous stimulation"; about 10 minutes).
 CONTINUOUS_POLICY := assets/pretrained/vertical-arm
 pretrained-continuous: setup
 	cargo run --release -- train --plant vertical-arm --episodes 30 --seed 0 --residual \
-	  --quadratic-beyond 5 --overshoot-penalty 3 --gradient-steps 2400 --out $(CONTINUOUS_POLICY)
+	  --quadratic-beyond 5 --overshoot-penalty 3 --gradient-steps 2400 --layer-width 128 \
+	  --out $(CONTINUOUS_POLICY)
 	cargo run --release -- fatigue-probe --policy $(CONTINUOUS_POLICY) \
 	  --plot docs/figures/fatigue-calibration-continuous.png
 

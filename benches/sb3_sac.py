@@ -1,10 +1,10 @@
 """Peer benchmark: Stable-Baselines3 SAC gradient-step throughput on CPU.
 
 Times SB3's `SAC.train(gradient_steps=N, batch_size=256)` with the same sizes as StimLoop's
-Rust (tch/libtorch) SAC (`stimloop bench learner`): observation 23, 1 action, actor and twin
-critics with two hidden layers of 64 (ReLU, SB3's default), batch 256, Adam lr 1e-3,
-gamma 0.95, tau 0.005, automatic entropy tuning. The environment is a dummy: only gradient
-steps on a replay buffer filled with random transitions are timed.
+Rust (tch/libtorch) SAC (`stimloop bench learner`, which passes its own sizes): observation 26,
+1 action, actor and twin critics with two hidden layers of 64 (`--width`; ReLU, SB3's default),
+batch 256, Adam lr 1e-3, gamma 0.95, tau 0.005, automatic entropy tuning. The environment is a
+dummy: only gradient steps on a replay buffer filled with random transitions are timed.
 
 One SB3 gradient step = one replay sample + one entropy-coefficient update + one critic update
 (twin critics) + one actor update + one Polyak target update (target_update_interval=1), the
@@ -12,7 +12,7 @@ same work as one `Sac::update` in src/control/rl/sac.rs.
 
 Usage (with the tools venv, see tests/reference/requirements.txt):
     ~/.cache/stimloop/tools-venv/bin/python benches/sb3_sac.py [--steps 500] [--threads N]
-        [--observation 23] [--actions 1] [--seed 0]
+        [--observation 26] [--actions 1] [--width 64] [--seed 0]
 For a fair number on a shared 2-core machine, pin it: `taskset -c 1 python benches/sb3_sac.py`.
 Prints one JSON line.
 """
@@ -32,7 +32,6 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import set_random_seed
 
 BATCH_SIZE = 256
-NET_ARCH = [64, 64]
 BUFFER_TRANSITIONS = 20_000
 WARMUP_STEPS = 20
 
@@ -62,8 +61,9 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)"
     )
-    parser.add_argument("--observation", type=int, default=23)
+    parser.add_argument("--observation", type=int, default=26)
     parser.add_argument("--actions", type=int, default=1)
+    parser.add_argument("--width", type=int, default=64, help="units in each of the two hidden layers")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -83,7 +83,7 @@ def main() -> None:
         gamma=0.95,
         ent_coef="auto",
         target_update_interval=1,
-        policy_kwargs=dict(net_arch=dict(pi=NET_ARCH, qf=NET_ARCH)),
+        policy_kwargs=dict(net_arch=dict(pi=[args.width] * 2, qf=[args.width] * 2)),
         device="cpu",
         seed=args.seed,
         verbose=0,
@@ -113,7 +113,7 @@ def main() -> None:
                 "torch_version": torch.__version__,
                 "torch_threads": torch.get_num_threads(),
                 "batch_size": BATCH_SIZE,
-                "net_arch": NET_ARCH,
+                "net_arch": [args.width] * 2,
                 "observation": args.observation,
                 "actions": args.actions,
                 "steps": args.steps,

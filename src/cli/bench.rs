@@ -6,6 +6,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use stimloop::control::rl::config::RlConfig;
 use stimloop::units::CONTROL_PERIOD_S;
 
 #[derive(clap::Subcommand, Debug)]
@@ -33,6 +34,9 @@ pub struct LearnerBenchArgs {
     /// SAC gradient steps to time.
     #[arg(long, default_value_t = 500)]
     pub steps: usize,
+    /// Width of the actor's and critics' two hidden layers (`train --layer-width`).
+    #[arg(long, default_value_t = RlConfig::default().layer_width)]
+    pub layer_width: i64,
     /// Also time Stable-Baselines3's SAC at the same sizes (benches/sb3_sac.py) and print the ratio.
     #[arg(long)]
     pub compare_sb3: bool,
@@ -227,11 +231,13 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
 }
 
 fn learner(args: &LearnerBenchArgs) -> Result<()> {
-    use stimloop::control::rl::config::RlConfig;
     use stimloop::control::rl::replay::Replay;
     use stimloop::control::rl::sac::Sac;
     stimloop::control::rl::trainer::use_one_torch_thread();
-    let config = RlConfig::default();
+    let config = RlConfig {
+        layer_width: args.layer_width,
+        ..RlConfig::default()
+    };
     let observation = config.observation_size(2, 1);
     let mut sac = Sac::new(observation, 1, &config)?;
     let replay = Replay::random(100_000, observation, 1);
@@ -258,6 +264,10 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
                 args.steps.to_string(),
                 "--threads".into(),
                 "1".into(),
+                "--observation".into(),
+                observation.to_string(),
+                "--width".into(),
+                config.layer_width.to_string(),
             ],
         )?;
         let theirs = peer["gradient_steps_per_s"]
@@ -267,7 +277,7 @@ fn learner(args: &LearnerBenchArgs) -> Result<()> {
         println!("ratio stimloop / SB3: {:.2}x", per_s / theirs);
     }
     state_model_throughput()?;
-    control_step_latency()
+    control_step_latency(config)
 }
 
 /// State-model training: series steps learnt per second (truncated BPTT minibatches of 128 chunks
@@ -311,15 +321,14 @@ fn state_model_throughput() -> Result<()> {
 }
 
 /// Real-time inference: one control step of the shipped recipe (residual PID, GRU step, actor
-/// mean, what was sent, the fatigue estimate), p50 and p99 over 5000 steps.
-fn control_step_latency() -> Result<()> {
+/// mean, what was sent, the fatigue estimate) at the benchmark's sizes, p50 and p99 over 5000
+/// steps.
+fn control_step_latency(config: RlConfig) -> Result<()> {
     use stimloop::closed_loop::{Controller, Target};
     use stimloop::control::rl::agent::Agent;
-    use stimloop::control::rl::config::RlConfig;
     use stimloop::units::Observation;
     use stimloop::units::{PidGains, Plant};
-    let config = RlConfig::default()
-        .residual_on_arms(Plant::VerticalArm, PidGains::tuned(Plant::VerticalArm));
+    let config = config.residual_on_arms(Plant::VerticalArm, PidGains::tuned(Plant::VerticalArm));
     let agent = Agent::new(Plant::VerticalArm, config)?;
     let mut controller = agent.controller(false);
     let mut times: Vec<f64> = (0..5200)
