@@ -173,6 +173,16 @@ fn every_subcommand_has_help() {
     }
 }
 
+/// The learner benchmark times the networks at the width it is given, and a control step of them.
+#[test]
+fn bench_learner_times_the_width_it_is_given() {
+    let text = ok(&["bench", "learner", "--steps", "5", "--layer-width", "32"]);
+    assert!(text.contains("two hidden layers of 32"), "{text}");
+    assert!(text.contains("control step"), "{text}");
+    let default = ok(&["bench", "learner", "--steps", "5"]);
+    assert!(default.contains("two hidden layers of 64"), "{default}");
+}
+
 #[test]
 fn sim_writes_rows_every_10_ms_with_all_columns() {
     let dir = tempfile::tempdir().expect("temp dir");
