@@ -181,6 +181,12 @@ fn bench_learner_times_the_width_it_is_given() {
     assert!(text.contains("control step"), "{text}");
     let default = ok(&["bench", "learner", "--steps", "5"]);
     assert!(default.contains("two hidden layers of 64"), "{default}");
+    let refused = stimloop(&["bench", "learner", "--layer-width", "0"]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("--layer-width"),
+        "{refused:?}"
+    );
 }
 
 #[test]
