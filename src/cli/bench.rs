@@ -35,8 +35,7 @@ pub struct LearnerBenchArgs {
     #[arg(long, default_value_t = 500)]
     pub steps: usize,
     /// Width of the actor's and critics' two hidden layers (`train --layer-width`).
-    #[arg(long, value_name = "N", default_value_t = RlConfig::default().layer_width,
-          value_parser = layer_width)]
+    #[arg(long, value_name = "N", default_value_t = RlConfig::default().layer_width)]
     pub layer_width: i64,
     /// Also time Stable-Baselines3's SAC at the same sizes (benches/sb3_sac.py) and print the ratio.
     #[arg(long)]
@@ -44,14 +43,6 @@ pub struct LearnerBenchArgs {
     /// Python with `stable-baselines3` installed (default: the tools venv of `make reference-tools`).
     #[arg(long)]
     pub python: Option<PathBuf>,
-}
-
-/// A layer width: a whole number of units, at least one.
-fn layer_width(text: &str) -> Result<i64, String> {
-    match text.parse::<i64>() {
-        Ok(n) if n >= 1 => Ok(n),
-        _ => Err(format!("a layer needs 1 or more units, not {text}")),
-    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -242,6 +233,8 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
 fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::replay::Replay;
     use stimloop::control::rl::sac::Sac;
+    let n = args.layer_width;
+    anyhow::ensure!(n >= 1, "--layer-width must be 1 or more, not {n}");
     stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig {
         layer_width: args.layer_width,
