@@ -745,6 +745,7 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
         "3",
         "--critic-layer-norm",
         "--no-hindsight",
+        "--long-preview",
         "--head-refit-episodes",
         "0",
         "--out",
@@ -768,6 +769,11 @@ fn train_writes_a_policy_that_eval_runs_against_pid() {
     let has = |name: &str| critics.windows(name.len()).any(|w| w == name.as_bytes());
     assert!(has("q1.norm2.weight") && has("q2.norm1.bias"));
     assert_eq!(config["hindsight"], false);
+    assert_eq!(config["long_preview"], true);
+    assert_eq!(
+        manifest["config"]["long_preview"], false,
+        "the preview reaches 0.6 s by default"
+    );
     assert_eq!(
         manifest["config"]["hindsight"], true,
         "hindsight is on by default"

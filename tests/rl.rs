@@ -496,35 +496,48 @@ fn training_through_a_profile_records_it_and_refuses_another_arm() {
 }
 
 /// Train what is deployed: the observations the replay rebuilds from an episode's log are the
-/// ones the controller acted on, target rate and preview included, so the actor's mean action on each
-/// rebuilt observation is the action the controller took there.
+/// ones the controller acted on, target rate and preview (short and long) included, so the
+/// actor's mean action on each rebuilt observation is the action the controller took there.
 #[test]
 fn the_replay_rebuilds_what_the_controller_saw() {
     use stimloop::control::rl::replay::agent_observations;
     use stimloop::control::rl::state_model::hidden_states;
-    tch::manual_seed(4);
-    let config = RlConfig {
-        target_rate_input: true,
-        target_preview: true,
-        ..RlConfig::default()
-    };
-    let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
-    let log = episode_on(TaskName::Mixed, &mut agent.controller(false), 8);
-    let series = SeriesTensors::from_log(&log).expect("series");
-    let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
-    let seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
-    assert_eq!(seen.size()[1], agent.config.observation_size(2, 1));
-    let steps = series.steps();
-    let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
-    let taken = series.inputs.narrow(1, 2, 1);
-    let worst = (rebuilt - &taken).abs().max().double_value(&[]);
-    assert!(worst < 1e-4, "largest action difference {worst}");
-    // The target moved (ramps, sinusoids, steps): the rate and preview columns are not all zero.
-    let hidden_size = agent.config.hidden_size;
-    let rates = seen.narrow(1, hidden_size + 3, 1);
-    assert!(rates.abs().max().double_value(&[]) > 0.1);
-    let preview = seen.narrow(1, hidden_size + 4, PREVIEW_STEPS.len() as i64);
-    assert!(preview.abs().max().double_value(&[]) > 0.05);
+    for (long_preview, points) in [(false, 2), (true, PREVIEW_STEPS.len())] {
+        tch::manual_seed(4);
+        let config = RlConfig {
+            target_rate_input: true,
+            target_preview: true,
+            long_preview,
+            ..RlConfig::default()
+        };
+        assert_eq!(config.preview_steps().len(), points);
+        let agent = Agent::new(Plant::VerticalArm, config).expect("agent");
+        let log = episode_on(TaskName::Mixed, &mut agent.controller(false), 8);
+        let series = SeriesTensors::from_log(&log).expect("series");
+        let hidden = hidden_states(&agent.model, std::slice::from_ref(&series));
+        let seen = agent_observations(&hidden[0], &series, &series.targets, &agent.config);
+        assert_eq!(seen.size()[1], agent.config.observation_size(2, 1));
+        let steps = series.steps();
+        let rebuilt = tch::no_grad(|| agent.sac.actor.mean_action(&seen.narrow(0, 0, steps)));
+        let taken = series.inputs.narrow(1, 2, 1);
+        let worst = (rebuilt - &taken).abs().max().double_value(&[]);
+        assert!(
+            worst < 1e-4,
+            "long preview {long_preview}: largest action difference {worst}"
+        );
+        // The target moved (ramps, sinusoids, steps): the rate and every preview column are
+        // not all zero.
+        let hidden_size = agent.config.hidden_size;
+        let rates = seen.narrow(1, hidden_size + 3, 1);
+        assert!(rates.abs().max().double_value(&[]) > 0.1);
+        for point in 0..points as i64 {
+            let ahead = seen.narrow(1, hidden_size + 4 + point, 1);
+            assert!(
+                ahead.abs().max().double_value(&[]) > 0.05,
+                "preview point {point}"
+            );
+        }
+    }
 }
 
 /// A snapshot taken before learning brings back the very policy (every weight, the temperature

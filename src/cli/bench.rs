@@ -233,11 +233,7 @@ fn mujoco_realtime_factor(args: &SimBenchArgs) -> Result<f64> {
 fn learner(args: &LearnerBenchArgs) -> Result<()> {
     use stimloop::control::rl::replay::Replay;
     use stimloop::control::rl::sac::Sac;
-    let layer_width = args.layer_width;
-    anyhow::ensure!(
-        layer_width >= 1,
-        "--layer-width must be 1 or more, not {layer_width}"
-    );
+    let layer_width = super::at_least_one("--layer-width", args.layer_width)?;
     stimloop::control::rl::trainer::use_one_torch_thread();
     let config = RlConfig {
         layer_width,

@@ -42,3 +42,9 @@ pub fn delivery_profile(
     }
     Ok(Some(profile))
 }
+
+/// A count flag's value, refused with the flag's name when it is below 1.
+pub fn at_least_one(flag: &str, n: i64) -> Result<i64> {
+    anyhow::ensure!(n >= 1, "{flag} must be 1 or more, not {n}");
+    Ok(n)
+}

@@ -80,6 +80,10 @@ pub struct TrainArgs {
     /// The agent does not see the coming targets (0.3 s and 0.6 s ahead).
     #[arg(long)]
     pub no_target_preview: bool,
+    /// The agent's preview reaches 1.5 s ahead (targets 0.3, 0.6, 1.0 and 1.5 s ahead) instead
+    /// of 0.6 s.
+    #[arg(long, conflicts_with = "no_target_preview")]
+    pub long_preview: bool,
     /// No hindsight copies of the training series (the paper relabels each with the angles
     /// reached).
     #[arg(long)]
@@ -181,17 +185,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         config.learning_rate = rate;
     }
     if let Some(n) = args.batch_size {
-        anyhow::ensure!(n >= 1, "--batch-size must be 1 or more, not {n}");
-        config.batch_size = n;
+        config.batch_size = super::at_least_one("--batch-size", n)?;
     }
     if let Some(n) = args.layer_width {
-        anyhow::ensure!(n >= 1, "--layer-width must be 1 or more, not {n}");
-        config.layer_width = n;
+        config.layer_width = super::at_least_one("--layer-width", n)?;
     }
     config.critic_layer_norm |= args.critic_layer_norm;
     if let Some(n) = args.n_step {
-        anyhow::ensure!(n >= 1, "--n-step must be 1 or more, not {n}");
-        config.n_step = n;
+        config.n_step = super::at_least_one("--n-step", n)?;
     }
     if let Some(p) = args.effort_penalty {
         config.effort_penalty = p;
@@ -236,6 +237,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     config.target_rate_input &= !args.no_target_rate;
     config.target_preview &= !args.no_target_preview;
+    config.long_preview |= args.long_preview;
     config.hindsight &= !args.no_hindsight;
     if let Some(w) = args.temporal_smoothness {
         config.temporal_smoothness = w;

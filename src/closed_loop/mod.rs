@@ -14,7 +14,7 @@ pub use clock::Clock;
 pub use rig::{ElbowSample, Rig, RigFault, StopOnDrop};
 pub use simulated::SimulatedRig;
 pub use step::{Step, StepEnd, step};
-pub use target::{PREVIEW_STEPS, Target};
+pub use target::{PREVIEW_STEPS, SHORT_PREVIEW_POINTS, Target};
 
 use crate::units::Observation;
 

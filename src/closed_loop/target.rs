@@ -7,14 +7,18 @@ use super::episode::target_of_step;
 use crate::task::trajectory::Trajectory;
 use crate::units::CONTROL_PERIOD_S;
 
-/// How many steps ahead each preview point lies (0.3 s and 0.6 s).
-pub const PREVIEW_STEPS: [usize; 2] = [3, 6];
+/// How many steps ahead each preview point lies (0.3, 0.6, 1.0 and 1.5 s). A policy sees the
+/// first [`SHORT_PREVIEW_POINTS`] or, with a long preview, all of them.
+pub const PREVIEW_STEPS: [usize; 4] = [3, 6, 10, 15];
+
+/// How many of [`PREVIEW_STEPS`] a policy sees without a long preview (0.3 and 0.6 s ahead).
+pub const SHORT_PREVIEW_POINTS: usize = 2;
 
 /// Control steps per second (10, exactly): times of steps are counted as steps / this, so that
 /// 3 steps are 0.3 s, not 3 x 0.1 = 0.30000000000000004.
 const STEPS_PER_S: f64 = 1.0 / CONTROL_PERIOD_S;
 
-/// How far ahead the preview reaches, s (0.6): the longest lead a controller can track.
+/// How far ahead the preview reaches, s (1.5): the longest lead a controller can track.
 pub const PREVIEW_REACH_S: f64 = PREVIEW_STEPS[PREVIEW_STEPS.len() - 1] as f64 / STEPS_PER_S;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,21 +98,20 @@ mod tests {
                 assert_eq!(*ahead, series[(k + p).min(steps - 1)]);
             }
         }
-        assert_eq!(Target::hold(0.4).ahead_rad, [0.4; 2]);
+        assert_eq!(Target::hold(0.4).ahead_rad, [0.4; 4]);
     }
 
     #[test]
     fn the_target_at_a_lead_is_read_off_the_preview_linearly() {
         let target = Target {
             now_rad: 0.2,
-            ahead_rad: [0.5, 1.1],
+            ahead_rad: [0.5, 1.1, 1.3, 0.4],
         };
-        assert_eq!(Target::preview_s(), [0.3, 0.6]);
-        assert_eq!(PREVIEW_REACH_S, 0.6);
-        assert_eq!(
-            *crate::profile::PID_LEAD_S.end(),
-            PREVIEW_REACH_S,
-            "what a profile allows"
+        assert_eq!(Target::preview_s(), [0.3, 0.6, 1.0, 1.5]);
+        assert_eq!(PREVIEW_REACH_S, 1.5);
+        assert!(
+            *crate::profile::PID_LEAD_S.end() <= PREVIEW_REACH_S,
+            "what a profile allows is known"
         );
         assert_eq!(target.at_lead(0.0), 0.2);
         assert_eq!(target.at_lead(0.3), 0.5);
@@ -117,8 +120,10 @@ mod tests {
         assert!((target.at_lead(0.45) - 0.8).abs() < 1e-12);
         // A third of the way to the first.
         assert!((target.at_lead(0.1) - 0.3).abs() < 1e-12);
-        // Nothing is known beyond the preview, nor before now.
-        assert_eq!(target.at_lead(0.9), 1.1);
+        // Between the later points, and nothing known beyond the last, nor before now.
+        assert!((target.at_lead(0.8) - 1.2).abs() < 1e-12);
+        assert!((target.at_lead(1.25) - 0.85).abs() < 1e-12);
+        assert_eq!(target.at_lead(2.0), 0.4);
         assert_eq!(target.at_lead(-0.1), 0.2);
         assert!((Target::hold(0.4).at_lead(0.2) - 0.4).abs() < 1e-15);
     }

@@ -215,7 +215,7 @@ mod tests {
         // point has it).
         let coming = Target::of_series(&[0.2, 0.2, 0.2, 0.8, 0.8, 0.8, 0.8], 0);
         assert_eq!(coming.now_rad, 0.2);
-        assert_eq!(coming.ahead_rad, [0.8, 0.8]);
+        assert_eq!(coming.ahead_rad, [0.8; 4]);
         let mut blind = Pid::new(gains, 1);
         assert_eq!(
             blind.act(&obs(0.2, 0.0), &coming),

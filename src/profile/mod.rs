@@ -56,9 +56,9 @@ pub const SENSOR_TIMEOUT_MS: RangeInclusive<u32> = 50..=500;
 /// `controller.pid` gains (per rad, per rad s, per rad/s): a full-scale output for a 1 deg error
 /// is a gain of about 57; beyond 20 the table's levels are all a PID could reach in one step.
 pub const PID_GAIN: RangeInclusive<f64> = 0.0..=20.0;
-/// `controller.pid.lead_s`, s: how far ahead the PID tracks the target, at most as far as the
-/// target's preview reaches (0.6 s, `closed_loop::target::PREVIEW_REACH_S`; the profile sits
-/// below the loop, so a test there holds the two equal); 0 (the default) is no lead.
+/// `controller.pid.lead_s`, s: how far ahead the PID tracks the target, within what the
+/// target's preview reaches (1.5 s, `closed_loop::target::PREVIEW_REACH_S`, whose tests check
+/// it: the profile sits below the loop); 0 (the default) is no lead.
 pub const PID_LEAD_S: RangeInclusive<f64> = 0.0..=0.6;
 /// `limits.max_saturated_s`, s.
 pub const MAX_SATURATED_S: RangeInclusive<f64> = 0.5..=60.0;

@@ -430,14 +430,12 @@ impl Controller for AgentController<'_> {
                 seen.push(features::target_rate((now - previous) / CONTROL_PERIOD_S));
             }
             self.previous_target = Some(now);
-            if self.agent.config.target_preview {
-                seen.extend(
-                    target
-                        .ahead_rad
-                        .iter()
-                        .map(|&ahead| features.target_ahead(ahead, now)),
-                );
-            }
+            let points = self.agent.config.preview_steps().len();
+            seen.extend(
+                target.ahead_rad[..points]
+                    .iter()
+                    .map(|&ahead| features.target_ahead(ahead, now)),
+            );
             let base = self.base.as_mut().map(|pid| pid.ask(observation, target));
             if let Some(base) = &base {
                 seen.extend(base.iter().map(|&b| features::action(b)));

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::residual::{DEFAULT_RESIDUAL_RANGE, HORIZONTAL_RESIDUAL_RANGE};
-use crate::closed_loop::PREVIEW_STEPS;
+use crate::closed_loop::{PREVIEW_STEPS, SHORT_PREVIEW_POINTS};
 use crate::task::builtin::TaskName;
 use crate::units::{PidGains, Plant};
 
@@ -66,6 +66,10 @@ pub struct RlConfig {
     /// to the current one): the trajectory is known in advance, so it can move before a step.
     #[serde(default)]
     pub target_preview: bool,
+    /// With `target_preview`, the preview also reaches 1.0 and 1.5 s ahead (the oracle's
+    /// horizon) instead of 0.6 s. Policies whose manifest predates it read it as off.
+    #[serde(default)]
+    pub long_preview: bool,
     /// Share of training patients who start rested (no initial fatigue), as a session's first
     /// episode usually does; the others as the population draws them (0..30 %). The fatigue
     /// head learns what a fresh patient looks like only if it meets some.
@@ -165,6 +169,7 @@ impl Default for RlConfig {
             spatial_smoothness: 0.1,
             fatigue_weight: 1.0,
             target_preview: true,
+            long_preview: false,
             fresh_patients: 0.5,
             residual_on: None,
             fatigue_dose: true,
@@ -237,15 +242,22 @@ impl RlConfig {
         }
     }
 
+    /// How many steps ahead each preview point the agent sees lies: none without
+    /// `target_preview`, the first [`SHORT_PREVIEW_POINTS`] of [`PREVIEW_STEPS`] without
+    /// `long_preview`.
+    pub fn preview_steps(&self) -> &'static [usize] {
+        match (self.target_preview, self.long_preview) {
+            (false, _) => &[],
+            (true, false) => &PREVIEW_STEPS[..SHORT_PREVIEW_POINTS],
+            (true, true) => &PREVIEW_STEPS,
+        }
+    }
+
     /// Size of the agent's observation: hidden state, the sample (`state` numbers,
     /// [`super::features::Features::state_size`]), target (its rate and its preview), and on a
     /// residual policy what its PID asks on each of the `channels`.
     pub fn observation_size(&self, state: i64, channels: i64) -> i64 {
-        let preview = if self.target_preview {
-            PREVIEW_STEPS.len() as i64
-        } else {
-            0
-        };
+        let preview = self.preview_steps().len() as i64;
         let base = if self.residual_on.is_some() {
             channels
         } else {

@@ -20,7 +20,6 @@ use super::features;
 use super::residual;
 use super::sac::Batch;
 use super::state_model::{SeriesTensors, StateModel, hidden_states};
-use crate::closed_loop::PREVIEW_STEPS;
 use crate::task::metrics::OVERSHOOT_BAND_DEG;
 use crate::units::CONTROL_PERIOD_S;
 
@@ -38,7 +37,7 @@ pub struct Replay {
 /// Agent observations for every step 0..=T of a series: [T + 1, observation size], with the
 /// target of step t (the last step repeats the last target); with `target_rate_input` its change
 /// since step t - 1 per second (0 at the first step, as for a controller just reset); with
-/// `target_preview` the targets [`PREVIEW_STEPS`] ahead, the last one where the series ends
+/// `target_preview` the targets [`RlConfig::preview_steps`] ahead, the last one where the series ends
 /// sooner (as [`crate::closed_loop::Target::along`] gives them for an episode of that length).
 pub fn agent_observations(
     hidden: &Tensor,
@@ -64,18 +63,16 @@ pub fn agent_observations(
         let rate = (&targets - previous) / CONTROL_PERIOD_S;
         columns.push((rate / features::TARGET_RATE_SCALE).tanh().unsqueeze(-1));
     }
-    if config.target_preview {
-        for p in PREVIEW_STEPS {
-            let shift = (p as i64).min(steps);
-            let ahead = Tensor::cat(
-                &[
-                    targets.narrow(0, shift, steps + 1 - shift),
-                    targets.narrow(0, steps, 1).repeat([shift]),
-                ],
-                0,
-            );
-            columns.push(((ahead - &targets) / scale).unsqueeze(-1));
-        }
+    for &p in config.preview_steps() {
+        let shift = (p as i64).min(steps);
+        let ahead = Tensor::cat(
+            &[
+                targets.narrow(0, shift, steps + 1 - shift),
+                targets.narrow(0, steps, 1).repeat([shift]),
+            ],
+            0,
+        );
+        columns.push(((ahead - &targets) / scale).unsqueeze(-1));
     }
     Tensor::cat(&columns, -1)
 }
